@@ -1,0 +1,120 @@
+"""``doppel-data``: each command maps flags onto a stage's config dataclass and nothing else."""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import logging
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Annotated, Any, get_type_hints
+
+import typer
+
+from doppel_data import __version__, crawl
+from doppel_data.errors import DoppelError
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    help="Build Doppelgangers-style image pair datasets from Wikimedia Commons and MegaDepth.",
+    pretty_exceptions_enable=False,
+)
+
+
+def _setup_logging(verbose: bool) -> None:
+    from rich.logging import RichHandler
+
+    handler = RichHandler(show_path=False, show_time=False, markup=False)
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    logging.basicConfig(level=logging.DEBUG if verbose else logging.INFO, handlers=[handler])
+
+
+def stage_command(
+    name: str,
+    config_cls: type,
+    runner: Callable[..., Path],
+    paths: dict[str, tuple[type, Any]],
+    help: str,
+) -> None:
+    """Register ``name``: config fields become flags, ``paths`` become extra options."""
+    hints = get_type_hints(config_cls)
+    params = []
+    for f in dataclasses.fields(config_cls):
+        meta = f.metadata
+        default = inspect.Parameter.empty if f.default is dataclasses.MISSING else f.default
+        if meta.get("argument"):
+            info = typer.Argument(help=meta["help"], show_default=False)
+        else:
+            decls = [meta["flag"]] if meta.get("flag") else []
+            info = typer.Option(*decls, help=meta["help"], envvar=meta.get("envvar"))
+        params.append(
+            inspect.Parameter(
+                f.name,
+                inspect.Parameter.KEYWORD_ONLY,
+                default=default,
+                annotation=Annotated[hints[f.name], info],
+            )
+        )
+    for pname, (ptype, info) in paths.items():
+        params.append(
+            inspect.Parameter(
+                pname, inspect.Parameter.KEYWORD_ONLY, annotation=Annotated[ptype, info]
+            )
+        )
+    params.append(
+        inspect.Parameter(
+            "verbose",
+            inspect.Parameter.KEYWORD_ONLY,
+            default=False,
+            annotation=Annotated[bool, typer.Option("--verbose", "-v", help="Debug logging.")],
+        )
+    )
+    config_names = {f.name for f in dataclasses.fields(config_cls)}
+
+    def command(**kwargs: Any) -> None:
+        _setup_logging(kwargs.pop("verbose"))
+        config = config_cls(**{k: v for k, v in kwargs.items() if k in config_names})
+        path_args = {k: v for k, v in kwargs.items() if k not in config_names}
+        try:
+            out = runner(config, **path_args)
+        except DoppelError as e:
+            typer.echo(f"doppel-data {name}: error: {e}", err=True)
+            raise typer.Exit(e.exit_code) from None
+        except KeyboardInterrupt:
+            typer.echo(f"doppel-data {name}: interrupted; run it again to resume", err=True)
+            raise typer.Exit(130) from None
+        typer.echo(str(out))
+
+    command.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]
+    command.__doc__ = help
+    app.command(name)(command)
+
+
+stage_command(
+    "crawl",
+    crawl.CrawlConfig,
+    crawl.run,
+    {"out_dir": (Path, typer.Option("--out", help="Dataset folder; the scene goes in OUT/<scene>."))},
+    help="Walk a Commons category tree, label images by direction and download them.",
+)
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"doppel-data {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def main(
+    version: Annotated[
+        bool, typer.Option("--version", callback=_version, is_eager=True, help="Show the version.")
+    ] = False,
+) -> None:
+    """Build Doppelgangers-style image pair datasets."""
+
+
+if __name__ == "__main__":
+    sys.exit(app())

@@ -1,0 +1,191 @@
+"""Breadth-first walk of a category and its subcategories, with direction labels.
+
+The Commons category graph has cycles and redirects: pages are visited once by page id,
+hard redirects are resolved by the API, soft ``{{Category redirect|...}}`` pages are followed
+to their target.
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+from collections import deque
+from dataclasses import dataclass, field
+
+from doppel_data.crawl.api import MediaWikiAPI
+from doppel_data.directions import Detection, detect
+from doppel_data.errors import UsageError
+
+log = logging.getLogger(__name__)
+
+SOFT_REDIRECT_TEMPLATES = ("Template:Category redirect",)
+_SOFT_TARGET = re.compile(
+    r"\{\{\s*(?:category[ _]redirect|seecat|categoryredirect|cat[ _]redirect|catredirect)\s*\|"
+    r"\s*(?:1\s*=\s*)?(?:\[\[)?\s*:?\s*(?:category\s*:)?\s*([^|}\]\n]+)",
+    re.IGNORECASE,
+)
+MAX_SOFT_HOPS = 3
+
+
+@dataclass(kw_only=True)
+class CategoryNode:
+    """One category reached by the walk."""
+
+    page_id: int
+    title: str
+    depth: int
+    parent_id: int | None
+    redirect_from: str | None = None
+    n_files: int = 0
+    """Files the wiki counts in it (categoryinfo), for the dry run."""
+    own: Detection = field(default_factory=lambda: Detection(label=None, rule=None))
+    label: str | None = None
+    rule: str | None = None
+
+
+def category_title(name: str) -> str:
+    """``North facade`` or ``Category:North_facade`` -> ``Category:North facade``."""
+    name = name.strip().replace("_", " ")
+    if name.lower().startswith("category:"):
+        name = name[len("category:") :]
+    name = name.strip()
+    return f"Category:{name[:1].upper()}{name[1:]}"
+
+
+def soft_redirect_target(wikitext: str) -> str | None:
+    m = _SOFT_TARGET.search(wikitext)
+    return category_title(m.group(1)) if m else None
+
+
+class Walker:
+    """Resolves categories (following redirects) and lists their subcategories."""
+
+    def __init__(self, api: MediaWikiAPI) -> None:
+        self.api = api
+
+    def resolve(self, title: str) -> tuple[dict, str | None]:
+        """The page of a category after redirects, and the title it was reached from."""
+        origin = None
+        for _ in range(MAX_SOFT_HOPS + 1):
+            pages, redirects = self.api.query_pages(
+                {
+                    "titles": title,
+                    "redirects": 1,
+                    "prop": "info|categoryinfo|templates|revisions",
+                    "tltemplates": "|".join(SOFT_REDIRECT_TEMPLATES),
+                    "rvprop": "content",
+                    "rvslots": "main",
+                }
+            )
+            page = next(iter(pages.values()), {})
+            if redirects:
+                origin = origin or title
+            if page.get("missing") or page.get("invalid"):
+                if (page.get("categoryinfo") or {}).get("size", 0) > 0 and not page.get("invalid"):
+                    return page, origin  # members but no description page: still a category
+                raise UsageError(f"{title} does not exist on {self.api.url}; check the spelling")
+            target = soft_redirect_target(_content(page)) if page.get("templates") else None
+            if not target:
+                return page, origin
+            origin, title = origin or title, target
+        raise UsageError(f"{title}: more than {MAX_SOFT_HOPS} category redirects in a row")
+
+    def subcategories(self, page_id: int) -> list[tuple[dict, str | None]]:
+        """Subcategory pages (redirects followed) of one category, in title order."""
+        pages, redirects = self.api.query_pages(
+            {
+                "generator": "categorymembers",
+                "gcmpageid": page_id,
+                "gcmtype": "subcat",
+                "gcmlimit": "max",
+                "redirects": 1,
+                "prop": "info|templates|categoryinfo",
+                "tltemplates": "|".join(SOFT_REDIRECT_TEMPLATES),
+            }
+        )
+        back = {to: frm for frm, to in redirects.items()}
+        out = []
+        for page in sorted(pages.values(), key=lambda p: p["title"]):
+            if page.get("missing") or page.get("ns") != 14:
+                continue
+            if page.get("templates"):
+                target, origin = self.resolve(page["title"])
+                out.append((target, back.get(page["title"], origin)))
+            else:
+                out.append((page, back.get(page["title"])))
+        return out
+
+
+def _n_files(page: dict) -> int:
+    return int((page.get("categoryinfo") or {}).get("files", 0))
+
+
+def _content(page: dict) -> str:
+    revs = page.get("revisions") or [{}]
+    slots = revs[0].get("slots", {})
+    return slots.get("main", {}).get("content", "") or revs[0].get("content", "")
+
+
+def walk(
+    api: MediaWikiAPI, root: str, *, max_depth: int, overrides: dict[str, str | None]
+) -> tuple[list[CategoryNode], list[tuple[int, int]]]:
+    """All categories under ``root`` (breadth-first, each once) and the parent->child edges."""
+    walker = Walker(api)
+    page, origin = walker.resolve(category_title(root))
+    nodes = {page["pageid"]: CategoryNode(
+        page_id=page["pageid"], title=page["title"], depth=0, parent_id=None,
+        redirect_from=origin, n_files=_n_files(page),
+    )}  # fmt: skip
+    edges: list[tuple[int, int]] = []
+    queue = deque([nodes[page["pageid"]]])
+    while queue:
+        node = queue.popleft()
+        if node.depth >= max_depth:
+            continue
+        for sub, origin in walker.subcategories(node.page_id):
+            pid = sub["pageid"]
+            if pid != node.page_id:
+                edges.append((node.page_id, pid))
+            if pid in nodes:
+                continue
+            child = CategoryNode(
+                page_id=pid,
+                title=sub["title"],
+                depth=node.depth + 1,
+                parent_id=node.page_id,
+                redirect_from=origin,
+                n_files=_n_files(sub),
+            )
+            nodes[pid] = child
+            queue.append(child)
+    ordered = sorted(nodes.values(), key=lambda n: (n.depth, n.title))
+    label_tree(ordered, edges, overrides)
+    log.info("walked %d categories (max depth %d) under %s", len(ordered), max_depth, page["title"])
+    return ordered, edges
+
+
+def label_tree(
+    nodes: list[CategoryNode], edges: list[tuple[int, int]], overrides: dict[str, str | None]
+) -> None:
+    """Own labels from names (or overrides), then inheritance from shallower parents."""
+    by_id = {n.page_id: n for n in nodes}
+    parents: dict[int, list[int]] = {}
+    for parent, child in edges:
+        parents.setdefault(child, []).append(parent)
+    for node in sorted(nodes, key=lambda n: n.depth):
+        key = node.title.removeprefix("Category:")
+        if key in overrides:
+            label = overrides[key]
+            node.own = Detection(label=label, rule=f"override: {label or 'none'}")
+        else:
+            node.own = detect(key)
+        if node.own.label or node.own.rule:
+            node.label, node.rule = node.own.label, node.own.rule
+            continue
+        above = [by_id[p] for p in parents.get(node.page_id, []) if by_id[p].depth < node.depth]
+        labels = {p.label for p in above if p.label}
+        if len(labels) == 1:
+            src = next(p for p in above if p.label)
+            node.label, node.rule = src.label, f"inherited from {src.title}"
+        elif labels:
+            node.rule = "conflicting parents: " + ", ".join(sorted(labels))

@@ -1,0 +1,51 @@
+"""Column contracts of the files stages hand each other: later stages read these."""
+
+from __future__ import annotations
+
+import pyarrow as pa
+
+IMAGES = pa.schema(
+    [
+        ("scene", pa.string()),
+        ("image_id", pa.string()),  # "commons:<pageid>"
+        ("page_id", pa.int64()),
+        ("title", pa.string()),
+        ("sha1", pa.string()),
+        ("mime", pa.string()),
+        ("width", pa.int64()),
+        ("height", pa.int64()),
+        ("size_bytes", pa.int64()),
+        ("url", pa.string()),
+        ("thumb_url", pa.string()),
+        ("description_url", pa.string()),
+        ("local_path", pa.string()),  # relative to the scene folder
+        ("local_width", pa.int64()),
+        ("local_height", pa.int64()),
+        ("categories", pa.list_(pa.string())),
+        ("direction", pa.string()),
+        ("direction_rule", pa.string()),
+        ("license", pa.string()),
+        ("license_url", pa.string()),
+        ("artist", pa.string()),
+        ("status", pa.string()),  # ok | skipped | failed
+        ("reason", pa.string()),
+    ]
+)
+
+CATEGORIES = pa.schema(
+    [
+        ("scene", pa.string()),
+        ("page_id", pa.int64()),
+        ("title", pa.string()),
+        ("depth", pa.int64()),
+        ("parent_id", pa.int64()),
+        ("redirect_from", pa.string()),
+        ("own_label", pa.string()),
+        ("own_rule", pa.string()),
+        ("label", pa.string()),
+        ("rule", pa.string()),
+        ("n_files", pa.int64()),
+    ]
+)
+
+STATUSES = ("ok", "skipped", "failed")
