@@ -417,12 +417,10 @@ def summarize(rows: list[dict[str, Any]], api: MediaWikiAPI) -> dict[str, Any]:
 
 
 def _reason_kind(reason: str | None) -> str:
-    """Group reasons for the summary: drop the per-file parts."""
+    """Group reasons for the summary: drop the per-file parts (ids, URLs, sizes)."""
     reason = reason or "unknown"
-    for prefix in ("same file as", "conflicting labels", "HTTP ", "over --max-images"):
-        if reason.startswith(prefix):
-            return prefix.strip()
-    return re.sub(r"\(.*\)|https?://\S+|\d+x\d+", "…", reason)[:80]
+    reason = re.sub(r"(commons:\d+|https?://\S+|\d+x\d+|: Category:.*)", "…", reason)
+    return reason.replace(" for …", "")[:100]
 
 
 def print_tree(nodes: list[CategoryNode]) -> None:

@@ -1,0 +1,44 @@
+"""Shared fixtures: the real MediaWiki on loopback, and the photos in ../shared/data."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from tests.mediawiki import fixture
+from tests.mediawiki.wiki import LocalWiki, available
+
+SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+
+
+@pytest.fixture(scope="session")
+def wiki_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LocalWiki]:
+    if not available():
+        if os.environ.get("DOPPEL_REQUIRE_WIKI"):
+            pytest.fail("MediaWiki is not installed but DOPPEL_REQUIRE_WIKI is set")
+        pytest.skip("MediaWiki and PHP are not installed (see README: test set-up)")
+    root = tmp_path_factory.mktemp("wiki")
+    wiki = LocalWiki(root)
+    fixture.build(wiki, root / "work")
+    wiki.start()
+    yield wiki
+    wiki.stop()
+
+
+@pytest.fixture
+def wiki(wiki_server: LocalWiki) -> LocalWiki:
+    """The session's wiki with no failure rules, no lag and an empty request log."""
+    wiki_server.set_rules([])
+    wiki_server.set_lag(0, 0)
+    wiki_server.clear_log()
+    return wiki_server
+
+
+@pytest.fixture
+def shared_data() -> Path:
+    if not SHARED_DATA.is_dir():
+        pytest.skip("../shared/data is not there")
+    return SHARED_DATA

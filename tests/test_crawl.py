@@ -1,0 +1,283 @@
+"""The crawler against a real MediaWiki on 127.0.0.1 (tests/mediawiki)."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import signal
+import subprocess
+import sys
+from collections import Counter
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from PIL import Image
+
+from doppel_data import crawl
+from doppel_data.errors import UsageError
+from tests.mediawiki import fixture
+from tests.mediawiki.wiki import LocalWiki
+
+CONTACT = "tests@example.org"
+
+
+def config(wiki: LocalWiki, **kw) -> crawl.CrawlConfig:
+    kw.setdefault("category", fixture.ROOT)
+    kw.setdefault("width", 250)
+    return crawl.CrawlConfig(api_url=wiki.api_url, contact=CONTACT, **kw)
+
+
+def images(scene_dir: Path) -> pd.DataFrame:
+    df = pd.read_parquet(scene_dir / "images.parquet")
+    return df.set_index(df["title"].str.removeprefix("File:"))
+
+
+def none_if_na(value: object) -> object:
+    return None if pd.isna(value) else value
+
+
+def cli(*args: str, env: dict | None = None, **kw) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "doppel_data.cli", *args]
+    return subprocess.Popen(
+        cmd, env={**os.environ, **(env or {})}, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        text=True, **kw,
+    )  # fmt: skip
+
+
+def image_gets(wiki: LocalWiki) -> Counter:
+    return Counter(r["uri"] for r in wiki.requests_seen() if r["uri"].startswith("/images/"))
+
+
+def test_every_image_gets_its_label_and_status(wiki: LocalWiki, tmp_path: Path) -> None:
+    scene_dir = crawl.run(config(wiki), tmp_path)
+    df = images(scene_dir)
+    for title, (_, direction, status) in fixture.FILES.items():
+        if status == "absent":
+            assert title not in df.index, f"{title} is below --max-depth"
+            continue
+        row = df.loc[title]
+        assert none_if_na(row["direction"]) == direction, title
+        if title not in fixture.SAME_BYTES and title not in fixture.SAME_BYTES.values():
+            assert row["status"] == status, (title, row["reason"])
+    # same bytes under two titles: downloaded once, both rows point at the one file
+    a, b = df.loc["North 1.jpg"], df.loc["North 1 copy.jpg"]
+    assert sorted([a["status"], b["status"]]) == ["ok", "skipped"]
+    assert a["local_path"] == b["local_path"]
+    assert df.loc["Twin a.jpg", "reason"].startswith("conflicting labels")
+    assert df.index.is_unique and df["image_id"].is_unique
+    assert df.loc["Gone 1.jpg", "reason"].startswith("HTTP 404")
+
+
+def test_files_on_disk_match_the_manifest(wiki: LocalWiki, tmp_path: Path) -> None:
+    scene_dir = crawl.run(config(wiki), tmp_path)
+    df = images(scene_dir)
+    ok = df[df["status"] == "ok"]
+    assert len(ok) == sum(1 for *_, s in fixture.FILES.values() if s == "ok")
+    for _, row in ok.iterrows():
+        with Image.open(scene_dir / row["local_path"]) as im:
+            assert im.size == (row["local_width"], row["local_height"])
+        assert row["local_width"] <= 250
+        assert row["license"] == "CC BY-SA 4.0"
+        assert row["license_url"] == "https://creativecommons.org/licenses/by-sa/4.0"
+        assert re.fullmatch(r"Photographer \d+ & friends", row["artist"])
+        assert row["url"].startswith(wiki.server) and row["sha1"] in row["local_path"]
+    # each file fetched once, although Relief 1 is in two categories and North 1 has a twin
+    gets = image_gets(wiki)
+    assert max(gets.values()) == 1 and sum(gets.values()) == len(ok) + 1  # + Gone 1 (404)
+    assert not list((scene_dir / "images").glob(".tmp-*"))
+
+
+def test_walk_follows_redirects_ends_on_cycles_and_stops_at_depth(
+    wiki: LocalWiki, tmp_path: Path
+) -> None:
+    scene_dir = crawl.run(config(wiki, category=f"{fixture.ROOT} (old name)"), tmp_path)
+    cats = pd.read_parquet(scene_dir / "categories.parquet").set_index("title")
+    titles = {t.removeprefix("Category:") for t in cats.index}
+    assert fixture.WEST in titles  # only reachable through the soft redirect
+    assert fixture.TOO_DEEP not in titles and fixture.DEEPER in titles
+    assert "Old south category" not in titles  # the hard redirect resolves to its target
+    assert cats.loc[f"Category:{fixture.ROOT}", "redirect_from"] == f"Category:{fixture.ROOT} (old name)"
+    assert cats.loc[f"Category:{fixture.DEEPER}", "depth"] == 4
+    assert cats.loc[f"Category:{fixture.DETAILS}", "rule"].startswith("inherited from")
+    assert cats.index.is_unique
+    df = images(scene_dir)
+    assert (df["title"].str.startswith("File:Large")).sum() == fixture.N_LARGE
+
+
+def test_user_agent_and_maxlag_on_every_request(wiki: LocalWiki, tmp_path: Path) -> None:
+    crawl.run(config(wiki), tmp_path)
+    seen = wiki.requests_seen()
+    assert seen
+    ua = re.compile(r"doppel-data/\S+ \(tests@example\.org\) requests/\S+")
+    assert all(ua.fullmatch(r["ua"]) for r in seen), {r["ua"] for r in seen}
+    api = [r["uri"] for r in seen if r["uri"].startswith("/api.php")]
+    assert api and all("maxlag=5" in uri for uri in api)
+
+
+def test_retry_after_is_honoured_for_429_503_and_maxlag(wiki: LocalWiki, tmp_path: Path) -> None:
+    wiki.set_rules(
+        [
+            {"match": "#^/api\\.php#", "do": "status", "status": 429, "retry_after": "10",
+             "times": 1},
+            {"match": "#^/images/#", "do": "status", "status": 503, "retry_after": "5",
+             "times": 1},
+        ]
+    )  # fmt: skip
+    wiki.set_lag(30, 1)
+    env = {"DOPPEL_DATA_SLEEP_SCALE": "0.1"}
+    proc = cli("crawl", fixture.ROOT, "--out", str(tmp_path), "--api-url", wiki.api_url,
+               "--contact", CONTACT, "--width", "250", env=env)  # fmt: skip
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    seen = wiki.requests_seen()
+    waits = {}
+    for before, after in zip(seen, seen[1:], strict=False):
+        if before["rule"] == "status" and before["uri"].startswith("/api.php"):
+            waits["429"] = after["t"] - before["t"]
+    assert waits["429"] >= 10 * 0.1 * 0.95
+    i503 = next(i for i, r in enumerate(seen) if r["rule"] == "status" and "/images/" in r["uri"])
+    retry = next(r for r in seen[i503 + 1 :] if r["uri"] == seen[i503]["uri"])
+    assert retry["t"] - seen[i503]["t"] >= 5 * 0.1 * 0.95
+    # maxlag: MediaWiki asks for Retry-After 5 s; the same query comes again after it
+    assert len([r for r in seen if r["uri"].startswith("/api.php")]) >= 3
+    assert (tmp_path / "test_arch" / "images.parquet").exists()
+
+
+def test_lagged_server_after_all_retries_is_a_clear_error(wiki: LocalWiki, tmp_path: Path) -> None:
+    wiki.set_lag(30, 100)
+    proc = cli("crawl", fixture.ROOT, "--out", str(tmp_path), "--api-url", wiki.api_url,
+               "--contact", CONTACT, "--width", "250", "--retries", "2",
+               env={"DOPPEL_DATA_SLEEP_SCALE": "0.01"})  # fmt: skip
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 3
+    assert "maxlag" in err and "Traceback" not in err
+
+
+def test_corrupt_and_truncated_downloads(wiki: LocalWiki, tmp_path: Path) -> None:
+    wiki.set_rules(
+        [
+            {"match": "#/East_1\\.jpg#", "do": "corrupt", "times": 1},  # retried once: ok
+            {"match": "#/West_1\\.jpg#", "do": "corrupt", "times": 5},  # stays corrupt: failed
+            {"match": "#/Detail_1\\.jpg#", "do": "truncate", "times": 1},  # dropped: retried
+        ]
+    )
+    os.environ["DOPPEL_DATA_SLEEP_SCALE"] = "0.01"
+    try:
+        df = images(crawl.run(config(wiki), tmp_path))
+    finally:
+        del os.environ["DOPPEL_DATA_SLEEP_SCALE"]
+    assert df.loc["East 1.jpg", "status"] == "ok"
+    assert df.loc["Detail 1.jpg", "status"] == "ok"
+    assert df.loc["West 1.jpg", "status"] == "failed"
+    assert "does not decode" in df.loc["West 1.jpg", "reason"]
+    gets = image_gets(wiki)
+    assert next(v for k, v in gets.items() if "West_1" in k) == 2  # one retry, then recorded
+
+
+def test_redirects_only_to_hosts_the_api_named(wiki: LocalWiki, tmp_path: Path) -> None:
+    other = wiki.server.replace("127.0.0.1", "127.0.0.2")
+    md5 = hashlib.md5(b"South_2.png").hexdigest()
+    south = f"/images/{md5[0]}/{md5[:2]}/South_2.png"  # MediaWiki's hashed upload path
+    wiki.set_rules(
+        [
+            {"match": "#/East_1\\.jpg#", "do": "redirect", "location": f"{other}/images/x.jpg"},
+            {"match": "#/South_2\\.png#", "do": "redirect", "location": south},
+        ]
+    )  # fmt: skip
+    df = images(crawl.run(config(wiki, original=True), tmp_path))
+    assert df.loc["East 1.jpg", "status"] == "failed"
+    assert "unknown host" in df.loc["East 1.jpg", "reason"]
+    assert df.loc["South 2.png", "status"] == "ok"  # same host: followed
+
+
+def test_originals_match_their_sha1(wiki: LocalWiki, tmp_path: Path) -> None:
+    scene_dir = crawl.run(config(wiki, original=True, max_images=5), tmp_path)
+    df = images(scene_dir)
+    ok = df[df["status"] == "ok"]
+    assert len(ok) == 5
+    assert (df["reason"] == "over --max-images 5").any()
+    for _, row in ok.iterrows():
+        data = (scene_dir / row["local_path"]).read_bytes()
+        assert hashlib.sha1(data).hexdigest() == row["sha1"]
+        assert (row["local_width"], row["local_height"]) == (row["width"], row["height"])
+
+
+def test_all_images_and_direction_overrides(wiki: LocalWiki, tmp_path: Path) -> None:
+    csv = tmp_path / "directions.csv"
+    csv.write_text(f"category,direction\n{fixture.NIGHT},back\n{fixture.EAST},\n")
+    df = images(crawl.run(config(wiki, directions=csv), tmp_path / "a"))
+    assert df.loc["Night 1.jpg", "direction"] == "back"
+    assert none_if_na(df.loc["East 1.jpg", "direction"]) is None
+    df = images(crawl.run(config(wiki, all_images=True), tmp_path / "b"))
+    assert df.loc["Carolina 1.jpg", "status"] == "ok" and pd.isna(df.loc["Carolina 1.jpg", "direction"])
+
+
+def test_dry_run_prints_the_tree_and_downloads_nothing(wiki: LocalWiki, tmp_path: Path) -> None:
+    proc = cli("crawl", fixture.ROOT, "--out", str(tmp_path), "--api-url", wiki.api_url,
+               "--dry-run", "--width", "250", env={"COLUMNS": "200"})  # fmt: skip
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    assert "North facade of Test Arch: 10 files, north (en: direction+noun 'north facade')" in out
+    assert "inherited from Category:Reliefs of Test Arch" in out
+    assert "Test Arch replica in North Carolina: 1 files, no label" in out
+    assert not image_gets(wiki) and not any(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["No such landmark"], "does not exist"),
+        ([fixture.ROOT, "--width", "1000"], "not a Wikimedia standard thumbnail width"),
+    ],
+)
+def test_expected_failures_exit_2_with_one_line(
+    wiki: LocalWiki, tmp_path: Path, args: list[str], needle: str
+) -> None:
+    proc = cli("crawl", *args, "--out", str(tmp_path), "--api-url", wiki.api_url)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 2
+    assert needle in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_wikimedia_host_needs_a_contact(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("DOPPEL_DATA_CONTACT", raising=False)
+    with pytest.raises(UsageError, match="contact"):
+        crawl.run(crawl.CrawlConfig(category="Arc de Triomphe"), tmp_path)
+
+
+def test_sigkill_at_any_moment_then_resume_gives_the_same_manifest(
+    wiki: LocalWiki, tmp_path: Path
+) -> None:
+    args = ["--api-url", wiki.api_url, "--contact", CONTACT, "--width", "250", "--downloads", "2"]
+    ref = cli("crawl", fixture.ROOT, "--out", str(tmp_path / "ref"), *args)
+    assert ref.wait(120) == 0
+    wiki.clear_log()
+    out = tmp_path / "killed"
+    kills, finished = 0, False
+    for delay in [0.8 + 0.15 * k for k in range(40)]:
+        proc = cli("crawl", fixture.ROOT, "--out", str(out), *args)
+        try:
+            finished = proc.wait(delay) == 0
+            if finished:
+                break
+        except subprocess.TimeoutExpired:
+            proc.send_signal(signal.SIGKILL)
+            proc.wait()
+            kills += 1
+    assert finished and kills >= 2
+    ref_df = pd.read_parquet(tmp_path / "ref" / "test_arch" / "images.parquet")
+    got = pd.read_parquet(out / "test_arch" / "images.parquet")
+    pd.testing.assert_frame_equal(ref_df, got)
+    assert not list((out / "test_arch" / "images").glob(".tmp-*"))
+    # a file already in place is never fetched again: only the (at most 2) in flight at a kill
+    gets = image_gets(wiki)
+    refetched = sum(n - 1 for n in gets.values() if n > 1)
+    assert refetched <= 2 * kills
+    # and a finished crawl is not redone
+    again = cli("crawl", fixture.ROOT, "--out", str(out), *args)
+    wiki.clear_log()
+    assert again.wait(60) == 0
+    assert not wiki.requests_seen()
