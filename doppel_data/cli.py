@@ -96,7 +96,7 @@ stage_command(
     "crawl",
     crawl.CrawlConfig,
     crawl.run,
-    {"out_dir": (Path, typer.Option("--out", help="Dataset folder; the scene goes in OUT/<scene>."))},
+    {"out_dir": (Path, typer.Option("--out", help="Dataset folder; scenes go in OUT/<scene>."))},
     help="Walk a Commons category tree, label images by direction and download them.",
 )
 

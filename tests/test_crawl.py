@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import itertools
 import os
 import re
 import signal
@@ -98,7 +99,8 @@ def test_walk_follows_redirects_ends_on_cycles_and_stops_at_depth(
     assert fixture.WEST in titles  # only reachable through the soft redirect
     assert fixture.TOO_DEEP not in titles and fixture.DEEPER in titles
     assert "Old south category" not in titles  # the hard redirect resolves to its target
-    assert cats.loc[f"Category:{fixture.ROOT}", "redirect_from"] == f"Category:{fixture.ROOT} (old name)"
+    root = cats.loc[f"Category:{fixture.ROOT}"]
+    assert root["redirect_from"] == f"Category:{fixture.ROOT} (old name)"
     assert cats.loc[f"Category:{fixture.DEEPER}", "depth"] == 4
     assert cats.loc[f"Category:{fixture.DETAILS}", "rule"].startswith("inherited from")
     assert cats.index.is_unique
@@ -133,7 +135,7 @@ def test_retry_after_is_honoured_for_429_503_and_maxlag(wiki: LocalWiki, tmp_pat
     assert proc.returncode == 0, err
     seen = wiki.requests_seen()
     waits = {}
-    for before, after in zip(seen, seen[1:], strict=False):
+    for before, after in itertools.pairwise(seen):
         if before["rule"] == "status" and before["uri"].startswith("/api.php"):
             waits["429"] = after["t"] - before["t"]
     assert waits["429"] >= 10 * 0.1 * 0.95
@@ -211,7 +213,8 @@ def test_all_images_and_direction_overrides(wiki: LocalWiki, tmp_path: Path) -> 
     assert df.loc["Night 1.jpg", "direction"] == "back"
     assert none_if_na(df.loc["East 1.jpg", "direction"]) is None
     df = images(crawl.run(config(wiki, all_images=True), tmp_path / "b"))
-    assert df.loc["Carolina 1.jpg", "status"] == "ok" and pd.isna(df.loc["Carolina 1.jpg", "direction"])
+    assert df.loc["Carolina 1.jpg", "status"] == "ok"
+    assert pd.isna(df.loc["Carolina 1.jpg", "direction"])
 
 
 def test_dry_run_prints_the_tree_and_downloads_nothing(wiki: LocalWiki, tmp_path: Path) -> None:

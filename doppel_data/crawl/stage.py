@@ -30,7 +30,7 @@ from doppel_data.crawl.state import CrawlState
 from doppel_data.crawl.walk import CategoryNode, category_title, walk
 from doppel_data.directions import LABELS
 from doppel_data.errors import UsageError
-from doppel_data.http import Politeness, PoliteClient, is_wikimedia, require_contact
+from doppel_data.http import PoliteClient, Politeness, is_wikimedia, require_contact
 from doppel_data.parquet_io import write_json, write_table
 from doppel_data.progress import progress_bar
 
@@ -73,7 +73,7 @@ class CrawlConfig:
 
 
 def slug(text: str) -> str:
-    """A folder name: ``Category:Arc de Triomphe de l'Étoile`` -> ``arc_de_triomphe_de_l_etoile``."""
+    """A folder name: ``Category:Arc de Triomphe de l'Étoile`` -> ``arc_de_triomphe_de_l_etoile``"""
     text = category_title(text).removeprefix("Category:")
     text = unicodedata.normalize("NFKD", text).encode("ascii", "ignore").decode()
     return re.sub(r"[^a-z0-9]+", "_", text.lower()).strip("_") or "scene"
@@ -352,7 +352,8 @@ def download_all(
         existing = sorted(images.glob(f"{sha1}.*"))
         adopted = adopt(existing[0], config.max_pixels) if existing else None
         if adopted:
-            state.save_download(sha1, variant, {**adopted, "local_path": f"images/{existing[0].name}"})
+            adopted["local_path"] = f"images/{existing[0].name}"
+            state.save_download(sha1, variant, adopted)
         else:
             todo.append(job)
     if len(todo) < len(jobs):

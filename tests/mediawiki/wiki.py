@@ -93,7 +93,8 @@ class LocalWiki:
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline:
             try:
-                r = requests.get(self.api_url, params={"action": "query", "format": "json"}, timeout=5)
+                params = {"action": "query", "format": "json"}
+                r = requests.get(self.api_url, params=params, timeout=5)
                 if r.ok:
                     self.clear_log()
                     return
