@@ -20,13 +20,16 @@ def atomic_path(path: Path) -> Path:
     return Path(tmp)
 
 
-def write_bytes_atomic(path: Path, data: bytes) -> None:
+def write_bytes_atomic(path: Path, data: bytes, *, fsync: bool = True) -> None:
+    """``fsync=False`` where a reader verifies the file anyway (downloads are decoded on
+    resume): a killed process loses nothing the kernel already has."""
     tmp = atomic_path(path)
     try:
         with open(tmp, "wb") as f:
             f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
+            if fsync:
+                f.flush()
+                os.fsync(f.fileno())
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)

@@ -258,9 +258,16 @@ def test_sigkill_at_any_moment_then_resume_gives_the_same_manifest(
     ref = cli("crawl", fixture.ROOT, "--out", str(tmp_path / "ref"), *args)
     assert ref.wait(120) == 0
     wiki.clear_log()
+    # slow the server a little so that kills land in the walk, the listing and the downloads
+    wiki.set_rules(
+        [
+            {"match": "#^/api#", "do": "delay", "ms": 30, "times": 10**6},
+            {"match": "#^/images/#", "do": "delay", "ms": 15, "times": 10**6},
+        ]
+    )
     out = tmp_path / "killed"
     kills, finished = 0, False
-    for delay in [0.8 + 0.15 * k for k in range(40)]:
+    for delay in [0.7 + 0.2 * k for k in range(40)]:
         proc = cli("crawl", fixture.ROOT, "--out", str(out), *args)
         try:
             finished = proc.wait(delay) == 0

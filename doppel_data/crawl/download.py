@@ -80,7 +80,7 @@ def fetch(client: PoliteClient, job: DownloadJob, images_dir: Path, max_pixels: 
                 break
             continue
         rel = f"images/{job.sha1}.{ext}"
-        write_bytes_atomic(images_dir.parent / rel, data)
+        write_bytes_atomic(images_dir.parent / rel, data, fsync=False)
         return {"status": "ok", "local_path": rel, "local_width": width, "local_height": height}
     log.warning("failed %s: %s", job.url, reason)
     return {"status": "failed", "reason": reason}

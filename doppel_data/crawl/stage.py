@@ -202,6 +202,10 @@ def list_files(config: CrawlConfig, state: CrawlState, api: MediaWikiAPI) -> Non
     todo = [c for c in state.categories() if not c["listed"]]
     with progress_bar("listing categories", total=len(todo)) as advance:
         for cat in todo:
+            if cat["n_files"] == 0:  # the wiki's own count: no request needed
+                state.save_listing(cat["page_id"], [])
+                advance(1)
+                continue
             params: dict[str, Any] = {
                 "generator": "categorymembers",
                 "gcmpageid": cat["page_id"],
@@ -439,7 +443,8 @@ def print_tree(nodes: list[CategoryNode]) -> None:
         label = f"[bold]{node.label}[/]" if node.label else "[dim]no label[/]"
         why = f" [dim]({escape(node.rule)})[/]" if node.rule else ""
         red = f" [dim]<- {node.redirect_from}[/]" if node.redirect_from else ""
-        return f"{node.title}{red}: {node.n_files} files, {label}{why}"
+        files = node.n_files if node.n_files >= 0 else "?"
+        return f"{node.title}{red}: {files} files, {label}{why}"
 
     tree = Tree(text(root))
 
@@ -451,6 +456,6 @@ def print_tree(nodes: list[CategoryNode]) -> None:
     console = Console()
     console.print(tree)
     labels = Counter(n.label for n in nodes if n.label)
-    files = sum(n.n_files for n in nodes)
+    files = sum(max(0, n.n_files) for n in nodes)
     per = ", ".join(f"{k} {v}" for k, v in sorted(labels.items())) or "none"
     console.print(f"{len(nodes)} categories, {files} files listed in them; labels: {per}")

@@ -18,7 +18,7 @@ CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS categories (
     page_id INTEGER PRIMARY KEY, title TEXT NOT NULL, depth INTEGER NOT NULL,
     parent_id INTEGER, redirect_from TEXT, own_label TEXT, own_rule TEXT,
-    label TEXT, rule TEXT, listed INTEGER NOT NULL DEFAULT 0
+    label TEXT, rule TEXT, n_files INTEGER, n_subcats INTEGER, listed INTEGER NOT NULL DEFAULT 0
 );
 CREATE TABLE IF NOT EXISTS edges (parent INTEGER, child INTEGER, PRIMARY KEY (parent, child));
 CREATE TABLE IF NOT EXISTS files (page_id INTEGER PRIMARY KEY, info TEXT NOT NULL);
@@ -39,7 +39,7 @@ class CrawlState:
         path.parent.mkdir(parents=True, exist_ok=True)
         self.db = sqlite3.connect(path, isolation_level=None)
         self.db.execute("PRAGMA journal_mode=WAL")
-        self.db.execute("PRAGMA synchronous=FULL")
+        self.db.execute("PRAGMA synchronous=NORMAL")  # WAL: a killed process loses nothing
         self.db.executescript(_SCHEMA)
 
     def close(self) -> None:
@@ -66,10 +66,10 @@ class CrawlState:
             self.db.execute("DELETE FROM categories")
             self.db.execute("DELETE FROM edges")
             self.db.executemany(
-                "INSERT INTO categories VALUES (?,?,?,?,?,?,?,?,?,0)",
+                "INSERT INTO categories VALUES (?,?,?,?,?,?,?,?,?,?,?,0)",
                 [
                     (n.page_id, n.title, n.depth, n.parent_id, n.redirect_from,
-                     n.own.label, n.own.rule, n.label, n.rule)
+                     n.own.label, n.own.rule, n.label, n.rule, n.n_files, n.n_subcats)
                     for n in nodes
                 ],
             )  # fmt: skip

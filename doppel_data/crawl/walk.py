@@ -36,8 +36,10 @@ class CategoryNode:
     depth: int
     parent_id: int | None
     redirect_from: str | None = None
-    n_files: int = 0
-    """Files the wiki counts in it (categoryinfo), for the dry run."""
+    n_files: int = -1
+    """Files the wiki counts in it (categoryinfo), -1 when unknown; 0 saves a request."""
+    n_subcats: int = -1
+    """Subcategories the wiki counts in it; -1 when unknown. 0 saves a request."""
     own: Detection = field(default_factory=lambda: Detection(label=None, rule=None))
     label: str | None = None
     rule: str | None = None
@@ -117,7 +119,13 @@ class Walker:
 
 
 def _n_files(page: dict) -> int:
-    return int((page.get("categoryinfo") or {}).get("files", 0))
+    info = page.get("categoryinfo")
+    return int(info.get("files", -1)) if info else -1
+
+
+def _n_subcats(page: dict) -> int:
+    info = page.get("categoryinfo")
+    return int(info.get("subcats", -1)) if info else -1
 
 
 def _content(page: dict) -> str:
@@ -134,13 +142,13 @@ def walk(
     page, origin = walker.resolve(category_title(root))
     nodes = {page["pageid"]: CategoryNode(
         page_id=page["pageid"], title=page["title"], depth=0, parent_id=None,
-        redirect_from=origin, n_files=_n_files(page),
+        redirect_from=origin, n_files=_n_files(page), n_subcats=_n_subcats(page),
     )}  # fmt: skip
     edges: list[tuple[int, int]] = []
     queue = deque([nodes[page["pageid"]]])
     while queue:
         node = queue.popleft()
-        if node.depth >= max_depth:
+        if node.depth >= max_depth or node.n_subcats == 0:
             continue
         for sub, origin in walker.subcategories(node.page_id):
             pid = sub["pageid"]
@@ -155,6 +163,7 @@ def walk(
                 parent_id=node.page_id,
                 redirect_from=origin,
                 n_files=_n_files(sub),
+                n_subcats=_n_subcats(sub),
             )
             nodes[pid] = child
             queue.append(child)

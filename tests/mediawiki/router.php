@@ -2,7 +2,7 @@
 // Router for `php -S`: serves uploads from the test wiki's data folder, logs every request
 // (with the User-Agent the server saw) and plays failure rules written by the tests.
 // Rules: DATA/rules.json, a list of {"match": regex on the URI, "do": status|truncate|corrupt|
-// redirect, "times": N, "status": 429, "retry_after": "2", "location": URL}.
+// redirect|delay, "times": N, "status": 429, "retry_after": "2", "location": URL, "ms": 50}.
 $data = getenv('DOPPEL_WIKI_DATA');
 $uri = $_SERVER['REQUEST_URI'];
 $path = rawurldecode(parse_url($uri, PHP_URL_PATH));
@@ -36,6 +36,9 @@ $entry = [
 file_put_contents("$data/requests.log", json_encode($entry) . "\n", FILE_APPEND | LOCK_EX);
 
 $do = $action['do'] ?? null;
+if ($do === 'delay') {
+    usleep((int)(1000 * $action['ms']));  // network latency, for benchmarks
+}
 if ($do === 'status') {
     http_response_code($action['status']);
     if (isset($action['retry_after'])) {

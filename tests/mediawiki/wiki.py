@@ -6,9 +6,11 @@ Installed into a temporary folder with SQLite, filled with maintenance scripts, 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import time
@@ -33,8 +35,9 @@ def _free_port() -> int:
 class LocalWiki:
     """One wiki: ``install()``, fill it, ``start()``; ``api_url`` then answers."""
 
-    def __init__(self, root: Path) -> None:
+    def __init__(self, root: Path, *, workers: int = 1) -> None:
         self.root = root
+        self.workers = workers
         self.data = root / "data"
         self.port = _free_port()
         self.server = f"http://127.0.0.1:{self.port}"
@@ -48,7 +51,7 @@ class LocalWiki:
             **os.environ,
             "MW_CONFIG_FILE": str(self.settings),
             "DOPPEL_WIKI_DATA": str(self.data),
-            "PHP_CLI_SERVER_WORKERS": "1",
+            "PHP_CLI_SERVER_WORKERS": str(self.workers),
         }
 
     def php(self, script: str, *args: str, stdin: str | None = None) -> str:
@@ -89,6 +92,7 @@ class LocalWiki:
             env=self.env,
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
+            start_new_session=True,  # with several workers they outlive the master: kill the group
         )
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline:
@@ -104,7 +108,8 @@ class LocalWiki:
 
     def stop(self) -> None:
         if self.proc:
-            self.proc.terminate()
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(self.proc.pid, signal.SIGTERM)
             self.proc.wait(10)
             self.proc = None
 

@@ -1,0 +1,106 @@
+"""Crawl benchmark on a local MediaWiki (needs the Debian packages of dev/test.sh).
+
+Prints API requests per 1,000 files (goal: at most 25; a per-file imageinfo crawl makes over
+1,000) and the download rate of the crawler at concurrency 2 as a ratio to a plain
+``requests`` loop over the same thumbnail URLs, both measured in this one run.
+
+    python benchmarks/crawl.py [--files 300]
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import requests
+from PIL import Image
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from doppel_data import crawl
+from doppel_data.crawl import stage
+from tests.mediawiki.wiki import LocalWiki, available
+
+
+def build(wiki: LocalWiki, work: Path, n_files: int) -> None:
+    wiki.install()
+    wiki.edit("Category:Bench Arch", "Benchmark landmark.")
+    sides = ["North facade of Bench Arch", "South facade of Bench Arch", "Bench Arch details"]
+    for side in sides:
+        wiki.edit(f"Category:{side}", "[[Category:Bench Arch]]")
+    upload = work / "upload"
+    upload.mkdir(parents=True)
+    rng = np.random.default_rng(0)
+    for i in range(n_files):
+        small = rng.integers(0, 255, (30, 40, 3), dtype=np.uint8)
+        im = Image.fromarray(small).resize((640, 480), Image.Resampling.BILINEAR)
+        buf = io.BytesIO()
+        im.save(buf, "JPEG", quality=90)
+        (upload / f"Bench {i:04d}.jpg").write_bytes(buf.getvalue())
+        side = sides[0] if i % 2 else sides[1]
+        (upload / f"Bench {i:04d}.jpg.txt").write_text(f"[[Category:{side}]]\n")
+    wiki.import_images(upload)
+    wiki.run_jobs()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--files", type=int, default=300)
+    parser.add_argument("--latency-ms", type=float, default=0, help="server delay per file")
+    args = parser.parse_args()
+    if not available():
+        sys.exit("MediaWiki is not installed: run dev/test.sh once")
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        wiki = LocalWiki(root / "wiki", workers=2)
+        build(wiki, root / "work", args.files)
+        wiki.start()
+        try:
+            run(wiki, root, args.latency_ms)
+        finally:
+            wiki.stop()
+
+
+def run(wiki: LocalWiki, root: Path, latency_ms: float) -> None:
+    cfg = dict(category="Bench Arch", api_url=wiki.api_url, contact="bench@example.org", width=500)
+    crawl.run(crawl.CrawlConfig(**cfg), root / "warm")  # renders every thumbnail once
+    timed: dict[str, float] = {}
+    original = stage.download_all
+
+    def download_all(*a, **kw):
+        t = time.perf_counter()
+        original(*a, **kw)
+        timed["crawler"] = time.perf_counter() - t
+
+    stage.download_all = download_all
+    if latency_ms:
+        wiki.set_rules([{"match": "#^/images/#", "do": "delay", "ms": latency_ms, "times": 10**9}])
+    wiki.clear_log()
+    scene_dir = crawl.run(crawl.CrawlConfig(**cfg), root / "out")
+    seen = wiki.requests_seen()
+    api = sum(r["uri"].startswith("/api.php") for r in seen)
+    df = pd.read_parquet(scene_dir / "images.parquet")
+    urls = df.loc[df["status"] == "ok", "thumb_url"].tolist()
+    wiki.clear_log()
+    session = requests.Session()
+    t = time.perf_counter()
+    for url in urls:
+        session.get(url, timeout=30).raise_for_status()
+    timed["plain"] = time.perf_counter() - t
+    print(f"files listed: {len(df)}, downloaded: {len(urls)}, latency {latency_ms:g} ms a file")
+    print(f"API requests: {api} -> {1000 * api / len(df):.1f} per 1,000 files")
+    crawler_rate, plain_rate = len(urls) / timed["crawler"], len(urls) / timed["plain"]
+    print(
+        f"downloads: crawler {crawler_rate:.0f} files/s (concurrency 2, decode + atomic write), "
+        f"plain loop {plain_rate:.0f} files/s, ratio {crawler_rate / plain_rate:.2f}"
+    )
+
+
+if __name__ == "__main__":
+    main()
