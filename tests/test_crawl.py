@@ -163,6 +163,7 @@ def test_corrupt_and_truncated_downloads(wiki: LocalWiki, tmp_path: Path) -> Non
             {"match": "#/East_1\\.jpg#", "do": "corrupt", "times": 1},  # retried once: ok
             {"match": "#/West_1\\.jpg#", "do": "corrupt", "times": 5},  # stays corrupt: failed
             {"match": "#/Detail_1\\.jpg#", "do": "truncate", "times": 1},  # dropped: retried
+            {"match": "#/Deeper_1\\.jpg#", "do": "status", "status": 500, "times": 2},
         ]
     )
     os.environ["DOPPEL_DATA_SLEEP_SCALE"] = "0.01"
@@ -172,6 +173,7 @@ def test_corrupt_and_truncated_downloads(wiki: LocalWiki, tmp_path: Path) -> Non
         del os.environ["DOPPEL_DATA_SLEEP_SCALE"]
     assert df.loc["East 1.jpg", "status"] == "ok"
     assert df.loc["Detail 1.jpg", "status"] == "ok"
+    assert df.loc["Deeper 1.jpg", "status"] == "ok"  # 5xx: backed off and retried
     assert df.loc["West 1.jpg", "status"] == "failed"
     assert "does not decode" in df.loc["West 1.jpg", "reason"]
     gets = image_gets(wiki)
@@ -186,12 +188,15 @@ def test_redirects_only_to_hosts_the_api_named(wiki: LocalWiki, tmp_path: Path) 
         [
             {"match": "#/East_1\\.jpg#", "do": "redirect", "location": f"{other}/images/x.jpg"},
             {"match": "#/South_2\\.png#", "do": "redirect", "location": south},
+            {"match": "#/West_1\\.jpg#", "do": "redirect",
+             "location": wiki.server.replace("http:", "https:") + "/images/x.jpg"},
         ]
     )  # fmt: skip
     df = images(crawl.run(config(wiki, original=True), tmp_path))
     assert df.loc["East 1.jpg", "status"] == "failed"
     assert "unknown host" in df.loc["East 1.jpg", "reason"]
     assert df.loc["South 2.png", "status"] == "ok"  # same host: followed
+    assert "another scheme" in df.loc["West 1.jpg", "reason"]
 
 
 def test_originals_match_their_sha1(wiki: LocalWiki, tmp_path: Path) -> None:
