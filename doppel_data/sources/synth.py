@@ -1,0 +1,160 @@
+"""``doppel-data synth``: a synthetic doppelganger scene with known ground truth.
+
+A building whose north and south facades share a repeated upper frieze but differ below (as
+the Arc de Triomphe's sculptures do), photographed several times per facade with perspective,
+scale and lighting changes. Same-facade pairs match everywhere, opposite-facade pairs match
+on the frieze only: hard negatives. ``mislabel`` files K images under the wrong direction
+(``true_direction`` keeps the truth) for the KNN filter to find. Deterministic for a seed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+from PIL import Image, ImageDraw, ImageEnhance, ImageFilter
+
+from doppel_data import schemas
+from doppel_data.config import option
+from doppel_data.parquet_io import write_bytes_atomic, write_table
+
+log = logging.getLogger(__name__)
+
+FACADE_W, FACADE_H = 960, 720
+FACADES = ("north", "south")
+
+
+@dataclass(kw_only=True)
+class SynthConfig:
+    """The synthetic scene to render."""
+
+    scene: str = option("synth", help="Scene folder name.")
+    seed: int = option(0, help="Random seed: the same seed gives the same files.")
+    views: int = option(6, help="Photos per facade.")
+    mislabel: int = option(0, help="Images filed under the opposite direction.")
+    width: int = option(640, help="Photo width in pixels (height is 3/4 of it).")
+
+
+def _pattern(rng: np.random.Generator, w: int, h: int, n: int) -> Image.Image:
+    """Random shapes with varied grey levels: plenty of SIFT keypoints."""
+    base = int(rng.integers(60, 200))
+    im = Image.new("L", (w, h), base)
+    draw = ImageDraw.Draw(im)
+    for _ in range(n):
+        x, y = rng.integers(0, w), rng.integers(0, h)
+        r = int(rng.integers(4, max(5, min(w, h) // 6)))
+        fill = int(rng.integers(0, 256))
+        box = [int(x - r), int(y - r), int(x + r), int(y + r)]
+        kind = rng.integers(0, 3)
+        if kind == 0:
+            draw.ellipse(box, fill=fill)
+        elif kind == 1:
+            draw.rectangle(box, fill=fill)
+        else:
+            draw.polygon([(int(x), int(y - r)), (int(x - r), int(y + r)), (int(x + r), int(y + r))],
+                         fill=fill)  # fmt: skip
+    return im
+
+
+def facades(seed: int) -> dict[str, Image.Image]:
+    """North and south facades: the same frieze on top, different reliefs below."""
+    rng = np.random.default_rng(seed)
+    tile_w = FACADE_W // 4
+    tile = _pattern(rng, tile_w, FACADE_H * 2 // 5, 60)
+    frieze = Image.new("L", (FACADE_W, tile.height))
+    for k in range(4):
+        frieze.paste(tile, (k * tile_w, 0))
+    out = {}
+    for name in FACADES:
+        im = Image.new("L", (FACADE_W, FACADE_H))
+        im.paste(frieze, (0, 0))
+        im.paste(_pattern(rng, FACADE_W, FACADE_H - tile.height, 220), (0, tile.height))
+        out[name] = im.convert("RGB")
+    return out
+
+
+def _homography(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """The 8 coefficients that map output (dst) points back to input (src) points."""
+    rows, rhs = [], []
+    for (x, y), (u, v) in zip(dst, src, strict=True):
+        rows.append([x, y, 1, 0, 0, 0, -u * x, -u * y])
+        rows.append([0, 0, 0, x, y, 1, -v * x, -v * y])
+        rhs.extend([u, v])
+    return np.linalg.solve(np.array(rows, float), np.array(rhs, float))
+
+
+def render(facade: Image.Image, rng: np.random.Generator, width: int) -> Image.Image:
+    """One photo: the facade under a random perspective, scale and light, on clutter."""
+    height = width * 3 // 4
+    scale = rng.uniform(0.65, 0.95)
+    w, h = width * scale, width * scale * FACADE_H / FACADE_W
+    cx, cy = width / 2 + rng.uniform(-0.08, 0.08) * width, height / 2 + rng.uniform(-0.05, 0.05) * height
+    yaw = rng.uniform(-0.25, 0.25)  # the near side looks taller
+    left, right = 1 + yaw, 1 - yaw
+    dst = np.array([
+        [cx - w / 2, cy - h / 2 * left], [cx + w / 2, cy - h / 2 * right],
+        [cx + w / 2, cy + h / 2 * right], [cx - w / 2, cy + h / 2 * left],
+    ])  # fmt: skip
+    dst += rng.normal(0, 0.01 * width, dst.shape)
+    src = np.array([[0, 0], [FACADE_W, 0], [FACADE_W, FACADE_H], [0, FACADE_H]], float)
+    coeffs = _homography(src, dst)
+    background = _pattern(rng, width, height, 40).convert("RGB").filter(ImageFilter.GaussianBlur(3))
+    warped = facade.transform((width, height), Image.Transform.PERSPECTIVE, tuple(coeffs),
+                              Image.Resampling.BILINEAR)  # fmt: skip
+    mask = Image.new("L", facade.size, 255).transform(
+        (width, height), Image.Transform.PERSPECTIVE, tuple(coeffs), Image.Resampling.BILINEAR
+    )
+    photo = Image.composite(warped, background, mask)
+    photo = ImageEnhance.Brightness(photo).enhance(rng.uniform(0.7, 1.3))
+    photo = ImageEnhance.Contrast(photo).enhance(rng.uniform(0.8, 1.2))
+    noise = rng.normal(0, 4, (height, width, 3))
+    return Image.fromarray(np.clip(np.asarray(photo, float) + noise, 0, 255).astype(np.uint8))
+
+
+def run(config: SynthConfig, out_dir: Path) -> Path:
+    """Render the scene into ``out_dir/<scene>``; returns the scene folder."""
+    scene_dir = out_dir / config.scene
+    rng = np.random.default_rng(config.seed)
+    fronts = facades(config.seed)
+    n = config.views * len(FACADES)
+    if not 0 <= config.mislabel <= n:
+        from doppel_data.errors import UsageError
+
+        raise UsageError(f"--mislabel {config.mislabel}: the scene has only {n} images")
+    wrong = set(rng.choice(n, size=config.mislabel, replace=False).tolist())
+    rows = []
+    for k in range(n):
+        truth = FACADES[k // config.views]
+        photo = render(fronts[truth], rng, config.width)
+        buf = io.BytesIO()
+        photo.save(buf, "JPEG", quality=92)
+        data = buf.getvalue()
+        sha1 = hashlib.sha1(data).hexdigest()
+        rel = f"images/{config.scene}_{k:03d}.jpg"
+        write_bytes_atomic(scene_dir / rel, data)
+        label = FACADES[1 - FACADES.index(truth)] if k in wrong else truth
+        rows.append(_row(config, k, sha1, rel, photo.size, len(data), label, truth))
+    schema = schemas.IMAGES.append(pa.field("true_direction", pa.string()))
+    write_table(pa.Table.from_pylist(rows, schema=schema), scene_dir / "images.parquet")
+    log.info("rendered %d images (%d mislabeled) into %s", n, len(wrong), scene_dir)
+    return scene_dir
+
+
+def _row(config: SynthConfig, k: int, sha1: str, rel: str, size: tuple[int, int], nbytes: int,
+         label: str, truth: str) -> dict:  # fmt: skip
+    w, h = size
+    return {
+        "scene": config.scene, "image_id": f"synth:{config.scene}:{k}", "page_id": None,
+        "title": f"{config.scene} {truth} view {k}", "sha1": sha1, "mime": "image/jpeg",
+        "width": w, "height": h, "size_bytes": nbytes, "url": None, "thumb_url": None,
+        "description_url": None, "local_path": rel, "local_width": w, "local_height": h,
+        "categories": [f"{truth} facade"], "direction": label,
+        "direction_rule": "synth" if label == truth else "synth: planted mislabel",
+        "license": "CC0", "license_url": None, "artist": "doppel-data synth",
+        "status": "ok", "reason": None, "true_direction": truth,
+    }  # fmt: skip
