@@ -14,6 +14,9 @@ import typer
 
 from doppel_data import __version__, crawl
 from doppel_data.errors import DoppelError
+from doppel_data.mine import knn
+from doppel_data.mine import stage as mine
+from doppel_data.sources import import_folder, synth
 
 app = typer.Typer(
     add_completion=False,
@@ -98,6 +101,37 @@ stage_command(
     crawl.run,
     {"out_dir": (Path, typer.Option("--out", help="Dataset folder; scenes go in OUT/<scene>."))},
     help="Walk a Commons category tree, label images by direction and download them.",
+)
+
+OUT = {"out_dir": (Path, typer.Option("--out", help="Dataset folder; scenes go in OUT/<scene>."))}
+SCENE = {"scene_dir": (Path, typer.Argument(help="A scene folder with images.parquet."))}
+stage_command(
+    "mine-pairs",
+    mine.MineConfig,
+    mine.run,
+    SCENE,
+    help="Match a scene's images with COLMAP, label pairs, flag mislabeled images.",
+)
+stage_command(
+    "filter",
+    knn.FilterConfig,
+    knn.run,
+    SCENE,
+    help="Run the KNN mislabel filter again on a mined scene.",
+)
+stage_command(
+    "import-folder",
+    import_folder.ImportConfig,
+    import_folder.run,
+    OUT,
+    help="Make a scene from a folder tree ROOT/<direction>/**/*.jpg.",
+)
+stage_command(
+    "synth",
+    synth.SynthConfig,
+    synth.run,
+    OUT,
+    help="Render a synthetic doppelganger scene with known labels.",
 )
 
 

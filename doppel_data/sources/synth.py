@@ -93,7 +93,10 @@ def render(facade: Image.Image, rng: np.random.Generator, width: int) -> Image.I
     height = width * 3 // 4
     scale = rng.uniform(0.65, 0.95)
     w, h = width * scale, width * scale * FACADE_H / FACADE_W
-    cx, cy = width / 2 + rng.uniform(-0.08, 0.08) * width, height / 2 + rng.uniform(-0.05, 0.05) * height
+    cx, cy = (
+        width / 2 + rng.uniform(-0.08, 0.08) * width,
+        height / 2 + rng.uniform(-0.05, 0.05) * height,
+    )
     yaw = rng.uniform(-0.25, 0.25)  # the near side looks taller
     left, right = 1 + yaw, 1 - yaw
     dst = np.array([

@@ -1,0 +1,167 @@
+"""Stage 2, ``doppel-data mine-pairs``: COLMAP matches -> labelled pairs, mislabels flagged.
+
+Reads ``SCENE_DIR/images.parquet`` (from crawl, import-folder or synth), keeps the database at
+``SCENE_DIR/colmap/database.db`` and writes ``SCENE_DIR/pairs.parquet`` (one row per pair
+with at least one raw match), then runs the KNN filter (``suspicious.parquet``). A rerun
+extracts no image twice and matches no pair twice: new images are matched against the rest.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+import pyarrow as pa
+from PIL import Image
+
+from doppel_data.config import option
+from doppel_data.directions import LABELS, opposite
+from doppel_data.errors import UsageError
+from doppel_data.mine import colmap, knn, retrieval
+from doppel_data.parquet_io import write_json, write_table
+
+log = logging.getLogger(__name__)
+
+PAIRS_SCHEMA = pa.schema(
+    [
+        ("scene", pa.string()),
+        ("image_a", pa.string()),
+        ("image_b", pa.string()),
+        ("n_kp_a", pa.int64()),
+        ("n_kp_b", pa.int64()),
+        ("n_raw_matches", pa.int64()),
+        ("n_inliers", pa.int64()),
+        ("config", pa.string()),
+        ("verified", pa.bool_()),
+        ("direction_a", pa.string()),
+        ("direction_b", pa.string()),
+        ("label", pa.int8()),
+        ("suspicious", pa.bool_()),
+    ]
+)
+
+
+@dataclass(kw_only=True)
+class MineConfig(knn.FilterConfig):
+    """Feature extraction, pair selection and verification settings."""
+
+    device: str = option("auto", help="auto, cpu or cuda (needs a CUDA build of pycolmap).")
+    max_image_size: int = option(1024, help="Images are resized to this longest side for SIFT.")
+    max_num_features: int = option(8192, help="SIFT features per image at most.")
+    exhaustive_max: int = option(
+        300, help="Match all pairs up to this many images; retrieval above."
+    )
+    k: int = option(50, help="Retrieval: candidate partners per image.")
+    min_inliers: int = option(15, help="Verified when a pair has at least this many inliers.")
+
+
+def usable_images(scene_dir: Path) -> tuple[pd.DataFrame, list[dict]]:
+    """Downloaded images that decode; the others with the reason they were left out."""
+    path = scene_dir / "images.parquet"
+    if not path.exists():
+        raise UsageError(f"{path} is missing: crawl, import-folder or synth a scene first")
+    images = pd.read_parquet(path)
+    images = images[images["status"] == "ok"].drop_duplicates("local_path")
+    good, rejected = [], []
+    for row in images.itertuples():
+        try:
+            with Image.open(scene_dir / row.local_path) as im:
+                im.load()
+            good.append(row.Index)
+        except (OSError, SyntaxError) as e:
+            rejected.append({"image_id": row.image_id, "reason": f"does not decode: {e}"})
+    for r in rejected:
+        log.warning("left out %s: %s", r["image_id"], r["reason"])
+    return images.loc[good], rejected
+
+
+def candidate_pairs(config: MineConfig, db: Path, names: list[str]) -> list[tuple[str, str]]:
+    if len(names) <= config.exhaustive_max:
+        return [tuple(sorted(p)) for p in itertools.combinations(names, 2)]
+    log.info("%d images > --exhaustive-max %d: retrieval, top %d", len(names),
+             config.exhaustive_max, config.k)  # fmt: skip
+    return retrieval.top_k_pairs(retrieval.vlad(db, names), names, config.k)
+
+
+def pair_label(a: str | None, b: str | None) -> int | None:
+    """1 same direction, 0 opposite, None otherwise (unlabelled, or e.g. north vs east)."""
+    if a is None or b is None or a not in LABELS or b not in LABELS:
+        return None
+    if a == b:
+        return 1
+    return 0 if opposite(a) == b else None
+
+
+def run(config: MineConfig, scene_dir: Path) -> Path:
+    """Mine one scene folder; returns ``pairs.parquet``."""
+    images, rejected = usable_images(scene_dir)
+    if len(images) < 2:
+        raise UsageError(f"{scene_dir}: {len(images)} usable images; a scene needs at least 2")
+    dev = colmap.device(config.device)
+    colmap.quiet()
+    db = scene_dir / "colmap" / "database.db"
+    db.parent.mkdir(parents=True, exist_ok=True)
+    names = sorted(images["local_path"])
+    have = colmap.existing_names(db)
+    todo = [n for n in names if n not in have]
+    log.info("extracting %d/%d images (%d already in the database)", len(todo), len(names),
+             len(names) - len(todo))  # fmt: skip
+    opts = colmap.extraction_options(config.max_image_size, config.max_num_features)
+    colmap.extract(db, scene_dir, todo, opts, dev)
+    candidates = candidate_pairs(config, db, names)
+    done = colmap.matched_pairs(db)
+    new = [p for p in candidates if p not in done]
+    log.info("matching %s/%s candidate pairs (%s done before)", f"{len(new):,}",
+             f"{len(candidates):,}", f"{len(candidates) - len(new):,}")  # fmt: skip
+    colmap.match(db, new, config.max_num_features, dev)
+    pairs = build_pairs(scene_dir.name, images, colmap.read_pairs(db), config.min_inliers)
+    out = scene_dir / "pairs.parquet"
+    write_table(pa.Table.from_pandas(pairs, schema=PAIRS_SCHEMA, preserve_index=False), out)
+    knn.run(config, scene_dir)
+    summary(scene_dir, pairs, len(names), len(candidates), rejected)
+    return out
+
+
+def build_pairs(
+    scene: str, images: pd.DataFrame, raw: pd.DataFrame, min_inliers: int
+) -> pd.DataFrame:
+    by_name = images.set_index("local_path")
+    ids, dirs = (
+        by_name["image_id"],
+        by_name["direction"].astype(object).where(by_name["direction"].notna(), None),
+    )
+    raw = raw[raw["name_a"].isin(ids.index) & raw["name_b"].isin(ids.index)].copy()
+    raw["image_a"], raw["image_b"] = raw["name_a"].map(ids), raw["name_b"].map(ids)
+    swap = raw["image_a"] > raw["image_b"]
+    for x, y in (("image_a", "image_b"), ("n_kp_a", "n_kp_b"), ("name_a", "name_b")):
+        raw.loc[swap, [x, y]] = raw.loc[swap, [y, x]].to_numpy()
+    raw["direction_a"], raw["direction_b"] = raw["name_a"].map(dirs), raw["name_b"].map(dirs)
+    raw["label"] = [
+        pair_label(a, b) for a, b in zip(raw["direction_a"], raw["direction_b"], strict=True)
+    ]
+    raw["label"] = raw["label"].astype("Int8")
+    raw["verified"] = raw["n_inliers"] >= min_inliers
+    raw["suspicious"] = False
+    raw["scene"] = scene
+    return raw.sort_values(["image_a", "image_b"])[PAIRS_SCHEMA.names].reset_index(drop=True)
+
+
+def summary(scene_dir: Path, pairs: pd.DataFrame, n_images: int, n_candidates: int,
+            rejected: list[dict]) -> None:  # fmt: skip
+    v = pairs[pairs["verified"]]
+    counts = {
+        "images": n_images, "candidate_pairs": n_candidates, "pairs_with_matches": len(pairs),
+        "verified": len(v), "positives": int((v["label"] == 1).sum()),
+        "negatives": int((v["label"] == 0).sum()),
+        "flagged_images": int(pd.read_parquet(scene_dir / "suspicious.parquet")["flagged"].sum()),
+        "rejected_images": rejected,
+    }  # fmt: skip
+    log.info(
+        "%s: %d images, %s candidate pairs, %s verified: %s positives, %s negatives; "
+        "%d images flagged", scene_dir.name, n_images, f"{n_candidates:,}", f"{len(v):,}",
+        f"{counts['positives']:,}", f"{counts['negatives']:,}", counts["flagged_images"],
+    )  # fmt: skip
+    write_json(scene_dir / "mine.done.json", counts)
