@@ -64,7 +64,7 @@ def usable_images(scene_dir: Path) -> tuple[pd.DataFrame, list[dict]]:
     if not path.exists():
         raise UsageError(f"{path} is missing: crawl, import-folder or synth a scene first")
     images = pd.read_parquet(path)
-    images = images[images["status"] == "ok"].drop_duplicates("local_path")
+    images = images[images["status"] == "ok"].drop_duplicates("local_path").reset_index(drop=True)
     good, rejected = [], []
     for row in images.itertuples():
         try:

@@ -1,0 +1,146 @@
+"""mine-pairs and the KNN filter on synthetic scenes, real photos and generated graphs."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from doppel_data.errors import UsageError
+from doppel_data.mine import colmap, knn
+from doppel_data.mine import stage as mine
+from doppel_data.sources import import_folder, synth
+
+
+@pytest.fixture(scope="module")
+def mined(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("synth")
+    scene = synth.run(synth.SynthConfig(scene="arch", seed=1, views=6, mislabel=2), out)
+    mine.run(mine.MineConfig(), scene)
+    return scene
+
+
+def test_synth_is_deterministic(tmp_path: Path) -> None:
+    a = synth.run(synth.SynthConfig(scene="s", seed=5, views=2), tmp_path / "a")
+    b = synth.run(synth.SynthConfig(scene="s", seed=5, views=2), tmp_path / "b")
+    assert (a / "images.parquet").read_bytes() == (b / "images.parquet").read_bytes()
+
+
+def test_positives_and_hard_negatives_verify(mined: Path) -> None:
+    pairs = pd.read_parquet(mined / "pairs.parquet")
+    images = pd.read_parquet(mined / "images.parquet").set_index("image_id")
+    truth = images["true_direction"]
+    same = pairs["image_a"].map(truth) == pairs["image_b"].map(truth)
+    assert (pairs.loc[same, "verified"]).mean() > 0.9  # same facade: overlap everywhere
+    # opposite facades share the frieze: they match, and enter as hard negatives
+    assert pairs.loc[~same, "verified"].mean() > 0.5
+    clean = pairs[~pairs["suspicious"] & pairs["verified"]]
+    assert (clean["label"] == 0).sum() > 0 and (clean["label"] == 1).sum() > 0
+    assert (pairs.loc[same & ~pairs["suspicious"], "n_inliers"].median()
+            > pairs.loc[~same & ~pairs["suspicious"], "n_inliers"].median())  # fmt: skip
+    assert (pairs["image_a"] < pairs["image_b"]).all()
+    assert (pairs["n_raw_matches"] >= pairs["n_inliers"]).all() and (
+        pairs["n_raw_matches"] > 0
+    ).all()
+
+
+def test_planted_mislabels_are_flagged_and_no_others(mined: Path) -> None:
+    votes = pd.read_parquet(mined / "suspicious.parquet").set_index("image_id")
+    images = pd.read_parquet(mined / "images.parquet").set_index("image_id")
+    wrong = set(images.index[images["direction"] != images["true_direction"]])
+    assert len(wrong) == 2
+    assert set(votes.index[votes["flagged"]]) == wrong
+    pairs = pd.read_parquet(mined / "pairs.parquet")
+    touches = pairs["image_a"].isin(wrong) | pairs["image_b"].isin(wrong)
+    assert (pairs["suspicious"] == touches).all()
+
+
+def test_rerun_extracts_and_matches_nothing_new_images_only_once(
+    mined: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    scene = tmp_path / "arch"
+    shutil.copytree(mined, scene)
+    calls: dict[str, list] = {"extract": [], "match": []}
+    real_extract, real_match = colmap.extract, colmap.match
+    monkeypatch.setattr(colmap, "extract", lambda db, d, names, *a: (calls["extract"].append(names),
+                        real_extract(db, d, names, *a)))  # fmt: skip
+    monkeypatch.setattr(colmap, "match", lambda db, pairs, *a: (calls["match"].append(pairs),
+                        real_match(db, pairs, *a)))  # fmt: skip
+    before = pd.read_parquet(scene / "pairs.parquet")
+    mine.run(mine.MineConfig(), scene)
+    assert calls == {"extract": [[]], "match": [[]]}
+    pd.testing.assert_frame_equal(before, pd.read_parquet(scene / "pairs.parquet"))
+    # a later crawl adds two images: only they are extracted, only their pairs matched
+    extra = synth.run(synth.SynthConfig(scene="more", seed=1, views=1), tmp_path)
+    images = pd.read_parquet(scene / "images.parquet")
+    new = pd.read_parquet(extra / "images.parquet")
+    for rel in new["local_path"]:
+        shutil.copy(extra / rel, scene / rel)
+    pd.concat([images, new]).to_parquet(scene / "images.parquet")
+    calls["extract"].clear()
+    calls["match"].clear()
+    mine.run(mine.MineConfig(), scene)
+    assert sorted(calls["extract"][0]) == sorted(new["local_path"])
+    assert len(calls["match"][0]) == 2 * 12 + 1
+    assert all(set(p) & set(new["local_path"]) for p in calls["match"][0])
+
+
+def test_corrupt_image_is_recorded_not_fatal(mined: Path, tmp_path: Path) -> None:
+    scene = tmp_path / "arch"
+    shutil.copytree(mined, scene, ignore=shutil.ignore_patterns("colmap"))
+    images = pd.read_parquet(scene / "images.parquet")
+    bad = scene / images["local_path"].iloc[0]
+    bad.write_bytes(bad.read_bytes()[:500])
+    mine.run(mine.MineConfig(), scene)
+    done = pd.read_json(scene / "mine.done.json", typ="series")
+    assert done["rejected_images"][0]["image_id"] == images["image_id"].iloc[0]
+    pairs = pd.read_parquet(scene / "pairs.parquet")
+    assert images["image_id"].iloc[0] not in set(pairs["image_a"]) | set(pairs["image_b"])
+
+
+def test_empty_scene_is_a_clear_error(tmp_path: Path) -> None:
+    scene = synth.run(synth.SynthConfig(scene="s", seed=0, views=1), tmp_path)
+    images = pd.read_parquet(scene / "images.parquet")
+    images.iloc[:0].to_parquet(scene / "images.parquet")
+    with pytest.raises(UsageError, match="usable images"):
+        mine.run(mine.MineConfig(), scene)
+
+
+def test_real_photos_of_one_building_verify(shared_data: Path, tmp_path: Path) -> None:
+    root = tmp_path / "tree"
+    (root / "front").mkdir(parents=True)
+    for photo in sorted((shared_data / "sacre_coeur").glob("*.jpg")):
+        shutil.copy(photo, root / "front" / photo.name)
+    scene = import_folder.run(import_folder.ImportConfig(root=root, scene="sc"), tmp_path)
+    pairs = pd.read_parquet(mine.run(mine.MineConfig(), scene))
+    assert len(pairs) >= 40 and pairs["verified"].sum() >= 40  # about 44/45 seen at 1024 px
+    assert (pairs.loc[pairs["verified"], "label"] == 1).all()
+
+
+def test_knn_filter_scales_and_finds_planted_mislabels() -> None:
+    rng = np.random.default_rng(0)
+    n, per = 2000, 40
+    truth = np.array(["north", "south"])[rng.integers(0, 2, n)]
+    a = rng.integers(0, n, n * per)
+    b = rng.integers(0, n, n * per)
+    same = truth[a] == truth[b]
+    inliers = np.where(same, rng.integers(50, 300, a.size), rng.integers(15, 40, a.size))
+    keep = a != b
+    ids = np.array([f"i{x}" for x in range(n)])
+    pairs = pd.DataFrame(
+        {
+            "image_a": ids[a[keep]],
+            "image_b": ids[b[keep]],
+            "n_inliers": inliers[keep],
+            "verified": True,
+        }
+    )
+    labels = truth.copy()
+    planted = rng.choice(n, 20, replace=False)
+    labels[planted] = np.where(labels[planted] == "north", "south", "north")
+    votes = knn.knn_votes(list(ids), list(labels), pairs, knn.FilterConfig())
+    flagged = set(np.flatnonzero(votes["flagged"]))
+    assert flagged == set(planted)
