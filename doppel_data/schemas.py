@@ -48,4 +48,23 @@ CATEGORIES = pa.schema(
     ]
 )
 
+# SCENE_DIR/pairs.parquet, written by mine-pairs: one row per pair with a raw match.
+PAIRS = pa.schema(
+    [
+        ("scene", pa.string()),
+        ("image_a", pa.string()),
+        ("image_b", pa.string()),
+        ("n_kp_a", pa.int64()),
+        ("n_kp_b", pa.int64()),
+        ("n_raw_matches", pa.int64()),
+        ("n_inliers", pa.int64()),
+        ("config", pa.string()),
+        ("verified", pa.bool_()),
+        ("direction_a", pa.string()),
+        ("direction_b", pa.string()),
+        ("label", pa.int8()),
+        ("suspicious", pa.bool_()),
+    ]
+)
+
 STATUSES = ("ok", "skipped", "failed")

@@ -17,6 +17,7 @@ import pandas as pd
 import pyarrow as pa
 from PIL import Image
 
+from doppel_data import schemas
 from doppel_data.config import option
 from doppel_data.directions import LABELS, opposite
 from doppel_data.errors import UsageError
@@ -25,23 +26,7 @@ from doppel_data.parquet_io import write_json, write_table
 
 log = logging.getLogger(__name__)
 
-PAIRS_SCHEMA = pa.schema(
-    [
-        ("scene", pa.string()),
-        ("image_a", pa.string()),
-        ("image_b", pa.string()),
-        ("n_kp_a", pa.int64()),
-        ("n_kp_b", pa.int64()),
-        ("n_raw_matches", pa.int64()),
-        ("n_inliers", pa.int64()),
-        ("config", pa.string()),
-        ("verified", pa.bool_()),
-        ("direction_a", pa.string()),
-        ("direction_b", pa.string()),
-        ("label", pa.int8()),
-        ("suspicious", pa.bool_()),
-    ]
-)
+PAIRS_SCHEMA = schemas.PAIRS
 
 
 @dataclass(kw_only=True)
