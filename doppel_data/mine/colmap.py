@@ -8,9 +8,11 @@ out pairs with no inliers; image ids follow extraction order, so everything join
 from __future__ import annotations
 
 import logging
+import sqlite3
 import tempfile
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pycolmap
 
@@ -71,19 +73,34 @@ def extract(db_path: Path, image_dir: Path, names: list[str], opts, dev) -> None
     )  # fmt: skip
 
 
-def matched_pairs(db_path: Path) -> set[tuple[str, str]]:
-    """Name pairs (sorted) that already have a matches row."""
-    db = pycolmap.Database.open(db_path)
+MAX_IMAGES = 2147483647  # COLMAP: pair_id = MAX_IMAGES * image_id1 + image_id2
+
+
+def _sql(db_path: Path, query: str) -> list[tuple]:
+    """COLMAP's database is documented SQLite: reading counts needs no blobs."""
+    con = sqlite3.connect(f"file:{db_path}?mode=ro", uri=True)
     try:
-        names = {im.image_id: im.name for im in db.read_all_images()}
-        pair_ids, _ = db.read_num_matches()
-        out = set()
-        for pid in pair_ids:
-            a, b = pycolmap.pair_id_to_image_pair(pid)
-            out.add(tuple(sorted((names[a], names[b]))))
-        return out
+        return con.execute(query).fetchall()
     finally:
-        db.close()
+        con.close()
+
+
+def _names(db_path: Path) -> dict[int, str]:
+    return dict(_sql(db_path, "SELECT image_id, name FROM images"))
+
+
+def _split(pair_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return pair_ids // MAX_IMAGES, pair_ids % MAX_IMAGES
+
+
+def matched_pairs(db_path: Path) -> set[tuple[str, str]]:
+    """Name pairs (sorted) that were matched already, also those with no match at all."""
+    names = _names(db_path)
+    ids = np.array([r[0] for r in _sql(db_path, "SELECT pair_id FROM matches")], np.int64)
+    a, b = _split(ids)
+    return {
+        tuple(sorted((names[i], names[j]))) for i, j in zip(a.tolist(), b.tolist(), strict=True)
+    }
 
 
 def match(db_path: Path, pairs: list[tuple[str, str]], max_num_features: int, dev) -> None:
@@ -108,28 +125,24 @@ def match(db_path: Path, pairs: list[tuple[str, str]], max_num_features: int, de
 
 def read_pairs(db_path: Path) -> pd.DataFrame:
     """One row per pair with raw matches: names, keypoints, raw matches, inliers, config."""
-    db = pycolmap.Database.open(db_path)
-    try:
-        images = {im.image_id: im.name for im in db.read_all_images()}
-        n_kp = {iid: db.num_keypoints_for_image(iid) for iid in images}
-        pair_ids, n_raw = db.read_num_matches()
-        geo_ids, geos = db.read_two_view_geometries()
-    finally:
-        db.close()
-    geometry = {
-        pid: (len(g.inlier_matches), pycolmap.TwoViewGeometryConfiguration(g.config).name)
-        for pid, g in zip(geo_ids, geos, strict=True)
+    names = _names(db_path)
+    n_kp = dict(_sql(db_path, "SELECT image_id, rows FROM keypoints"))
+    raw = pd.DataFrame(_sql(db_path, "SELECT pair_id, rows FROM matches WHERE rows > 0"),
+                       columns=["pair_id", "n_raw_matches"])  # fmt: skip
+    geo = pd.DataFrame(_sql(db_path, "SELECT pair_id, rows, config FROM two_view_geometries"),
+                       columns=["pair_id", "n_inliers", "config"])  # fmt: skip
+    df = raw.merge(geo, on="pair_id", how="left")
+    df["n_inliers"] = df["n_inliers"].fillna(0).astype(np.int64)
+    configs = {
+        c: pycolmap.TwoViewGeometryConfiguration(int(c)).name
+        for c in df["config"].dropna().unique()
     }
-    rows = []
-    for pid, raw in zip(pair_ids, n_raw, strict=True):
-        if raw == 0:
-            continue
-        ia, ib = pycolmap.pair_id_to_image_pair(pid)
-        a, b = images[ia], images[ib]
-        ka, kb = n_kp[ia], n_kp[ib]
-        if a > b:
-            a, b, ka, kb = b, a, kb, ka
-        inliers, config = geometry.get(pid, (0, "UNDEFINED"))
-        rows.append((a, b, ka, kb, raw, inliers, config))
+    df["config"] = df["config"].map(configs).fillna("UNDEFINED")
+    ia, ib = _split(df["pair_id"].to_numpy(np.int64))
+    na, nb = pd.Series(ia).map(names), pd.Series(ib).map(names)
+    ka, kb = pd.Series(ia).map(n_kp), pd.Series(ib).map(n_kp)
+    swap = (na > nb).to_numpy()
+    df["name_a"], df["name_b"] = np.where(swap, nb, na), np.where(swap, na, nb)
+    df["n_kp_a"], df["n_kp_b"] = np.where(swap, kb, ka), np.where(swap, ka, kb)
     cols = ["name_a", "name_b", "n_kp_a", "n_kp_b", "n_raw_matches", "n_inliers", "config"]
-    return pd.DataFrame(rows, columns=cols)
+    return df[cols]

@@ -23,10 +23,13 @@ from doppel_data.directions import LABELS, opposite
 from doppel_data.errors import UsageError
 from doppel_data.mine import colmap, knn, retrieval
 from doppel_data.parquet_io import write_json, write_table
+from doppel_data.progress import progress_bar
 
 log = logging.getLogger(__name__)
 
 PAIRS_SCHEMA = schemas.PAIRS
+EXTRACT_CHUNK = 64  # images a pycolmap call
+MATCH_CHUNK = 2000  # pairs a pycolmap call, at least
 
 
 @dataclass(kw_only=True)
@@ -95,19 +98,31 @@ def run(config: MineConfig, scene_dir: Path) -> Path:
     log.info("extracting %d/%d images (%d already in the database)", len(todo), len(names),
              len(names) - len(todo))  # fmt: skip
     opts = colmap.extraction_options(config.max_image_size, config.max_num_features)
-    colmap.extract(db, scene_dir, todo, opts, dev)
+    with progress_bar("extracting SIFT", total=len(todo)) as advance:
+        for chunk in _chunks(todo, EXTRACT_CHUNK):
+            colmap.extract(db, scene_dir, chunk, opts, dev)
+            advance(len(chunk))
     candidates = candidate_pairs(config, db, names)
     done = colmap.matched_pairs(db)
     new = [p for p in candidates if p not in done]
     log.info("matching %s/%s candidate pairs (%s done before)", f"{len(new):,}",
              f"{len(candidates):,}", f"{len(candidates) - len(new):,}")  # fmt: skip
-    colmap.match(db, new, config.max_num_features, dev)
+    size = max(MATCH_CHUNK, len(new) // 20)
+    with progress_bar("matching pairs", total=len(new)) as advance:
+        for chunk in _chunks(new, size):
+            colmap.match(db, chunk, config.max_num_features, dev)
+            advance(len(chunk))
     pairs = build_pairs(scene_dir.name, images, colmap.read_pairs(db), config.min_inliers)
     out = scene_dir / "pairs.parquet"
     write_table(pa.Table.from_pandas(pairs, schema=PAIRS_SCHEMA, preserve_index=False), out)
     knn.run(config, scene_dir)
     summary(scene_dir, pairs, len(names), len(candidates), rejected)
     return out
+
+
+def _chunks(items: list, size: int) -> list[list]:
+    """Work in pieces so that progress shows (each pycolmap call is opaque)."""
+    return [items[i : i + size] for i in range(0, len(items), size)] or [[]]
 
 
 def build_pairs(
