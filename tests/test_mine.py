@@ -144,3 +144,64 @@ def test_knn_filter_scales_and_finds_planted_mislabels() -> None:
     votes = knn.knn_votes(list(ids), list(labels), pairs, knn.FilterConfig())
     flagged = set(np.flatnonzero(votes["flagged"]))
     assert flagged == set(planted)
+
+
+def test_retrieval_recovers_most_verified_pairs(tmp_path: Path) -> None:
+    # four unrelated buildings: each image overlaps 7 others, as in a sparse real scene
+    cfg = synth.SynthConfig(scene="big", seed=4, views=4, buildings=4)
+    scene = synth.run(cfg, tmp_path / "x")
+    exhaustive = pd.read_parquet(mine.run(mine.MineConfig(max_num_features=2048), scene))
+    other = tmp_path / "y" / "big"
+    shutil.copytree(scene, other, ignore=shutil.ignore_patterns("colmap", "*.parquet"))
+    shutil.copy(scene / "images.parquet", other / "images.parquet")
+    config = mine.MineConfig(max_num_features=2048, exhaustive_max=10, k=8)
+    retrieved = pd.read_parquet(mine.run(config, other))
+    n = 32
+    assert len(retrieved) < 0.5 * n * (n - 1) / 2  # far fewer pairs matched than exhaustive
+    key = ["image_a", "image_b"]
+    want = exhaustive.loc[exhaustive["verified"], key]
+    got = retrieved.loc[retrieved["verified"], key]
+    assert len(want.merge(got, on=key)) / len(want) > 0.9
+
+
+def test_fixed_ransac_seed_gives_stable_inlier_counts(mined: Path, tmp_path: Path) -> None:
+    scene = tmp_path / "arch"
+    shutil.copytree(mined, scene, ignore=shutil.ignore_patterns("colmap"))
+    again = pd.read_parquet(mine.run(mine.MineConfig(), scene)).set_index(["image_a", "image_b"])
+    first = pd.read_parquet(mined / "pairs.parquet").set_index(["image_a", "image_b"])
+    diff = (again["n_inliers"] - first["n_inliers"]).abs()
+    assert (diff <= 0.05 * first["n_inliers"] + 2).all()
+    assert (again["n_raw_matches"] == first["n_raw_matches"]).mean() > 0.9
+
+
+def test_cli_import_folder_mine_and_filter(shared_data: Path, tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    root = tmp_path / "tree"
+    for folder, photos in (("North facade", ["DSC_0410.JPG"]), ("Façade sud", ["DSC_0411.JPG"])):
+        (root / folder).mkdir(parents=True)
+        for name in photos:
+            shutil.copy(shared_data / "lightglue" / name, root / folder / name)
+    (root / "North facade" / "broken.jpg").write_bytes(b"\xff\xd8 not a jpeg")
+    run = [sys.executable, "-m", "doppel_data.cli"]
+    args = ["import-folder", str(root), "--scene", "own", "--out", str(tmp_path)]
+    out = subprocess.run([*run, *args], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    images = pd.read_parquet(tmp_path / "own" / "images.parquet").set_index("title")
+    assert images.loc["North facade/DSC_0410.JPG", "direction"] == "north"
+    assert images.loc["Façade sud/DSC_0411.JPG", "direction"] == "south"
+    assert images.loc["North facade/broken.jpg", "status"] == "failed"
+    out = subprocess.run(
+        [*run, "mine-pairs", str(tmp_path / "own")], capture_output=True, text=True
+    )
+    assert out.returncode == 0, out.stderr
+    pairs = pd.read_parquet(tmp_path / "own" / "pairs.parquet")
+    assert len(pairs) == 1 and pairs["label"].iloc[0] == 0
+    out = subprocess.run([*run, "filter", str(tmp_path / "own"), "--knn-k", "3"],
+                         capture_output=True, text=True)  # fmt: skip
+    assert out.returncode == 0 and (tmp_path / "own" / "suspicious.parquet").exists()
+    out = subprocess.run(
+        [*run, "mine-pairs", str(tmp_path / "nowhere")], capture_output=True, text=True
+    )
+    assert out.returncode == 2 and "Traceback" not in out.stderr

@@ -38,6 +38,9 @@ class SynthConfig:
     views: int = option(6, help="Photos per facade.")
     mislabel: int = option(0, help="Images filed under the opposite direction.")
     width: int = option(640, help="Photo width in pixels (height is 3/4 of it).")
+    buildings: int = option(
+        1, help="Unrelated buildings in the scene (sparse overlap, as in a large Commons scene)."
+    )
 
 
 def _pattern(rng: np.random.Generator, w: int, h: int, n: int) -> Image.Image:
@@ -123,8 +126,9 @@ def run(config: SynthConfig, out_dir: Path) -> Path:
     """Render the scene into ``out_dir/<scene>``; returns the scene folder."""
     scene_dir = out_dir / config.scene
     rng = np.random.default_rng(config.seed)
-    fronts = facades(config.seed)
-    n = config.views * len(FACADES)
+    fronts = [facades(config.seed * 1000 + b) for b in range(config.buildings)]
+    per_building = config.views * len(FACADES)
+    n = per_building * config.buildings
     if not 0 <= config.mislabel <= n:
         from doppel_data.errors import UsageError
 
@@ -132,8 +136,9 @@ def run(config: SynthConfig, out_dir: Path) -> Path:
     wrong = set(rng.choice(n, size=config.mislabel, replace=False).tolist())
     rows = []
     for k in range(n):
-        truth = FACADES[k // config.views]
-        photo = render(fronts[truth], rng, config.width)
+        building, j = divmod(k, per_building)
+        truth = FACADES[j // config.views]
+        photo = render(fronts[building][truth], rng, config.width)
         buf = io.BytesIO()
         photo.save(buf, "JPEG", quality=92)
         data = buf.getvalue()
