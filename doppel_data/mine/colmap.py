@@ -53,13 +53,11 @@ def verification_options() -> pycolmap.TwoViewGeometryOptions:
 
 
 def existing_names(db_path: Path) -> set[str]:
+    """Images whose features are in the database already."""
     if not db_path.exists():
         return set()
-    db = pycolmap.Database.open(db_path)
-    try:
-        return {im.name for im in db.read_all_images() if db.exists_keypoints(im.image_id)}
-    finally:
-        db.close()
+    query = "SELECT name FROM images JOIN keypoints USING (image_id)"
+    return {r[0] for r in _sql(db_path, query)}
 
 
 def extract(db_path: Path, image_dir: Path, names: list[str], opts, dev) -> None:

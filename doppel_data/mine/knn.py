@@ -17,7 +17,6 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 import scipy.sparse as sp
-from sklearn.neighbors import NearestNeighbors
 
 from doppel_data.config import option
 from doppel_data.parquet_io import write_table
@@ -64,6 +63,8 @@ def knn_votes(
         idx = np.zeros((n, 0), int)
         keep = np.zeros((n, 0), bool)
     else:
+        from sklearn.neighbors import NearestNeighbors  # slow to import: only when needed
+
         nn = NearestNeighbors(n_neighbors=k, metric="cosine", algorithm="brute").fit(adj)
         dist, idx = nn.kneighbors(adj)
         valid = (idx != np.arange(n)[:, None]) & (dist < 1 - 1e-9)

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import numpy as np
 import pycolmap
-from sklearn.cluster import MiniBatchKMeans
 
 N_WORDS = 64
 SAMPLE_PER_IMAGE = 200
@@ -16,6 +15,8 @@ SAMPLE_PER_IMAGE = 200
 
 def vlad(db_path, names: list[str], seed: int = 0) -> np.ndarray:
     """One L2-normalised VLAD vector per image name (rows in the order of ``names``)."""
+    from sklearn.cluster import MiniBatchKMeans  # slow to import: only when needed
+
     db = pycolmap.Database.open(db_path)
     try:
         by_name = {im.name: im.image_id for im in db.read_all_images()}

@@ -15,7 +15,6 @@ from pathlib import Path
 
 import pandas as pd
 import pyarrow as pa
-from PIL import Image
 
 from doppel_data import schemas
 from doppel_data.config import option
@@ -46,24 +45,29 @@ class MineConfig(knn.FilterConfig):
     min_inliers: int = option(15, help="Verified when a pair has at least this many inliers.")
 
 
-def usable_images(scene_dir: Path) -> tuple[pd.DataFrame, list[dict]]:
-    """Downloaded images that decode; the others with the reason they were left out."""
+def scene_images(scene_dir: Path) -> pd.DataFrame:
+    """The scene's downloaded images, one row per file."""
     path = scene_dir / "images.parquet"
     if not path.exists():
         raise UsageError(f"{path} is missing: crawl, import-folder or synth a scene first")
     images = pd.read_parquet(path)
     images = images[images["status"] == "ok"].drop_duplicates("local_path").reset_index(drop=True)
-    good, rejected = [], []
-    for row in images.itertuples():
-        try:
-            with Image.open(scene_dir / row.local_path) as im:
-                im.load()
-            good.append(row.Index)
-        except (OSError, SyntaxError) as e:
-            rejected.append({"image_id": row.image_id, "reason": f"does not decode: {e}"})
+    missing = ~images["local_path"].map(lambda p: (scene_dir / p).is_file())
+    if missing.any():
+        log.warning("%d/%d images are not on disk; left out", missing.sum(), len(images))
+    return images[~missing].reset_index(drop=True)
+
+
+def reject_unread(images: pd.DataFrame, extracted: set[str]) -> tuple[pd.DataFrame, list[dict]]:
+    """COLMAP skips files it can't read (corrupt, truncated): record them, go on without."""
+    bad = ~images["local_path"].isin(extracted)
+    rejected = [
+        {"image_id": iid, "reason": "COLMAP could not read it (corrupt or truncated file?)"}
+        for iid in images.loc[bad, "image_id"]
+    ]
     for r in rejected:
         log.warning("left out %s: %s", r["image_id"], r["reason"])
-    return images.loc[good], rejected
+    return images[~bad].reset_index(drop=True), rejected
 
 
 def candidate_pairs(config: MineConfig, db: Path, names: list[str]) -> list[tuple[str, str]]:
@@ -85,7 +89,7 @@ def pair_label(a: str | None, b: str | None) -> int | None:
 
 def run(config: MineConfig, scene_dir: Path) -> Path:
     """Mine one scene folder; returns ``pairs.parquet``."""
-    images, rejected = usable_images(scene_dir)
+    images = scene_images(scene_dir)
     if len(images) < 2:
         raise UsageError(f"{scene_dir}: {len(images)} usable images; a scene needs at least 2")
     dev = colmap.device(config.device)
@@ -102,6 +106,10 @@ def run(config: MineConfig, scene_dir: Path) -> Path:
         for chunk in _chunks(todo, EXTRACT_CHUNK):
             colmap.extract(db, scene_dir, chunk, opts, dev)
             advance(len(chunk))
+    images, rejected = reject_unread(images, colmap.existing_names(db))
+    if len(images) < 2:
+        raise UsageError(f"{scene_dir}: {len(images)} readable images; a scene needs at least 2")
+    names = sorted(images["local_path"])
     candidates = candidate_pairs(config, db, names)
     done = colmap.matched_pairs(db)
     new = [p for p in candidates if p not in done]
