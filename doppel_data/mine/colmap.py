@@ -27,13 +27,16 @@ def quiet() -> None:
 
 
 def device(name: str) -> pycolmap.Device:
-    if name == "cuda" and not pycolmap.has_cuda:
-        from doppel_data.errors import UsageError
+    """``--device``: auto uses CUDA when this pycolmap build has it."""
+    from doppel_data.errors import UsageError
 
+    devices = {"auto": pycolmap.Device.auto, "cpu": pycolmap.Device.cpu}
+    devices["cuda"] = pycolmap.Device.cuda
+    if name not in devices:
+        raise UsageError(f"--device {name}: use auto, cpu or cuda")
+    if name == "cuda" and not pycolmap.has_cuda:
         raise UsageError("--device cuda: this pycolmap build has no CUDA; use auto or cpu")
-    return {"auto": pycolmap.Device.auto, "cpu": pycolmap.Device.cpu, "cuda": pycolmap.Device.cuda}[
-        name
-    ]
+    return devices[name]
 
 
 def extraction_options(

@@ -8,6 +8,7 @@ extracts no image twice and matches no pair twice: new images are matched agains
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import logging
 from dataclasses import dataclass
@@ -15,6 +16,7 @@ from pathlib import Path
 
 import pandas as pd
 import pyarrow as pa
+import pycolmap
 
 from doppel_data import schemas
 from doppel_data.config import option
@@ -124,7 +126,7 @@ def run(config: MineConfig, scene_dir: Path) -> Path:
     out = scene_dir / "pairs.parquet"
     write_table(pa.Table.from_pandas(pairs, schema=PAIRS_SCHEMA, preserve_index=False), out)
     knn.run(config, scene_dir)
-    summary(scene_dir, pairs, len(names), len(candidates), rejected)
+    summary(scene_dir, pairs, len(names), len(candidates), rejected, config)
     return out
 
 
@@ -158,14 +160,15 @@ def build_pairs(
 
 
 def summary(scene_dir: Path, pairs: pd.DataFrame, n_images: int, n_candidates: int,
-            rejected: list[dict]) -> None:  # fmt: skip
+            rejected: list[dict], config: MineConfig) -> None:  # fmt: skip
     v = pairs[pairs["verified"]]
     counts = {
         "images": n_images, "candidate_pairs": n_candidates, "pairs_with_matches": len(pairs),
         "verified": len(v), "positives": int((v["label"] == 1).sum()),
         "negatives": int((v["label"] == 0).sum()),
         "flagged_images": int(pd.read_parquet(scene_dir / "suspicious.parquet")["flagged"].sum()),
-        "rejected_images": rejected,
+        "rejected_images": rejected, "config": dataclasses.asdict(config),
+        "pycolmap": pycolmap.__version__,
     }  # fmt: skip
     log.info(
         "%s: %d images, %s candidate pairs, %s verified: %s positives, %s negatives; "

@@ -1,0 +1,78 @@
+"""Retrieval against exhaustive matching on one synthetic scene of 300 images.
+
+    python benchmarks/retrieval.py [--buildings 10] [--views 15] [--k 50]
+
+Ten unrelated buildings, two facades each (their friezes match across the facades), so each
+image overlaps about 29 others, like a large Commons scene. Features are extracted once;
+prints the share of exhaustive's verified pairs that retrieval (VLAD top-k) recovers and its
+matching time (VLAD included) as a ratio to exhaustive's, both measured in this run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sqlite3
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import pandas as pd
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from doppel_data.mine import stage as mine
+from doppel_data.sources import synth
+
+
+def clear_matches(db: Path) -> None:
+    con = sqlite3.connect(db)
+    con.execute("DELETE FROM matches")
+    con.execute("DELETE FROM two_view_geometries")
+    con.commit()
+    con.close()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--buildings", type=int, default=10)
+    parser.add_argument("--views", type=int, default=15)
+    parser.add_argument("--k", type=int, default=50)
+    parser.add_argument("--features", type=int, default=2048)
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        cfg = synth.SynthConfig(scene="big", seed=11, views=args.views, buildings=args.buildings)
+        scene = synth.run(cfg, Path(tmp))
+        n = len(pd.read_parquet(scene / "images.parquet"))
+        exhaustive_cfg = mine.MineConfig(max_num_features=args.features, exhaustive_max=n)
+        t = time.perf_counter()
+        mine.run(exhaustive_cfg, scene)
+        total = time.perf_counter() - t
+        exhaustive = pd.read_parquet(scene / "pairs.parquet")
+        # the same features, matched again from scratch: exhaustive's matching time alone
+        clear_matches(scene / "colmap" / "database.db")
+        t = time.perf_counter()
+        mine.run(exhaustive_cfg, scene)
+        t_exhaustive = time.perf_counter() - t
+        clear_matches(scene / "colmap" / "database.db")
+        retrieval_cfg = mine.MineConfig(max_num_features=args.features, exhaustive_max=10, k=args.k)
+        t = time.perf_counter()
+        mine.run(retrieval_cfg, scene)
+        t_retrieval = time.perf_counter() - t
+        retrieved = pd.read_parquet(scene / "pairs.parquet")
+        shutil.rmtree(scene)
+    key = ["image_a", "image_b"]
+    want = exhaustive.loc[exhaustive["verified"], key]
+    got = retrieved.loc[retrieved["verified"], key]
+    recovered = len(want.merge(got, on=key))
+    print(f"{n} images, {n * (n - 1) // 2:,} pairs; first exhaustive run {total:.0f} s")
+    print(f"exhaustive: {len(want):,} verified pairs, matching {t_exhaustive:.1f} s")
+    share, ratio = recovered / len(want), t_retrieval / t_exhaustive
+    print(f"retrieval k={args.k}: {len(retrieved):,} pairs with matches, {len(got):,} verified")
+    print(f"recovers {recovered:,}/{len(want):,} = {share:.3f} of exhaustive's verified pairs")
+    print(f"matching {t_retrieval:.1f} s = {ratio:.2f} of exhaustive's time")
+
+
+if __name__ == "__main__":
+    main()
