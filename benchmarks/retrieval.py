@@ -72,6 +72,9 @@ def main() -> None:
     print(f"retrieval k={args.k}: {len(retrieved):,} pairs with matches, {len(got):,} verified")
     print(f"recovers {recovered:,}/{len(want):,} = {share:.3f} of exhaustive's verified pairs")
     print(f"matching {t_retrieval:.1f} s = {ratio:.2f} of exhaustive's time")
+    strong = exhaustive.loc[exhaustive["n_inliers"] >= 20, key]
+    share = len(strong.merge(got, on=key)) / len(strong)
+    print(f"of exhaustive's pairs with >= 20 inliers: {share:.3f} recovered ({len(strong):,})")
 
 
 if __name__ == "__main__":
