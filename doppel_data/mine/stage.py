@@ -34,17 +34,23 @@ MATCH_CHUNK = 2000  # pairs a pycolmap call, at least
 
 
 @dataclass(kw_only=True)
-class MineConfig(knn.FilterConfig):
-    """Feature extraction, pair selection and verification settings."""
+class ColmapConfig:
+    """Feature extraction and verification: mine-pairs, flip and megadepth share them."""
 
     device: str = option("auto", help="auto, cpu or cuda (needs a CUDA build of pycolmap).")
     max_image_size: int = option(1024, help="Images are resized to this longest side for SIFT.")
     max_num_features: int = option(8192, help="SIFT features per image at most.")
+    min_inliers: int = option(15, help="Verified when a pair has at least this many inliers.")
+
+
+@dataclass(kw_only=True)
+class MineConfig(ColmapConfig, knn.FilterConfig):
+    """Pair selection, on top of the COLMAP and filter settings."""
+
     exhaustive_max: int = option(
         300, help="Match all pairs up to this many images; retrieval above."
     )
     k: int = option(50, help="Retrieval: candidate partners per image.")
-    min_inliers: int = option(15, help="Verified when a pair has at least this many inliers.")
 
 
 def scene_images(scene_dir: Path) -> pd.DataFrame:
@@ -94,11 +100,27 @@ def run(config: MineConfig, scene_dir: Path) -> Path:
     images = scene_images(scene_dir)
     if len(images) < 2:
         raise UsageError(f"{scene_dir}: {len(images)} usable images; a scene needs at least 2")
+    db = scene_dir / "colmap" / "database.db"
+    extracted = extract_missing(config, db, scene_dir, sorted(images["local_path"]))
+    images, rejected = reject_unread(images, extracted)
+    if len(images) < 2:
+        raise UsageError(f"{scene_dir}: {len(images)} readable images; a scene needs at least 2")
+    names = sorted(images["local_path"])
+    candidates = candidate_pairs(config, db, names)
+    match_missing(config, db, candidates)
+    pairs = build_pairs(scene_dir.name, images, colmap.read_pairs(db), config.min_inliers)
+    out = scene_dir / "pairs.parquet"
+    write_table(pa.Table.from_pandas(pairs, schema=PAIRS_SCHEMA, preserve_index=False), out)
+    knn.run(config, scene_dir)
+    summary(scene_dir, pairs, len(names), len(candidates), rejected, config)
+    return out
+
+
+def extract_missing(config: ColmapConfig, db: Path, image_dir: Path, names: list[str]) -> set[str]:
+    """SIFT for the names not in the database yet; returns every name that has features."""
     dev = colmap.device(config.device)
     colmap.quiet()
-    db = scene_dir / "colmap" / "database.db"
     db.parent.mkdir(parents=True, exist_ok=True)
-    names = sorted(images["local_path"])
     have = colmap.existing_names(db)
     todo = [n for n in names if n not in have]
     log.info("extracting %d/%d images (%d already in the database)", len(todo), len(names),
@@ -106,13 +128,14 @@ def run(config: MineConfig, scene_dir: Path) -> Path:
     opts = colmap.extraction_options(config.max_image_size, config.max_num_features)
     with progress_bar("extracting SIFT", total=len(todo)) as advance:
         for chunk in _chunks(todo, EXTRACT_CHUNK):
-            colmap.extract(db, scene_dir, chunk, opts, dev)
+            colmap.extract(db, image_dir, chunk, opts, dev)
             advance(len(chunk))
-    images, rejected = reject_unread(images, colmap.existing_names(db))
-    if len(images) < 2:
-        raise UsageError(f"{scene_dir}: {len(images)} readable images; a scene needs at least 2")
-    names = sorted(images["local_path"])
-    candidates = candidate_pairs(config, db, names)
+    return colmap.existing_names(db)
+
+
+def match_missing(config: ColmapConfig, db: Path, candidates: list[tuple[str, str]]) -> None:
+    """Match and verify the candidate name pairs not matched yet."""
+    dev = colmap.device(config.device)
     done = colmap.matched_pairs(db)
     new = [p for p in candidates if p not in done]
     log.info("matching %s/%s candidate pairs (%s done before)", f"{len(new):,}",
@@ -122,12 +145,6 @@ def run(config: MineConfig, scene_dir: Path) -> Path:
         for chunk in _chunks(new, size):
             colmap.match(db, chunk, config.max_num_features, dev)
             advance(len(chunk))
-    pairs = build_pairs(scene_dir.name, images, colmap.read_pairs(db), config.min_inliers)
-    out = scene_dir / "pairs.parquet"
-    write_table(pa.Table.from_pandas(pairs, schema=PAIRS_SCHEMA, preserve_index=False), out)
-    knn.run(config, scene_dir)
-    summary(scene_dir, pairs, len(names), len(candidates), rejected, config)
-    return out
 
 
 def _chunks(items: list, size: int) -> list[list]:
