@@ -67,4 +67,8 @@ PAIRS = pa.schema(
     ]
 )
 
+# SCENE_DIR/flip/pairs.parquet and MegaDepth pairs: pairs.parquet plus where they came from.
+FLIP_PAIRS = PAIRS.append(pa.field("source", pa.string())).append(pa.field("flipped", pa.string()))
+MEGADEPTH_PAIRS = FLIP_PAIRS.append(pa.field("overlap", pa.float64()))
+
 STATUSES = ("ok", "skipped", "failed")

@@ -90,6 +90,12 @@ def _names(db_path: Path) -> dict[int, str]:
     return dict(_sql(db_path, "SELECT image_id, name FROM images"))
 
 
+def keypoint_counts(db_path: Path) -> dict[str, int]:
+    """Image name -> number of keypoints."""
+    query = "SELECT name, rows FROM images JOIN keypoints USING (image_id)"
+    return dict(_sql(db_path, query))
+
+
 def _split(pair_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return pair_ids // MAX_IMAGES, pair_ids % MAX_IMAGES
 

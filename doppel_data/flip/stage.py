@@ -1,0 +1,139 @@
+"""Stage 3a, ``doppel-data flip``: mirrored negatives from positive pairs (training only).
+
+A mirrored photo of a facade shows a surface that does not exist, yet often still matches the
+original's partner: a synthetic doppelganger. For each sampled verified positive pair, one
+side (drawn with the seed and recorded) is mirrored into ``SCENE_DIR/flip/images/``, the new
+pair is matched with the scene's COLMAP settings (in the scene's database) and written to
+``SCENE_DIR/flip/pairs.parquet`` with ``source = "flip"``, ``flipped`` and ``label = 0``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import logging
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+from PIL import Image, ImageOps
+
+from doppel_data import schemas
+from doppel_data.config import option
+from doppel_data.errors import UsageError
+from doppel_data.mine import colmap
+from doppel_data.mine.stage import ColmapConfig, extract_missing, match_missing
+from doppel_data.parquet_io import write_bytes_atomic, write_json, write_table
+
+log = logging.getLogger(__name__)
+
+FLIP_SUFFIX = ":flip"
+
+
+@dataclass(kw_only=True)
+class FlipConfig(ColmapConfig):
+    """Which positives to mirror."""
+
+    max_pairs: int = option(1000, help="Positive pairs mirrored per scene at most.")
+    seed: int = option(0, help="Seed of the pair sample and of which side is mirrored.")
+
+
+def scene_rng(seed: int, scene: str) -> np.random.Generator:
+    """A generator per scene, so a scene's sample does not depend on the other scenes."""
+    return np.random.default_rng([seed, zlib.crc32(scene.encode())])
+
+
+def sample_positives(pairs: pd.DataFrame, max_pairs: int, rng: np.random.Generator) -> pd.DataFrame:
+    pos = pairs[(pairs["label"] == 1) & pairs["verified"] & ~pairs["suspicious"]]
+    pos = pos.sort_values(["image_a", "image_b"]).reset_index(drop=True)
+    if len(pos) > max_pairs:
+        pos = pos.iloc[np.sort(rng.choice(len(pos), max_pairs, replace=False))]
+    return pos.reset_index(drop=True)
+
+
+def mirror(scene_dir: Path, image: pd.Series) -> dict:
+    """Write the mirrored copy of one image (once); its images.parquet row."""
+    rel = f"flip/images/{Path(image['local_path']).stem}_flip.jpg"
+    path = scene_dir / rel
+    if not path.exists():
+        with Image.open(scene_dir / image["local_path"]) as im:
+            flipped = ImageOps.mirror(im.convert("RGB"))
+        buf = io.BytesIO()
+        flipped.save(buf, "JPEG", quality=95)
+        write_bytes_atomic(path, buf.getvalue(), fsync=False)
+    data = path.read_bytes()
+    row = {k: image.get(k) for k in schemas.IMAGES.names}
+    row.update(image_id=image["image_id"] + FLIP_SUFFIX, local_path=rel,
+               sha1=hashlib.sha1(data).hexdigest(), size_bytes=len(data), mime="image/jpeg",
+               title=f"mirrored: {image['title']}", status="ok", reason=None,
+               direction_rule=f"mirror of {image['image_id']}")  # fmt: skip
+    return row
+
+
+def run(config: FlipConfig, scene_dirs: list[Path]) -> list[Path]:
+    """Mirror and match every scene; returns the ``flip/pairs.parquet`` files."""
+    return [run_scene(config, d) for d in scene_dirs]
+
+
+def run_scene(config: FlipConfig, scene_dir: Path) -> Path:
+    pairs_path = scene_dir / "pairs.parquet"
+    if not pairs_path.exists():
+        raise UsageError(f"{pairs_path} is missing: run `doppel-data mine-pairs {scene_dir}` first")
+    pairs = pd.read_parquet(pairs_path)
+    images = pd.read_parquet(scene_dir / "images.parquet").drop_duplicates("image_id")
+    images = images.set_index("image_id", drop=False)
+    rng = scene_rng(config.seed, scene_dir.name)
+    pos = sample_positives(pairs, config.max_pairs, rng)
+    sides = rng.choice(["a", "b"], size=len(pos))
+    rows: dict[str, dict] = {}
+    for (_, pair), side in zip(pos.iterrows(), sides, strict=True):
+        source = pair[f"image_{side}"]
+        if source not in rows:
+            rows[source] = mirror(scene_dir, images.loc[source])
+    flip_images = pd.DataFrame(list(rows.values()), columns=schemas.IMAGES.names)
+    out_dir = scene_dir / "flip"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_table(pa.Table.from_pandas(flip_images, schema=schemas.IMAGES, preserve_index=False),
+                out_dir / "images.parquet")  # fmt: skip
+    db = scene_dir / "colmap" / "database.db"
+    path_of = dict(zip(images["image_id"], images["local_path"], strict=True))
+    path_of.update(dict(zip(flip_images["image_id"], flip_images["local_path"], strict=True)))
+    pos["flipped"] = sides
+    pos["image_a"] = pos["image_a"] + np.where(sides == "a", FLIP_SUFFIX, "")
+    pos["image_b"] = pos["image_b"] + np.where(sides == "b", FLIP_SUFFIX, "")
+    extract_missing(config, db, scene_dir, sorted(flip_images["local_path"]))
+    named = zip(pos["image_a"].map(path_of), pos["image_b"].map(path_of), strict=True)
+    match_missing(config, db, [tuple(sorted(p)) for p in named])
+    raw, n_kp = colmap.read_pairs(db), colmap.keypoint_counts(db)
+    out = flip_pairs(scene_dir.name, pos, raw, path_of, n_kp, config.min_inliers)
+    write_table(pa.Table.from_pandas(out, schema=schemas.FLIP_PAIRS, preserve_index=False),
+                out_dir / "pairs.parquet")  # fmt: skip
+    verified = int(out["verified"].sum())
+    log.info("%s: mirrored %d/%d positives (%d images); %d/%d still verify (hard negatives)",
+             scene_dir.name, len(out), int((pairs["label"] == 1).sum()), len(flip_images),
+             verified, len(out))  # fmt: skip
+    done = {"pairs": len(out), "verified": verified, "seed": config.seed}
+    write_json(out_dir / "flip.done.json", {**done, "max_pairs": config.max_pairs})
+    return out_dir / "pairs.parquet"
+
+
+def flip_pairs(scene: str, pos: pd.DataFrame, raw: pd.DataFrame, path_of: dict[str, str],
+               n_kp: dict[str, int], min_inliers: int) -> pd.DataFrame:  # fmt: skip
+    """The sampled pairs with the counts of their mirrored version."""
+    stats = raw.set_index(["name_a", "name_b"])
+    out = pos[["image_a", "image_b", "direction_a", "direction_b", "flipped"]].copy()
+    pa_, pb_ = out["image_a"].map(path_of), out["image_b"].map(path_of)
+    found = stats.reindex([tuple(sorted(k)) for k in zip(pa_, pb_, strict=True)])
+    out["n_kp_a"], out["n_kp_b"] = pa_.map(n_kp).to_numpy(), pb_.map(n_kp).to_numpy()
+    out["n_raw_matches"] = found["n_raw_matches"].fillna(0).to_numpy()
+    out["n_inliers"] = found["n_inliers"].fillna(0).to_numpy()
+    out["config"] = found["config"].fillna("UNDEFINED").to_numpy()
+    out["verified"] = out["n_inliers"] >= min_inliers
+    out["label"] = pd.array([0] * len(out), dtype="Int8")
+    out["suspicious"] = False
+    out["scene"] = scene
+    out["source"] = "flip"
+    return out[schemas.FLIP_PAIRS.names].reset_index(drop=True)
