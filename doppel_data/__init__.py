@@ -1,3 +1,11 @@
 """doppel-data: rebuild the Doppelgangers pair dataset from Wikimedia Commons and MegaDepth."""
 
 __version__ = "0.1.0"
+
+
+def __getattr__(name: str):  # lazy: `import doppel_data` stays cheap
+    if name == "read_manifest":
+        from doppel_data.manifest import read_manifest
+
+        return read_manifest
+    raise AttributeError(name)

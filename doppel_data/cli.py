@@ -12,11 +12,13 @@ from typing import Annotated, Any, get_type_hints
 
 import typer
 
-from doppel_data import __version__, crawl
+from doppel_data import __version__, crawl, export, validate
 from doppel_data.errors import DoppelError
+from doppel_data.flip import stage as flip
 from doppel_data.mine import knn
 from doppel_data.mine import stage as mine
 from doppel_data.sources import import_folder, synth
+from doppel_data.split import stage as split
 
 app = typer.Typer(
     add_completion=False,
@@ -132,6 +134,35 @@ stage_command(
     synth.run,
     OUT,
     help="Render a synthetic doppelganger scene with known labels.",
+)
+
+stage_command(
+    "flip",
+    flip.FlipConfig,
+    flip.run,
+    {"scene_dirs": (list[Path], typer.Argument(help="Mined scene folders."))},
+    help="Mirror one side of sampled positive pairs into training negatives.",
+)
+stage_command(
+    "split",
+    split.SplitConfig,
+    split.run,
+    {"out_dir": (Path, typer.Option("--out", help="Manifest folder to write."))},
+    help="Write train and test manifests from mined scenes, refusing leakage.",
+)
+stage_command(
+    "validate",
+    validate.ValidateConfig,
+    validate.run,
+    {},
+    help="Check a manifest folder's schema and invariants; exit 1 on any problem.",
+)
+stage_command(
+    "export",
+    export.ExportConfig,
+    export.run,
+    {"out_dir": (Path, typer.Option("--out", help="Export folder to write."))},
+    help="Export a manifest folder in the official Doppelgangers layout.",
 )
 
 

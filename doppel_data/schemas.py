@@ -71,4 +71,27 @@ PAIRS = pa.schema(
 FLIP_PAIRS = PAIRS.append(pa.field("source", pa.string())).append(pa.field("flipped", pa.string()))
 MEGADEPTH_PAIRS = FLIP_PAIRS.append(pa.field("overlap", pa.float64()))
 
+# MANIFEST_DIR/{train,train_flip,train_megadepth,test}.parquet, written by split.
+MANIFEST = pa.schema(
+    [
+        ("pair_id", pa.string()),
+        ("split", pa.string()),  # train | test
+        ("set", pa.string()),  # train | train_flip | train_megadepth | test
+        ("scene", pa.string()),
+        ("image_a", pa.string()),
+        ("image_b", pa.string()),
+        ("path_a", pa.string()),  # relative to MANIFEST_DIR/data
+        ("path_b", pa.string()),
+        ("sha1_a", pa.string()),
+        ("sha1_b", pa.string()),
+        ("label", pa.int8()),
+        ("n_raw_matches", pa.int64()),
+        ("n_inliers", pa.int64()),
+        ("n_kp_a", pa.int64()),
+        ("n_kp_b", pa.int64()),
+        ("source", pa.string()),  # natural | flip | megadepth
+        ("flipped", pa.string()),  # a | b | null
+    ]
+)
+
 STATUSES = ("ok", "skipped", "failed")

@@ -1,0 +1,83 @@
+"""``doppel-data export --format doppelgangers``: the layout the official training code reads.
+
+``pairs_metadata/{train_pairs_noflip,train_pairs_flip,train_pairs_megadepth,test_pairs}.npy``:
+object arrays, rows ``[image_0 (str), image_1 (str), label (int), number_of_SIFT_matches (int)]``
+with paths relative to ``images/{train_set_noflip,train_set_flip,train_megadepth,test_set}/``.
+The flip set is ``train`` plus ``train_flip`` (its config reads it alone, plus MegaDepth).
+Mirrored images live in folders named ``flip_...``, which is how that code knows them.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from doppel_data.config import option
+from doppel_data.errors import UsageError
+from doppel_data.manifest import SETS, read_manifest
+
+log = logging.getLogger(__name__)
+
+# official file -> (image folder, manifest sets)
+LAYOUT = {
+    "train_pairs_noflip": ("train_set_noflip", ("train",)),
+    "train_pairs_flip": ("train_set_flip", ("train", "train_flip")),
+    "train_pairs_megadepth": ("train_megadepth", ("train_megadepth",)),
+    "test_pairs": ("test_set", ("test",)),
+}
+
+
+@dataclass(kw_only=True)
+class ExportConfig:
+    """Where and how to write the export."""
+
+    manifest_dir: Path = option(help="A folder written by `doppel-data split`.", argument=True)
+    format: str = option("doppelgangers", help="Export format; only doppelgangers so far.")
+    copy: bool = option(False, help="Copy images instead of linking them.")
+
+
+def image_name(row_path: str, image_id: str) -> str:
+    """Path inside the set's image folder: <scene>/[flip_]images/<file>."""
+    parts = row_path.split("/")  # root / scene / ... / file
+    scene, file = parts[1], parts[-1]
+    folder = "flip_images" if image_id.endswith(":flip") else "images"
+    return f"{scene}/{folder}/{file}"
+
+
+def _place(src: Path, dst: Path, copy: bool) -> None:
+    if dst.exists() or dst.is_symlink():
+        return
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    if copy:
+        shutil.copy2(src, dst)
+    else:
+        os.symlink(src, dst)
+
+
+def run(config: ExportConfig, out_dir: Path) -> Path:
+    """Write ``out_dir/pairs_metadata`` and ``out_dir/images``; returns ``out_dir``."""
+    if config.format != "doppelgangers":
+        raise UsageError(f"--format {config.format}: only 'doppelgangers' is supported")
+    missing = [s for s in SETS if not (config.manifest_dir / f"{s}.parquet").is_file()]
+    if missing:
+        raise UsageError(f"{config.manifest_dir}: no {missing[0]}.parquet; run `doppel-data split`")
+    meta = out_dir / "pairs_metadata"
+    meta.mkdir(parents=True, exist_ok=True)
+    for name, (folder, sets) in LAYOUT.items():
+        frames = [read_manifest(config.manifest_dir, s) for s in sets]
+        df = pd.concat(frames, ignore_index=True).drop_duplicates("pair_id")
+        rows = np.empty((len(df), 4), dtype=object)
+        for i, r in enumerate(df.itertuples(index=False)):
+            a, b = image_name(r.path_a, r.image_a), image_name(r.path_b, r.image_b)
+            _place(Path(r.abs_path_a), out_dir / "images" / folder / a, config.copy)
+            _place(Path(r.abs_path_b), out_dir / "images" / folder / b, config.copy)
+            rows[i] = [a, b, int(r.label), int(r.n_inliers)]
+        np.save(meta / f"{name}.npy", rows, allow_pickle=True)
+        log.info("%s: %s pairs", name, f"{len(df):,}")
+    return out_dir

@@ -1,0 +1,35 @@
+"""Perceptual hashes: the same photo at another size or re-encoded hashes (nearly) the same.
+
+Commons files one photo under several categories, often as another file (resized, recompressed,
+lightly cropped); sha1 misses those, a 64-bit difference hash (dHash) with a Hamming threshold
+catches resizes and recompression (a heavy crop still escapes it).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+
+def dhash(path: Path) -> int:
+    """64-bit dHash: brightness gradients of a 9x8 grey thumbnail."""
+    with Image.open(path) as im:
+        small = np.asarray(im.convert("L").resize((9, 8), Image.Resampling.LANCZOS), np.int16)
+    bits = (small[:, 1:] > small[:, :-1]).ravel()
+    return int(np.packbits(bits).view(">u8")[0])
+
+
+def close_pairs(
+    a: np.ndarray, b: np.ndarray, threshold: int, chunk: int = 2048
+) -> list[tuple[int, int, int]]:
+    """Index pairs (i in a, j in b, distance) whose hashes differ in <= threshold bits."""
+    a, b = a.astype(np.uint64), b.astype(np.uint64)
+    out = []
+    for start in range(0, len(a), chunk):
+        x = a[start : start + chunk, None] ^ b[None, :]
+        dist = np.bitwise_count(x)
+        i, j = np.nonzero(dist <= threshold)
+        out.extend(zip((i + start).tolist(), j.tolist(), dist[i, j].tolist(), strict=True))
+    return out

@@ -1,0 +1,64 @@
+"""``card.json`` and the README dataset card of a manifest folder."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+from pathlib import Path
+
+import pandas as pd
+
+from doppel_data.parquet_io import write_bytes_atomic, write_json
+
+PAPER = {"test": 4660, "train": 73_000, "train_flip": 92_000, "train_megadepth": 57_000}
+
+
+def _hash_inputs(config) -> dict[str, str]:
+    """sha1 of every input file the split read, by path relative to its root."""
+    out = {}
+    roots = {"scenes": config.scenes, "megadepth": config.megadepth}
+    for name, root in roots.items():
+        if root is None:
+            continue
+        for path in sorted(root.glob("*/pairs.parquet")) + sorted(
+            root.glob("*/flip/pairs.parquet")
+        ):
+            out[f"{name}/{path.relative_to(root)}"] = hashlib.sha1(path.read_bytes()).hexdigest()
+    out["landmarks"] = hashlib.sha1(config.landmarks.read_bytes()).hexdigest()
+    return out
+
+
+def write_card(out_dir: Path, tables: dict[str, pd.DataFrame], config, version: str) -> None:
+    counts = {
+        s: {
+            "pairs": len(df), "positives": int((df["label"] == 1).sum()),
+            "negatives": int((df["label"] == 0).sum()), "scenes": int(df["scene"].nunique()),
+            "per_scene": {str(k): int(v) for k, v in df.groupby("scene").size().items()},
+        }
+        for s, df in tables.items()
+    }  # fmt: skip
+    params = {
+        k: str(v) if isinstance(v, Path) else v for k, v in dataclasses.asdict(config).items()
+    }
+    card = {"version": version, "counts": counts, "parameters": params, "seed": config.seed,
+            "dataset_root": "data", "inputs": _hash_inputs(config)}  # fmt: skip
+    write_json(out_dir / "card.json", card)
+    lines = [
+        "# Doppelgangers-style pair dataset", "",
+        f"Made by doppel-data {version} (`doppel-data split`, seed {config.seed}).", "",
+        "| set | pairs | positives | negatives | scenes | paper (about) |",
+        "|---|---|---|---|---|---|",
+    ]  # fmt: skip
+    for s, c in counts.items():
+        lines.append(f"| {s} | {c['pairs']:,} | {c['positives']:,} | {c['negatives']:,} | "
+                     f"{c['scenes']} | {PAPER[s]:,} |")  # fmt: skip
+    lines += [
+        "",
+        "Files: `train.parquet` (natural pairs of training scenes with natural negatives),",
+        "`train_flip.parquet` (mirrored negatives of every training scene and the positives",
+        "they were made from), `train_megadepth.parquet`, `test.parquet` (natural pairs only,",
+        "balanced per scene). Image paths are relative to `data/` in this folder.",
+        "Every image keeps its license, author and source URL in its scene's `images.parquet`.",
+        "Read them with `doppel_data.read_manifest(folder, set)`.",
+    ]
+    write_bytes_atomic(out_dir / "README.md", ("\n".join(lines) + "\n").encode())

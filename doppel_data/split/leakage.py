@@ -1,0 +1,80 @@
+"""Refuse manifests that leak: a test scene or a test photo seen in training.
+
+Commons files the same photo under several categories, often resized or recompressed, so
+photos are compared by sha1 and by a 64-bit dHash (``--phash-threshold`` bits). Hashes are
+cached by sha1 in ``<scenes>/phash.parquet``.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+
+from doppel_data.errors import UsageError
+from doppel_data.parquet_io import write_table
+from doppel_data.phash import close_pairs, dhash
+from doppel_data.progress import progress_bar
+
+log = logging.getLogger(__name__)
+
+TRAIN_SETS = ("train", "train_flip", "train_megadepth")
+
+
+def check(tables: dict[str, pd.DataFrame], config, roots: dict[str, Path | None]) -> None:
+    test = tables["test"]
+    train = pd.concat([tables[s] for s in TRAIN_SETS], ignore_index=True)
+    both = sorted(set(test["scene"]) & set(train["scene"]))
+    if both:
+        raise UsageError(f"test scene {both[0]} also appears in a training set")
+    test_img, train_img = _images(test), _images(train)
+    same = sorted(set(test_img["sha1"]) & set(train_img["sha1"]))
+    if same:
+        a = test_img[test_img["sha1"] == same[0]].iloc[0]
+        b = train_img[train_img["sha1"] == same[0]].iloc[0]
+        raise UsageError(
+            f"the same file is in test ({a['path']}) and train ({b['path']}): sha1 {same[0]}"
+        )
+    if test_img.empty or train_img.empty:
+        return
+    hashes = phashes(pd.concat([test_img, train_img]), roots)
+    ta, tb = test_img["sha1"].map(hashes).to_numpy(), train_img["sha1"].map(hashes).to_numpy()
+    close = close_pairs(ta, tb, config.phash_threshold)
+    if close:
+        i, j, d = close[0]
+        raise UsageError(
+            f"test image {test_img['path'].iloc[i]} and train image {train_img['path'].iloc[j]} "
+            f"look like the same photo (dHash distance {d} <= --phash-threshold "
+            f"{config.phash_threshold}); drop one of them or raise the threshold"
+        )
+    log.info("no leakage: %s test and %s train images, no shared sha1, no dHash within %d bits",
+             f"{len(test_img):,}", f"{len(train_img):,}", config.phash_threshold)  # fmt: skip
+
+
+def _images(pairs: pd.DataFrame) -> pd.DataFrame:
+    a = pairs[["sha1_a", "path_a"]].set_axis(["sha1", "path"], axis=1)
+    b = pairs[["sha1_b", "path_b"]].set_axis(["sha1", "path"], axis=1)
+    return pd.concat([a, b], ignore_index=True).drop_duplicates("sha1").reset_index(drop=True)
+
+
+def phashes(images: pd.DataFrame, roots: dict[str, Path | None]) -> dict[str, np.uint64]:
+    """sha1 -> dHash, from the cache or the files (paths start with their root's name)."""
+    cache_path = roots["scenes"] / "phash.parquet"
+    cache = {}
+    if cache_path.is_file():
+        df = pd.read_parquet(cache_path)
+        cache = dict(zip(df["sha1"], df["dhash"].astype(np.uint64), strict=True))
+    todo = images[~images["sha1"].isin(cache)].drop_duplicates("sha1")
+    with progress_bar("hashing images", total=len(todo)) as advance:
+        for sha1, path in zip(todo["sha1"], todo["path"], strict=True):
+            root, rel = path.split("/", 1)
+            cache[sha1] = np.uint64(dhash(roots[root] / rel))
+            advance(1)
+    if len(todo):
+        table = pa.table({"sha1": list(cache), "dhash": np.array(list(cache.values()), np.uint64)})
+        write_table(table, cache_path)
+        log.info("hashed %d images (cache: %s)", len(todo), cache_path)
+    return cache

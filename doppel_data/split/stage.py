@@ -1,0 +1,216 @@
+"""Stage 4, ``doppel-data split``: mined scenes -> train and test manifests, no leakage.
+
+Writes ``MANIFEST_DIR/{train,train_flip,train_megadepth,test}.parquet``, ``card.json`` and a
+``README.md`` dataset card. Image paths are relative to the dataset root
+``MANIFEST_DIR/data``, which holds relative links ``scenes`` and ``megadepth`` to the input
+folders, so a manifest folder moved together with its inputs still resolves.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import logging
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+
+from doppel_data import __version__, schemas
+from doppel_data.config import option
+from doppel_data.errors import UsageError
+from doppel_data.flip.stage import scene_rng
+from doppel_data.parquet_io import write_table
+from doppel_data.split import leakage
+from doppel_data.split.card import write_card
+
+log = logging.getLogger(__name__)
+
+SETS = ("train", "train_flip", "train_megadepth", "test")
+ROOT = "data"
+
+
+@dataclass(kw_only=True)
+class SplitConfig:
+    """Caps, seed and leakage thresholds; defaults follow the paper."""
+
+    scenes: Path = option(help="Folder of scene folders (crawl, import-folder or synth output).")
+    landmarks: Path = option(Path("manifests/landmarks.csv"), help="CSV of scene,category,split.")
+    megadepth: Path | None = option(None, help="Folder of MegaDepth scene folders (megadepth).")
+    max_pairs: int = option(3000, help="Pairs per training scene at most (train and train_flip).")
+    max_test_pairs: int | None = option(None, help="Pairs per test scene at most (balanced).")
+    max_megadepth_pairs: int = option(3000, help="Pairs per MegaDepth scene at most.")
+    seed: int = option(0, help="Seed of every sample.")
+    include_suspicious: bool = option(False, help="Keep pairs touching KNN-flagged images.")
+    include_unverified: bool = option(False, help="Keep pairs below --min-inliers of mining.")
+    phash_threshold: int = option(
+        6, help="Images whose 64-bit dHash differ in at most this many bits are the same photo."
+    )
+
+
+def read_landmarks(path: Path) -> dict[str, str]:
+    """scene -> split ("train" or "test")."""
+    if not path.is_file():
+        raise UsageError(f"--landmarks {path}: no such file")
+    with open(path, newline="", encoding="utf-8") as f:
+        rows = list(csv.DictReader(f))
+    out = {}
+    for n, row in enumerate(rows, 2):
+        split = (row.get("split") or "").strip()
+        if split not in ("train", "test"):
+            raise UsageError(f"{path}:{n}: split must be train or test, not {split!r}")
+        out[row["scene"].strip()] = split
+    return out
+
+
+def _keep(pairs: pd.DataFrame, config: SplitConfig) -> pd.DataFrame:
+    ok = pairs["label"].notna()
+    if not config.include_unverified:
+        ok &= pairs["verified"]
+    if not config.include_suspicious:
+        ok &= ~pairs["suspicious"]
+    return pairs[ok]
+
+
+def balanced(
+    pairs: pd.DataFrame, cap: int | None, rng: np.random.Generator, strict: bool
+) -> pd.DataFrame:
+    """Half positives, half negatives up to ``cap``; ``strict`` drops the excess of the larger
+    side (test), otherwise the larger side fills what the smaller can't (training)."""
+    pos = pairs[pairs["label"] == 1]
+    neg = pairs[pairs["label"] == 0]
+    cap = cap if cap is not None else len(pairs)
+    if strict:
+        n_pos = n_neg = min(len(pos), len(neg), cap // 2)
+    else:
+        n_neg = min(len(neg), cap // 2)
+        n_pos = min(len(pos), cap - n_neg)
+        n_neg = min(len(neg), cap - n_pos)
+    take = [_sample(pos, n_pos, rng), _sample(neg, n_neg, rng)]
+    return pd.concat(take, ignore_index=True)
+
+
+def _sample(df: pd.DataFrame, n: int, rng: np.random.Generator) -> pd.DataFrame:
+    df = df.sort_values(["image_a", "image_b"]).reset_index(drop=True)
+    if n >= len(df):
+        return df
+    return df.iloc[np.sort(rng.choice(len(df), n, replace=False))]
+
+
+def scene_folders(root: Path) -> list[Path]:
+    return sorted(p for p in root.iterdir() if (p / "pairs.parquet").is_file())
+
+
+def _images(scene_dir: Path) -> pd.DataFrame:
+    frames = [pd.read_parquet(scene_dir / "images.parquet")]
+    if (scene_dir / "flip" / "images.parquet").is_file():
+        frames.append(pd.read_parquet(scene_dir / "flip" / "images.parquet"))
+    images = pd.concat(frames, ignore_index=True).drop_duplicates("image_id")
+    return images[["image_id", "local_path", "sha1"]].set_index("image_id")
+
+
+def _rows(
+    pairs: pd.DataFrame, scene_dir: Path, prefix: str, set_name: str, split: str
+) -> pd.DataFrame:
+    images = _images(scene_dir)
+    out = pairs.copy()
+    for side in ("a", "b"):
+        ids = out[f"image_{side}"]
+        missing = ~ids.isin(images.index)
+        if missing.any():
+            raise UsageError(f"{scene_dir}: image {ids[missing].iloc[0]} of a pair is not in "
+                             "images.parquet; mine the scene again")  # fmt: skip
+        out[f"path_{side}"] = prefix + "/" + scene_dir.name + "/" + ids.map(images["local_path"])
+        out[f"sha1_{side}"] = ids.map(images["sha1"])
+    out["source"] = out["source"].fillna("natural") if "source" in out else "natural"
+    if "flipped" not in out:
+        out["flipped"] = None
+    out["set"], out["split"] = set_name, split
+    key = out["scene"] + "|" + out["image_a"] + "|" + out["image_b"] + "|" + out["source"]
+    out["pair_id"] = key.map(lambda k: hashlib.sha1(k.encode()).hexdigest()[:16])
+    return out[schemas.MANIFEST.names]
+
+
+def gather(config: SplitConfig, landmarks: dict[str, str]) -> dict[str, list[pd.DataFrame]]:
+    """Every set's rows, scene by scene, with the paper's caps and balance."""
+    sets: dict[str, list[pd.DataFrame]] = {s: [] for s in SETS}
+    scenes = scene_folders(config.scenes)
+    if not scenes:
+        raise UsageError(f"--scenes {config.scenes}: no scene folder with pairs.parquet")
+    for scene_dir in scenes:
+        scene = scene_dir.name
+        if scene not in landmarks:
+            raise UsageError(f"scene {scene} is not in {config.landmarks}: add it as train or test")
+        rng = scene_rng(config.seed, scene)
+        natural = _keep(pd.read_parquet(scene_dir / "pairs.parquet"), config)
+        if landmarks[scene] == "test":
+            test = balanced(natural, config.max_test_pairs, rng, strict=True)
+            sets["test"].append(_rows(test, scene_dir, "scenes", "test", "test"))
+            continue
+        if (natural["label"] == 0).any():
+            train = balanced(natural, config.max_pairs, rng, strict=False)
+            sets["train"].append(_rows(train, scene_dir, "scenes", "train", "train"))
+        flip_path = scene_dir / "flip" / "pairs.parquet"
+        if flip_path.is_file():
+            flips = _keep(pd.read_parquet(flip_path), config)
+            flips = _sample(flips, min(len(flips), config.max_pairs // 2), rng)
+            sources = _flip_sources(flips, natural)
+            rows = pd.concat([flips, sources], ignore_index=True)
+            sets["train_flip"].append(_rows(rows, scene_dir, "scenes", "train_flip", "train"))
+    if config.megadepth is not None:
+        for scene_dir in scene_folders(config.megadepth):
+            if landmarks.get(scene_dir.name) == "test":
+                raise UsageError(
+                    f"MegaDepth scene {scene_dir.name} is a test landmark in "
+                    f"{config.landmarks}: exclude it (megadepth --exclude)"
+                )
+            rng = scene_rng(config.seed, "megadepth/" + scene_dir.name)
+            md = _keep(pd.read_parquet(scene_dir / "pairs.parquet"), config)
+            md = balanced(md, config.max_megadepth_pairs, rng, strict=False)
+            sets["train_megadepth"].append(
+                _rows(md, scene_dir, "megadepth", "train_megadepth", "train")
+            )
+    return sets
+
+
+def _flip_sources(flips: pd.DataFrame, natural: pd.DataFrame) -> pd.DataFrame:
+    """The positive each mirrored pair was made from."""
+    a = flips["image_a"].str.removesuffix(":flip")
+    b = flips["image_b"].str.removesuffix(":flip")
+    keys = pd.DataFrame({"image_a": a, "image_b": b}).drop_duplicates()
+    return natural.merge(keys, on=["image_a", "image_b"])
+
+
+def run(config: SplitConfig, out_dir: Path) -> Path:
+    """Write the manifests; refuse (exit 2) on leakage. Returns ``out_dir``."""
+    landmarks = read_landmarks(config.landmarks)
+    sets = gather(config, landmarks)
+    tables = {
+        s: pd.concat(frames, ignore_index=True).sort_values(["scene", "pair_id"])
+        if frames else pd.DataFrame(columns=schemas.MANIFEST.names)
+        for s, frames in sets.items()
+    }  # fmt: skip
+    leakage.check(tables, config, {"scenes": config.scenes, "megadepth": config.megadepth})
+    out_dir.mkdir(parents=True, exist_ok=True)
+    _link_roots(config, out_dir)
+    for s, df in tables.items():
+        table = pa.Table.from_pandas(df.reset_index(drop=True), schema=schemas.MANIFEST,
+                                     preserve_index=False)  # fmt: skip
+        write_table(table, out_dir / f"{s}.parquet")
+        log.info("%s: %s pairs over %d scenes", s, f"{len(df):,}", df["scene"].nunique())
+    write_card(out_dir, tables, config, __version__)
+    return out_dir
+
+
+def _link_roots(config: SplitConfig, out_dir: Path) -> None:
+    root = out_dir / ROOT
+    root.mkdir(exist_ok=True)
+    for name, target in (("scenes", config.scenes), ("megadepth", config.megadepth)):
+        link = root / name
+        if link.is_symlink() or link.exists():
+            link.unlink()
+        if target is not None:
+            link.symlink_to(os.path.relpath(target.resolve(), root.resolve()))

@@ -1,0 +1,130 @@
+"""``doppel-data validate``: schema and invariants of a manifest folder, each problem named."""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+import pyarrow.parquet as pq
+
+from doppel_data import schemas
+from doppel_data.config import option
+from doppel_data.errors import DoppelError
+from doppel_data.manifest import SETS
+
+log = logging.getLogger(__name__)
+MAX_LISTED = 20
+
+
+class InvalidManifest(DoppelError):
+    exit_code = 1
+
+
+@dataclass(kw_only=True)
+class ValidateConfig:
+    """Which manifest folder to check."""
+
+    manifest_dir: Path = option(help="A folder written by `doppel-data split`.", argument=True)
+
+
+def problems(folder: Path) -> list[str]:
+    """Every violated invariant, one line each."""
+    found: list[str] = []
+    tables: dict[str, pd.DataFrame] = {}
+    for s in SETS:
+        path = folder / f"{s}.parquet"
+        if not path.is_file():
+            found.append(f"{path.name}: missing")
+            continue
+        schema = pq.read_schema(path)
+        for field in schemas.MANIFEST:
+            if field.name not in schema.names:
+                found.append(f"{path.name}: column {field.name} missing")
+            elif not (got := schema.field(field.name).type).equals(field.type):
+                found.append(f"{path.name}: column {field.name} is {got}, expected {field.type}")
+        tables[s] = pd.read_parquet(path)
+    for s, df in tables.items():
+        found += _set_problems(folder, s, df)
+    found += _leakage(tables)
+    found += _caps(folder, tables)
+    return found
+
+
+def _set_problems(folder: Path, s: str, df: pd.DataFrame) -> list[str]:
+    out = []
+    bad = ~df["label"].isin([0, 1])
+    out += [
+        f"{s}: pair {p} has label {v}"
+        for p, v in zip(df.loc[bad, "pair_id"], df.loc[bad, "label"], strict=True)
+    ]
+    out += [f"{s}: pair {p} is listed twice" for p in df.loc[df["pair_id"].duplicated(), "pair_id"]]
+    out += [
+        f"{s}: pair {p} has set {v}"
+        for p, v in zip(df["pair_id"], df["set"], strict=True)
+        if v != s
+    ]
+    if s == "test":
+        unnatural = df[df["source"] != "natural"]
+        pairs = zip(unnatural["pair_id"], unnatural["source"], strict=True)
+        out += [f"test: pair {p} is a {v} pair (test is natural pairs only)" for p, v in pairs]
+        counts = df.groupby(["scene", "label"]).size().unstack(fill_value=0)
+        for scene, row in counts.iterrows():
+            if row.get(0, 0) != row.get(1, 0):
+                out.append(f"test: scene {scene} has {row.get(1, 0)} positives and {row.get(0, 0)} "
+                           "negatives (must be balanced)")  # fmt: skip
+    flips = df[df["source"] == "flip"]
+    out += [f"{s}: flip pair {p} has label 1" for p in flips.loc[flips["label"] != 0, "pair_id"]]
+    root = folder / "data"
+    for side in ("a", "b"):
+        missing = [p for p in df[f"path_{side}"].unique() if not (root / p).exists()]
+        out += [f"{s}: image file missing: data/{p}" for p in missing[:MAX_LISTED]]
+        if len(missing) > MAX_LISTED:
+            out.append(f"{s}: ... and {len(missing) - MAX_LISTED} more missing images")
+    return out
+
+
+def _leakage(tables: dict[str, pd.DataFrame]) -> list[str]:
+    if "test" not in tables:
+        return []
+    test = tables["test"]
+    train = pd.concat([df for s, df in tables.items() if s != "test"], ignore_index=True)
+    out = [
+        f"test scene {s} is in a training set"
+        for s in sorted(set(test["scene"]) & set(train["scene"]))
+    ]
+    test_sha = set(test["sha1_a"]) | set(test["sha1_b"])
+    train_sha = set(train["sha1_a"]) | set(train["sha1_b"])
+    out += [
+        f"image sha1 {h} is in test and in training"
+        for h in sorted(test_sha & train_sha)[:MAX_LISTED]
+    ]
+    return out
+
+
+def _caps(folder: Path, tables: dict[str, pd.DataFrame]) -> list[str]:
+    card = folder / "card.json"
+    if not card.is_file():
+        return ["card.json: missing"]
+    cap = json.loads(card.read_text())["parameters"]["max_pairs"]
+    out = []
+    for s in ("train", "train_flip"):
+        for scene, n in (
+            tables.get(s, pd.DataFrame(columns=["scene"])).groupby("scene").size().items()
+        ):
+            if n > cap:
+                out.append(f"{s}: scene {scene} has {n} pairs, over the cap of {cap}")
+    return out
+
+
+def run(config: ValidateConfig) -> Path:
+    """Raise (exit 1) listing every problem; returns the folder when it is valid."""
+    found = problems(config.manifest_dir)
+    if found:
+        raise InvalidManifest(
+            f"{len(found)} problems in {config.manifest_dir}:\n" + "\n".join(found)
+        )
+    log.info("%s is valid", config.manifest_dir)
+    return config.manifest_dir
