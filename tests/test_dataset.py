@@ -1,0 +1,163 @@
+"""flip, split, validate, export on mined synth scenes: the dataset a trainer reads."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from PIL import Image
+
+import doppel_data
+from doppel_data import export, validate
+from doppel_data.errors import UsageError
+from doppel_data.flip import stage as flip
+from doppel_data.mine import stage as mine
+from doppel_data.sources import synth
+from doppel_data.split import stage as split
+
+SCENES = {"ta": ("train", 1), "tb": ("train", 2), "te": ("test", 3)}
+
+
+@pytest.fixture(scope="module")
+def mined(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("ds")
+    scenes = root / "scenes"
+    for name, (_, seed) in SCENES.items():
+        scene = synth.run(synth.SynthConfig(scene=name, seed=seed, views=5, mislabel=1), scenes)
+        mine.run(mine.MineConfig(max_num_features=2048), scene)
+    flip.run(flip.FlipConfig(max_pairs=10, max_num_features=2048), [scenes / "ta", scenes / "tb"])
+    lm = root / "landmarks.csv"
+    lm.write_text(
+        "scene,category,split\n" + "".join(f"{n},synth:{s},{sp}\n" for n, (sp, s) in SCENES.items())
+    )
+    return root
+
+
+def split_config(root: Path, **kw) -> split.SplitConfig:
+    return split.SplitConfig(scenes=root / "scenes", landmarks=root / "landmarks.csv", **kw)
+
+
+def test_flip_pairs_are_mirrored_negatives(mined: Path) -> None:
+    pairs = pd.read_parquet(mined / "scenes" / "ta" / "flip" / "pairs.parquet")
+    assert len(pairs) == 10 and (pairs["label"] == 0).all() and (pairs["source"] == "flip").all()
+    images = pd.read_parquet(mined / "scenes" / "ta" / "flip" / "images.parquet").set_index(
+        "image_id"
+    )
+    orig = pd.read_parquet(mined / "scenes" / "ta" / "images.parquet").set_index("image_id")
+    for _, row in pairs.iterrows():
+        flipped_id = row[f"image_{row['flipped']}"]
+        assert flipped_id.endswith(":flip")
+        src = np.asarray(
+            Image.open(mined / "scenes" / "ta" / orig.loc[flipped_id[:-5], "local_path"])
+        )
+        mir = np.asarray(Image.open(mined / "scenes" / "ta" / images.loc[flipped_id, "local_path"]))
+        assert np.abs(mir[:, ::-1].astype(int) - src).mean() < 3  # really mirrored (JPEG noise)
+    assert (pairs["n_raw_matches"] > 0).any()
+
+
+def test_split_follows_the_paper_and_is_byte_identical(mined: Path, tmp_path: Path) -> None:
+    a = split.run(split_config(mined), tmp_path / "a")
+    b = split.run(split_config(mined), tmp_path / "b")
+    for s in split.SETS:
+        assert (a / f"{s}.parquet").read_bytes() == (b / f"{s}.parquet").read_bytes(), s
+    test = doppel_data.read_manifest(a, "test")
+    assert set(test["scene"]) == {"te"} and (test["source"] == "natural").all()
+    assert (test["label"] == 1).sum() == (test["label"] == 0).sum() > 0
+    train = doppel_data.read_manifest(a, "train")
+    assert set(train["scene"]) == {"ta", "tb"} and not (train["source"] == "flip").any()
+    flips = doppel_data.read_manifest(a, "train_flip")
+    assert (flips.loc[flips["source"] == "flip", "label"] == 0).all()
+    assert ((flips["source"] == "natural") & (flips["label"] == 1)).any()  # their positives
+    for df in (test, train, flips):
+        assert all(Path(p).is_file() for p in df["abs_path_a"])
+    votes = pd.concat(
+        [pd.read_parquet(mined / "scenes" / s / "suspicious.parquet") for s in SCENES]
+    )
+    bad = set(votes.loc[votes["flagged"], "image_id"])
+    assert bad and not (set(train["image_a"]) | set(train["image_b"])) & bad
+    capped = split.run(split_config(mined, max_pairs=10), tmp_path / "c")
+    assert pd.read_parquet(capped / "train.parquet").groupby("scene").size().max() <= 10
+    validate.run(validate.ValidateConfig(manifest_dir=capped))
+
+
+def test_split_refuses_leakage(mined: Path, tmp_path: Path) -> None:
+    # the same photo, resized and recompressed, filed in a test and a training scene
+    scenes = tmp_path / "scenes"
+    shutil.copytree(mined / "scenes", scenes)
+    test_images = pd.read_parquet(scenes / "te" / "images.parquet")
+    train_images = pd.read_parquet(scenes / "ta" / "images.parquet")
+    pairs = pd.read_parquet(scenes / "ta" / "pairs.parquet")
+    victim = pairs.loc[
+        pairs["verified"] & ~pairs["suspicious"] & pairs["label"].notna(), "image_a"
+    ].iloc[0]
+    dst = scenes / "ta" / train_images.set_index("image_id").loc[victim, "local_path"]
+    src = scenes / "te" / test_images["local_path"].iloc[0]
+    Image.open(src).resize((400, 300)).save(dst, quality=80)
+    (scenes / "ta" / "images.parquet").unlink()
+    train_images.assign(
+        sha1=np.where(train_images["image_id"] == victim, "other", train_images["sha1"])
+    ).to_parquet(scenes / "ta" / "images.parquet")
+    config = split.SplitConfig(scenes=scenes, landmarks=mined / "landmarks.csv")
+    with pytest.raises(UsageError, match="look like the same photo"):
+        split.run(config, tmp_path / "m")
+    lm = tmp_path / "lm.csv"
+    lm.write_text(
+        (mined / "landmarks.csv").read_text().replace("tb,synth:2,train", "tb,synth:2,test")
+    )
+    proc = subprocess.run(
+        [sys.executable, "-m", "doppel_data.cli", "split", "--scenes", str(mined / "scenes"),
+         "--landmarks", str(lm), "--out", str(tmp_path / "n"), "--phash-threshold", "0"],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr  # tb is now a test scene: no training use of it
+    lm.write_text("scene,category,split\nta,x,train\n")
+    proc = subprocess.run(
+        [sys.executable, "-m", "doppel_data.cli", "split", "--scenes", str(mined / "scenes"),
+         "--landmarks", str(lm), "--out", str(tmp_path / "o")], capture_output=True, text=True,
+    )  # fmt: skip
+    assert proc.returncode == 2 and "not in" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_validate_names_each_problem(mined: Path, tmp_path: Path) -> None:
+    out = split.run(split_config(mined), tmp_path / "m")
+    test = pd.read_parquet(out / "test.parquet")
+    test.loc[0, "label"] = 1 - test.loc[0, "label"]
+    test.to_parquet(out / "test.parquet")
+    train = pd.read_parquet(out / "train.parquet")
+    (out / "data" / "scenes").unlink()
+    (out / "data" / "scenes").mkdir()
+    pd.concat([train, train.iloc[:1]]).to_parquet(out / "train.parquet")
+    with pytest.raises(validate.InvalidManifest) as e:
+        validate.run(validate.ValidateConfig(manifest_dir=out))
+    text = str(e.value)
+    assert "test: scene te has" in text and "(must be balanced)" in text
+    assert f"train: pair {train['pair_id'].iloc[0]} is listed twice" in text
+    assert "image file missing: data/scenes/" in text
+
+
+def test_export_reads_like_the_official_loader(mined: Path, tmp_path: Path) -> None:
+    manifest = split.run(split_config(mined), tmp_path / "m")
+    out = export.run(export.ExportConfig(manifest_dir=manifest), tmp_path / "export")
+    train = pd.read_parquet(manifest / "train.parquet")
+    flips = pd.read_parquet(manifest / "train_flip.parquet")
+    for name, folder in (("train_pairs_noflip", "train_set_noflip"),
+                         ("train_pairs_flip", "train_set_flip"), ("test_pairs", "test_set")):  # fmt: skip
+        pairs_info = np.load(out / "pairs_metadata" / f"{name}.npy", allow_pickle=True)
+        assert pairs_info.dtype == object and pairs_info.shape[1] == 4
+        for idx in range(len(pairs_info)):
+            name0, name1, label, num_matches = pairs_info[idx]  # the official loader's line
+            for n in (name0, name1):
+                assert Image.open(out / "images" / folder / n).size[0] > 0
+            assert label in (0, 1) and int(num_matches) >= 0
+            if "_flip" in name0 or "flip_" in name0 or "_flip" in name1 or "flip_" in name1:
+                assert label == 0
+    flip_rows = np.load(out / "pairs_metadata" / "train_pairs_flip.npy", allow_pickle=True)
+    assert len(flip_rows) == len(pd.concat([train, flips]).drop_duplicates("pair_id"))
+    assert len(
+        np.load(out / "pairs_metadata" / "train_pairs_noflip.npy", allow_pickle=True)
+    ) == len(train)
