@@ -15,6 +15,7 @@ import typer
 from doppel_data import __version__, crawl, export, validate
 from doppel_data.errors import DoppelError
 from doppel_data.flip import stage as flip
+from doppel_data.megadepth import stage as megadepth
 from doppel_data.mine import knn
 from doppel_data.mine import stage as mine
 from doppel_data.sources import import_folder, synth
@@ -49,6 +50,8 @@ def stage_command(
     for f in dataclasses.fields(config_cls):
         meta = f.metadata
         default = inspect.Parameter.empty if f.default is dataclasses.MISSING else f.default
+        if f.default_factory is not dataclasses.MISSING:
+            default = f.default_factory()
         if meta.get("argument"):
             info = typer.Argument(help=meta["help"], show_default=False)
         else:
@@ -142,6 +145,13 @@ stage_command(
     flip.run,
     {"scene_dirs": (list[Path], typer.Argument(help="Mined scene folders."))},
     help="Mirror one side of sampled positive pairs into training negatives.",
+)
+stage_command(
+    "megadepth",
+    megadepth.MegaDepthConfig,
+    megadepth.run,
+    {"out_dir": (Path, typer.Option("--out", help="Folder for MegaDepth scene pairs."))},
+    help="MegaDepth positives by co-visibility overlap and their mirrored negatives.",
 )
 stage_command(
     "split",

@@ -145,8 +145,8 @@ def test_export_reads_like_the_official_loader(mined: Path, tmp_path: Path) -> N
     out = export.run(export.ExportConfig(manifest_dir=manifest), tmp_path / "export")
     train = pd.read_parquet(manifest / "train.parquet")
     flips = pd.read_parquet(manifest / "train_flip.parquet")
-    for name, folder in (("train_pairs_noflip", "train_set_noflip"),
-                         ("train_pairs_flip", "train_set_flip"), ("test_pairs", "test_set")):  # fmt: skip
+    sets = [("train_pairs_noflip", "train_set_noflip"), ("train_pairs_flip", "train_set_flip")]
+    for name, folder in [*sets, ("test_pairs", "test_set")]:
         pairs_info = np.load(out / "pairs_metadata" / f"{name}.npy", allow_pickle=True)
         assert pairs_info.dtype == object and pairs_info.shape[1] == 4
         for idx in range(len(pairs_info)):

@@ -1,0 +1,1 @@
+"""Stage 3b: MegaDepth pairs (see :mod:`.stage`)."""
