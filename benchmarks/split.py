@@ -1,0 +1,89 @@
+"""split on generated input: 1,000,000 candidate pairs over 222 scenes (16 of them test).
+
+    python benchmarks/split.py [--pairs 1000000] [--scenes 222]
+
+Scene folders get pairs.parquet, flip/pairs.parquet and images.parquet, and the dHash cache is
+filled beforehand (there are no image files), so the figure is the split's own work: reading,
+sampling, leakage checks and writing. Prints seconds and peak RSS.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import resource
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from doppel_data import schemas
+from doppel_data.parquet_io import write_table
+from doppel_data.split import stage as split
+
+
+def make_scene(root: Path, name: str, n_pairs: int, rng: np.random.Generator) -> list[str]:
+    n_img = max(10, int(np.sqrt(n_pairs * 4)))
+    ids = np.array([f"{name}:{k}" for k in range(n_img)], dtype=object)
+    sha1 = np.array([hashlib.sha1(f"{name}:{k}".encode()).hexdigest() for k in range(n_img)])
+    dirs = rng.choice(["north", "south"], n_img)
+    a = rng.integers(0, n_img, n_pairs)
+    b = (a + rng.integers(1, n_img, n_pairs)) % n_img
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    pairs = pd.DataFrame({
+        "scene": name, "image_a": ids[lo], "image_b": ids[hi],
+        "n_kp_a": 4000, "n_kp_b": 4000, "n_raw_matches": rng.integers(1, 500, n_pairs),
+        "n_inliers": rng.integers(0, 400, n_pairs), "config": "UNCALIBRATED",
+        "direction_a": dirs[lo], "direction_b": dirs[hi],
+    }).drop_duplicates(["image_a", "image_b"])  # fmt: skip
+    pairs["verified"] = pairs["n_inliers"] >= 15
+    pairs["label"] = (pairs["direction_a"] == pairs["direction_b"]).astype("Int8")
+    pairs["suspicious"] = rng.random(len(pairs)) < 0.01
+    scene = root / name
+    write_table(pa.Table.from_pandas(pairs[schemas.PAIRS.names], schema=schemas.PAIRS,
+                                     preserve_index=False), scene / "pairs.parquet")  # fmt: skip
+    images = pd.DataFrame({k: None for k in schemas.IMAGES.names}, index=range(n_img))
+    images["image_id"], images["sha1"], images["status"] = ids, sha1, "ok"
+    images["local_path"] = [f"images/{s}.jpg" for s in sha1]
+    write_table(pa.Table.from_pandas(images, schema=schemas.IMAGES, preserve_index=False),
+                scene / "images.parquet")  # fmt: skip
+    return list(sha1)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--pairs", type=int, default=1_000_000)
+    parser.add_argument("--scenes", type=int, default=222)
+    args = parser.parse_args()
+    rng = np.random.default_rng(0)
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp) / "scenes"
+        names = [f"scene_{k:03d}" for k in range(args.scenes)]
+        sha1s = []
+        for name in names:
+            sha1s += make_scene(root, name, args.pairs // args.scenes, rng)
+        hashes = rng.integers(0, 2**63, len(sha1s), dtype=np.int64).astype(np.uint64)
+        write_table(pa.table({"sha1": sha1s, "dhash": hashes}), root / "phash.parquet")
+        lm = Path(tmp) / "landmarks.csv"
+        lm.write_text("scene,category,split\n" + "".join(
+            f"{n},x,{'test' if k < 16 else 'train'}\n" for k, n in enumerate(names)))  # fmt: skip
+        config = split.SplitConfig(scenes=root, landmarks=lm, phash_threshold=2)
+        before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        t = time.perf_counter()
+        out = split.run(config, Path(tmp) / "manifest")
+        seconds = time.perf_counter() - t
+        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        sizes = {s: len(pd.read_parquet(out / f"{s}.parquet")) for s in split.SETS}
+    print(f"{args.pairs:,} candidate pairs over {args.scenes} scenes: split in {seconds:.1f} s, "
+          f"peak RSS {peak / 1024:.0f} MiB ({(peak - before) / 1024:.0f} MiB during the split); "
+          f"rows {sizes}")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
