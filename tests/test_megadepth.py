@@ -86,3 +86,24 @@ def test_megadepth_pairs_from_a_real_reconstruction(megadepth_root: Path, tmp_pa
 def test_no_model_is_a_clear_error(tmp_path: Path) -> None:
     with pytest.raises(UsageError, match="no COLMAP model"):
         megadepth.run(megadepth.MegaDepthConfig(root=tmp_path), tmp_path / "out")
+
+
+def test_layouts_are_found(tmp_path: Path) -> None:
+    for model in (
+        "MegaDepth_v1_SfM/0001/sparse/manhattan/0",
+        "MegaDepth_v1_SfM/0001/sparse/manhattan/1",
+        "Undistorted_SfM/0015/sparse",
+        "plain/sparse/0",
+    ):
+        (tmp_path / model).mkdir(parents=True)
+        (tmp_path / model / "images.bin").write_bytes(b"")
+    for images in ("MegaDepth_v1_SfM/0001", "Undistorted_SfM/0015", "plain"):
+        (tmp_path / images / "images").mkdir()
+    found = [(scene, model.relative_to(tmp_path).as_posix()) for scene, model, _ in
+             megadepth.find_models(tmp_path)]  # fmt: skip
+    assert found == [
+        ("0001", "MegaDepth_v1_SfM/0001/sparse/manhattan/0"),
+        ("0001", "MegaDepth_v1_SfM/0001/sparse/manhattan/1"),
+        ("0015", "Undistorted_SfM/0015/sparse"),
+        ("plain", "plain/sparse/0"),
+    ]
