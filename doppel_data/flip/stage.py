@@ -107,8 +107,7 @@ def run_scene(config: FlipConfig, scene_dir: Path) -> Path:
     extract_missing(config, db, scene_dir, sorted(flip_images["local_path"]))
     named = zip(pos["image_a"].map(path_of), pos["image_b"].map(path_of), strict=True)
     match_missing(config, db, [tuple(sorted(p)) for p in named])
-    raw, n_kp = colmap.read_pairs(db), colmap.keypoint_counts(db)
-    out = flip_pairs(scene_dir.name, pos, raw, path_of, n_kp, config.min_inliers)
+    out = flip_pairs(scene_dir.name, pos, db, path_of, config.min_inliers)
     write_table(pa.Table.from_pandas(out, schema=schemas.FLIP_PAIRS, preserve_index=False),
                 out_dir / "pairs.parquet")  # fmt: skip
     verified = int(out["verified"].sum())
@@ -120,20 +119,31 @@ def run_scene(config: FlipConfig, scene_dir: Path) -> Path:
     return out_dir / "pairs.parquet"
 
 
-def flip_pairs(scene: str, pos: pd.DataFrame, raw: pd.DataFrame, path_of: dict[str, str],
-               n_kp: dict[str, int], min_inliers: int) -> pd.DataFrame:  # fmt: skip
-    """The sampled pairs with the counts of their mirrored version."""
-    stats = raw.set_index(["name_a", "name_b"])
-    out = pos[["image_a", "image_b", "direction_a", "direction_b", "flipped"]].copy()
-    pa_, pb_ = out["image_a"].map(path_of), out["image_b"].map(path_of)
-    found = stats.reindex([tuple(sorted(k)) for k in zip(pa_, pb_, strict=True)])
+def with_counts(
+    pairs: pd.DataFrame, db: Path, path_of: dict[str, str], min_inliers: int
+) -> pd.DataFrame:
+    """Keypoints, raw matches, inliers, geometry and ``verified`` of id pairs, from the
+    database (a pair COLMAP found no match for gets zeros)."""
+    raw = colmap.read_pairs(db).set_index(["name_a", "name_b"])
+    n_kp = colmap.keypoint_counts(db)
+    pa_, pb_ = pairs["image_a"].map(path_of), pairs["image_b"].map(path_of)
+    found = raw.reindex([tuple(sorted(k)) for k in zip(pa_, pb_, strict=True)])
+    out = pairs.copy()
     out["n_kp_a"], out["n_kp_b"] = pa_.map(n_kp).to_numpy(), pb_.map(n_kp).to_numpy()
     out["n_raw_matches"] = found["n_raw_matches"].fillna(0).to_numpy()
     out["n_inliers"] = found["n_inliers"].fillna(0).to_numpy()
     out["config"] = found["config"].fillna("UNDEFINED").to_numpy()
     out["verified"] = out["n_inliers"] >= min_inliers
-    out["label"] = pd.array([0] * len(out), dtype="Int8")
     out["suspicious"] = False
-    out["scene"] = scene
-    out["source"] = "flip"
+    return out
+
+
+def flip_pairs(
+    scene: str, pos: pd.DataFrame, db: Path, path_of: dict[str, str], min_inliers: int
+) -> pd.DataFrame:
+    """The sampled pairs with the counts of their mirrored version."""
+    cols = ["image_a", "image_b", "direction_a", "direction_b", "flipped"]
+    out = with_counts(pos[cols], db, path_of, min_inliers)
+    out["label"] = pd.array([0] * len(out), dtype="Int8")
+    out["scene"], out["source"] = scene, "flip"
     return out[schemas.FLIP_PAIRS.names].reset_index(drop=True)

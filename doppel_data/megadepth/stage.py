@@ -23,8 +23,7 @@ import scipy.sparse as sp
 from doppel_data import schemas
 from doppel_data.config import option
 from doppel_data.errors import UsageError
-from doppel_data.flip.stage import FLIP_SUFFIX, mirror, scene_rng
-from doppel_data.mine import colmap
+from doppel_data.flip.stage import FLIP_SUFFIX, mirror, scene_rng, with_counts
 from doppel_data.mine.stage import ColmapConfig, extract_missing, match_missing
 from doppel_data.parquet_io import write_json, write_table
 
@@ -188,20 +187,11 @@ def _sha1(path: Path) -> str:
     return hashlib.sha1(path.read_bytes()).hexdigest()
 
 
-def _with_counts(scene: str, both: pd.DataFrame, db: Path, path_of: dict[str, str],
-                 min_inliers: int) -> pd.DataFrame:  # fmt: skip
-    raw = colmap.read_pairs(db).set_index(["name_a", "name_b"])
-    n_kp = colmap.keypoint_counts(db)
-    pa_, pb_ = both["image_a"].map(path_of), both["image_b"].map(path_of)
-    found = raw.reindex([tuple(sorted(k)) for k in zip(pa_, pb_, strict=True)])
-    out = both.copy()
-    out["n_kp_a"], out["n_kp_b"] = pa_.map(n_kp).to_numpy(), pb_.map(n_kp).to_numpy()
-    out["n_raw_matches"] = found["n_raw_matches"].fillna(0).to_numpy()
-    out["n_inliers"] = found["n_inliers"].fillna(0).to_numpy()
-    out["config"] = found["config"].fillna("UNDEFINED").to_numpy()
-    out["verified"] = out["n_inliers"] >= min_inliers
+def _with_counts(
+    scene: str, both: pd.DataFrame, db: Path, path_of: dict[str, str], min_inliers: int
+) -> pd.DataFrame:
+    out = with_counts(both, db, path_of, min_inliers)
     out["label"] = out["label"].astype("Int8")
     out["direction_a"] = out["direction_b"] = None
-    out["suspicious"] = False
     out["scene"], out["source"] = scene, "megadepth"
     return out[schemas.MEGADEPTH_PAIRS.names].reset_index(drop=True)
