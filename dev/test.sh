@@ -1,13 +1,14 @@
 #!/usr/bin/env bash
 # Install everything the tests need on a fresh Debian machine, then run lint and the suite.
 # Debian packages: a real MediaWiki + PHP for the crawler tests (no apache2: micro-httpd and
-# php-cgi satisfy the package's dependencies). Python packages: into .venv.
+# php-cgi satisfy the package's dependencies), Chromium and its driver for the report page
+# test. Python packages: into .venv.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 SUDO=""
 if [ "$(id -u)" != 0 ]; then SUDO="sudo"; fi
-DEB_PACKAGES="mediawiki php-sqlite3 php-gd php-cli php8.2-cgi micro-httpd"
+DEB_PACKAGES="mediawiki php-sqlite3 php-gd php-cli php8.2-cgi micro-httpd chromium chromium-driver"
 if ! dpkg -s $DEB_PACKAGES >/dev/null 2>&1; then
     $SUDO apt-get update -qq
     DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends \

@@ -18,6 +18,7 @@ from doppel_data.flip import stage as flip
 from doppel_data.megadepth import stage as megadepth
 from doppel_data.mine import knn
 from doppel_data.mine import stage as mine
+from doppel_data.report import stage as report
 from doppel_data.sources import import_folder, synth
 from doppel_data.split import stage as split
 
@@ -173,6 +174,14 @@ stage_command(
     export.run,
     {"out_dir": (Path, typer.Option("--out", help="Export folder to write."))},
     help="Export a manifest folder in the official Doppelgangers layout.",
+)
+
+stage_command(
+    "report",
+    report.ReportConfig,
+    report.run,
+    {"out_dir": (Path, typer.Option("--out", help="Report folder to write."))},
+    help="Tables, baselines, plots and sheets of pairs of a manifest folder.",
 )
 
 

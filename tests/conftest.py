@@ -8,6 +8,9 @@ from pathlib import Path
 
 import pytest
 
+from doppel_data.flip import stage as flip
+from doppel_data.mine import stage as mine
+from doppel_data.sources import synth
 from tests.mediawiki import fixture
 from tests.mediawiki.wiki import LocalWiki, available
 
@@ -42,3 +45,21 @@ def shared_data() -> Path:
     if not SHARED_DATA.is_dir():
         pytest.skip("../shared/data is not there")
     return SHARED_DATA
+
+
+SCENES = {"ta": ("train", 1), "tb": ("train", 2), "te": ("test", 3)}
+
+
+@pytest.fixture(scope="session")
+def synth_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("ds")
+    scenes = root / "scenes"
+    for name, (_, seed) in SCENES.items():
+        scene = synth.run(synth.SynthConfig(scene=name, seed=seed, views=5, mislabel=1), scenes)
+        mine.run(mine.MineConfig(max_num_features=2048), scene)
+    flip.run(flip.FlipConfig(max_pairs=10, max_num_features=2048), [scenes / "ta", scenes / "tb"])
+    lm = root / "landmarks.csv"
+    lm.write_text(
+        "scene,category,split\n" + "".join(f"{n},synth:{s},{sp}\n" for n, (sp, s) in SCENES.items())
+    )
+    return root

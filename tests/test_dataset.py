@@ -15,27 +15,12 @@ from PIL import Image
 import doppel_data
 from doppel_data import export, validate
 from doppel_data.errors import UsageError
-from doppel_data.flip import stage as flip
-from doppel_data.mine import stage as mine
-from doppel_data.sources import synth
 from doppel_data.split import stage as split
-
-SCENES = {"ta": ("train", 1), "tb": ("train", 2), "te": ("test", 3)}
 
 
 @pytest.fixture(scope="module")
-def mined(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    root = tmp_path_factory.mktemp("ds")
-    scenes = root / "scenes"
-    for name, (_, seed) in SCENES.items():
-        scene = synth.run(synth.SynthConfig(scene=name, seed=seed, views=5, mislabel=1), scenes)
-        mine.run(mine.MineConfig(max_num_features=2048), scene)
-    flip.run(flip.FlipConfig(max_pairs=10, max_num_features=2048), [scenes / "ta", scenes / "tb"])
-    lm = root / "landmarks.csv"
-    lm.write_text(
-        "scene,category,split\n" + "".join(f"{n},synth:{s},{sp}\n" for n, (sp, s) in SCENES.items())
-    )
-    return root
+def mined(synth_dataset: Path) -> Path:
+    return synth_dataset
 
 
 def split_config(root: Path, **kw) -> split.SplitConfig:
@@ -76,7 +61,7 @@ def test_split_follows_the_paper_and_is_byte_identical(mined: Path, tmp_path: Pa
     for df in (test, train, flips):
         assert all(Path(p).is_file() for p in df["abs_path_a"])
     votes = pd.concat(
-        [pd.read_parquet(mined / "scenes" / s / "suspicious.parquet") for s in SCENES]
+        [pd.read_parquet(mined / "scenes" / s / "suspicious.parquet") for s in ("ta", "tb", "te")]
     )
     bad = set(votes.loc[votes["flagged"], "image_id"])
     assert bad and not (set(train["image_a"]) | set(train["image_b"])) & bad

@@ -28,6 +28,7 @@ SUSPICIOUS = pa.schema(
         ("image_id", pa.string()),
         ("direction", pa.string()),
         ("neighbour_directions", pa.list_(pa.string())),
+        ("neighbours", pa.list_(pa.string())),
         ("agreement", pa.float64()),
         ("flagged", pa.bool_()),
     ]
@@ -74,11 +75,14 @@ def knn_votes(
     agreement = np.where(votes > 0, same.sum(axis=1) / np.maximum(votes, 1), np.nan)
     flagged = (votes >= config.min_neighbours) & (agreement < config.min_agreement)
     neighbour_dirs = [list(labels[idx[i][keep[i]]]) for i in range(n)]
+    ids = np.asarray(image_ids, dtype=object)
+    neighbours = [list(ids[idx[i][keep[i]]]) for i in range(n)]
     return pd.DataFrame(
         {
             "image_id": image_ids,
             "direction": directions,
             "neighbour_directions": neighbour_dirs,
+            "neighbours": neighbours,
             "agreement": agreement,
             "flagged": flagged,
         }

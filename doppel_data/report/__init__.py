@@ -1,0 +1,1 @@
+"""Stage 5: the dataset report (see :mod:`.stage`)."""

@@ -1,0 +1,133 @@
+"""Sheets of pairs with their verified matches drawn, and of flagged images with neighbours."""
+
+from __future__ import annotations
+
+import sqlite3
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pycolmap
+from PIL import Image, ImageDraw
+
+ROW_H = 220
+MAX_LINES = 150
+
+
+def _thumb(path: Path, height: int) -> tuple[Image.Image, float]:
+    """A resized copy, or a grey placeholder when the file is gone (a moved dataset)."""
+    if not path.is_file():
+        tile = Image.new("RGB", (height * 4 // 3, height), (200, 200, 200))
+        ImageDraw.Draw(tile).text((6, height // 2), "image file missing", fill="black")
+        return tile, 0.0
+    with Image.open(path) as im:
+        im = im.convert("RGB")
+        scale = height / im.height
+        return im.resize((max(1, round(im.width * scale)), height)), scale
+
+
+def inlier_points(db: Path, name_a: str, name_b: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """Verified match coordinates (in original pixels) of two images, or None."""
+    if not db.is_file():
+        return None
+    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+    try:
+        ids = dict(
+            con.execute("SELECT name, image_id FROM images WHERE name IN (?, ?)", (name_a, name_b))
+        )
+    finally:
+        con.close()
+    if len(ids) < 2:
+        return None
+    d = pycolmap.Database.open(db)
+    try:
+        ia, ib = ids[name_a], ids[name_b]
+        if not d.exists_two_view_geometry(ia, ib):
+            return None
+        matches = d.read_two_view_geometry(ia, ib).inlier_matches
+        ka, kb = d.read_keypoints(ia), d.read_keypoints(ib)
+    finally:
+        d.close()
+    if len(matches) == 0:
+        return None
+    return ka[matches[:, 0], :2], kb[matches[:, 1], :2]
+
+
+def pair_sheet(rows: pd.DataFrame, data_root: Path, title: str, out: Path) -> str | None:
+    """One row per pair: both images, lines between verified matches, a caption."""
+    if rows.empty:
+        return None
+    tiles = []
+    for r in rows.itertuples(index=False):
+        left, sa = _thumb(data_root / r.path_a, ROW_H)
+        right, sb = _thumb(data_root / r.path_b, ROW_H)
+        tile = Image.new("RGB", (left.width + right.width, ROW_H + 24), "white")
+        tile.paste(left, (0, 0))
+        tile.paste(right, (left.width, 0))
+        draw = ImageDraw.Draw(tile)
+        scene_dir = data_root / Path(r.path_a).parts[0] / r.scene
+        local_a = "/".join(Path(r.path_a).parts[2:])
+        local_b = "/".join(Path(r.path_b).parts[2:])
+        pts = inlier_points(scene_dir / "colmap" / "database.db", local_a, local_b)
+        if pts is not None:
+            pa_, pb_ = pts
+            step = max(1, len(pa_) // MAX_LINES)
+            for (xa, ya), (xb, yb) in zip(pa_[::step], pb_[::step], strict=True):
+                draw.line(
+                    [(xa * sa, ya * sa), (left.width + xb * sb, yb * sb)], fill=(0, 200, 0), width=1
+                )
+        label = "positive" if r.label == 1 else "negative"
+        caption = (f"{r.scene} | {label} ({r.source}) | {r.n_inliers} verified, "
+                   f"{r.n_raw_matches} raw, {r.n_kp_a}/{r.n_kp_b} keypoints")  # fmt: skip
+        draw.text((4, ROW_H + 6), caption, fill="black")
+        tiles.append(tile)
+    return _stack(tiles, title, out)
+
+
+def _stack(tiles: list[Image.Image], title: str, out: Path) -> str:
+    width = max(t.width for t in tiles)
+    sheet = Image.new("RGB", (width, 30 + sum(t.height + 8 for t in tiles)), "white")
+    ImageDraw.Draw(sheet).text((6, 8), title, fill="black")
+    y = 30
+    for t in tiles:
+        sheet.paste(t, (0, y))
+        y += t.height + 8
+    out.parent.mkdir(parents=True, exist_ok=True)
+    sheet.save(out)
+    return out.name
+
+
+def flagged_sheet(data_root: Path, scenes: list[str], out: Path, max_images: int = 8) -> str | None:
+    """Images the KNN filter flagged, each beside the neighbours that out-voted it."""
+    tiles = []
+    for scene in scenes:
+        scene_dir = data_root / "scenes" / scene
+        path = scene_dir / "suspicious.parquet"
+        if not path.is_file() or len(tiles) >= max_images:
+            continue
+        votes = pd.read_parquet(path)
+        if "neighbours" not in votes:
+            continue
+        images = pd.read_parquet(scene_dir / "images.parquet").drop_duplicates("image_id")
+        local = dict(zip(images["image_id"], images["local_path"], strict=True))
+        direction = dict(zip(votes["image_id"], votes["direction"], strict=True))
+        for r in votes[votes["flagged"]].itertuples(index=False):
+            ids = [r.image_id, *list(r.neighbours)[:5]]
+            thumbs = [_thumb(scene_dir / local[i], 140)[0] for i in ids if i in local]
+            tile = Image.new("RGB", (sum(t.width + 4 for t in thumbs), 140 + 24), "white")
+            x = 0
+            draw = ImageDraw.Draw(tile)
+            for i, t in zip(ids, thumbs, strict=False):
+                tile.paste(t, (x, 0))
+                mark = "FLAGGED " if i == r.image_id else ""
+                color = "red" if i == r.image_id else "black"
+                draw.text((x + 2, 144), f"{mark}{direction.get(i)}", fill=color)
+                x += t.width + 4
+            tiles.append(tile)
+            if len(tiles) >= max_images:
+                break
+    if not tiles:
+        return None
+    return _stack(
+        tiles, "images flagged by the KNN filter (first) and their nearest neighbours", out
+    )

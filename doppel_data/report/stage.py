@@ -1,0 +1,166 @@
+"""Stage 5, ``doppel-data report``: look at a dataset before training on it.
+
+Writes ``REPORT_DIR/index.html`` (self-contained: relative links to PNGs, no network),
+``report.json`` (every number the page shows) and ``report.md``, with plots in ``plots/`` and
+sheets of pairs in ``sheets/``.
+"""
+
+from __future__ import annotations
+
+import html
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+
+from doppel_data.config import option
+from doppel_data.errors import UsageError
+from doppel_data.manifest import SETS
+from doppel_data.parquet_io import write_bytes_atomic, write_json
+from doppel_data.progress import progress_bar
+from doppel_data.report import plots, sheets
+from doppel_data.report.stats import summarize
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(kw_only=True)
+class ReportConfig:
+    """What to show."""
+
+    manifest_dir: Path = option(help="A folder written by `doppel-data split`.", argument=True)
+    sheet_pairs: int = option(8, help="Pairs per sheet (hardest negatives, weakest positives).")
+    seed: int = option(0, help="Seed of the samples drawn for plots.")
+
+
+def load(manifest_dir: Path) -> dict[str, pd.DataFrame]:
+    sets = {}
+    for s in SETS:
+        path = manifest_dir / f"{s}.parquet"
+        if path.is_file():
+            sets[s] = pd.read_parquet(path)
+    if not sets:
+        raise UsageError(f"{manifest_dir}: no manifest parquet files; run `doppel-data split`")
+    return sets
+
+
+def run(config: ReportConfig, out_dir: Path) -> Path:
+    """Compute, plot and write the report; returns ``index.html``."""
+    sets = {k: v for k, v in load(config.manifest_dir).items() if len(v)}
+    if not sets:
+        raise UsageError(f"{config.manifest_dir}: every set is empty; nothing to report")
+    report = summarize(sets)
+    figures: dict[str, dict[str, str | None]] = {}
+    data_root = config.manifest_dir / "data"
+    with progress_bar("plotting", total=len(sets)) as advance:
+        for name, df in sets.items():
+            figures[name] = {
+                "histogram": plots.histogram(df, name, out_dir / "plots"),
+                "curves": plots.curves(df, name, out_dir / "plots"),
+                "scatter": plots.scatter(df, name, out_dir / "plots", config.seed),
+                "hard_negatives": sheets.pair_sheet(
+                    df[df["label"] == 0].nlargest(config.sheet_pairs, "n_inliers"), data_root,
+                    f"{name}: negatives with the most verified matches (hardest doppelgangers)",
+                    out_dir / "sheets" / f"hard_negatives_{name}.png"),
+                "weak_positives": sheets.pair_sheet(
+                    df[df["label"] == 1].nsmallest(config.sheet_pairs, "n_inliers"), data_root,
+                    f"{name}: positives with the fewest verified matches",
+                    out_dir / "sheets" / f"weak_positives_{name}.png"),
+            }  # fmt: skip
+            advance(1)
+    scenes = sorted(set().union(*(df["scene"] for df in sets.values())))
+    flagged = sheets.flagged_sheet(data_root, scenes, out_dir / "sheets" / "flagged.png")
+    report["figures"] = {
+        name: {k: f"plots/{v}" if k in ("histogram", "curves", "scatter") else f"sheets/{v}"
+               for k, v in figs.items() if v}
+        for name, figs in figures.items()
+    }  # fmt: skip
+    report["figures"]["flagged"] = f"sheets/{flagged}" if flagged else None
+    write_json(out_dir / "report.json", report)
+    write_bytes_atomic(out_dir / "report.md", markdown(report).encode())
+    index = out_dir / "index.html"
+    write_bytes_atomic(index, page(report).encode())
+    log.info(
+        "report of %s pairs in %d sets: %s", f"{report['totals']['pairs']:,}", len(sets), index
+    )
+    return index
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return "undefined (one label)"
+    return f"{v:,}" if isinstance(v, int) else f"{v:.1f}"
+
+
+def _rows(report: dict) -> list[tuple[str, list[str]]]:
+    """(section, markdown-ish rows) shared by the HTML and markdown renderers."""
+    cols = ["images", "pairs", "positives", "negatives", "mean_matches", "p95_matches"]
+    out = []
+    t, p = report["totals"], report["paper_totals"]
+    out.append(("Totals", ["| | ours | paper |", "|---|---|---|"]
+                + [f"| {k} | {_fmt(t[k])} | about {p[k]:,} |" for k in p]))  # fmt: skip
+    for name, s in report["sets"].items():
+        lines = ["| scene | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
+        for scene, row in [*s["scenes"].items(), ("all", s["totals"])]:
+            lines.append(f"| {scene} | " + " | ".join(_fmt(row[c]) if row[c] is not None else "-"
+                                                      for c in cols) + " |")  # fmt: skip
+        out.append((f"Set {name}", lines))
+        b = s["baselines"]
+        if b:
+            paper = report["paper_baselines"]
+            head = ["baseline", "AP (mean of scenes)", "ROC AUC (mean)", "AP pooled",
+                    "ROC AUC pooled", "paper AP", "paper ROC AUC"]  # fmt: skip
+            lines = ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"]
+            for key, v in b.items():
+                lines.append(
+                    f"| {report['baseline_definitions'][key]} | {_fmt(v['ap_mean'])} | "
+                    f"{_fmt(v['roc_auc_mean'])} | {_fmt(v['ap_pooled'])} | "
+                    f"{_fmt(v['roc_auc_pooled'])} | {paper[key]['ap']} | {paper[key]['roc_auc']} |"
+                )
+            out.append((f"Baselines on {name} ({b['matches']['scenes_scored']} scenes with both "
+                        "labels; near 100 means easy negatives)", lines))  # fmt: skip
+    return out
+
+
+def markdown(report: dict) -> str:
+    parts = ["# Dataset report", ""]
+    for title, lines in _rows(report):
+        parts += [f"## {title}", "", *lines, ""]
+    for name, figs in report["figures"].items():
+        if isinstance(figs, dict):
+            parts += [f"![{k} {name}]({v})" for k, v in figs.items()]
+    if report["figures"].get("flagged"):
+        parts.append(f"![flagged images]({report['figures']['flagged']})")
+    return "\n".join(parts) + "\n"
+
+
+def _table_html(lines: list[str]) -> str:
+    rows = [line.strip("|").split("|") for line in lines if not line.startswith("|---")]
+    head = "".join(f"<th>{html.escape(c.strip())}</th>" for c in rows[0])
+    body = "".join(
+        "<tr>" + "".join(f"<td>{html.escape(c.strip())}</td>" for c in r) + "</tr>"
+        for r in rows[1:]
+    )
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def page(report: dict) -> str:
+    parts = ["<!doctype html><html><head><meta charset='utf-8'><title>Dataset report</title>",
+             "<style>body{font-family:sans-serif;margin:2em}table{border-collapse:collapse;"
+             "margin-bottom:1.5em}td,th{border:1px solid #ccc;padding:2px 8px;text-align:right}"
+             "img{max-width:100%;display:block;margin:1em 0}</style></head><body>",
+             "<h1>Dataset report</h1>"]  # fmt: skip
+    for title, lines in _rows(report):
+        parts += [f"<h2>{html.escape(title)}</h2>", _table_html(lines)]
+    for name, figs in report["figures"].items():
+        if not isinstance(figs, dict):
+            continue
+        parts.append(f"<h2>Figures: {html.escape(name)}</h2>")
+        parts += [f"<img src='{html.escape(v)}' alt='{html.escape(k)} {html.escape(name)}'>"
+                  for k, v in figs.items()]  # fmt: skip
+    if report["figures"].get("flagged"):
+        parts += ["<h2>Images flagged by the KNN filter</h2>",
+                  f"<img src='{report['figures']['flagged']}' alt='flagged images'>"]  # fmt: skip
+    parts.append("</body></html>")
+    return "\n".join(parts)

@@ -1,0 +1,93 @@
+"""The numbers of a report: per-scene and per-set tables, and the paper's match baselines."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+
+# Cai et al. 2023: dataset totals (Sec. 4) and Table 1, SIFT+RANSAC baselines on the test set.
+PAPER_TOTALS = {"images": 76_000, "scenes": 222, "pairs": 1_000_000, "negatives": 178_000}
+PAPER_BASELINES = {
+    "matches": {"ap": 83.4, "roc_auc": 80.2},
+    "ratio": {"ap": 81.2, "roc_auc": 77.1},
+}
+BASELINES = {
+    "matches": "#matches: the number of verified matches",
+    "ratio": "%matches: verified matches / keypoints of the image with fewer",
+}
+
+
+def scores(df: pd.DataFrame) -> dict[str, np.ndarray]:
+    """Each baseline's score per pair: higher means "same surface"."""
+    kp = np.minimum(df["n_kp_a"].to_numpy(float), df["n_kp_b"].to_numpy(float))
+    inliers = df["n_inliers"].to_numpy(float)
+    ratio = np.divide(inliers, kp, out=np.zeros_like(inliers), where=kp > 0)
+    return {"matches": inliers, "ratio": ratio}
+
+
+def _num(x: float) -> float | None:
+    return None if x is None or (isinstance(x, float) and math.isnan(x)) else round(float(x), 4)
+
+
+def table(df: pd.DataFrame) -> dict:
+    """images, pairs, positives, negatives, mean and 95th-percentile verified matches."""
+    inl = df["n_inliers"].to_numpy(float)
+    return {
+        "images": int(pd.concat([df["image_a"], df["image_b"]]).nunique()),
+        "pairs": len(df),
+        "positives": int((df["label"] == 1).sum()),
+        "negatives": int((df["label"] == 0).sum()),
+        "mean_matches": _num(inl.mean()) if len(inl) else None,
+        "p95_matches": _num(np.percentile(inl, 95)) if len(inl) else None,
+    }
+
+
+def baseline(df: pd.DataFrame) -> dict:
+    """AP and ROC AUC (in %) of both baselines, per scene and averaged over scenes; None where
+    a scene (or the whole set) has one label only: the scores are undefined there."""
+    from sklearn.metrics import average_precision_score, roc_auc_score
+
+    out = {}
+    for name in BASELINES:
+        per_scene = {}
+        for scene, g in df.groupby("scene", sort=True):
+            y = g["label"].to_numpy(int)
+            if len(np.unique(y)) < 2:
+                per_scene[str(scene)] = {"ap": None, "roc_auc": None}
+                continue
+            s = scores(g)[name]
+            per_scene[str(scene)] = {
+                "ap": _num(100 * average_precision_score(y, s)),
+                "roc_auc": _num(100 * roc_auc_score(y, s)),
+            }
+        defined = [v for v in per_scene.values() if v["ap"] is not None]
+        y = df["label"].to_numpy(int)
+        pooled = len(np.unique(y)) == 2
+        out[name] = {
+            "per_scene": per_scene,
+            "ap_mean": _num(np.mean([v["ap"] for v in defined])) if defined else None,
+            "roc_auc_mean": _num(np.mean([v["roc_auc"] for v in defined])) if defined else None,
+            "ap_pooled": _num(100 * average_precision_score(y, scores(df)[name]))
+            if pooled
+            else None,
+            "roc_auc_pooled": _num(100 * roc_auc_score(y, scores(df)[name])) if pooled else None,
+            "scenes_scored": len(defined),
+        }
+    return out
+
+
+def summarize(sets: dict[str, pd.DataFrame]) -> dict:
+    """Everything the report shows, as plain JSON-able numbers."""
+    report = {"sets": {}, "paper_totals": PAPER_TOTALS, "paper_baselines": PAPER_BASELINES,
+              "baseline_definitions": BASELINES}  # fmt: skip
+    for name, df in sets.items():
+        report["sets"][name] = {
+            "totals": table(df),
+            "scenes": {str(s): table(g) for s, g in df.groupby("scene", sort=True)},
+            "baselines": baseline(df) if len(df) else None,
+        }
+    every = pd.concat(list(sets.values()), ignore_index=True)
+    report["totals"] = {**table(every), "scenes": int(every["scene"].nunique())}
+    return report

@@ -1,0 +1,135 @@
+"""report: numbers equal an independent recomputation, and the page renders in Chromium."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import socket
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import requests
+from sklearn.metrics import average_precision_score, roc_auc_score
+
+from doppel_data.report import stage as report
+from doppel_data.split import stage as split
+
+CHROME_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+               "--disable-component-update", "--no-first-run"]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def reported(synth_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    root = tmp_path_factory.mktemp("report")
+    config = split.SplitConfig(
+        scenes=synth_dataset / "scenes", landmarks=synth_dataset / "landmarks.csv"
+    )
+    manifest = split.run(config, root / "manifest")
+    index = report.run(report.ReportConfig(manifest_dir=manifest, sheet_pairs=3), root / "report")
+    return manifest, index
+
+
+def test_numbers_equal_an_independent_recomputation(reported: tuple[Path, Path]) -> None:
+    manifest, index = reported
+    data = json.loads((index.parent / "report.json").read_text())
+    for s in ("train", "train_flip", "test"):
+        df = pd.read_parquet(manifest / f"{s}.parquet")
+        got = data["sets"][s]
+        assert got["totals"]["pairs"] == len(df)
+        assert got["totals"]["negatives"] == int((df["label"] == 0).sum())
+        assert got["totals"]["images"] == len(set(df["image_a"]) | set(df["image_b"]))
+        assert got["totals"]["p95_matches"] == pytest.approx(
+            np.percentile(df["n_inliers"], 95), abs=1e-3
+        )
+        aps, aucs = [], []
+        for scene, g in df.groupby("scene"):
+            assert got["scenes"][scene]["pairs"] == len(g)
+            assert got["scenes"][scene]["mean_matches"] == pytest.approx(
+                g["n_inliers"].mean(), abs=1e-3
+            )
+            if g["label"].nunique() == 2:
+                y = g["label"].astype(int)
+                aps.append(100 * average_precision_score(y, g["n_inliers"]))
+                aucs.append(100 * roc_auc_score(y, g["n_inliers"]))
+                ratio = g["n_inliers"] / np.minimum(g["n_kp_a"], g["n_kp_b"])
+                scene_ratio = got["baselines"]["ratio"]["per_scene"][scene]
+                assert scene_ratio["ap"] == pytest.approx(
+                    100 * average_precision_score(y, ratio), abs=1e-3
+                )
+        assert got["baselines"]["matches"]["ap_mean"] == pytest.approx(np.mean(aps), abs=1e-3)
+        assert got["baselines"]["matches"]["roc_auc_mean"] == pytest.approx(np.mean(aucs), abs=1e-3)
+    assert data["paper_baselines"]["matches"]["ap"] == 83.4
+
+
+def test_every_image_the_page_names_exists(reported: tuple[Path, Path]) -> None:
+    _, index = reported
+    text = index.read_text()
+    srcs = re.findall(r"<img src='([^']+)'", text)
+    assert len(srcs) >= 10 and "http" not in "".join(srcs)
+    assert all((index.parent / s).is_file() for s in srcs)
+    assert "hard_negatives_test.png" in text and (index.parent / "report.md").is_file()
+
+
+def test_a_single_label_manifest_reports_undefined_ap(
+    reported: tuple[Path, Path], tmp_path: Path
+) -> None:
+    manifest, _ = reported
+    one = tmp_path / "manifest"
+    shutil.copytree(manifest, one, symlinks=True)
+    for s in split.SETS:
+        df = pd.read_parquet(one / f"{s}.parquet")
+        df[df["label"] == 1].to_parquet(one / f"{s}.parquet")
+    index = report.run(report.ReportConfig(manifest_dir=one), tmp_path / "report")
+    data = json.loads((index.parent / "report.json").read_text())
+    assert data["sets"]["test"]["baselines"]["matches"]["ap_mean"] is None
+    assert "undefined (one label)" in index.read_text()
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_page_opens_in_headless_chromium_without_broken_images(
+    reported: tuple[Path, Path], tmp_path: Path
+) -> None:
+    if not (shutil.which("chromium") and shutil.which("chromedriver")):
+        pytest.skip("Debian packages chromium and chromium-driver are not installed")
+    _, index = reported
+    port = _free_port()
+    driver = subprocess.Popen(["chromedriver", f"--port={port}"], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)  # fmt: skip
+    base = f"http://127.0.0.1:{port}"
+    try:
+        for _ in range(100):
+            try:
+                requests.get(f"{base}/status", timeout=1)
+                break
+            except requests.ConnectionError:
+                time.sleep(0.1)
+        caps = {"capabilities": {"alwaysMatch": {"browserName": "chrome", "goog:chromeOptions": {
+            "binary": shutil.which("chromium"),
+            "args": [*CHROME_ARGS, f"--user-data-dir={tmp_path / 'profile'}"]}}}}  # fmt: skip
+        session = requests.post(f"{base}/session", json=caps, timeout=60).json()["value"][
+            "sessionId"
+        ]
+        url = f"{base}/session/{session}"
+        requests.post(f"{url}/url", json={"url": index.resolve().as_uri()}, timeout=60)
+        script = ("return Array.from(document.images).map(i => "
+                  "[i.getAttribute('src'), i.complete && i.naturalWidth > 0]);")  # fmt: skip
+        images = requests.post(f"{url}/execute/sync", json={"script": script, "args": []},
+                               timeout=60).json()["value"]  # fmt: skip
+        title = requests.get(f"{url}/title", timeout=10).json()["value"]
+        requests.delete(url, timeout=30)
+    finally:
+        driver.terminate()
+        driver.wait(10)
+    assert title == "Dataset report"
+    assert len(images) >= 10
+    assert [src for src, ok in images if not ok] == []
