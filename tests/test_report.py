@@ -73,6 +73,7 @@ def test_every_image_the_page_names_exists(reported: tuple[Path, Path]) -> None:
     assert len(srcs) >= 10 and "http" not in "".join(srcs)
     assert all((index.parent / s).is_file() for s in srcs)
     assert "hard_negatives_test.png" in text and (index.parent / "report.md").is_file()
+    assert "sheets/flagged.png" in text  # the planted mislabels, beside their neighbours
 
 
 def test_a_single_label_manifest_reports_undefined_ap(
