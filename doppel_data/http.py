@@ -11,13 +11,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import email.utils
 import logging
 import os
 import random
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from urllib.parse import urljoin, urlsplit
 
@@ -58,6 +59,36 @@ class Politeness:
     max_downloads: int = 2
 
 
+class LocalGate:
+    """Permits within one process: one API request at a time, ``max_downloads`` downloads,
+    and a pause (Retry-After) that holds every thread. A build on a Ray cluster swaps in a
+    gate backed by one actor so that the same rules hold across machines."""
+
+    def __init__(self, max_downloads: int) -> None:
+        self._api = threading.Lock()
+        self._downloads = threading.BoundedSemaphore(max_downloads)
+        self._lock = threading.Lock()
+        self._pause_until = 0.0
+
+    @contextlib.contextmanager
+    def api(self, host: str) -> Iterator[None]:
+        with self._api:
+            yield
+
+    @contextlib.contextmanager
+    def download(self, host: str) -> Iterator[None]:
+        with self._downloads:
+            yield
+
+    def pause(self, host: str, seconds: float) -> None:
+        with self._lock:
+            self._pause_until = max(self._pause_until, time.monotonic() + seconds)
+
+    def pause_left(self, host: str) -> float:
+        with self._lock:
+            return self._pause_until - time.monotonic()
+
+
 class TransientError(Exception):
     """A failure worth another try (connection dropped, body truncated, 5xx)."""
 
@@ -86,6 +117,7 @@ class PoliteClient:
         *,
         allowed_hosts: set[str],
         sleep: Callable[[float], None] = time.sleep,
+        gate: LocalGate | None = None,
     ) -> None:
         self.politeness = politeness
         self.allowed_hosts = {h.lower() for h in allowed_hosts}
@@ -96,10 +128,7 @@ class PoliteClient:
         self._session.mount("http://", adapter)
         self._session.mount("https://", adapter)
         self._session.headers["User-Agent"] = user_agent(politeness.contact)
-        self._pause_lock = threading.Lock()
-        self._pause_until = 0.0
-        self.api_lock = threading.Lock()
-        self.download_slots = threading.BoundedSemaphore(politeness.max_downloads)
+        self.gate = gate or LocalGate(politeness.max_downloads)
         self.requests_sent = 0
 
     def allow_host(self, url: str) -> None:
@@ -108,19 +137,22 @@ class PoliteClient:
         if host:
             self.allowed_hosts.add(host.lower())
 
-    def pause(self, seconds: float, why: str) -> None:
-        """Hold every thread for ``seconds`` (already scaled)."""
-        with self._pause_lock:
-            self._pause_until = max(self._pause_until, time.monotonic() + seconds)
+    def pause(self, seconds: float, why: str, url: str = "") -> None:
+        """Hold every request to that host for ``seconds`` (already scaled)."""
+        self.gate.pause(urlsplit(url).hostname or "", seconds)
         log.warning("pausing all requests for %.1f s: %s", seconds, why)
 
-    def _wait_pause(self) -> None:
-        while True:
-            with self._pause_lock:
-                left = self._pause_until - time.monotonic()
-            if left <= 0:
-                return
-            self._sleep(left)
+    def _wait_pause(self, url: str) -> None:
+        host = urlsplit(url).hostname or ""
+        while (left := self.gate.pause_left(host)) > 0:
+            self._sleep(min(left, 1.0))
+
+    def api_permit(self, url: str):
+        """One API request at a time to this host (across the cluster with a Ray gate)."""
+        return self.gate.api(urlsplit(url).hostname or "")
+
+    def download_permit(self, url: str):
+        return self.gate.download(urlsplit(url).hostname or "")
 
     def _backoff(self, attempt: int) -> float:
         p = self.politeness
@@ -131,7 +163,7 @@ class PoliteClient:
         """GET with retries; returns the last response (maybe 4xx), body fully read."""
         last = "no attempt"
         for attempt in range(self.politeness.max_retries + 1):
-            self._wait_pause()
+            self._wait_pause(url)
             try:
                 resp = self._get_following(url, params)
             except TransientError as e:
@@ -143,7 +175,7 @@ class PoliteClient:
             if resp.status_code in (429, 503):
                 wait = parse_retry_after(resp.headers.get("Retry-After"), default=5.0)
                 last = f"HTTP {resp.status_code}"
-                self.pause(wait * self.scale, f"{last} with Retry-After {wait:g} s from {url}")
+                self.pause(wait * self.scale, f"{last} with Retry-After {wait:g} s from {url}", url)
                 continue
             if resp.status_code >= 500:
                 last = f"HTTP {resp.status_code}"

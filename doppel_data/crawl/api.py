@@ -30,7 +30,7 @@ class MediaWikiAPI:
         """One API request; maxlag errors wait as Retry-After says and try again."""
         full = {"format": "json", "formatversion": "2", "maxlag": MAXLAG_S, **params}
         for _ in range(self.client.politeness.max_retries + 1):
-            with self.client.api_lock:
+            with self.client.api_permit(self.url):
                 self.requests += 1
                 resp = self.client.get(self.url, full)
             try:
@@ -45,7 +45,8 @@ class MediaWikiAPI:
                 return data
             if error.get("code") == "maxlag":
                 wait = parse_retry_after(resp.headers.get("Retry-After"), default=5.0)
-                self.client.pause(wait * self.client.scale, f"maxlag: {error.get('info', '')}")
+                why = f"maxlag: {error.get('info', '')}"
+                self.client.pause(wait * self.client.scale, why, self.url)
                 continue
             raise RemoteError(f"API error {error.get('code')}: {error.get('info')}")
         raise RemoteError(f"{self.url} stayed lagged (maxlag) after every retry; try later")

@@ -62,7 +62,7 @@ def fetch(client: PoliteClient, job: DownloadJob, images_dir: Path, max_pixels: 
     reason = "not tried"
     for _ in range(DECODE_TRIES):
         try:
-            with client.download_slots:
+            with client.download_permit(job.url):
                 resp = client.get(job.url)
         except RemoteError as e:
             return {"status": "failed", "reason": str(e)}

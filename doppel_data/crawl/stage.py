@@ -30,7 +30,7 @@ from doppel_data.crawl.state import CrawlState
 from doppel_data.crawl.walk import CategoryNode, category_title, walk
 from doppel_data.directions import LABELS
 from doppel_data.errors import UsageError
-from doppel_data.http import PoliteClient, Politeness, is_wikimedia, require_contact
+from doppel_data.http import LocalGate, PoliteClient, Politeness, is_wikimedia, require_contact
 from doppel_data.parquet_io import write_json, write_table
 from doppel_data.progress import progress_bar
 
@@ -114,8 +114,9 @@ def read_overrides(path: Path | None) -> dict[str, str | None]:
     return out
 
 
-def run(config: CrawlConfig, out_dir: Path) -> Path:
-    """Crawl one category into ``out_dir/<scene>``; returns the scene folder."""
+def run(config: CrawlConfig, out_dir: Path, *, gate: LocalGate | None = None) -> Path:
+    """Crawl one category into ``out_dir/<scene>``; returns the scene folder. ``gate`` shares
+    the politeness permits with other crawls (a build; see doppel_data.build)."""
     validate(config)
     overrides = read_overrides(config.directions)
     scene = config.scene or slug(config.category)
@@ -129,6 +130,7 @@ def run(config: CrawlConfig, out_dir: Path) -> Path:
             max_downloads=config.downloads,
         ),
         allowed_hosts={urlsplit(config.api_url).hostname or ""},
+        gate=gate,
     )
     api = MediaWikiAPI(config.api_url, client)
     if config.dry_run:
