@@ -13,6 +13,7 @@ from typing import Annotated, Any, get_type_hints
 import typer
 
 from doppel_data import __version__, crawl, export, validate
+from doppel_data.build import stage as build
 from doppel_data.errors import DoppelError
 from doppel_data.flip import stage as flip
 from doppel_data.megadepth import stage as megadepth
@@ -182,6 +183,14 @@ stage_command(
     report.run,
     {"out_dir": (Path, typer.Option("--out", help="Report folder to write."))},
     help="Tables, baselines, plots and sheets of pairs of a manifest folder.",
+)
+
+stage_command(
+    "build",
+    build.BuildConfig,
+    build.run,
+    {"out_dir": (Path, typer.Option("--out", help="Build folder (scenes, manifest, report)."))},
+    help="Crawl or make, mine, flip every scene of a landmark list, then split and report.",
 )
 
 
