@@ -51,5 +51,6 @@ def read_table(path: Path) -> pa.Table:
 
 
 def write_json(path: Path, data: Any) -> Path:
-    write_bytes_atomic(path, (json.dumps(data, indent=2, sort_keys=True) + "\n").encode())
+    text = json.dumps(data, indent=2, sort_keys=True, default=str)
+    write_bytes_atomic(path, (text + "\n").encode())
     return path

@@ -103,8 +103,8 @@ def run(config: FilterConfig, scene_dir: Path) -> Path:
     images = images[(images["status"] == "ok") & images["direction"].notna()]
     images = images.drop_duplicates("local_path")
     votes = knn_votes(images["image_id"].tolist(), images["direction"].tolist(), pairs, config)
-    write_table(pa.Table.from_pandas(votes, schema=SUSPICIOUS, preserve_index=False),
-                scene_dir / "suspicious.parquet")  # fmt: skip
+    table = pa.Table.from_pylist(votes.to_dict("records"), schema=SUSPICIOUS)  # also when empty
+    write_table(table, scene_dir / "suspicious.parquet")
     bad = set(votes.loc[votes["flagged"], "image_id"])
     pairs["suspicious"] = pairs["image_a"].isin(bad) | pairs["image_b"].isin(bad)
     write_table(pa.Table.from_pandas(pairs, schema=PAIRS_SCHEMA, preserve_index=False), pairs_path)

@@ -1,0 +1,136 @@
+"""build: the whole pipeline on synth scenes, local photos and the test wiki; resume; Ray."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from doppel_data.build import stage as build
+from doppel_data.errors import DoppelError
+from tests.mediawiki import fixture
+from tests.mediawiki.wiki import LocalWiki
+
+TOML = "[synth]\nviews = 4\n\n[mine]\nmax_num_features = 1024\n\n[flip]\nmax_pairs = 6\n"
+
+
+def landmarks(path: Path, rows: list[tuple[str, str, str]]) -> Path:
+    path.write_text("scene,category,split\n" + "".join(f"{a},{b},{c}\n" for a, b, c in rows))
+    return path
+
+
+def markers(out: Path) -> dict[str, float]:
+    return {
+        str(p.relative_to(out)): p.stat().st_mtime_ns
+        for p in sorted(out.glob("scenes/*/.build/*.json"))
+    }
+
+
+def test_local_build_resumes_and_reports_failures(tmp_path: Path, shared_data: Path) -> None:
+    lm = landmarks(tmp_path / "lm.csv", [
+        ("sa", "synth:1", "train"), ("sb", "synth:2", "train"), ("sc", "synth:3", "test"),
+        ("photos", f"folder:{shared_data / 'lightglue'}", "train"),
+        ("broken", f"folder:{tmp_path / 'nowhere'}", "train"),
+    ])  # fmt: skip
+    (tmp_path / "b.toml").write_text(TOML)
+    cmd = [sys.executable, "-m", "doppel_data.cli", "build", str(lm), "--config",
+           str(tmp_path / "b.toml"), "--out", str(tmp_path / "out"), "--workers", "2"]  # fmt: skip
+    first = subprocess.run(cmd, capture_output=True, text=True)
+    assert first.returncode == 1, first.stderr
+    assert "1/5 scenes failed" in first.stderr and "broken: source failed" in first.stderr
+    assert "Traceback" not in first.stderr
+    out = tmp_path / "out"
+    summary = json.loads((out / "build.json").read_text())
+    assert summary["failed"] == ["broken"]
+    assert [r["stage"] for r in summary["scenes"]["sa"]] == ["source", "mine", "flip"]
+    assert [r["stage"] for r in summary["scenes"]["sc"]] == ["source", "mine"]  # no flips in test
+    assert (out / "report" / "index.html").is_file()
+    assert len(pd.read_parquet(out / "manifest" / "test.parquet")) > 0
+    before = markers(out)
+    again = subprocess.run(cmd, capture_output=True, text=True)
+    assert again.returncode == 1
+    assert markers(out) == before  # nothing redone
+    assert "split, validate and report are up to date" in again.stderr
+    (tmp_path / "b.toml").write_text(TOML.replace("max_pairs = 6", "max_pairs = 4"))
+    subprocess.run(cmd, capture_output=True, text=True)
+    after = markers(out)
+    changed = {k for k in after if after[k] != before.get(k)}
+    assert changed == {"scenes/sa/.build/flip.json", "scenes/sb/.build/flip.json",
+                       "scenes/photos/.build/flip.json"}  # fmt: skip
+
+
+ray = pytest.importorskip("ray", reason="Ray is an optional extra (pip install doppel-data[ray])")
+
+
+@pytest.fixture(scope="module")
+def ray_cluster():
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+             runtime_env={"env_vars": {"DOPPEL_DATA_SLEEP_SCALE": "0.1"}})  # fmt: skip
+    yield
+    ray.shutdown()
+
+
+def names(root: Path) -> list[str]:
+    """Output files, leaving out markers and COLMAP's database files."""
+    skip = (".db", ".db-wal", ".db-shm")
+    files = (p for p in root.rglob("*") if p.is_file() and ".build" not in p.parts)
+    return sorted(str(p.relative_to(root)) for p in files if not p.name.endswith(skip))
+
+
+def test_ray_build_writes_the_same_files_as_local(ray_cluster, tmp_path: Path) -> None:
+    lm = landmarks(tmp_path / "lm.csv", [("ra", "synth:5", "train"), ("rb", "synth:6", "test")])
+    (tmp_path / "b.toml").write_text(TOML)
+    outs = {}
+    for executor in ("local", "ray"):
+        cfg = build.BuildConfig(
+            landmarks=lm, config=tmp_path / "b.toml", executor=executor, mine_cpus=1
+        )
+        build.run(cfg, tmp_path / executor)
+        outs[executor] = tmp_path / executor
+    local, remote = outs["local"], outs["ray"]
+    assert names(local) == names(remote)
+    for scene in ("ra", "rb"):
+        a = (local / "scenes" / scene / "images.parquet").read_bytes()
+        assert a == (remote / "scenes" / scene / "images.parquet").read_bytes()
+        pa_ = pd.read_parquet(local / "scenes" / scene / "pairs.parquet").set_index(
+            ["image_a", "image_b"]
+        )
+        pb_ = pd.read_parquet(remote / "scenes" / scene / "pairs.parquet").set_index(
+            ["image_a", "image_b"]
+        )
+        assert pa_.index.equals(pb_.index)
+        assert ((pa_["n_inliers"] - pb_["n_inliers"]).abs() <= 0.05 * pa_["n_inliers"] + 2).all()
+
+
+def test_ray_crawls_keep_politeness_cluster_wide(
+    ray_cluster, wiki: LocalWiki, tmp_path: Path
+) -> None:
+    lm = landmarks(tmp_path / "lm.csv", [
+        ("north", fixture.NORTH, "train"), ("south", fixture.SOUTH, "train"),
+        ("east", fixture.EAST, "test"),
+    ])  # fmt: skip
+    (tmp_path / "b.toml").write_text("[crawl]\nwidth = 250\n[mine]\nmax_num_features = 512\n")
+    wiki.set_rules([{"match": "#^/api\\.php#", "do": "status", "status": 429, "retry_after": "10",
+                     "times": 1}])  # fmt: skip
+    cfg = build.BuildConfig(
+        landmarks=lm, config=tmp_path / "b.toml", executor="ray", api_url=wiki.api_url,
+        contact="tests@example.org", mine_cpus=1,
+    )  # fmt: skip
+    # east has one image (mining needs two); the crawled photos make no pairs to report
+    with pytest.raises(DoppelError):
+        build.run(cfg, tmp_path / "out")
+    summary = json.loads((tmp_path / "out" / "build.json").read_text())
+    assert summary["failed"] == ["east"]
+    assert summary["permits"]["api"] <= 1 and 1 <= summary["permits"]["downloads"] <= 2
+    seen = wiki.requests_seen()
+    i429 = next(i for i, r in enumerate(seen) if r["rule"] == "status")
+    after = [r["t"] for r in seen[i429 + 1 :]]
+    assert after and min(after) - seen[i429]["t"] >= 10 * 0.1 * 0.9  # every worker paused
+    north = pd.read_parquet(tmp_path / "out" / "scenes" / "north" / "images.parquet")
+    assert (north["status"] == "ok").sum() > 100
+    assert os.path.isfile(tmp_path / "out" / "scenes" / "south" / "pairs.parquet")
