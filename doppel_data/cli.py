@@ -12,7 +12,7 @@ from typing import Annotated, Any, get_type_hints
 
 import typer
 
-from doppel_data import __version__, crawl, export, validate
+from doppel_data import __version__, crawl, discover, export, validate
 from doppel_data.build import stage as build
 from doppel_data.errors import DoppelError
 from doppel_data.flip import stage as flip
@@ -195,6 +195,21 @@ stage_command(
     build.run,
     {"out_dir": (Path, typer.Option("--out", help="Build folder (scenes, manifest, report)."))},
     help="Crawl or make, mine, flip every scene of a landmark list, then split and report.",
+)
+
+stage_command(
+    "discover",
+    discover.DiscoverConfig,
+    discover.run,
+    {"out": (Path, typer.Option("--out", help="CSV of candidate landmarks to write."))},
+    help="Find landmark categories with direction subcategories (seeds and search).",
+)
+stage_command(
+    "check-landmarks",
+    discover.CheckConfig,
+    discover.check,
+    {},
+    help="Say for each row of a landmark list whether its category exists and has sides.",
 )
 
 

@@ -1,0 +1,193 @@
+"""``doppel-data discover`` and ``check-landmarks``: find and check landmark categories.
+
+How the paper assembled its list: landmarks whose Commons category has direction-keyworded
+subcategories. ``discover`` walks seed categories and searches the category namespace
+(``list=search``) for phrases like "North facade of" in the supported languages; each hit
+with a direction label names its parents as candidate landmarks. Every candidate is then
+described by its direction subcategories: how many, files per direction, and whether two of
+them face each other (a natural source of negatives).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import logging
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from urllib.parse import urlsplit
+
+from doppel_data.config import option
+from doppel_data.crawl.api import MediaWikiAPI
+from doppel_data.crawl.stage import COMMONS_API, slug
+from doppel_data.crawl.walk import Walker, category_title
+from doppel_data.directions import detect, opposite
+from doppel_data.errors import DoppelError, UsageError
+from doppel_data.http import PoliteClient, Politeness, require_contact
+from doppel_data.parquet_io import write_bytes_atomic
+
+log = logging.getLogger(__name__)
+
+SEARCH_PHRASES = (
+    "North facade of", "South facade of", "East facade of", "West facade of", "North side of",
+    "Façade nord", "Façade sud", "Nordseite", "Südseite", "Nordfassade", "Westfassade",
+    "Fachada norte", "Fachada sur", "Facciata nord", "Lato sud",
+)  # fmt: skip
+COLUMNS = ["category", "scene", "labelled_subcategories", "files_per_direction", "directions",
+           "has_opposite"]  # fmt: skip
+
+
+@dataclass(kw_only=True)
+class DiscoverConfig:
+    """Where to look for landmarks."""
+
+    seed: list[str] = field(default_factory=list, metadata={
+        "help": "Category to walk for landmarks (repeatable).", "argument": False,
+        "envvar": None, "flag": None})  # fmt: skip
+    search: list[str] = field(default_factory=list, metadata={
+        "help": "Phrase to search category names for (repeatable; default: direction phrases "
+                "in five languages, when no --seed is given).", "argument": False,
+        "envvar": None, "flag": None})  # fmt: skip
+    api_url: str = option(COMMONS_API, help="api.php of the wiki.")
+    contact: str | None = option(
+        None, envvar="DOPPEL_DATA_CONTACT", help="E-mail or URL for the User-Agent (Wikimedia)."
+    )
+    max_depth: int = option(2, help="How deep to walk seed categories.")
+    limit: int = option(200, help="Search hits per phrase at most.")
+
+
+def _api(api_url: str, contact: str | None) -> MediaWikiAPI:
+    require_contact(api_url, contact)
+    hosts = {urlsplit(api_url).hostname or ""}
+    client = PoliteClient(Politeness(contact=contact), allowed_hosts=hosts)
+    return MediaWikiAPI(api_url, client)
+
+
+def describe(walker: Walker, page_id: int, title: str) -> dict:
+    """A candidate's direction subcategories: counts, files per direction, opposites."""
+    files: dict[str, int] = {}
+    n = 0
+    for sub, _ in walker.subcategories(page_id):
+        label = detect(sub["title"].removeprefix("Category:")).label
+        if label:
+            n += 1
+            count = int((sub.get("categoryinfo") or {}).get("files", 0))
+            files[label] = files.get(label, 0) + max(0, count)
+    labels = sorted(files)
+    return {
+        "category": title, "scene": slug(title), "labelled_subcategories": n,
+        "files_per_direction": ";".join(f"{k}:{files[k]}" for k in labels),
+        "directions": ";".join(labels),
+        "has_opposite": any(opposite(a) in files for a in labels),
+    }  # fmt: skip
+
+
+def _search_hits(api: MediaWikiAPI, phrase: str, limit: int) -> list[str]:
+    titles: list[str] = []
+    for data in api.query({"list": "search", "srsearch": phrase, "srnamespace": 14,
+                           "srlimit": min(limit, 500), "srwhat": "title"}):  # fmt: skip
+        titles += [h["title"] for h in data.get("query", {}).get("search", [])]
+        if len(titles) >= limit:
+            break
+    return [t for t in titles[:limit] if detect(t.removeprefix("Category:")).label]
+
+
+def _parents(api: MediaWikiAPI, titles: list[str]) -> dict[str, int]:
+    """Parent categories (title -> page id) of direction categories, not labelled themselves."""
+    out: dict[str, int] = {}
+    for start in range(0, len(titles), 50):
+        batch = "|".join(titles[start : start + 50])
+        params = {"titles": batch, "prop": "categories", "clshow": "!hidden", "cllimit": "max"}
+        pages, _ = api.query_pages(params)
+        parents = {c["title"] for p in pages.values() for c in p.get("categories", [])}
+        parents = [t for t in parents if not detect(t.removeprefix("Category:")).label]
+        if parents:
+            info, _ = api.query_pages({"titles": "|".join(sorted(parents)[:50])})
+            out.update({p["title"]: p["pageid"] for p in info.values() if p.get("pageid")})
+    return out
+
+
+def run(config: DiscoverConfig, out: Path) -> Path:
+    """Write the candidates CSV; returns its path."""
+    api = _api(config.api_url, config.contact)
+    walker = Walker(api)
+    candidates: dict[str, int] = {}
+    for seed in config.seed:
+        page, _ = walker.resolve(category_title(seed))
+        queue = deque([(page["pageid"], page["title"], 0)])
+        seen = {page["pageid"]}
+        while queue:
+            pid, title, depth = queue.popleft()
+            candidates[title] = pid
+            if depth >= config.max_depth:
+                continue
+            for sub, _ in walker.subcategories(pid):
+                labelled = detect(sub["title"].removeprefix("Category:")).label
+                if sub["pageid"] not in seen and not labelled:
+                    seen.add(sub["pageid"])
+                    queue.append((sub["pageid"], sub["title"], depth + 1))
+    phrases = config.search or ([] if config.seed else list(SEARCH_PHRASES))
+    for phrase in phrases:
+        hits = _search_hits(api, phrase, config.limit)
+        candidates.update(_parents(api, hits))
+        log.info("'%s': %d direction categories", phrase, len(hits))
+    rows = [describe(walker, pid, title) for title, pid in sorted(candidates.items())]
+    rows = [r for r in rows if r["labelled_subcategories"] > 0]
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    write_bytes_atomic(out, buf.getvalue().encode())
+    log.info("%d candidate landmarks (%d with opposite directions), %d API requests", len(rows),
+             sum(r["has_opposite"] for r in rows), api.requests)  # fmt: skip
+    return out
+
+
+@dataclass(kw_only=True)
+class CheckConfig:
+    """The landmark list to check."""
+
+    landmarks: Path = option(help="CSV of scene,category,split.", argument=True)
+    api_url: str = option(COMMONS_API, help="api.php of the wiki.")
+    contact: str | None = option(
+        None, envvar="DOPPEL_DATA_CONTACT", help="E-mail or URL for the User-Agent (Wikimedia)."
+    )
+
+
+class CheckFailed(DoppelError):
+    exit_code = 1
+
+
+def check(config: CheckConfig) -> Path:
+    """Print, per row: exists, redirects, direction subcategories. Exit 1 when any is missing."""
+    if not config.landmarks.is_file():
+        raise UsageError(f"{config.landmarks}: no such file")
+    with open(config.landmarks, newline="", encoding="utf-8") as f:
+        rows = list(csv.DictReader(f))
+    api = None
+    problems = []
+    for row in rows:
+        category = row["category"].strip()
+        if category.startswith(("synth:", "folder:")):
+            ok = category.startswith("synth:") or Path(category[7:]).is_dir()
+            print(f"{row['scene']}: {category}: {'ok' if ok else 'folder missing'}")
+            if not ok:
+                problems.append(row["scene"])
+            continue
+        api = api or _api(config.api_url, config.contact)
+        walker = Walker(api)
+        try:
+            page, origin = walker.resolve(category_title(category))
+        except UsageError:
+            print(f"{row['scene']}: {category}: MISSING")
+            problems.append(row["scene"])
+            continue
+        d = describe(walker, page["pageid"], page["title"])
+        red = f", redirects to {page['title']}" if origin else ""
+        sides = f"{d['labelled_subcategories']} direction subcategories"
+        print(f"{row['scene']}: {category}: exists{red}; {sides} ({d['directions'] or 'none'}), "
+              f"opposite: {d['has_opposite']}")  # fmt: skip
+    if problems:
+        raise CheckFailed(f"{len(problems)}/{len(rows)} landmarks missing: {', '.join(problems)}")
+    return config.landmarks
