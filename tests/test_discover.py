@@ -1,0 +1,46 @@
+"""discover and check-landmarks against the test wiki."""
+
+from __future__ import annotations
+
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
+from doppel_data import discover
+from tests.mediawiki import fixture
+from tests.mediawiki.wiki import LocalWiki
+
+
+def test_discover_by_search_and_by_seed(wiki: LocalWiki, tmp_path: Path) -> None:
+    for kw, name in (({}, "search.csv"), ({"seed": [f"{fixture.ROOT} (old name)"]}, "seed.csv")):
+        out = discover.run(discover.DiscoverConfig(api_url=wiki.api_url, **kw), tmp_path / name)
+        rows = list(csv.DictReader(out.open()))
+        assert [r["category"] for r in rows] == [f"Category:{fixture.ROOT}"]
+        row = rows[0]
+        assert row["directions"] == "east;north;south;west" and row["has_opposite"] == "True"
+        assert row["labelled_subcategories"] == "4"
+        assert "north:10" in row["files_per_direction"]  # from the wiki's own counts
+
+
+def test_check_landmarks_says_what_exists(wiki: LocalWiki, tmp_path: Path) -> None:
+    lm = tmp_path / "lm.csv"
+    lm.write_text(
+        "scene,category,split\n"
+        f"arch,{fixture.ROOT} (old name),train\n"
+        f"carolina,{fixture.CAROLINA},train\n"
+        "ghost,No such landmark,test\n"
+        "made,synth:1,train\n"
+    )
+    cmd = ["check-landmarks", str(lm), "--api-url", wiki.api_url]
+    proc = subprocess.run(
+        [sys.executable, "-m", "doppel_data.cli", *cmd], capture_output=True, text=True
+    )
+    assert proc.returncode == 1
+    lines = proc.stdout.splitlines()
+    assert lines[0].startswith("arch: ") and f"redirects to Category:{fixture.ROOT}" in lines[0]
+    assert "4 direction subcategories" in lines[0] and "opposite: True" in lines[0]
+    assert "0 direction subcategories" in lines[1]
+    assert lines[2] == "ghost: No such landmark: MISSING"
+    assert lines[3] == "made: synth:1: ok"
+    assert "1/4 landmarks missing: ghost" in proc.stderr
