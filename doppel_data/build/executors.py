@@ -58,7 +58,9 @@ def run_local(rows: list[dict], settings: dict, scenes_dir: Path, workers: int,
         gate = SharedGate(manager, max_downloads)
         ctx = mp.get_context("spawn")  # pycolmap and threads: no fork
         with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            futures = [pool.submit(tasks.run_scene, row, settings, scenes_dir, gate) for row in rows]
+            futures = [
+                pool.submit(tasks.run_scene, row, settings, scenes_dir, gate) for row in rows
+            ]
             for fut in as_completed(futures):
                 on_result(fut.result())
 
@@ -143,7 +145,9 @@ class RayGate:
         return self._ray.get(self._actor.pause_left.remote(host))
 
 
-def _ray_stage(row: dict, stage: str, settings: dict, scenes_dir: Path, upstream: dict | None) -> dict:
+def _ray_stage(
+    row: dict, stage: str, settings: dict, scenes_dir: Path, upstream: dict | None
+) -> dict:
     if upstream is not None and upstream["status"] == "failed":
         return {"scene": row["scene"], "stage": stage, "status": "failed",
                 "error": f"not run: {upstream['stage']} failed", "params": ""}  # fmt: skip
@@ -170,7 +174,11 @@ def run_ray(rows: list[dict], settings: dict, scenes_dir: Path, address: str | N
         prev = None
         chain = []
         for stage in tasks.stage_configs(row, settings):
-            opts = {"num_cpus": mine_cpus, "num_gpus": gpus} if stage in ("mine", "flip") else {"num_cpus": 1}
+            opts = (
+                {"num_cpus": mine_cpus, "num_gpus": gpus}
+                if stage in ("mine", "flip")
+                else {"num_cpus": 1}
+            )
             prev = stage_task.options(**opts).remote(row, stage, settings, scenes_dir, prev)
             chain.append(prev)
         chains[row["scene"]] = chain

@@ -18,12 +18,12 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 
 from doppel_data import crawl, validate
-from doppel_data.build import executors, tasks
+from doppel_data.build import executors
+from doppel_data.config import option
 from doppel_data.errors import DoppelError, UsageError
 from doppel_data.flip import stage as flip
 from doppel_data.megadepth import stage as megadepth
 from doppel_data.mine import stage as mine
-from doppel_data.config import option
 from doppel_data.parquet_io import write_json
 from doppel_data.report import stage as report
 from doppel_data.sources import synth
@@ -49,11 +49,13 @@ class BuildConfig:
     landmarks: Path = option(Path("manifests/landmarks.csv"), argument=True,
                              help="CSV of scene,category,split (category: Commons, folder:PATH "
                                   "or synth:SEED).")  # fmt: skip
-    config: Path | None = option(None, help="TOML file with [crawl], [mine], [flip], [split] ... "
-                                            "sections of stage options; flags override it.")  # fmt: skip
+    config: Path | None = option(
+        None, help="TOML with [crawl], [mine], [flip], [split] ... sections; flags override it."
+    )
     api_url: str | None = option(None, help="api.php for Commons categories (overrides [crawl]).")
-    contact: str | None = option(None, envvar="DOPPEL_DATA_CONTACT",
-                                 help="Contact for the User-Agent (overrides [crawl]).")  # fmt: skip
+    contact: str | None = option(
+        None, envvar="DOPPEL_DATA_CONTACT", help="Contact for the User-Agent (overrides [crawl])."
+    )
     megadepth: Path | None = option(None, help="MegaDepth root; its pairs join the training set.")
     executor: str = option("local", help="local (a process pool) or ray.")
     address: str | None = option(None, help="Ray cluster address (default: start a local one).")
@@ -73,7 +75,9 @@ def settings_from(config: BuildConfig) -> dict[str, dict]:
             raise UsageError(f"--config {config.config}: {e}") from None
         for section, values in data.items():
             if section not in SECTIONS:
-                raise UsageError(f"--config: unknown section [{section}]; use {', '.join(SECTIONS)}")
+                raise UsageError(
+                    f"--config: unknown section [{section}]; use {', '.join(SECTIONS)}"
+                )
             known = {f.name for f in fields(SECTIONS[section])}
             bad = sorted(set(values) - known)
             if bad:
@@ -92,7 +96,11 @@ def read_rows(path: Path) -> list[dict]:
     with open(path, newline="", encoding="utf-8") as f:
         rows = [{k: (v or "").strip() for k, v in r.items()} for r in csv.DictReader(f)]
     for n, row in enumerate(rows, 2):
-        if not row.get("scene") or not row.get("category") or row.get("split") not in ("train", "test"):
+        if (
+            not row.get("scene")
+            or not row.get("category")
+            or row.get("split") not in ("train", "test")
+        ):
             raise UsageError(f"{path}:{n}: need scene, category and split (train or test)")
     return rows
 
@@ -110,8 +118,10 @@ def run(config: BuildConfig, out_dir: Path) -> Path:
         scene = results[0]["scene"]
         summary[scene] = results
         counts["failed" if results[-1]["status"] == "failed" else "done"] += 1
-        log.info("scenes: %d done, %d failed, %d to go; %s: %s", counts["done"], counts["failed"],
-                 len(rows) - sum(counts.values()), scene,
+        left = len(rows) - sum(counts.values())
+        running = min(left, config.workers if config.executor == "local" else left)
+        log.info("scenes: %d done, %d running, %d waiting, %d failed; %s: %s", counts["done"],
+                 running, left - running, counts["failed"], scene,
                  ", ".join(f"{r['stage']} {r['status']}" for r in results))  # fmt: skip
 
     log.info("building %d scenes with the %s executor", len(rows), config.executor)
@@ -122,17 +132,23 @@ def run(config: BuildConfig, out_dir: Path) -> Path:
         try:
             import ray  # noqa: F401
         except ImportError:
-            raise UsageError("--executor ray: install the extra, pip install 'doppel-data[ray]'") from None
-        permits = executors.run_ray(rows, settings, scenes_dir, config.address, config.mine_cpus, on_result)
+            raise UsageError(
+                "--executor ray: install the extra, pip install 'doppel-data[ray]'"
+            ) from None
+        permits = executors.run_ray(
+            rows, settings, scenes_dir, config.address, config.mine_cpus, on_result
+        )
     else:
         raise UsageError(f"--executor {config.executor}: use local or ray")
     failed = {s: r[-1] for s, r in summary.items() if r[-1]["status"] == "failed"}
-    write_json(out_dir / "build.json", {"scenes": summary, "failed": sorted(failed), "permits": permits})
+    write_json(
+        out_dir / "build.json", {"scenes": summary, "failed": sorted(failed), "permits": permits}
+    )
     index = finish(config, settings, rows, out_dir)
     if failed:
         lines = [f"{s}: {r['stage']} failed: {r.get('error')}" for s, r in sorted(failed.items())]
-        raise BuildFailed(f"{len(failed)}/{len(rows)} scenes failed (see {out_dir / 'build.json'}):\n"
-                          + "\n".join(lines))  # fmt: skip
+        head = f"{len(failed)}/{len(rows)} scenes failed (see {out_dir / 'build.json'}):"
+        raise BuildFailed("\n".join([head, *lines]))
     return index
 
 
@@ -146,8 +162,8 @@ def finish(config: BuildConfig, settings: dict[str, dict], rows: list[dict], out
         md = {**settings.get("megadepth", {}), "root": config.megadepth}
         md["exclude"] = sorted(set(md.get("exclude", [])) | set(test))
         megadepth.run(megadepth.MegaDepthConfig(**md), md_dir)
-    split_cfg = split.SplitConfig(**{**settings.get("split", {}), "scenes": scenes_dir,
-                                     "landmarks": config.landmarks, "megadepth": md_dir})  # fmt: skip
+    paths = {"scenes": scenes_dir, "landmarks": config.landmarks, "megadepth": md_dir}
+    split_cfg = split.SplitConfig(**{**settings.get("split", {}), **paths})
     manifest = out_dir / "manifest"
     key = _inputs_key(scenes_dir, md_dir, settings)
     marker = out_dir / ".build" / "finish.json"

@@ -74,7 +74,12 @@ def run_stage(kind: str, config: Any, scene_dir: Path, gate: Any = None) -> None
 
 
 def run_scene_stage(
-    row: dict, stage: str, settings: dict[str, dict], scenes_dir: Path, upstream: str, gate: Any = None
+    row: dict,
+    stage: str,
+    settings: dict[str, dict],
+    scenes_dir: Path,
+    upstream: str,
+    gate: Any = None,
 ) -> dict:
     """One stage of one scene: skipped when done with these parameters. Never raises: the
     result says ok, skipped or failed (with the error and, if unexpected, its traceback)."""
@@ -94,12 +99,15 @@ def run_scene_stage(
         log.exception("%s: %s failed unexpectedly", row["scene"], stage)
         return {**result, "status": "failed", "error": f"{type(e).__name__}: {e}",
                 "traceback": traceback.format_exc()}  # fmt: skip
-    write_json(_marker(scene_dir, stage), {"params": params, "config": asdict(config),
-                                            "seconds": round(time.perf_counter() - t, 2)})  # fmt: skip
+    seconds = round(time.perf_counter() - t, 2)
+    marker = {"params": params, "config": asdict(config), "seconds": seconds}
+    write_json(_marker(scene_dir, stage), marker)
     return {**result, "status": "ok"}
 
 
-def run_scene(row: dict, settings: dict[str, dict], scenes_dir: Path, gate: Any = None) -> list[dict]:
+def run_scene(
+    row: dict, settings: dict[str, dict], scenes_dir: Path, gate: Any = None
+) -> list[dict]:
     """Every stage of a scene in order; a failed stage stops that scene only."""
     results, upstream = [], ""
     for stage in stage_configs(row, settings):

@@ -70,6 +70,9 @@ class CrawlConfig:
     retries: int = option(5, help="Retries of a request that failed transiently.")
     retry_failed: bool = option(False, help="Fetch again downloads recorded as failed.")
     force: bool = option(False, help="List the categories again even if a finished crawl exists.")
+    trust_counts: bool = option(
+        True, help="Send no request for categories the wiki counts as empty (counts can drift)."
+    )
 
 
 def slug(text: str) -> str:
@@ -149,9 +152,10 @@ def run(config: CrawlConfig, out_dir: Path, *, gate: LocalGate | None = None) ->
 
 
 def _params(config: CrawlConfig, overrides: dict[str, str | None]) -> dict[str, Any]:
-    keys = ("category", "api_url", "max_depth", "width", "original", "max_images", "all_images")
+    keys = ("category", "api_url", "max_depth", "width", "original", "trust_counts", "max_images",
+            "all_images")  # fmt: skip
     return {
-        "listing": fingerprint(config, keys=keys[:5]),
+        "listing": fingerprint(config, keys=keys[:6]),
         "settings": fingerprint(config, keys=keys),
         "overrides": hashlib.sha256(repr(sorted(overrides.items())).encode()).hexdigest()[:16],
     }
@@ -183,7 +187,8 @@ def _crawl(
         state.reset_listing()
         state.set_meta("listing", listing_key)
     if not state.walked():
-        nodes, edges = walk(api, config.category, max_depth=config.max_depth, overrides=overrides)
+        nodes, edges = walk(api, config.category, max_depth=config.max_depth, overrides=overrides,
+                            trust_counts=config.trust_counts)  # fmt: skip
         state.save_walk(nodes, edges)
     list_files(config, state, api)
     rows, jobs = plan(config, scene, state)
@@ -204,7 +209,7 @@ def list_files(config: CrawlConfig, state: CrawlState, api: MediaWikiAPI) -> Non
     todo = [c for c in state.categories() if not c["listed"]]
     with progress_bar("listing categories", total=len(todo)) as advance:
         for cat in todo:
-            if cat["n_files"] == 0:  # the wiki's own count: no request needed
+            if cat["n_files"] == 0 and config.trust_counts:  # the wiki's own count says empty
                 state.save_listing(cat["page_id"], [])
                 advance(1)
                 continue

@@ -135,7 +135,12 @@ def _content(page: dict) -> str:
 
 
 def walk(
-    api: MediaWikiAPI, root: str, *, max_depth: int, overrides: dict[str, str | None]
+    api: MediaWikiAPI,
+    root: str,
+    *,
+    max_depth: int,
+    overrides: dict[str, str | None],
+    trust_counts: bool = True,
 ) -> tuple[list[CategoryNode], list[tuple[int, int]]]:
     """All categories under ``root`` (breadth-first, each once) and the parent->child edges."""
     walker = Walker(api)
@@ -148,7 +153,7 @@ def walk(
     queue = deque([nodes[page["pageid"]]])
     while queue:
         node = queue.popleft()
-        if node.depth >= max_depth or node.n_subcats == 0:
+        if node.depth >= max_depth or (node.n_subcats == 0 and trust_counts):
             continue
         for sub, origin in walker.subcategories(node.page_id):
             pid = sub["pageid"]
