@@ -64,11 +64,11 @@ class LocalGate:
     and a pause (Retry-After) that holds every thread. A build on a Ray cluster swaps in a
     gate backed by one actor so that the same rules hold across machines."""
 
-    def __init__(self, max_downloads: int) -> None:
-        self._api = threading.Lock()
-        self._downloads = threading.BoundedSemaphore(max_downloads)
-        self._lock = threading.Lock()
-        self._pause_until = 0.0
+    def __init__(self, max_downloads: int, *, api_lock=None, downloads=None, pauses=None) -> None:
+        """The defaults serve threads; pass manager objects to share across processes."""
+        self._api = api_lock or threading.Lock()
+        self._downloads = downloads or threading.BoundedSemaphore(max_downloads)
+        self._pauses = pauses if pauses is not None else {}
 
     @contextlib.contextmanager
     def api(self, host: str) -> Iterator[None]:
@@ -81,12 +81,10 @@ class LocalGate:
             yield
 
     def pause(self, host: str, seconds: float) -> None:
-        with self._lock:
-            self._pause_until = max(self._pause_until, time.monotonic() + seconds)
+        self._pauses[host] = max(self._pauses.get(host, 0.0), time.time() + seconds)
 
     def pause_left(self, host: str) -> float:
-        with self._lock:
-            return self._pause_until - time.monotonic()
+        return self._pauses.get(host, 0.0) - time.time()
 
 
 class TransientError(Exception):

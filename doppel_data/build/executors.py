@@ -17,34 +17,18 @@ from pathlib import Path
 from typing import Any
 
 from doppel_data.build import tasks
+from doppel_data.http import LocalGate
 
 log = logging.getLogger(__name__)
 POLL_S = 0.05
 
 
-class SharedGate:
+def shared_gate(manager: Any, max_downloads: int) -> LocalGate:
     """Permits shared by the processes of a local pool (multiprocessing manager objects)."""
-
-    def __init__(self, manager: Any, max_downloads: int) -> None:
-        self._api = manager.Lock()
-        self._downloads = manager.BoundedSemaphore(max_downloads)
-        self._pauses = manager.dict()
-
-    @contextlib.contextmanager
-    def api(self, host: str) -> Iterator[None]:
-        with self._api:
-            yield
-
-    @contextlib.contextmanager
-    def download(self, host: str) -> Iterator[None]:
-        with self._downloads:
-            yield
-
-    def pause(self, host: str, seconds: float) -> None:
-        self._pauses[host] = max(self._pauses.get(host, 0.0), time.time() + seconds)
-
-    def pause_left(self, host: str) -> float:
-        return self._pauses.get(host, 0.0) - time.time()
+    downloads = manager.BoundedSemaphore(max_downloads)
+    return LocalGate(
+        max_downloads, api_lock=manager.Lock(), downloads=downloads, pauses=manager.dict()
+    )
 
 
 def run_local(rows: list[dict], settings: dict, scenes_dir: Path, workers: int,
@@ -55,7 +39,7 @@ def run_local(rows: list[dict], settings: dict, scenes_dir: Path, workers: int,
             on_result(tasks.run_scene(row, settings, scenes_dir))
         return
     with mp.Manager() as manager:
-        gate = SharedGate(manager, max_downloads)
+        gate = shared_gate(manager, max_downloads)
         ctx = mp.get_context("spawn")  # pycolmap and threads: no fork
         with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
             futures = [
