@@ -106,16 +106,15 @@ def stage_command(
     app.command(name)(command)
 
 
+OUT = {"out_dir": (Path, typer.Option("--out", help="Dataset folder; scenes go in OUT/<scene>."))}
+SCENE = {"scene_dir": (Path, typer.Argument(help="A scene folder with images.parquet."))}
 stage_command(
     "crawl",
     crawl.CrawlConfig,
     crawl.run,
-    {"out_dir": (Path, typer.Option("--out", help="Dataset folder; scenes go in OUT/<scene>."))},
+    OUT,
     help="Walk a Commons category tree, label images by direction and download them.",
 )
-
-OUT = {"out_dir": (Path, typer.Option("--out", help="Dataset folder; scenes go in OUT/<scene>."))}
-SCENE = {"scene_dir": (Path, typer.Argument(help="A scene folder with images.parquet."))}
 stage_command(
     "mine-pairs",
     mine.MineConfig,

@@ -14,7 +14,7 @@ import csv
 import io
 import logging
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import urlsplit
 
@@ -25,6 +25,7 @@ from doppel_data.crawl.walk import Walker, category_title
 from doppel_data.directions import detect, opposite
 from doppel_data.errors import DoppelError, UsageError
 from doppel_data.http import PoliteClient, Politeness, require_contact
+from doppel_data.landmarks import read_landmarks
 from doppel_data.parquet_io import write_bytes_atomic
 
 log = logging.getLogger(__name__)
@@ -42,13 +43,11 @@ COLUMNS = ["category", "scene", "labelled_subcategories", "files_per_direction",
 class DiscoverConfig:
     """Where to look for landmarks."""
 
-    seed: list[str] = field(default_factory=list, metadata={
-        "help": "Category to walk for landmarks (repeatable).", "argument": False,
-        "envvar": None, "flag": None})  # fmt: skip
-    search: list[str] = field(default_factory=list, metadata={
-        "help": "Phrase to search category names for (repeatable; default: direction phrases "
-                "in five languages, when no --seed is given).", "argument": False,
-        "envvar": None, "flag": None})  # fmt: skip
+    seed: list[str] = option([], help="Category to walk for landmarks (repeatable).")
+    search: list[str] = option(
+        [], help="Phrase to search category names for (repeatable; default: direction phrases "
+                 "in five languages, when no --seed is given)."
+    )  # fmt: skip
     api_url: str = option(COMMONS_API, help="api.php of the wiki.")
     contact: str | None = option(
         None, envvar="DOPPEL_DATA_CONTACT", help="E-mail or URL for the User-Agent (Wikimedia)."
@@ -161,14 +160,11 @@ class CheckFailed(DoppelError):
 
 def check(config: CheckConfig) -> Path:
     """Print, per row: exists, redirects, direction subcategories. Exit 1 when any is missing."""
-    if not config.landmarks.is_file():
-        raise UsageError(f"{config.landmarks}: no such file")
-    with open(config.landmarks, newline="", encoding="utf-8") as f:
-        rows = list(csv.DictReader(f))
+    rows = read_landmarks(config.landmarks)
     api = None
     problems = []
     for row in rows:
-        category = row["category"].strip()
+        category = row["category"]
         if category.startswith(("synth:", "folder:")):
             ok = category.startswith("synth:") or Path(category[7:]).is_dir()
             print(f"{row['scene']}: {category}: {'ok' if ok else 'folder missing'}")

@@ -8,7 +8,6 @@ Layout: ``OUT/scenes/<scene>``, ``OUT/megadepth``, ``OUT/manifest``, ``OUT/repor
 
 from __future__ import annotations
 
-import csv
 import hashlib
 import json
 import logging
@@ -22,6 +21,7 @@ from doppel_data.build import executors
 from doppel_data.config import option
 from doppel_data.errors import DoppelError, UsageError
 from doppel_data.flip import stage as flip
+from doppel_data.landmarks import read_landmarks
 from doppel_data.megadepth import stage as megadepth
 from doppel_data.mine import stage as mine
 from doppel_data.parquet_io import write_json
@@ -90,25 +90,10 @@ def settings_from(config: BuildConfig) -> dict[str, dict]:
     return settings
 
 
-def read_rows(path: Path) -> list[dict]:
-    if not path.is_file():
-        raise UsageError(f"{path}: no such landmark list")
-    with open(path, newline="", encoding="utf-8") as f:
-        rows = [{k: (v or "").strip() for k, v in r.items()} for r in csv.DictReader(f)]
-    for n, row in enumerate(rows, 2):
-        if (
-            not row.get("scene")
-            or not row.get("category")
-            or row.get("split") not in ("train", "test")
-        ):
-            raise UsageError(f"{path}:{n}: need scene, category and split (train or test)")
-    return rows
-
-
 def run(config: BuildConfig, out_dir: Path) -> Path:
     """Build everything; returns the report's index.html (exit 1 when any scene failed)."""
     settings = settings_from(config)
-    rows = read_rows(config.landmarks)
+    rows = read_landmarks(config.landmarks)
     scenes_dir = out_dir / "scenes"
     scenes_dir.mkdir(parents=True, exist_ok=True)
     summary: dict[str, list[dict]] = {}

@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import hashlib
 import html
+import json
 import logging
 import re
 import unicodedata
@@ -137,7 +138,7 @@ def run(config: CrawlConfig, out_dir: Path, *, gate: LocalGate | None = None) ->
     )
     api = MediaWikiAPI(config.api_url, client)
     if config.dry_run:
-        nodes, _ = walk(api, config.category, max_depth=config.max_depth, overrides=overrides)
+        nodes, _ = _walk(config, api, overrides)
         print_tree(nodes)
         return scene_dir
     marker = scene_dir / DONE
@@ -151,6 +152,11 @@ def run(config: CrawlConfig, out_dir: Path, *, gate: LocalGate | None = None) ->
         state.close()
 
 
+def _walk(config: CrawlConfig, api: MediaWikiAPI, overrides: dict[str, str | None]):
+    return walk(api, config.category, max_depth=config.max_depth, overrides=overrides,
+                trust_counts=config.trust_counts)  # fmt: skip
+
+
 def _params(config: CrawlConfig, overrides: dict[str, str | None]) -> dict[str, Any]:
     keys = ("category", "api_url", "max_depth", "width", "original", "trust_counts", "max_images",
             "all_images")  # fmt: skip
@@ -162,8 +168,6 @@ def _params(config: CrawlConfig, overrides: dict[str, str | None]) -> dict[str, 
 
 
 def _read_params(marker: Path) -> dict[str, Any] | None:
-    import json
-
     try:
         return json.loads(marker.read_text()).get("params")
     except (OSError, ValueError):
@@ -187,9 +191,7 @@ def _crawl(
         state.reset_listing()
         state.set_meta("listing", listing_key)
     if not state.walked():
-        nodes, edges = walk(api, config.category, max_depth=config.max_depth, overrides=overrides,
-                            trust_counts=config.trust_counts)  # fmt: skip
-        state.save_walk(nodes, edges)
+        state.save_walk(*_walk(config, api, overrides))
     list_files(config, state, api)
     rows, jobs = plan(config, scene, state)
     download_all(config, state, api.client, jobs, scene_dir)

@@ -12,7 +12,6 @@ from __future__ import annotations
 import hashlib
 import io
 import logging
-import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,6 +26,7 @@ from doppel_data.errors import UsageError
 from doppel_data.mine import colmap
 from doppel_data.mine.stage import ColmapConfig, extract_missing, match_missing
 from doppel_data.parquet_io import write_bytes_atomic, write_json, write_table
+from doppel_data.sampling import sample, scene_rng
 
 log = logging.getLogger(__name__)
 
@@ -39,19 +39,6 @@ class FlipConfig(ColmapConfig):
 
     max_pairs: int = option(1000, help="Positive pairs mirrored per scene at most.")
     seed: int = option(0, help="Seed of the pair sample and of which side is mirrored.")
-
-
-def scene_rng(seed: int, scene: str) -> np.random.Generator:
-    """A generator per scene, so a scene's sample does not depend on the other scenes."""
-    return np.random.default_rng([seed, zlib.crc32(scene.encode())])
-
-
-def sample_positives(pairs: pd.DataFrame, max_pairs: int, rng: np.random.Generator) -> pd.DataFrame:
-    pos = pairs[(pairs["label"] == 1) & pairs["verified"] & ~pairs["suspicious"]]
-    pos = pos.sort_values(["image_a", "image_b"]).reset_index(drop=True)
-    if len(pos) > max_pairs:
-        pos = pos.iloc[np.sort(rng.choice(len(pos), max_pairs, replace=False))]
-    return pos.reset_index(drop=True)
 
 
 def mirror(scene_dir: Path, image: pd.Series) -> dict:
@@ -83,40 +70,58 @@ def run_scene(config: FlipConfig, scene_dir: Path) -> Path:
     if not pairs_path.exists():
         raise UsageError(f"{pairs_path} is missing: run `doppel-data mine-pairs {scene_dir}` first")
     pairs = pd.read_parquet(pairs_path)
-    images = pd.read_parquet(scene_dir / "images.parquet").drop_duplicates("image_id")
-    images = images.set_index("image_id", drop=False)
+    images = pd.read_parquet(scene_dir / "images.parquet")
     rng = scene_rng(config.seed, scene_dir.name)
-    pos = sample_positives(pairs, config.max_pairs, rng)
-    sides = rng.choice(["a", "b"], size=len(pos))
-    rows: dict[str, dict] = {}
-    for (_, pair), side in zip(pos.iterrows(), sides, strict=True):
-        source = pair[f"image_{side}"]
-        if source not in rows:
-            rows[source] = mirror(scene_dir, images.loc[source])
-    flip_images = pd.DataFrame(list(rows.values()), columns=schemas.IMAGES.names)
+    usable = pairs[(pairs["label"] == 1) & pairs["verified"] & ~pairs["suspicious"]]
+    pos = sample(usable, config.max_pairs, rng)
+    neg, path_of, n_mirrored = mirror_pairs(scene_dir, pos, images, rng)
+    match_id_pairs(config, scene_dir, neg, path_of)
+    out = flip_pairs(scene_dir.name, neg, scene_dir / "colmap" / "database.db", path_of,
+                     config.min_inliers)  # fmt: skip
     out_dir = scene_dir / "flip"
-    out_dir.mkdir(parents=True, exist_ok=True)
-    write_table(pa.Table.from_pandas(flip_images, schema=schemas.IMAGES, preserve_index=False),
-                out_dir / "images.parquet")  # fmt: skip
-    db = scene_dir / "colmap" / "database.db"
-    path_of = dict(zip(images["image_id"], images["local_path"], strict=True))
-    path_of.update(dict(zip(flip_images["image_id"], flip_images["local_path"], strict=True)))
-    pos["flipped"] = sides
-    pos["image_a"] = pos["image_a"] + np.where(sides == "a", FLIP_SUFFIX, "")
-    pos["image_b"] = pos["image_b"] + np.where(sides == "b", FLIP_SUFFIX, "")
-    extract_missing(config, db, scene_dir, sorted(flip_images["local_path"]))
-    named = zip(pos["image_a"].map(path_of), pos["image_b"].map(path_of), strict=True)
-    match_missing(config, db, [tuple(sorted(p)) for p in named])
-    out = flip_pairs(scene_dir.name, pos, db, path_of, config.min_inliers)
     write_table(pa.Table.from_pandas(out, schema=schemas.FLIP_PAIRS, preserve_index=False),
                 out_dir / "pairs.parquet")  # fmt: skip
     verified = int(out["verified"].sum())
     log.info("%s: mirrored %d/%d positives (%d images); %d/%d still verify (hard negatives)",
-             scene_dir.name, len(out), int((pairs["label"] == 1).sum()), len(flip_images),
+             scene_dir.name, len(out), int((pairs["label"] == 1).sum()), n_mirrored,
              verified, len(out))  # fmt: skip
     done = {"pairs": len(out), "verified": verified, "seed": config.seed}
     write_json(out_dir / "flip.done.json", {**done, "max_pairs": config.max_pairs})
     return out_dir / "pairs.parquet"
+
+
+def mirror_pairs(
+    scene_dir: Path, pairs: pd.DataFrame, images: pd.DataFrame, rng: np.random.Generator
+) -> tuple[pd.DataFrame, dict[str, str], int]:
+    """Mirror one side of each pair (drawn with ``rng``, recorded in ``flipped``), each image
+    once, listed in ``flip/images.parquet``. Returns the mirrored pairs (ids ending in
+    ``:flip``), image id -> path for originals and mirrors, and the number of mirrors."""
+    images = images.drop_duplicates("image_id").set_index("image_id", drop=False)
+    sides = rng.choice(["a", "b"], size=len(pairs))
+    rows: dict[str, dict] = {}
+    for source in (pairs[f"image_{side}"].iloc[k] for k, side in enumerate(sides)):
+        if source not in rows:
+            rows[source] = mirror(scene_dir, images.loc[source])
+    mirrors = pd.DataFrame(list(rows.values()), columns=schemas.IMAGES.names)
+    write_table(pa.Table.from_pandas(mirrors, schema=schemas.IMAGES, preserve_index=False),
+                scene_dir / "flip" / "images.parquet")  # fmt: skip
+    neg = pairs.copy()
+    neg["flipped"] = sides
+    neg["image_a"] = neg["image_a"] + np.where(sides == "a", FLIP_SUFFIX, "")
+    neg["image_b"] = neg["image_b"] + np.where(sides == "b", FLIP_SUFFIX, "")
+    path_of = dict(zip(images["image_id"], images["local_path"], strict=True))
+    path_of.update(zip(mirrors["image_id"], mirrors["local_path"], strict=True))
+    return neg, path_of, len(mirrors)
+
+
+def match_id_pairs(
+    config: ColmapConfig, scene_dir: Path, pairs: pd.DataFrame, path_of: dict[str, str]
+) -> None:
+    """Features for the images these pairs use, then matches, in the scene's database."""
+    db = scene_dir / "colmap" / "database.db"
+    pa_, pb_ = pairs["image_a"].map(path_of), pairs["image_b"].map(path_of)
+    extract_missing(config, db, scene_dir, sorted(set(pa_) | set(pb_)))
+    match_missing(config, db, [tuple(sorted(p)) for p in zip(pa_, pb_, strict=True)])
 
 
 def with_counts(

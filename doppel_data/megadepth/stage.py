@@ -10,8 +10,9 @@ positives; one image of each is mirrored into its negative; both are matched wit
 
 from __future__ import annotations
 
+import hashlib
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -23,9 +24,10 @@ import scipy.sparse as sp
 from doppel_data import schemas
 from doppel_data.config import option
 from doppel_data.errors import UsageError
-from doppel_data.flip.stage import FLIP_SUFFIX, mirror, scene_rng, with_counts
-from doppel_data.mine.stage import ColmapConfig, extract_missing, match_missing
+from doppel_data.flip.stage import match_id_pairs, mirror_pairs, with_counts
+from doppel_data.mine.stage import ColmapConfig
 from doppel_data.parquet_io import write_json, write_table
+from doppel_data.sampling import sample, scene_rng
 
 log = logging.getLogger(__name__)
 
@@ -38,11 +40,7 @@ class MegaDepthConfig(ColmapConfig):
                         argument=True)  # fmt: skip
     overlap: tuple[float, float] = option((0.1, 0.7), help="Overlap range of positive pairs.")
     max_pairs: int = option(500, help="Positive pairs per scene at most (each gets a mirror).")
-    exclude: list[str] = field(
-        default_factory=list,
-        metadata={"help": "Scenes to leave out (the test landmarks), repeatable.",
-                  "argument": False, "envvar": None, "flag": None},
-    )  # fmt: skip
+    exclude: list[str] = option([], help="Scenes to leave out (the test landmarks), repeatable.")
     seed: int = option(0, help="Seed of the pair sample and of which side is mirrored.")
 
 
@@ -110,41 +108,19 @@ def run_scene(config: MegaDepthConfig, scene: str, models: list[tuple[Path, Path
         ov["image_dir"] = str(image_dir)
         frames.append(ov[(ov["overlap"] >= lo) & (ov["overlap"] <= hi)])
     cand = pd.concat(frames, ignore_index=True).drop_duplicates(["name_a", "name_b"])
-    cand = cand.sort_values(["name_a", "name_b"]).reset_index(drop=True)
     rng = scene_rng(config.seed, "megadepth/" + scene)
-    if len(cand) > config.max_pairs:
-        cand = cand.iloc[np.sort(rng.choice(len(cand), config.max_pairs, replace=False))]
+    cand = sample(cand, config.max_pairs, rng, by=["name_a", "name_b"])
     images = _link_images(scene, cand, scene_dir)
     by_name = images.set_index("title")
     pos = pd.DataFrame({"image_a": cand["name_a"].map(by_name["image_id"]).to_numpy(),
                         "image_b": cand["name_b"].map(by_name["image_id"]).to_numpy(),
                         "overlap": cand["overlap"].to_numpy()})  # fmt: skip
-    sides = rng.choice(["a", "b"], size=len(pos))
-    mirrors = {}
-    indexed = images.set_index("image_id", drop=False)
-    for (_, row), side in zip(pos.iterrows(), sides, strict=True):
-        src = row[f"image_{side}"]
-        if src not in mirrors:
-            mirrors[src] = mirror(scene_dir, indexed.loc[src])
-    flip_images = pd.DataFrame(list(mirrors.values()), columns=schemas.IMAGES.names)
-    write_table(pa.Table.from_pandas(flip_images, schema=schemas.IMAGES, preserve_index=False),
-                scene_dir / "flip" / "images.parquet")  # fmt: skip
-    neg = pos.copy()
-    neg["flipped"] = sides
-    neg["image_a"] = neg["image_a"] + np.where(sides == "a", FLIP_SUFFIX, "")
-    neg["image_b"] = neg["image_b"] + np.where(sides == "b", FLIP_SUFFIX, "")
+    neg, path_of, _ = mirror_pairs(scene_dir, pos, images, rng)
     pos["flipped"] = None
-    path_of = dict(zip(images["image_id"], images["local_path"], strict=True))
-    path_of.update(zip(flip_images["image_id"], flip_images["local_path"], strict=True))
-    db = scene_dir / "colmap" / "database.db"
-    extract_missing(config, db, scene_dir, sorted(set(path_of.values())))
     both = pd.concat([pos.assign(label=1), neg.assign(label=0)], ignore_index=True)
-    pairs = [
-        tuple(sorted(p))
-        for p in zip(both["image_a"].map(path_of), both["image_b"].map(path_of), strict=True)
-    ]
-    match_missing(config, db, pairs)
-    out = _with_counts(scene, both, db, path_of, config.min_inliers)
+    match_id_pairs(config, scene_dir, both, path_of)
+    out = _with_counts(scene, both, scene_dir / "colmap" / "database.db", path_of,
+                       config.min_inliers)  # fmt: skip
     write_table(pa.Table.from_pandas(out, schema=schemas.MEGADEPTH_PAIRS, preserve_index=False),
                 scene_dir / "pairs.parquet")  # fmt: skip
     verified = out.groupby("label")["verified"].sum()
@@ -182,8 +158,6 @@ def _link_images(scene: str, cand: pd.DataFrame, scene_dir: Path) -> pd.DataFram
 
 
 def _sha1(path: Path) -> str:
-    import hashlib
-
     return hashlib.sha1(path.read_bytes()).hexdigest()
 
 

@@ -93,40 +93,38 @@ def _fmt(v) -> str:
     return f"{v:,}" if isinstance(v, int) else f"{v:.1f}"
 
 
-def _rows(report: dict) -> list[tuple[str, list[str]]]:
-    """(section, markdown-ish rows) shared by the HTML and markdown renderers."""
+Table = tuple[str, list[str], list[list[str]]]  # title, header, rows of cells
+
+
+def tables(report: dict) -> list[Table]:
+    """Every table of the report as cells, rendered by both the HTML and markdown writers."""
     cols = ["images", "pairs", "positives", "negatives", "mean_matches", "p95_matches"]
-    out = []
     t, p = report["totals"], report["paper_totals"]
-    out.append(("Totals", ["| | ours | paper |", "|---|---|---|"]
-                + [f"| {k} | {_fmt(t[k])} | about {p[k]:,} |" for k in p]))  # fmt: skip
+    out: list[Table] = [("Totals", ["", "ours", "paper"],
+                         [[k, _fmt(t[k]), f"about {p[k]:,}"] for k in p])]  # fmt: skip
     for name, s in report["sets"].items():
-        lines = ["| scene | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
-        for scene, row in [*s["scenes"].items(), ("all", s["totals"])]:
-            lines.append(f"| {scene} | " + " | ".join(_fmt(row[c]) if row[c] is not None else "-"
-                                                      for c in cols) + " |")  # fmt: skip
-        out.append((f"Set {name}", lines))
+        rows = [[scene, *(_fmt(row[c]) if row[c] is not None else "-" for c in cols)]
+                for scene, row in [*s["scenes"].items(), ("all", s["totals"])]]  # fmt: skip
+        out.append((f"Set {name}", ["scene", *cols], rows))
         b = s["baselines"]
         if b:
             paper = report["paper_baselines"]
             head = ["baseline", "AP (mean of scenes)", "ROC AUC (mean)", "AP pooled",
                     "ROC AUC pooled", "paper AP", "paper ROC AUC"]  # fmt: skip
-            lines = ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"]
-            for key, v in b.items():
-                lines.append(
-                    f"| {report['baseline_definitions'][key]} | {_fmt(v['ap_mean'])} | "
-                    f"{_fmt(v['roc_auc_mean'])} | {_fmt(v['ap_pooled'])} | "
-                    f"{_fmt(v['roc_auc_pooled'])} | {paper[key]['ap']} | {paper[key]['roc_auc']} |"
-                )
+            rows = [[report["baseline_definitions"][key], _fmt(v["ap_mean"]),
+                     _fmt(v["roc_auc_mean"]), _fmt(v["ap_pooled"]), _fmt(v["roc_auc_pooled"]),
+                     str(paper[key]["ap"]), str(paper[key]["roc_auc"])]
+                    for key, v in b.items()]  # fmt: skip
             out.append((f"Baselines on {name} ({b['matches']['scenes_scored']} scenes with both "
-                        "labels; near 100 means easy negatives)", lines))  # fmt: skip
+                        "labels; near 100 means easy negatives)", head, rows))  # fmt: skip
     return out
 
 
 def markdown(report: dict) -> str:
     parts = ["# Dataset report", ""]
-    for title, lines in _rows(report):
-        parts += [f"## {title}", "", *lines, ""]
+    for title, head, rows in tables(report):
+        lines = [head, ["---"] * len(head), *rows]
+        parts += [f"## {title}", "", *("| " + " | ".join(r) + " |" for r in lines), ""]
     for name, figs in report["figures"].items():
         if isinstance(figs, dict):
             parts += [f"![{k} {name}]({v})" for k, v in figs.items()]
@@ -135,14 +133,12 @@ def markdown(report: dict) -> str:
     return "\n".join(parts) + "\n"
 
 
-def _table_html(lines: list[str]) -> str:
-    rows = [line.strip("|").split("|") for line in lines if not line.startswith("|---")]
-    head = "".join(f"<th>{html.escape(c.strip())}</th>" for c in rows[0])
+def _table_html(head: list[str], rows: list[list[str]]) -> str:
+    th = "".join(f"<th>{html.escape(c)}</th>" for c in head)
     body = "".join(
-        "<tr>" + "".join(f"<td>{html.escape(c.strip())}</td>" for c in r) + "</tr>"
-        for r in rows[1:]
+        "<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in rows
     )
-    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+    return f"<table><thead><tr>{th}</tr></thead><tbody>{body}</tbody></table>"
 
 
 def page(report: dict) -> str:
@@ -151,8 +147,8 @@ def page(report: dict) -> str:
              "margin-bottom:1.5em}td,th{border:1px solid #ccc;padding:2px 8px;text-align:right}"
              "img{max-width:100%;display:block;margin:1em 0}</style></head><body>",
              "<h1>Dataset report</h1>"]  # fmt: skip
-    for title, lines in _rows(report):
-        parts += [f"<h2>{html.escape(title)}</h2>", _table_html(lines)]
+    for title, head, rows in tables(report):
+        parts += [f"<h2>{html.escape(title)}</h2>", _table_html(head, rows)]
     for name, figs in report["figures"].items():
         if not isinstance(figs, dict):
             continue

@@ -8,7 +8,6 @@ folders, so a manifest folder moved together with its inputs still resolves.
 
 from __future__ import annotations
 
-import csv
 import hashlib
 import logging
 import os
@@ -22,8 +21,9 @@ import pyarrow as pa
 from doppel_data import __version__, schemas
 from doppel_data.config import option
 from doppel_data.errors import UsageError
-from doppel_data.flip.stage import scene_rng
+from doppel_data.landmarks import read_landmarks
 from doppel_data.parquet_io import write_table
+from doppel_data.sampling import sample, scene_rng
 from doppel_data.split import leakage
 from doppel_data.split.card import write_card
 
@@ -51,21 +51,6 @@ class SplitConfig:
     )
 
 
-def read_landmarks(path: Path) -> dict[str, str]:
-    """scene -> split ("train" or "test")."""
-    if not path.is_file():
-        raise UsageError(f"--landmarks {path}: no such file")
-    with open(path, newline="", encoding="utf-8") as f:
-        rows = list(csv.DictReader(f))
-    out = {}
-    for n, row in enumerate(rows, 2):
-        split = (row.get("split") or "").strip()
-        if split not in ("train", "test"):
-            raise UsageError(f"{path}:{n}: split must be train or test, not {split!r}")
-        out[row["scene"].strip()] = split
-    return out
-
-
 def _keep(pairs: pd.DataFrame, config: SplitConfig) -> pd.DataFrame:
     ok = pairs["label"].notna()
     if not config.include_unverified:
@@ -89,15 +74,8 @@ def balanced(
         n_neg = min(len(neg), cap // 2)
         n_pos = min(len(pos), cap - n_neg)
         n_neg = min(len(neg), cap - n_pos)
-    take = [_sample(pos, n_pos, rng), _sample(neg, n_neg, rng)]
+    take = [sample(pos, n_pos, rng), sample(neg, n_neg, rng)]
     return pd.concat(take, ignore_index=True)
-
-
-def _sample(df: pd.DataFrame, n: int, rng: np.random.Generator) -> pd.DataFrame:
-    df = df.sort_values(["image_a", "image_b"]).reset_index(drop=True)
-    if n >= len(df):
-        return df
-    return df.iloc[np.sort(rng.choice(len(df), n, replace=False))]
 
 
 def scene_folders(root: Path) -> list[Path]:
@@ -156,7 +134,7 @@ def gather(config: SplitConfig, landmarks: dict[str, str]) -> dict[str, list[pd.
         flip_path = scene_dir / "flip" / "pairs.parquet"
         if flip_path.is_file():
             flips = _keep(pd.read_parquet(flip_path), config)
-            flips = _sample(flips, min(len(flips), config.max_pairs // 2), rng)
+            flips = sample(flips, min(len(flips), config.max_pairs // 2), rng)
             sources = _flip_sources(flips, natural)
             rows = pd.concat([flips, sources], ignore_index=True)
             sets["train_flip"].append(_rows(rows, scene_dir, "scenes", "train_flip", "train"))
@@ -186,7 +164,7 @@ def _flip_sources(flips: pd.DataFrame, natural: pd.DataFrame) -> pd.DataFrame:
 
 def run(config: SplitConfig, out_dir: Path) -> Path:
     """Write the manifests; refuse (exit 2) on leakage. Returns ``out_dir``."""
-    landmarks = read_landmarks(config.landmarks)
+    landmarks = {r["scene"]: r["split"] for r in read_landmarks(config.landmarks)}
     sets = gather(config, landmarks)
     tables = {
         s: pd.concat(frames, ignore_index=True).sort_values(["scene", "pair_id"])
