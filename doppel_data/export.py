@@ -21,6 +21,7 @@ import pandas as pd
 from doppel_data.config import option
 from doppel_data.errors import UsageError
 from doppel_data.manifest import SETS, read_manifest
+from doppel_data.progress import progress_bar
 
 log = logging.getLogger(__name__)
 
@@ -73,11 +74,13 @@ def run(config: ExportConfig, out_dir: Path) -> Path:
         frames = [read_manifest(config.manifest_dir, s) for s in sets]
         df = pd.concat(frames, ignore_index=True).drop_duplicates("pair_id")
         rows = np.empty((len(df), 4), dtype=object)
-        for i, r in enumerate(df.itertuples(index=False)):
-            a, b = image_name(r.path_a, r.image_a), image_name(r.path_b, r.image_b)
-            _place(Path(r.abs_path_a), out_dir / "images" / folder / a, config.copy)
-            _place(Path(r.abs_path_b), out_dir / "images" / folder / b, config.copy)
-            rows[i] = [a, b, int(r.label), int(r.n_inliers)]
+        with progress_bar(f"exporting {name}", total=len(df)) as advance:
+            for i, r in enumerate(df.itertuples(index=False)):
+                a, b = image_name(r.path_a, r.image_a), image_name(r.path_b, r.image_b)
+                _place(Path(r.abs_path_a), out_dir / "images" / folder / a, config.copy)
+                _place(Path(r.abs_path_b), out_dir / "images" / folder / b, config.copy)
+                rows[i] = [a, b, int(r.label), int(r.n_inliers)]
+                advance(1)
         np.save(meta / f"{name}.npy", rows, allow_pickle=True)
         log.info("%s: %s pairs", name, f"{len(df):,}")
     return out_dir

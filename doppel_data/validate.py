@@ -12,7 +12,7 @@ import pyarrow.parquet as pq
 
 from doppel_data import schemas
 from doppel_data.config import option
-from doppel_data.errors import DoppelError
+from doppel_data.errors import DoppelError, UsageError
 from doppel_data.manifest import SETS
 
 log = logging.getLogger(__name__)
@@ -121,6 +121,8 @@ def _caps(folder: Path, tables: dict[str, pd.DataFrame]) -> list[str]:
 
 def run(config: ValidateConfig) -> Path:
     """Raise (exit 1) listing every problem; returns the folder when it is valid."""
+    if not config.manifest_dir.is_dir():
+        raise UsageError(f"{config.manifest_dir} is not a folder; run `doppel-data split` first")
     found = problems(config.manifest_dir)
     if found:
         raise InvalidManifest(

@@ -22,6 +22,7 @@ from PIL import Image, ImageDraw, ImageEnhance, ImageFilter
 from doppel_data import schemas
 from doppel_data.config import option
 from doppel_data.parquet_io import write_bytes_atomic, write_table
+from doppel_data.progress import progress_bar
 
 log = logging.getLogger(__name__)
 
@@ -135,18 +136,20 @@ def run(config: SynthConfig, out_dir: Path) -> Path:
         raise UsageError(f"--mislabel {config.mislabel}: the scene has only {n} images")
     wrong = set(rng.choice(n, size=config.mislabel, replace=False).tolist())
     rows = []
-    for k in range(n):
-        building, j = divmod(k, per_building)
-        truth = FACADES[j // config.views]
-        photo = render(fronts[building][truth], rng, config.width)
-        buf = io.BytesIO()
-        photo.save(buf, "JPEG", quality=92)
-        data = buf.getvalue()
-        sha1 = hashlib.sha1(data).hexdigest()
-        rel = f"images/{config.scene}_{k:03d}.jpg"
-        write_bytes_atomic(scene_dir / rel, data)
-        label = FACADES[1 - FACADES.index(truth)] if k in wrong else truth
-        rows.append(_row(config, k, sha1, rel, photo.size, len(data), label, truth))
+    with progress_bar("rendering", total=n) as advance:
+        for k in range(n):
+            building, j = divmod(k, per_building)
+            truth = FACADES[j // config.views]
+            photo = render(fronts[building][truth], rng, config.width)
+            buf = io.BytesIO()
+            photo.save(buf, "JPEG", quality=92)
+            data = buf.getvalue()
+            sha1 = hashlib.sha1(data).hexdigest()
+            rel = f"images/{config.scene}_{k:03d}.jpg"
+            write_bytes_atomic(scene_dir / rel, data)
+            label = FACADES[1 - FACADES.index(truth)] if k in wrong else truth
+            rows.append(_row(config, k, sha1, rel, photo.size, len(data), label, truth))
+            advance(1)
     schema = schemas.IMAGES.append(pa.field("true_direction", pa.string()))
     write_table(pa.Table.from_pylist(rows, schema=schema), scene_dir / "images.parquet")
     log.info("rendered %d images (%d mislabeled) into %s", n, len(wrong), scene_dir)

@@ -79,6 +79,8 @@ def balanced(
 
 
 def scene_folders(root: Path) -> list[Path]:
+    if not root.is_dir():
+        raise UsageError(f"{root} is not a folder of scene folders")
     return sorted(p for p in root.iterdir() if (p / "pairs.parquet").is_file())
 
 
