@@ -17,6 +17,7 @@ import pandas as pd
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from doppel_data.mine import knn
+from doppel_data.mine.config import FilterConfig
 
 
 def main() -> None:
@@ -38,7 +39,7 @@ def main() -> None:
     labels[planted] = np.where(labels[planted] == "north", "south", "north")
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     t = time.perf_counter()
-    votes = knn.knn_votes(list(ids), list(labels), pairs, knn.FilterConfig())
+    votes = knn.knn_votes(list(ids), list(labels), pairs, FilterConfig())
     seconds = time.perf_counter() - t
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     found = set(np.flatnonzero(votes["flagged"]))

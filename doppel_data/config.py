@@ -2,7 +2,9 @@
 
 Each stage declares ``@dataclass(kw_only=True)`` config fields with :func:`option`; the CLI
 builds its typer command from those fields (:func:`doppel_data.cli.stage_command`), so a flag
-can't drift from the dataclass it fills.
+can't drift from the dataclass it fills. A field declared with ``key=False`` (a contact, a
+timeout, a device) changes how a stage runs, not what it writes: it stays out of the
+:func:`fingerprint` that markers and caches are keyed by.
 """
 
 from __future__ import annotations
@@ -21,19 +23,36 @@ def option(
     argument: bool = False,
     envvar: str | None = None,
     flag: str | None = None,
+    key: bool = True,
 ) -> Any:
     """A config field with its help text; ``argument`` makes it positional on the CLI."""
-    meta = {"help": help, "argument": argument, "envvar": envvar, "flag": flag}
+    meta = {"help": help, "argument": argument, "envvar": envvar, "flag": flag, "key": key}
     if isinstance(default, list | dict | set):
         value = default
         return field(default_factory=lambda: type(value)(value), metadata=meta)
     return field(default=default, metadata=meta)
 
 
+def flag_name(name: str) -> str:
+    """The CLI flag of a config field: ``max_num_features`` -> ``--max-num-features``."""
+    return "--" + name.replace("_", "-")
+
+
+def key_fields(config: Any) -> dict[str, Any]:
+    """The fields of a config that decide what a stage writes (``key=True``)."""
+    return {
+        f.name: getattr(config, f.name)
+        for f in dataclasses.fields(config)
+        if f.metadata.get("key", True)
+    }
+
+
 def fingerprint(config: Any, *, keys: tuple[str, ...] | None = None) -> str:
-    """A stable hash of (some of) a config's fields: markers record it to detect changes."""
-    data = dataclasses.asdict(config)
-    if keys is not None:
-        data = {k: data[k] for k in keys}
+    """A stable hash of the key fields (or of ``keys``): markers record it to detect changes."""
+    data = key_fields(config) if keys is None else {k: getattr(config, k) for k in keys}
+    return digest(data)
+
+
+def digest(data: Any) -> str:
     text = json.dumps(data, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]

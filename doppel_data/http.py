@@ -19,7 +19,9 @@ import random
 import threading
 import time
 from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager
 from dataclasses import dataclass
+from typing import Any, Protocol
 from urllib.parse import urljoin, urlsplit
 
 import requests
@@ -59,32 +61,96 @@ class Politeness:
     max_downloads: int = 2
 
 
-class LocalGate:
-    """Permits within one process: one API request at a time, ``max_downloads`` downloads,
-    and a pause (Retry-After) that holds every thread. A build on a Ray cluster swaps in a
-    gate backed by one actor so that the same rules hold across machines."""
+class Gate(Protocol):
+    """Politeness permits, keyed by host: one API request at a time and at most
+    ``max_downloads`` downloads to a host, and a pause (Retry-After) that holds every request
+    to it. :class:`LocalGate` serves the threads of one process or, over a multiprocessing
+    manager, a local pool; a Ray build passes a gate backed by one actor. All of them count
+    with :class:`Permits`, so local and cluster builds obey the same limits."""
 
-    def __init__(self, max_downloads: int, *, api_lock=None, downloads=None, pauses=None) -> None:
-        """The defaults serve threads; pass manager objects to share across processes."""
-        self._api = api_lock or threading.Lock()
-        self._downloads = downloads or threading.BoundedSemaphore(max_downloads)
-        self._pauses = pauses if pauses is not None else {}
+    def api(self, host: str) -> AbstractContextManager[None]: ...
 
-    @contextlib.contextmanager
-    def api(self, host: str) -> Iterator[None]:
-        with self._api:
-            yield
+    def download(self, host: str) -> AbstractContextManager[None]: ...
 
-    @contextlib.contextmanager
-    def download(self, host: str) -> Iterator[None]:
-        with self._downloads:
-            yield
+    def pause(self, host: str, seconds: float) -> None: ...
+
+    def pause_left(self, host: str) -> float: ...
+
+
+class Permits:
+    """The counting behind every gate: permits per (kind, host), pauses per host, peaks."""
+
+    def __init__(self, max_downloads: int) -> None:
+        self.limits = {"api": 1, "download": max_downloads}
+        self._held: dict[tuple[str, str], int] = {}
+        self._pauses: dict[str, float] = {}
+        self._peak: dict[str, int] = {"api": 0, "downloads": 0}
+        self._cond = threading.Condition()
+
+    def acquire(self, kind: str, host: str, timeout: float) -> bool:
+        """Take a permit, waiting at most ``timeout`` seconds; False when none came free."""
+        key = (kind, host)
+        with self._cond:
+            ok = self._cond.wait_for(
+                lambda: self._held.get(key, 0) < self.limits[kind], timeout=timeout
+            )
+            if ok:
+                self._held[key] = self._held.get(key, 0) + 1
+                name = "api" if kind == "api" else "downloads"
+                self._peak[name] = max(self._peak[name], self._held[key])
+            return ok
+
+    def release(self, kind: str, host: str) -> None:
+        with self._cond:
+            self._held[(kind, host)] -= 1
+            self._cond.notify_all()
 
     def pause(self, host: str, seconds: float) -> None:
-        self._pauses[host] = max(self._pauses.get(host, 0.0), time.time() + seconds)
+        with self._cond:
+            self._pauses[host] = max(self._pauses.get(host, 0.0), time.time() + seconds)
 
     def pause_left(self, host: str) -> float:
-        return self._pauses.get(host, 0.0) - time.time()
+        with self._cond:
+            return self._pauses.get(host, 0.0) - time.time()
+
+    def stats(self) -> dict[str, int]:
+        """The most permits of each kind held at once for one host."""
+        with self._cond:
+            return dict(self._peak)
+
+
+class LocalGate:
+    """A :class:`Gate` over a :class:`Permits`: in this process, or a manager's proxy of one
+    shared by a local pool's processes, or a Ray actor's handle (see doppel_data.pipeline)."""
+
+    def __init__(self, permits: Any, *, wait_s: float = 1.0) -> None:
+        self.permits = permits
+        self.wait_s = wait_s
+
+    @classmethod
+    def for_threads(cls, max_downloads: int) -> LocalGate:
+        return cls(Permits(max_downloads))
+
+    @contextlib.contextmanager
+    def _permit(self, kind: str, host: str) -> Iterator[None]:
+        while not self.permits.acquire(kind, host, self.wait_s):
+            pass
+        try:
+            yield
+        finally:
+            self.permits.release(kind, host)
+
+    def api(self, host: str) -> AbstractContextManager[None]:
+        return self._permit("api", host)
+
+    def download(self, host: str) -> AbstractContextManager[None]:
+        return self._permit("download", host)
+
+    def pause(self, host: str, seconds: float) -> None:
+        self.permits.pause(host, seconds)
+
+    def pause_left(self, host: str) -> float:
+        return self.permits.pause_left(host)
 
 
 class TransientError(Exception):
@@ -115,7 +181,7 @@ class PoliteClient:
         *,
         allowed_hosts: set[str],
         sleep: Callable[[float], None] = time.sleep,
-        gate: LocalGate | None = None,
+        gate: Gate | None = None,
     ) -> None:
         self.politeness = politeness
         self.allowed_hosts = {h.lower() for h in allowed_hosts}
@@ -126,7 +192,7 @@ class PoliteClient:
         self._session.mount("http://", adapter)
         self._session.mount("https://", adapter)
         self._session.headers["User-Agent"] = user_agent(politeness.contact)
-        self.gate = gate or LocalGate(politeness.max_downloads)
+        self.gate: Gate = gate or LocalGate.for_threads(politeness.max_downloads)
         self.requests_sent = 0
 
     def allow_host(self, url: str) -> None:
@@ -158,21 +224,27 @@ class PoliteClient:
         return base * random.uniform(0.5, 1.0) * self.scale
 
     def get(self, url: str, params: dict | None = None) -> requests.Response:
-        """GET with retries; returns the last response (maybe 4xx), body fully read."""
+        return self.request("GET", url, params=params)
+
+    def request(self, method: str, url: str, *, params: dict | None = None,
+                data: Any = None, headers: dict | None = None) -> requests.Response:  # fmt: skip
+        """A request with retries; returns the last response (maybe 4xx), body fully read.
+        Retry-After on 429, 503 and database lag (maxlag) pauses every request to the host."""
         last = "no attempt"
         for attempt in range(self.politeness.max_retries + 1):
             self._wait_pause(url)
             try:
-                resp = self._get_following(url, params)
+                resp = self._following(method, url, params, data, headers)
             except TransientError as e:
                 last = str(e)
                 wait = self._backoff(attempt)
                 log.info("retrying %s in %.1f s (%s)", url, wait, last)
                 self._sleep(wait)
                 continue
-            if resp.status_code in (429, 503):
+            lagged = "X-Database-Lag" in resp.headers
+            if resp.status_code in (429, 503) or lagged:
                 wait = parse_retry_after(resp.headers.get("Retry-After"), default=5.0)
-                last = f"HTTP {resp.status_code}"
+                last = "maxlag" if lagged else f"HTTP {resp.status_code}"
                 self.pause(wait * self.scale, f"{last} with Retry-After {wait:g} s from {url}", url)
                 continue
             if resp.status_code >= 500:
@@ -180,18 +252,22 @@ class PoliteClient:
                 self._sleep(self._backoff(attempt))
                 continue
             return resp
+        if last == "maxlag":
+            raise RemoteError(f"{url} stayed lagged (maxlag) after every retry; try later")
         raise RemoteError(
             f"{url} still failing after {self.politeness.max_retries} retries ({last}); "
             "the server may be down or rate-limiting, try again later"
         )
 
-    def _get_following(self, url: str, params: dict | None) -> requests.Response:
+    def _following(self, method: str, url: str, params: dict | None, data: Any,
+                   headers: dict | None) -> requests.Response:  # fmt: skip
         for _ in range(MAX_REDIRECTS + 1):
             try:
                 self.requests_sent += 1
-                resp = self._session.get(
-                    url, params=params, timeout=self.politeness.timeout_s, allow_redirects=False
-                )
+                resp = self._session.request(
+                    method, url, params=params, data=data, headers=headers,
+                    timeout=self.politeness.timeout_s, allow_redirects=False,
+                )  # fmt: skip
                 _ = resp.content  # read the body inside the retry loop: truncation raises here
             except (requests.ConnectionError, requests.Timeout) as e:
                 raise TransientError(f"{type(e).__name__}: {e}") from e
@@ -201,7 +277,8 @@ class PoliteClient:
                 return resp
             target = urljoin(resp.url, resp.headers.get("Location", ""))
             self._check_redirect(url, target)
-            url, params = target, None
+            url, params, data = target, None, None
+            method = "GET" if resp.status_code in (301, 302, 303) else method
         raise RemoteError(f"more than {MAX_REDIRECTS} redirects from {url}")
 
     def _check_redirect(self, source: str, target: str) -> None:

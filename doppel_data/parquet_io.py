@@ -6,10 +6,10 @@ import json
 import os
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import pyarrow as pa
-import pyarrow.parquet as pq
+if TYPE_CHECKING:  # pyarrow loads in a fraction of a second: not for the CLI's help
+    import pyarrow as pa
 
 
 def atomic_path(path: Path) -> Path:
@@ -37,6 +37,8 @@ def write_bytes_atomic(path: Path, data: bytes, *, fsync: bool = True) -> None:
 
 def write_table(table: pa.Table, path: Path) -> Path:
     """Write a parquet file atomically, with settings that make equal tables equal bytes."""
+    import pyarrow.parquet as pq
+
     tmp = atomic_path(path)
     try:
         pq.write_table(table, tmp, compression="zstd", write_statistics=True)
@@ -47,6 +49,8 @@ def write_table(table: pa.Table, path: Path) -> Path:
 
 
 def read_table(path: Path) -> pa.Table:
+    import pyarrow.parquet as pq
+
     return pq.read_table(path)
 
 

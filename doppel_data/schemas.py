@@ -48,7 +48,9 @@ CATEGORIES = pa.schema(
     ]
 )
 
-# SCENE_DIR/pairs.parquet, written by mine-pairs: one row per pair with a raw match.
+# SCENE_DIR/pairs.parquet, written by mine-pairs: one row per pair with a raw match. The
+# ``suspicious`` column is not stored: Scene.read_pairs joins it from suspicious.parquet, the
+# KNN filter's own file (every file has one writer).
 PAIRS = pa.schema(
     [
         ("scene", pa.string()),
@@ -63,9 +65,9 @@ PAIRS = pa.schema(
         ("direction_a", pa.string()),
         ("direction_b", pa.string()),
         ("label", pa.int8()),
-        ("suspicious", pa.bool_()),
     ]
 )
+SUSPICIOUS_COLUMN = pa.field("suspicious", pa.bool_())
 
 # SCENE_DIR/flip/pairs.parquet and MegaDepth pairs: pairs.parquet plus where they came from.
 FLIP_PAIRS = PAIRS.append(pa.field("source", pa.string())).append(pa.field("flipped", pa.string()))
@@ -91,6 +93,18 @@ MANIFEST = pa.schema(
         ("n_kp_b", pa.int64()),
         ("source", pa.string()),  # natural | flip | megadepth
         ("flipped", pa.string()),  # a | b | null
+    ]
+)
+
+# SCENE_DIR/suspicious.parquet, written by the KNN filter (mine-pairs, filter).
+SUSPICIOUS = pa.schema(
+    [
+        ("image_id", pa.string()),
+        ("direction", pa.string()),
+        ("neighbour_directions", pa.list_(pa.string())),
+        ("neighbours", pa.list_(pa.string())),
+        ("agreement", pa.float64()),
+        ("flagged", pa.bool_()),
     ]
 )
 

@@ -57,7 +57,8 @@ def synth_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
     for name, (_, seed) in SCENES.items():
         scene = synth.run(synth.SynthConfig(scene=name, seed=seed, views=5, mislabel=1), scenes)
         mine.run(mine.MineConfig(max_num_features=2048), scene)
-    flip.run(flip.FlipConfig(max_pairs=10, max_num_features=2048), [scenes / "ta", scenes / "tb"])
+    for name in ("ta", "tb"):
+        flip.run(flip.FlipConfig(max_pairs=10, max_num_features=2048), scenes / name)
     lm = root / "landmarks.csv"
     lm.write_text(
         "scene,category,split\n" + "".join(f"{n},synth:{s},{sp}\n" for n, (sp, s) in SCENES.items())

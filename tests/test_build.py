@@ -11,8 +11,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from doppel_data.build import stage as build
 from doppel_data.errors import DoppelError
+from doppel_data.pipeline import stage as build
 from tests.mediawiki import fixture
 from tests.mediawiki.wiki import LocalWiki
 
@@ -27,7 +27,7 @@ def landmarks(path: Path, rows: list[tuple[str, str, str]]) -> Path:
 def markers(out: Path) -> dict[str, float]:
     return {
         str(p.relative_to(out)): p.stat().st_mtime_ns
-        for p in sorted(out.glob("scenes/*/.build/*.json"))
+        for p in sorted(out.glob("scenes/*/.doppel/*.json"))
     }
 
 
@@ -60,8 +60,8 @@ def test_local_build_resumes_and_reports_failures(tmp_path: Path, shared_data: P
     subprocess.run(cmd, capture_output=True, text=True)
     after = markers(out)
     changed = {k for k in after if after[k] != before.get(k)}
-    assert changed == {"scenes/sa/.build/flip.json", "scenes/sb/.build/flip.json",
-                       "scenes/photos/.build/flip.json"}  # fmt: skip
+    assert changed == {"scenes/sa/.doppel/flip.json", "scenes/sb/.doppel/flip.json",
+                       "scenes/photos/.doppel/flip.json"}  # fmt: skip
 
 
 ray = pytest.importorskip("ray", reason="Ray is an optional extra (pip install doppel-data[ray])")
@@ -78,7 +78,7 @@ def ray_cluster():
 def names(root: Path) -> list[str]:
     """Output files, leaving out markers and COLMAP's database files."""
     skip = (".db", ".db-wal", ".db-shm")
-    files = (p for p in root.rglob("*") if p.is_file() and ".build" not in p.parts)
+    files = (p for p in root.rglob("*") if p.is_file() and ".doppel" not in p.parts)
     return sorted(str(p.relative_to(root)) for p in files if not p.name.endswith(skip))
 
 

@@ -16,7 +16,7 @@ import pandas as pd
 import pytest
 from PIL import Image
 
-from doppel_data import crawl
+from doppel_data.crawl import stage as crawl
 from doppel_data.errors import UsageError
 from tests.mediawiki import fixture
 from tests.mediawiki.wiki import LocalWiki

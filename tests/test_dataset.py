@@ -13,9 +13,11 @@ import pytest
 from PIL import Image
 
 import doppel_data
-from doppel_data import export, validate
 from doppel_data.errors import UsageError
+from doppel_data.export import stage as export
+from doppel_data.scene import Scene
 from doppel_data.split import stage as split
+from doppel_data.validate import stage as validate
 
 
 @pytest.fixture(scope="module")
@@ -76,7 +78,7 @@ def test_split_refuses_leakage(mined: Path, tmp_path: Path) -> None:
     shutil.copytree(mined / "scenes", scenes)
     test_images = pd.read_parquet(scenes / "te" / "images.parquet")
     train_images = pd.read_parquet(scenes / "ta" / "images.parquet")
-    pairs = pd.read_parquet(scenes / "ta" / "pairs.parquet")
+    pairs = Scene(scenes / "ta").read_pairs()
     victim = pairs.loc[
         pairs["verified"] & ~pairs["suspicious"] & pairs["label"].notna(), "image_a"
     ].iloc[0]

@@ -9,9 +9,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from doppel_data import markers
+from doppel_data.colmap import features as colmap
 from doppel_data.errors import UsageError
-from doppel_data.mine import colmap, knn
+from doppel_data.mine import knn
 from doppel_data.mine import stage as mine
+from doppel_data.mine.config import FilterConfig
+from doppel_data.scene import Scene
 from doppel_data.sources import import_folder, synth
 
 
@@ -30,7 +34,7 @@ def test_synth_is_deterministic(tmp_path: Path) -> None:
 
 
 def test_positives_and_hard_negatives_verify(mined: Path) -> None:
-    pairs = pd.read_parquet(mined / "pairs.parquet")
+    pairs = Scene(mined).read_pairs()
     images = pd.read_parquet(mined / "images.parquet").set_index("image_id")
     truth = images["true_direction"]
     same = pairs["image_a"].map(truth) == pairs["image_b"].map(truth)
@@ -53,7 +57,7 @@ def test_planted_mislabels_are_flagged_and_no_others(mined: Path) -> None:
     wrong = set(images.index[images["direction"] != images["true_direction"]])
     assert len(wrong) == 2
     assert set(votes.index[votes["flagged"]]) == wrong
-    pairs = pd.read_parquet(mined / "pairs.parquet")
+    pairs = Scene(mined).read_pairs()
     touches = pairs["image_a"].isin(wrong) | pairs["image_b"].isin(wrong)
     assert (pairs["suspicious"] == touches).all()
 
@@ -95,7 +99,7 @@ def test_corrupt_image_is_recorded_not_fatal(mined: Path, tmp_path: Path) -> Non
     bad = scene / images["local_path"].iloc[0]
     bad.write_bytes(bad.read_bytes()[:500])
     mine.run(mine.MineConfig(), scene)
-    done = pd.read_json(scene / "mine.done.json", typ="series")
+    done = markers.read(scene, "mine-pairs")["summary"]
     assert done["rejected_images"][0]["image_id"] == images["image_id"].iloc[0]
     pairs = pd.read_parquet(scene / "pairs.parquet")
     assert images["image_id"].iloc[0] not in set(pairs["image_a"]) | set(pairs["image_b"])
@@ -141,7 +145,7 @@ def test_knn_filter_scales_and_finds_planted_mislabels() -> None:
     labels = truth.copy()
     planted = rng.choice(n, 20, replace=False)
     labels[planted] = np.where(labels[planted] == "north", "south", "north")
-    votes = knn.knn_votes(list(ids), list(labels), pairs, knn.FilterConfig())
+    votes = knn.knn_votes(list(ids), list(labels), pairs, FilterConfig())
     flagged = set(np.flatnonzero(votes["flagged"]))
     assert flagged == set(planted)
 

@@ -3,22 +3,21 @@
 from __future__ import annotations
 
 import hashlib
-import io
 import logging
-import warnings
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
-from PIL import Image
-
+from doppel_data.crawl.config import CrawlConfig
+from doppel_data.crawl.state import CrawlState
 from doppel_data.errors import RemoteError
 from doppel_data.http import PoliteClient
+from doppel_data.images import decode
 from doppel_data.parquet_io import write_bytes_atomic
+from doppel_data.progress import progress_bar
 
 log = logging.getLogger(__name__)
 
-RASTER_MIMES = {"image/jpeg": "jpg", "image/png": "png", "image/webp": "webp"}
-FORMAT_EXT = {"JPEG": "jpg", "PNG": "png", "WEBP": "webp", "MPO": "jpg"}
 DECODE_TRIES = 2  # a corrupt or truncated file is fetched once more, then recorded as failed
 
 
@@ -28,24 +27,6 @@ class DownloadJob:
     url: str
     check_sha1: bool
     """Originals are checked against the API's sha1; thumbnails can't be."""
-
-
-def decode(data: bytes, max_pixels: int) -> tuple[int, int, str]:
-    """Width, height and extension of a fully decoded image; ValueError when unusable."""
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("error", Image.DecompressionBombWarning)
-            with Image.open(io.BytesIO(data)) as im:
-                width, height = im.size
-                if width * height > max_pixels:
-                    raise ValueError(f"{width}x{height} is over the {max_pixels:,} pixel cap")
-                fmt = im.format or ""
-                im.load()
-    except (OSError, SyntaxError, Image.DecompressionBombError, Warning) as e:
-        raise ValueError(f"does not decode: {e}") from e
-    if fmt not in FORMAT_EXT:
-        raise ValueError(f"unsupported image format {fmt or 'unknown'}")
-    return width, height, FORMAT_EXT[fmt]
 
 
 def adopt(path: Path, max_pixels: int) -> dict | None:
@@ -84,3 +65,34 @@ def fetch(client: PoliteClient, job: DownloadJob, images_dir: Path, max_pixels: 
         return {"status": "ok", "local_path": rel, "local_width": width, "local_height": height}
     log.warning("failed %s: %s", job.url, reason)
     return {"status": "failed", "reason": reason}
+
+
+def download_all(
+    config: CrawlConfig,
+    state: CrawlState,
+    client: PoliteClient,
+    jobs: dict[str, DownloadJob],
+    images: Path,
+) -> None:
+    """Fetch what is missing, at most ``config.downloads`` at once; each result committed."""
+    images.mkdir(parents=True, exist_ok=True)
+    variant = "original" if config.original else f"w{config.width}"
+    todo = []
+    for sha1, job in sorted(jobs.items()):
+        existing = sorted(images.glob(f"{sha1}.*"))
+        adopted = adopt(existing[0], config.max_pixels) if existing else None
+        if adopted:
+            adopted["local_path"] = f"images/{existing[0].name}"
+            state.save_download(sha1, variant, adopted)
+        else:
+            todo.append(job)
+    if len(todo) < len(jobs):
+        log.info("adopted %d files already on disk", len(jobs) - len(todo))
+    with (
+        progress_bar("downloading", total=len(todo)) as advance,
+        ThreadPoolExecutor(max_workers=config.downloads) as pool,
+    ):
+        futures = {pool.submit(fetch, client, job, images, config.max_pixels): job for job in todo}
+        for fut in as_completed(futures):
+            state.save_download(futures[fut].sha1, variant, fut.result())
+            advance(1)

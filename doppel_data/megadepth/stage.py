@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import hashlib
 import logging
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -21,27 +20,17 @@ import pyarrow as pa
 import pycolmap
 import scipy.sparse as sp
 
-from doppel_data import schemas
-from doppel_data.config import option
+from doppel_data import markers, schemas
+from doppel_data.colmap.features import use_database
+from doppel_data.colmap.mirror import match_id_pairs, mirror_pairs, with_counts
+from doppel_data.config import fingerprint
 from doppel_data.errors import UsageError
-from doppel_data.flip.stage import match_id_pairs, mirror_pairs, with_counts
-from doppel_data.mine.stage import ColmapConfig
-from doppel_data.parquet_io import write_json, write_table
+from doppel_data.megadepth.config import MegaDepthConfig
+from doppel_data.parquet_io import write_table
 from doppel_data.sampling import sample, scene_rng
+from doppel_data.scene import Scene
 
 log = logging.getLogger(__name__)
-
-
-@dataclass(kw_only=True)
-class MegaDepthConfig(ColmapConfig):
-    """Which MegaDepth pairs to take."""
-
-    root: Path = option(help="MegaDepth folder (or any COLMAP model with an images folder).",
-                        argument=True)  # fmt: skip
-    overlap: tuple[float, float] = option((0.1, 0.7), help="Overlap range of positive pairs.")
-    max_pairs: int = option(500, help="Positive pairs per scene at most (each gets a mirror).")
-    exclude: list[str] = option([], help="Scenes to leave out (the test landmarks), repeatable.")
-    seed: int = option(0, help="Seed of the pair sample and of which side is mirrored.")
 
 
 def find_models(root: Path) -> list[tuple[str, Path, Path]]:
@@ -102,6 +91,8 @@ def run(config: MegaDepthConfig, out_dir: Path) -> Path:
 def run_scene(config: MegaDepthConfig, scene: str, models: list[tuple[Path, Path]],
               scene_dir: Path) -> Path:  # fmt: skip
     lo, hi = config.overlap
+    folder = Scene(scene_dir)
+    use_database(config, folder.database, owner=True)
     frames = []
     for model, image_dir in models:
         ov = overlaps(pycolmap.Reconstruction(model))
@@ -115,19 +106,19 @@ def run_scene(config: MegaDepthConfig, scene: str, models: list[tuple[Path, Path
     pos = pd.DataFrame({"image_a": cand["name_a"].map(by_name["image_id"]).to_numpy(),
                         "image_b": cand["name_b"].map(by_name["image_id"]).to_numpy(),
                         "overlap": cand["overlap"].to_numpy()})  # fmt: skip
-    neg, path_of, _ = mirror_pairs(scene_dir, pos, images, rng)
+    neg, path_of, _ = mirror_pairs(folder, pos, images, rng)
     pos["flipped"] = None
     both = pd.concat([pos.assign(label=1), neg.assign(label=0)], ignore_index=True)
-    match_id_pairs(config, scene_dir, both, path_of)
-    out = _with_counts(scene, both, scene_dir / "colmap" / "database.db", path_of,
-                       config.min_inliers)  # fmt: skip
+    match_id_pairs(config, folder, both, path_of)
+    out = _with_counts(scene, both, folder.database, path_of, config.min_inliers)
     write_table(pa.Table.from_pandas(out, schema=schemas.MEGADEPTH_PAIRS, preserve_index=False),
-                scene_dir / "pairs.parquet")  # fmt: skip
+                folder.pairs)  # fmt: skip
     verified = out.groupby("label")["verified"].sum()
     log.info("%s: %d positives (overlap %.2f-%.2f), %d mirrored negatives; verified %d and %d",
              scene, len(pos), lo, hi, len(neg), verified.get(1, 0), verified.get(0, 0))  # fmt: skip
-    write_json(scene_dir / "megadepth.done.json", {"positives": len(pos), "negatives": len(neg)})
-    return scene_dir / "pairs.parquet"
+    markers.write(scene_dir, "megadepth", settings=fingerprint(config), inputs={},
+                  summary={"positives": len(pos), "negatives": len(neg)})  # fmt: skip
+    return folder.pairs
 
 
 def _link_images(scene: str, cand: pd.DataFrame, scene_dir: Path) -> pd.DataFrame:
@@ -153,7 +144,7 @@ def _link_images(scene: str, cand: pd.DataFrame, scene_dir: Path) -> pd.DataFram
         rows.append(row)
     images = pd.DataFrame(rows, columns=schemas.IMAGES.names)
     write_table(pa.Table.from_pandas(images, schema=schemas.IMAGES, preserve_index=False),
-                scene_dir / "images.parquet")  # fmt: skip
+                Scene(scene_dir).images)  # fmt: skip
     return images
 
 

@@ -1,4 +1,5 @@
-"""The KNN mislabel filter of the Doppelgangers supplement, and ``doppel-data filter``.
+"""The KNN mislabel filter of the Doppelgangers supplement: the one writer of
+``suspicious.parquet`` (mine-pairs runs it after matching, ``doppel-data filter`` alone).
 
 A(i, j) = verified matches between images i and j; rows scaled to unit length; similarity =
 dot product of rows (cosine). An image is flagged when, among its K most similar labelled
@@ -10,40 +11,31 @@ photos best, so their neighbours out-vote their label.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pyarrow as pa
 import scipy.sparse as sp
 
-from doppel_data.config import option
+from doppel_data import schemas
+from doppel_data.mine.config import FilterConfig
 from doppel_data.parquet_io import write_table
+from doppel_data.scene import Scene
 
 log = logging.getLogger(__name__)
 
-SUSPICIOUS = pa.schema(
-    [
-        ("image_id", pa.string()),
-        ("direction", pa.string()),
-        ("neighbour_directions", pa.list_(pa.string())),
-        ("neighbours", pa.list_(pa.string())),
-        ("agreement", pa.float64()),
-        ("flagged", pa.bool_()),
-    ]
-)
 
+def _neighbours(adj: sp.csr_matrix, n: int, knn_k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of each row's nearest rows by cosine, and which of them vote."""
+    if n < 2 or adj.nnz == 0:
+        return np.zeros((n, 0), int), np.zeros((n, 0), bool)
+    from sklearn.neighbors import NearestNeighbors  # slow to import: only when needed
 
-@dataclass(kw_only=True)
-class FilterConfig:
-    """How the KNN filter decides that an image is filed under the wrong direction."""
-
-    knn_k: int = option(5, help="Neighbours that vote on each image's label.")
-    min_agreement: float = option(
-        0.5, help="Flag an image when fewer than this share of its neighbours agree."
-    )
-    min_neighbours: int = option(2, help="Images with fewer matched neighbours are not judged.")
+    k = min(knn_k + 1, n)
+    nn = NearestNeighbors(n_neighbors=k, metric="cosine", algorithm="brute").fit(adj)
+    dist, idx = nn.kneighbors(adj)
+    valid = (idx != np.arange(n)[:, None]) & (dist < 1 - 1e-9)
+    return idx, valid & (np.cumsum(valid, axis=1) <= knn_k)
 
 
 def knn_votes(
@@ -59,57 +51,33 @@ def knn_votes(
     w = p["n_inliers"].to_numpy(float)
     adj = sp.coo_matrix((np.r_[w, w], (np.r_[a, b], np.r_[b, a])), shape=(n, n)).tocsr()
     labels = np.asarray(directions, dtype=object)
-    k = min(config.knn_k + 1, n)
-    if n < 2 or adj.nnz == 0:
-        idx = np.zeros((n, 0), int)
-        keep = np.zeros((n, 0), bool)
-    else:
-        from sklearn.neighbors import NearestNeighbors  # slow to import: only when needed
-
-        nn = NearestNeighbors(n_neighbors=k, metric="cosine", algorithm="brute").fit(adj)
-        dist, idx = nn.kneighbors(adj)
-        valid = (idx != np.arange(n)[:, None]) & (dist < 1 - 1e-9)
-        keep = valid & (np.cumsum(valid, axis=1) <= config.knn_k)
+    idx, keep = _neighbours(adj, n, config.knn_k)
     same = keep & (labels[idx] == labels[:, None]) if idx.size else keep
     votes = keep.sum(axis=1)
     agreement = np.where(votes > 0, same.sum(axis=1) / np.maximum(votes, 1), np.nan)
-    flagged = (votes >= config.min_neighbours) & (agreement < config.min_agreement)
-    neighbour_dirs = [list(labels[idx[i][keep[i]]]) for i in range(n)]
     ids = np.asarray(image_ids, dtype=object)
-    neighbours = [list(ids[idx[i][keep[i]]]) for i in range(n)]
     return pd.DataFrame(
         {
             "image_id": image_ids,
             "direction": directions,
-            "neighbour_directions": neighbour_dirs,
-            "neighbours": neighbours,
+            "neighbour_directions": [list(labels[idx[i][keep[i]]]) for i in range(n)],
+            "neighbours": [list(ids[idx[i][keep[i]]]) for i in range(n)],
             "agreement": agreement,
-            "flagged": flagged,
+            "flagged": (votes >= config.min_neighbours) & (agreement < config.min_agreement),
         }
     )
 
 
-def run(config: FilterConfig, scene_dir: Path) -> Path:
-    """Judge every labelled image of a mined scene; mark pairs touching a flagged one."""
-    from doppel_data.mine.stage import PAIRS_SCHEMA
-
-    pairs_path = scene_dir / "pairs.parquet"
-    if not pairs_path.exists():
-        from doppel_data.errors import UsageError
-
-        raise UsageError(f"{pairs_path} is missing: run `doppel-data mine-pairs {scene_dir}` first")
-    pairs = pd.read_parquet(pairs_path)
-    images = pd.read_parquet(scene_dir / "images.parquet")
+def write_suspicious(config: FilterConfig, scene: Scene, pairs: pd.DataFrame) -> pd.DataFrame:
+    """Judge every labelled image of the scene on its mined pairs; write the votes."""
+    images = scene.read_images()
     images = images[(images["status"] == "ok") & images["direction"].notna()]
     images = images.drop_duplicates("local_path")
     votes = knn_votes(images["image_id"].tolist(), images["direction"].tolist(), pairs, config)
-    table = pa.Table.from_pylist(votes.to_dict("records"), schema=SUSPICIOUS)  # also when empty
-    write_table(table, scene_dir / "suspicious.parquet")
+    table = pa.Table.from_pylist(votes.to_dict("records"), schema=schemas.SUSPICIOUS)
+    write_table(table, scene.suspicious)
     bad = set(votes.loc[votes["flagged"], "image_id"])
-    pairs["suspicious"] = pairs["image_a"].isin(bad) | pairs["image_b"].isin(bad)
-    write_table(pa.Table.from_pandas(pairs, schema=PAIRS_SCHEMA, preserve_index=False), pairs_path)
-    log.info(
-        "flagged %d/%d images; %s/%s pairs suspicious",
-        len(bad), len(votes), f"{int(pairs['suspicious'].sum()):,}", f"{len(pairs):,}",
-    )  # fmt: skip
-    return scene_dir / "suspicious.parquet"
+    touching = int((pairs["image_a"].isin(bad) | pairs["image_b"].isin(bad)).sum())
+    log.info("flagged %d/%d images; %s/%s pairs suspicious",
+             len(bad), len(votes), f"{touching:,}", f"{len(pairs):,}")  # fmt: skip
+    return votes

@@ -6,23 +6,22 @@ descriptors already in the COLMAP database.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
-import pycolmap
+
+from doppel_data.colmap.database import Database
 
 N_WORDS = 64
 SAMPLE_PER_IMAGE = 200
 
 
-def vlad(db_path, names: list[str], seed: int = 0) -> np.ndarray:
+def vlad(db_path: Path, names: list[str], seed: int = 0) -> np.ndarray:
     """One L2-normalised VLAD vector per image name (rows in the order of ``names``)."""
     from sklearn.cluster import MiniBatchKMeans  # slow to import: only when needed
 
-    db = pycolmap.Database.open(db_path)
-    try:
-        by_name = {im.name: im.image_id for im in db.read_all_images()}
-        descs = [db.read_descriptors(by_name[n]).data.astype(np.float32) for n in names]
-    finally:
-        db.close()
+    db = Database(db_path)
+    descs = [db.descriptors(n).astype(np.float32) for n in names]
     rng = np.random.default_rng(seed)
     sample = np.concatenate(
         [

@@ -9,29 +9,19 @@ from __future__ import annotations
 
 import html
 import logging
-from dataclasses import dataclass
 from pathlib import Path
 
 import pandas as pd
 
-from doppel_data.config import option
 from doppel_data.errors import UsageError
 from doppel_data.manifest import SETS
 from doppel_data.parquet_io import write_bytes_atomic, write_json
 from doppel_data.progress import progress_bar
 from doppel_data.report import plots, sheets
+from doppel_data.report.config import ReportConfig
 from doppel_data.report.stats import summarize
 
 log = logging.getLogger(__name__)
-
-
-@dataclass(kw_only=True)
-class ReportConfig:
-    """What to show."""
-
-    manifest_dir: Path = option(help="A folder written by `doppel-data split`.", argument=True)
-    sheet_pairs: int = option(8, help="Pairs per sheet (hardest negatives, weakest positives).")
-    seed: int = option(0, help="Seed of the samples drawn for plots.")
 
 
 def load(manifest_dir: Path) -> dict[str, pd.DataFrame]:

@@ -9,33 +9,25 @@ from __future__ import annotations
 
 import hashlib
 import logging
-from dataclasses import dataclass
 from pathlib import Path
 
 import pyarrow as pa
 from PIL import Image
 
-from doppel_data import schemas
-from doppel_data.config import option
-from doppel_data.crawl.download import decode
+from doppel_data import schemas, stages
 from doppel_data.directions import detect
 from doppel_data.errors import UsageError
+from doppel_data.images import decode
 from doppel_data.parquet_io import write_bytes_atomic, write_table
 from doppel_data.progress import progress_bar
+from doppel_data.scene import Scene
+from doppel_data.sources.config import ImportConfig
 
 log = logging.getLogger(__name__)
 
 SUFFIXES = {".jpg", ".jpeg", ".png", ".webp"}
 MAX_PIXELS = 100_000_000
 FORMATS = {"jpg": "JPEG", "png": "PNG", "webp": "WEBP"}
-
-
-@dataclass(kw_only=True)
-class ImportConfig:
-    """Which folder tree becomes which scene."""
-
-    root: Path = option(help="Folder with one subfolder per direction.", argument=True)
-    scene: str = option(help="Scene folder name.")
 
 
 def run(config: ImportConfig, out_dir: Path) -> Path:
@@ -51,9 +43,10 @@ def run(config: ImportConfig, out_dir: Path) -> Path:
             advance(1)
     if not rows:
         raise UsageError(f"{config.root}: no jpg, png or webp files found")
-    write_table(pa.Table.from_pylist(rows, schema=schemas.IMAGES), scene_dir / "images.parquet")
+    write_table(pa.Table.from_pylist(rows, schema=schemas.IMAGES), Scene(scene_dir).images)
     labelled = sum(1 for r in rows if r["direction"])
     log.info("imported %d/%d images with a direction label into %s", labelled, len(rows), scene_dir)
+    stages.complete("import-folder", config, Scene(scene_dir))
     return scene_dir
 
 

@@ -12,36 +12,22 @@ from __future__ import annotations
 import hashlib
 import io
 import logging
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
 from PIL import Image, ImageDraw, ImageEnhance, ImageFilter
 
-from doppel_data import schemas
-from doppel_data.config import option
+from doppel_data import schemas, stages
 from doppel_data.parquet_io import write_bytes_atomic, write_table
 from doppel_data.progress import progress_bar
+from doppel_data.scene import Scene
+from doppel_data.sources.config import SynthConfig
 
 log = logging.getLogger(__name__)
 
 FACADE_W, FACADE_H = 960, 720
 FACADES = ("north", "south")
-
-
-@dataclass(kw_only=True)
-class SynthConfig:
-    """The synthetic scene to render."""
-
-    scene: str = option("synth", help="Scene folder name.")
-    seed: int = option(0, help="Random seed: the same seed gives the same files.")
-    views: int = option(6, help="Photos per facade.")
-    mislabel: int = option(0, help="Images filed under the opposite direction.")
-    width: int = option(640, help="Photo width in pixels (height is 3/4 of it).")
-    buildings: int = option(
-        1, help="Unrelated buildings in the scene (sparse overlap, as in a large Commons scene)."
-    )
 
 
 def _pattern(rng: np.random.Generator, w: int, h: int, n: int) -> Image.Image:
@@ -151,8 +137,9 @@ def run(config: SynthConfig, out_dir: Path) -> Path:
             rows.append(_row(config, k, sha1, rel, photo.size, len(data), label, truth))
             advance(1)
     schema = schemas.IMAGES.append(pa.field("true_direction", pa.string()))
-    write_table(pa.Table.from_pylist(rows, schema=schema), scene_dir / "images.parquet")
+    write_table(pa.Table.from_pylist(rows, schema=schema), Scene(scene_dir).images)
     log.info("rendered %d images (%d mislabeled) into %s", n, len(wrong), scene_dir)
+    stages.complete("synth", config, Scene(scene_dir))
     return scene_dir
 
 

@@ -18,6 +18,7 @@ from doppel_data.errors import UsageError
 from doppel_data.parquet_io import write_table
 from doppel_data.phash import close_pairs, dhash
 from doppel_data.progress import progress_bar
+from doppel_data.scene import parse_manifest_path
 
 log = logging.getLogger(__name__)
 
@@ -70,8 +71,8 @@ def phashes(images: pd.DataFrame, roots: dict[str, Path | None]) -> dict[str, np
     todo = images[~images["sha1"].isin(cache)].drop_duplicates("sha1")
     with progress_bar("hashing images", total=len(todo)) as advance:
         for sha1, path in zip(todo["sha1"], todo["path"], strict=True):
-            root, rel = path.split("/", 1)
-            cache[sha1] = np.uint64(dhash(roots[root] / rel))
+            root, scene, local = parse_manifest_path(path)
+            cache[sha1] = np.uint64(dhash(roots[root] / scene / local))
             advance(1)
     if len(todo):
         table = pa.table({"sha1": list(cache), "dhash": np.array(list(cache.values()), np.uint64)})

@@ -8,10 +8,10 @@ folders, so a manifest folder moved together with its inputs still resolves.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import logging
 import os
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -19,36 +19,19 @@ import pandas as pd
 import pyarrow as pa
 
 from doppel_data import __version__, schemas
-from doppel_data.config import option
 from doppel_data.errors import UsageError
-from doppel_data.landmarks import read_landmarks
+from doppel_data.landmarks import landmarks_path, read_landmarks
 from doppel_data.parquet_io import write_table
 from doppel_data.sampling import sample, scene_rng
+from doppel_data.scene import Scene, manifest_path, source_id
 from doppel_data.split import leakage
 from doppel_data.split.card import write_card
+from doppel_data.split.config import SplitConfig
 
 log = logging.getLogger(__name__)
 
 SETS = ("train", "train_flip", "train_megadepth", "test")
 ROOT = "data"
-
-
-@dataclass(kw_only=True)
-class SplitConfig:
-    """Caps, seed and leakage thresholds; defaults follow the paper."""
-
-    scenes: Path = option(help="Folder of scene folders (crawl, import-folder or synth output).")
-    landmarks: Path = option(Path("manifests/landmarks.csv"), help="CSV of scene,category,split.")
-    megadepth: Path | None = option(None, help="Folder of MegaDepth scene folders (megadepth).")
-    max_pairs: int = option(3000, help="Pairs per training scene at most (train and train_flip).")
-    max_test_pairs: int | None = option(None, help="Pairs per test scene at most (balanced).")
-    max_megadepth_pairs: int = option(3000, help="Pairs per MegaDepth scene at most.")
-    seed: int = option(0, help="Seed of every sample.")
-    include_suspicious: bool = option(False, help="Keep pairs touching KNN-flagged images.")
-    include_unverified: bool = option(False, help="Keep pairs below --min-inliers of mining.")
-    phash_threshold: int = option(
-        6, help="Images whose 64-bit dHash differ in at most this many bits are the same photo."
-    )
 
 
 def _keep(pairs: pd.DataFrame, config: SplitConfig) -> pd.DataFrame:
@@ -78,32 +61,31 @@ def balanced(
     return pd.concat(take, ignore_index=True)
 
 
-def scene_folders(root: Path) -> list[Path]:
+def scene_folders(root: Path) -> list[Scene]:
     if not root.is_dir():
         raise UsageError(f"{root} is not a folder of scene folders")
-    return sorted(p for p in root.iterdir() if (p / "pairs.parquet").is_file())
+    return sorted((Scene(p) for p in root.iterdir() if Scene(p).pairs.is_file()),
+                  key=lambda s: s.name)  # fmt: skip
 
 
-def _images(scene_dir: Path) -> pd.DataFrame:
-    frames = [pd.read_parquet(scene_dir / "images.parquet")]
-    if (scene_dir / "flip" / "images.parquet").is_file():
-        frames.append(pd.read_parquet(scene_dir / "flip" / "images.parquet"))
-    images = pd.concat(frames, ignore_index=True).drop_duplicates("image_id")
+def _images(scene: Scene) -> pd.DataFrame:
+    images = scene.read_images(with_flips=True).drop_duplicates("image_id")
     return images[["image_id", "local_path", "sha1"]].set_index("image_id")
 
 
 def _rows(
-    pairs: pd.DataFrame, scene_dir: Path, prefix: str, set_name: str, split: str
+    pairs: pd.DataFrame, scene: Scene, prefix: str, set_name: str, split: str
 ) -> pd.DataFrame:
-    images = _images(scene_dir)
+    images = _images(scene)
     out = pairs.copy()
     for side in ("a", "b"):
         ids = out[f"image_{side}"]
         missing = ~ids.isin(images.index)
         if missing.any():
-            raise UsageError(f"{scene_dir}: image {ids[missing].iloc[0]} of a pair is not in "
+            raise UsageError(f"{scene.root}: image {ids[missing].iloc[0]} of a pair is not in "
                              "images.parquet; mine the scene again")  # fmt: skip
-        out[f"path_{side}"] = prefix + "/" + scene_dir.name + "/" + ids.map(images["local_path"])
+        local = ids.map(images["local_path"])
+        out[f"path_{side}"] = [manifest_path(prefix, scene.name, p) for p in local]
         out[f"sha1_{side}"] = ids.map(images["sha1"])
     out["source"] = out["source"].fillna("natural") if "source" in out else "natural"
     if "flipped" not in out:
@@ -120,52 +102,50 @@ def gather(config: SplitConfig, landmarks: dict[str, str]) -> dict[str, list[pd.
     scenes = scene_folders(config.scenes)
     if not scenes:
         raise UsageError(f"--scenes {config.scenes}: no scene folder with pairs.parquet")
-    for scene_dir in scenes:
-        scene = scene_dir.name
-        if scene not in landmarks:
-            raise UsageError(f"scene {scene} is not in {config.landmarks}: add it as train or test")
-        rng = scene_rng(config.seed, scene)
-        natural = _keep(pd.read_parquet(scene_dir / "pairs.parquet"), config)
-        if landmarks[scene] == "test":
+    for scene in scenes:
+        if scene.name not in landmarks:
+            raise UsageError(f"scene {scene.name} is not in {config.landmarks}: add it as train "
+                             "or test")  # fmt: skip
+        rng = scene_rng(config.seed, scene.name)
+        natural = _keep(scene.read_pairs(), config)
+        if landmarks[scene.name] == "test":
             test = balanced(natural, config.max_test_pairs, rng, strict=True)
-            sets["test"].append(_rows(test, scene_dir, "scenes", "test", "test"))
+            sets["test"].append(_rows(test, scene, "scenes", "test", "test"))
             continue
         if (natural["label"] == 0).any():
             train = balanced(natural, config.max_pairs, rng, strict=False)
-            sets["train"].append(_rows(train, scene_dir, "scenes", "train", "train"))
-        flip_path = scene_dir / "flip" / "pairs.parquet"
-        if flip_path.is_file():
-            flips = _keep(pd.read_parquet(flip_path), config)
+            sets["train"].append(_rows(train, scene, "scenes", "train", "train"))
+        if scene.flip_pairs.is_file():
+            flips = _keep(scene.read_flip_pairs(), config)
             flips = sample(flips, min(len(flips), config.max_pairs // 2), rng)
             sources = _flip_sources(flips, natural)
             rows = pd.concat([flips, sources], ignore_index=True)
-            sets["train_flip"].append(_rows(rows, scene_dir, "scenes", "train_flip", "train"))
+            sets["train_flip"].append(_rows(rows, scene, "scenes", "train_flip", "train"))
     if config.megadepth is not None:
-        for scene_dir in scene_folders(config.megadepth):
-            if landmarks.get(scene_dir.name) == "test":
+        for scene in scene_folders(config.megadepth):
+            if landmarks.get(scene.name) == "test":
                 raise UsageError(
-                    f"MegaDepth scene {scene_dir.name} is a test landmark in "
+                    f"MegaDepth scene {scene.name} is a test landmark in "
                     f"{config.landmarks}: exclude it (megadepth --exclude)"
                 )
-            rng = scene_rng(config.seed, "megadepth/" + scene_dir.name)
-            md = _keep(pd.read_parquet(scene_dir / "pairs.parquet"), config)
-            md = balanced(md, config.max_megadepth_pairs, rng, strict=False)
-            sets["train_megadepth"].append(
-                _rows(md, scene_dir, "megadepth", "train_megadepth", "train")
-            )
+            rng = scene_rng(config.seed, "megadepth/" + scene.name)
+            md = balanced(_keep(scene.read_pairs(), config), config.max_megadepth_pairs, rng,
+                          strict=False)  # fmt: skip
+            sets["train_megadepth"].append(_rows(md, scene, "megadepth", "train_megadepth",
+                                                 "train"))  # fmt: skip
     return sets
 
 
 def _flip_sources(flips: pd.DataFrame, natural: pd.DataFrame) -> pd.DataFrame:
     """The positive each mirrored pair was made from."""
-    a = flips["image_a"].str.removesuffix(":flip")
-    b = flips["image_b"].str.removesuffix(":flip")
+    a, b = flips["image_a"].map(source_id), flips["image_b"].map(source_id)
     keys = pd.DataFrame({"image_a": a, "image_b": b}).drop_duplicates()
     return natural.merge(keys, on=["image_a", "image_b"])
 
 
 def run(config: SplitConfig, out_dir: Path) -> Path:
     """Write the manifests; refuse (exit 2) on leakage. Returns ``out_dir``."""
+    config = dataclasses.replace(config, landmarks=landmarks_path(config.landmarks))
     landmarks = {r["scene"]: r["split"] for r in read_landmarks(config.landmarks)}
     sets = gather(config, landmarks)
     tables = {

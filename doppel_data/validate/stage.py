@@ -4,16 +4,15 @@ from __future__ import annotations
 
 import json
 import logging
-from dataclasses import dataclass
 from pathlib import Path
 
 import pandas as pd
 import pyarrow.parquet as pq
 
 from doppel_data import schemas
-from doppel_data.config import option
 from doppel_data.errors import DoppelError, UsageError
 from doppel_data.manifest import SETS
+from doppel_data.validate.config import ValidateConfig
 
 log = logging.getLogger(__name__)
 MAX_LISTED = 20
@@ -21,13 +20,6 @@ MAX_LISTED = 20
 
 class InvalidManifest(DoppelError):
     exit_code = 1
-
-
-@dataclass(kw_only=True)
-class ValidateConfig:
-    """Which manifest folder to check."""
-
-    manifest_dir: Path = option(help="A folder written by `doppel-data split`.", argument=True)
 
 
 def problems(folder: Path) -> list[str]:

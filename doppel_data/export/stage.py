@@ -12,16 +12,16 @@ from __future__ import annotations
 import logging
 import os
 import shutil
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from doppel_data.config import option
 from doppel_data.errors import UsageError
+from doppel_data.export.config import ExportConfig
 from doppel_data.manifest import SETS, read_manifest
 from doppel_data.progress import progress_bar
+from doppel_data.scene import is_flip, parse_manifest_path
 
 log = logging.getLogger(__name__)
 
@@ -34,21 +34,11 @@ LAYOUT = {
 }
 
 
-@dataclass(kw_only=True)
-class ExportConfig:
-    """Where and how to write the export."""
-
-    manifest_dir: Path = option(help="A folder written by `doppel-data split`.", argument=True)
-    format: str = option("doppelgangers", help="Export format; only doppelgangers so far.")
-    copy: bool = option(False, help="Copy images instead of linking them.")
-
-
 def image_name(row_path: str, image_id: str) -> str:
     """Path inside the set's image folder: <scene>/[flip_]images/<file>."""
-    parts = row_path.split("/")  # root / scene / ... / file
-    scene, file = parts[1], parts[-1]
-    folder = "flip_images" if image_id.endswith(":flip") else "images"
-    return f"{scene}/{folder}/{file}"
+    _, scene, local = parse_manifest_path(row_path)
+    folder = "flip_images" if is_flip(image_id) else "images"
+    return f"{scene}/{folder}/{Path(local).name}"
 
 
 def _place(src: Path, dst: Path, copy: bool) -> None:

@@ -14,17 +14,15 @@ import csv
 import io
 import logging
 from collections import deque
-from dataclasses import dataclass
 from pathlib import Path
-from urllib.parse import urlsplit
 
-from doppel_data.config import option
-from doppel_data.crawl.api import MediaWikiAPI
-from doppel_data.crawl.stage import COMMONS_API, slug
-from doppel_data.crawl.walk import Walker, category_title
+from doppel_data.commons.api import MediaWikiAPI, connect
+from doppel_data.commons.names import category_title, slug
+from doppel_data.commons.walk import Walker
 from doppel_data.directions import detect, opposite
+from doppel_data.discover.config import CheckConfig, DiscoverConfig
 from doppel_data.errors import DoppelError, UsageError
-from doppel_data.http import PoliteClient, Politeness, require_contact
+from doppel_data.http import Politeness, require_contact
 from doppel_data.landmarks import read_landmarks
 from doppel_data.parquet_io import write_bytes_atomic
 
@@ -39,28 +37,9 @@ COLUMNS = ["category", "scene", "labelled_subcategories", "files_per_direction",
            "has_opposite"]  # fmt: skip
 
 
-@dataclass(kw_only=True)
-class DiscoverConfig:
-    """Where to look for landmarks."""
-
-    seed: list[str] = option([], help="Category to walk for landmarks (repeatable).")
-    search: list[str] = option(
-        [], help="Phrase to search category names for (repeatable; default: direction phrases "
-                 "in five languages, when no --seed is given)."
-    )  # fmt: skip
-    api_url: str = option(COMMONS_API, help="api.php of the wiki.")
-    contact: str | None = option(
-        None, envvar="DOPPEL_DATA_CONTACT", help="E-mail or URL for the User-Agent (Wikimedia)."
-    )
-    max_depth: int = option(2, help="How deep to walk seed categories.")
-    limit: int = option(200, help="Search hits per phrase at most.")
-
-
 def _api(api_url: str, contact: str | None) -> MediaWikiAPI:
     require_contact(api_url, contact)
-    hosts = {urlsplit(api_url).hostname or ""}
-    client = PoliteClient(Politeness(contact=contact), allowed_hosts=hosts)
-    return MediaWikiAPI(api_url, client)
+    return connect(api_url, Politeness(contact=contact))
 
 
 def describe(walker: Walker, page_id: int, title: str) -> dict:
@@ -141,17 +120,6 @@ def run(config: DiscoverConfig, out: Path) -> Path:
     log.info("%d candidate landmarks (%d with opposite directions), %d API requests", len(rows),
              sum(r["has_opposite"] for r in rows), api.requests)  # fmt: skip
     return out
-
-
-@dataclass(kw_only=True)
-class CheckConfig:
-    """The landmark list to check."""
-
-    landmarks: Path = option(help="CSV of scene,category,split.", argument=True)
-    api_url: str = option(COMMONS_API, help="api.php of the wiki.")
-    contact: str | None = option(
-        None, envvar="DOPPEL_DATA_CONTACT", help="E-mail or URL for the User-Agent (Wikimedia)."
-    )
 
 
 class CheckFailed(DoppelError):

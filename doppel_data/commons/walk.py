@@ -12,13 +12,13 @@ import re
 from collections import deque
 from dataclasses import dataclass, field
 
-from doppel_data.crawl.api import MediaWikiAPI
+from doppel_data.commons.api import MediaWikiAPI, category_page, subcategory_listing
+from doppel_data.commons.names import category_title
 from doppel_data.directions import Detection, detect
 from doppel_data.errors import UsageError
 
 log = logging.getLogger(__name__)
 
-SOFT_REDIRECT_TEMPLATES = ("Template:Category redirect",)
 _SOFT_TARGET = re.compile(
     r"\{\{\s*(?:category[ _]redirect|seecat|categoryredirect|cat[ _]redirect|catredirect)\s*\|"
     r"\s*(?:1\s*=\s*)?(?:\[\[)?\s*:?\s*(?:category\s*:)?\s*([^|}\]\n]+)",
@@ -45,15 +45,6 @@ class CategoryNode:
     rule: str | None = None
 
 
-def category_title(name: str) -> str:
-    """``North facade`` or ``Category:North_facade`` -> ``Category:North facade``."""
-    name = name.strip().replace("_", " ")
-    if name.lower().startswith("category:"):
-        name = name[len("category:") :]
-    name = name.strip()
-    return f"Category:{name[:1].upper()}{name[1:]}"
-
-
 def soft_redirect_target(wikitext: str) -> str | None:
     m = _SOFT_TARGET.search(wikitext)
     return category_title(m.group(1)) if m else None
@@ -69,16 +60,7 @@ class Walker:
         """The page of a category after redirects, and the title it was reached from."""
         origin = None
         for _ in range(MAX_SOFT_HOPS + 1):
-            pages, redirects = self.api.query_pages(
-                {
-                    "titles": title,
-                    "redirects": 1,
-                    "prop": "info|categoryinfo|templates|revisions",
-                    "tltemplates": "|".join(SOFT_REDIRECT_TEMPLATES),
-                    "rvprop": "content",
-                    "rvslots": "main",
-                }
-            )
+            pages, redirects = self.api.query_pages(category_page(title))
             page = next(iter(pages.values()), {})
             if redirects:
                 origin = origin or title
@@ -94,17 +76,7 @@ class Walker:
 
     def subcategories(self, page_id: int) -> list[tuple[dict, str | None]]:
         """Subcategory pages (redirects followed) of one category, in title order."""
-        pages, redirects = self.api.query_pages(
-            {
-                "generator": "categorymembers",
-                "gcmpageid": page_id,
-                "gcmtype": "subcat",
-                "gcmlimit": "max",
-                "redirects": 1,
-                "prop": "info|templates|categoryinfo",
-                "tltemplates": "|".join(SOFT_REDIRECT_TEMPLATES),
-            }
-        )
+        pages, redirects = self.api.query_pages(subcategory_listing(page_id))
         back = {to: frm for frm, to in redirects.items()}
         out = []
         for page in sorted(pages.values(), key=lambda p: p["title"]):

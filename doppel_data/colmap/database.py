@@ -1,0 +1,161 @@
+"""The one reader of COLMAP's database, and the settings stamp it carries.
+
+COLMAP's database is documented SQLite: counts need no blobs, and the blobs are plain arrays
+(keypoints float32 rows x cols, SIFT descriptors uint8 rows x 128, matches uint32 rows x 2).
+Image ids follow extraction order, so everything leaves here keyed by image *name*. Pairs are
+keyed by COLMAP's pair id (:func:`pair_id`), the one place its formula is written.
+
+The stamp is a table of our own, ``doppel_settings``, in the same file: the settings that
+filled the database (see :mod:`doppel_data.colmap.options`). COLMAP ignores it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import sqlite3
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+MAX_IMAGES = 2147483647  # COLMAP: pair_id = MAX_IMAGES * smaller image id + larger image id
+STAMP_TABLE = "doppel_settings"
+
+
+def pair_id(image_id1: int, image_id2: int) -> int:
+    a, b = sorted((image_id1, image_id2))
+    return MAX_IMAGES * a + b
+
+
+def split_pair_ids(ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Image ids (smaller, larger) of COLMAP pair ids."""
+    return ids // MAX_IMAGES, ids % MAX_IMAGES
+
+
+class Database:
+    """Read-only access to one COLMAP database file (absent: an empty database)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    @contextlib.contextmanager
+    def _connect(self) -> Iterator[sqlite3.Connection]:
+        con = sqlite3.connect(f"file:{self.path}?mode=ro", uri=True)
+        try:
+            yield con
+        finally:
+            con.close()
+
+    def _sql(self, query: str, args: tuple = ()) -> list[tuple]:
+        if not self.path.exists():
+            return []
+        with self._connect() as con:
+            try:
+                return con.execute(query, args).fetchall()
+            except sqlite3.OperationalError as e:
+                if "no such table" in str(e):  # stamped, not filled yet
+                    return []
+                raise
+
+    def image_ids(self) -> dict[str, int]:
+        return {name: iid for iid, name in self._sql("SELECT image_id, name FROM images")}
+
+    def extracted(self) -> set[str]:
+        """Images whose features are in the database."""
+        return {r[0] for r in self._sql("SELECT name FROM images JOIN keypoints USING (image_id)")}
+
+    def keypoint_counts(self) -> dict[str, int]:
+        """Image name -> number of keypoints."""
+        return dict(self._sql("SELECT name, rows FROM images JOIN keypoints USING (image_id)"))
+
+    def matched_pairs(self) -> set[tuple[str, str]]:
+        """Name pairs (sorted) that were matched already, also those with no match at all."""
+        names = {iid: n for n, iid in self.image_ids().items()}
+        ids = np.array([r[0] for r in self._sql("SELECT pair_id FROM matches")], np.int64)
+        a, b = split_pair_ids(ids)
+        return {
+            tuple(sorted((names[i], names[j]))) for i, j in zip(a.tolist(), b.tolist(), strict=True)
+        }
+
+    def pairs(self) -> pd.DataFrame:
+        """One row per pair with raw matches: names (sorted), keypoints, raw matches, inliers,
+        and the two-view geometry's name."""
+        import pycolmap
+
+        names = {iid: n for n, iid in self.image_ids().items()}
+        n_kp = dict(self._sql("SELECT image_id, rows FROM keypoints"))
+        raw = pd.DataFrame(self._sql("SELECT pair_id, rows FROM matches WHERE rows > 0"),
+                           columns=["pair_id", "n_raw_matches"])  # fmt: skip
+        geo = pd.DataFrame(self._sql("SELECT pair_id, rows, config FROM two_view_geometries"),
+                           columns=["pair_id", "n_inliers", "config"])  # fmt: skip
+        df = raw.merge(geo, on="pair_id", how="left")
+        df["n_inliers"] = df["n_inliers"].fillna(0).astype(np.int64)
+        configs = {
+            c: pycolmap.TwoViewGeometryConfiguration(int(c)).name
+            for c in df["config"].dropna().unique()
+        }
+        df["config"] = df["config"].map(configs).fillna("UNDEFINED")
+        ia, ib = split_pair_ids(df["pair_id"].to_numpy(np.int64))
+        na, nb = pd.Series(ia).map(names), pd.Series(ib).map(names)
+        ka, kb = pd.Series(ia).map(n_kp), pd.Series(ib).map(n_kp)
+        swap = (na > nb).to_numpy()
+        df["name_a"], df["name_b"] = np.where(swap, nb, na), np.where(swap, na, nb)
+        df["n_kp_a"], df["n_kp_b"] = np.where(swap, kb, ka), np.where(swap, ka, kb)
+        cols = ["name_a", "name_b", "n_kp_a", "n_kp_b", "n_raw_matches", "n_inliers", "config"]
+        return df[cols]
+
+    def descriptors(self, name: str) -> np.ndarray:
+        """SIFT descriptors of one image (uint8, rows x 128); empty when none."""
+        rows = self._sql(
+            "SELECT d.rows, d.cols, d.data FROM descriptors d JOIN images USING (image_id) "
+            "WHERE name = ?", (name,),
+        )  # fmt: skip
+        if not rows or not rows[0][0]:
+            return np.zeros((0, 128), np.uint8)
+        n, cols, blob = rows[0]
+        return np.frombuffer(blob, np.uint8).reshape(n, cols)
+
+    def keypoints(self, image_id: int) -> np.ndarray:
+        rows = self._sql("SELECT rows, cols, data FROM keypoints WHERE image_id = ?", (image_id,))
+        if not rows or not rows[0][0]:
+            return np.zeros((0, 2), np.float32)
+        n, cols, blob = rows[0]
+        return np.frombuffer(blob, np.float32).reshape(n, cols)
+
+    def inlier_points(self, name_a: str, name_b: str) -> tuple[np.ndarray, np.ndarray] | None:
+        """Verified match coordinates (in original pixels) of two images, or None."""
+        ids = self.image_ids()
+        if name_a not in ids or name_b not in ids:
+            return None
+        ia, ib = ids[name_a], ids[name_b]
+        rows = self._sql("SELECT rows, data FROM two_view_geometries WHERE pair_id = ?",
+                         (pair_id(ia, ib),))  # fmt: skip
+        if not rows or not rows[0][0]:
+            return None
+        matches = np.frombuffer(rows[0][1], np.uint32).reshape(-1, 2)
+        if ia > ib:  # COLMAP stores the smaller image id's column first
+            matches = matches[:, ::-1]
+        ka, kb = self.keypoints(ia), self.keypoints(ib)
+        return ka[matches[:, 0], :2], kb[matches[:, 1], :2]
+
+    def stamp(self) -> dict[str, Any] | None:
+        """The settings that filled this database; None for a database we did not stamp."""
+        rows = self._sql(f"SELECT value FROM {STAMP_TABLE} WHERE key = 'settings'")
+        return json.loads(rows[0][0]) if rows else None
+
+
+def write_stamp(path: Path, stamp: dict[str, Any]) -> None:
+    """Record the settings a database is filled with (the only write outside pycolmap)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    con = sqlite3.connect(path, timeout=60)
+    try:
+        with con:
+            con.execute(f"CREATE TABLE IF NOT EXISTS {STAMP_TABLE} "
+                        "(key TEXT PRIMARY KEY NOT NULL, value TEXT NOT NULL)")  # fmt: skip
+            con.execute(f"INSERT OR REPLACE INTO {STAMP_TABLE} VALUES ('settings', ?)",
+                        (json.dumps(stamp, sort_keys=True),))  # fmt: skip
+    finally:
+        con.close()

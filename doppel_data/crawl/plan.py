@@ -1,0 +1,142 @@
+"""Planning a crawl: one typed row per listed file page, and the downloads still to do.
+
+Each photo is downloaded once per sha1: a page whose bytes equal an earlier page's is
+``skipped`` ("same file as ...") and points at the same local file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import html
+import re
+from dataclasses import dataclass, field
+from typing import Any
+
+from doppel_data import schemas
+from doppel_data.crawl.config import CrawlConfig
+from doppel_data.crawl.download import DownloadJob
+from doppel_data.crawl.labels import _ii, image_labels
+from doppel_data.crawl.state import CrawlState
+from doppel_data.images import RASTER_MIMES
+
+
+@dataclass(kw_only=True)
+class FileRow:
+    """A file page as ``images.parquet`` records it, plus how it gets its file."""
+
+    scene: str
+    image_id: str
+    page_id: int
+    title: str
+    sha1: str | None
+    mime: str | None
+    width: int | None
+    height: int | None
+    size_bytes: int | None
+    url: str | None
+    thumb_url: str | None
+    description_url: str | None
+    categories: list[str]
+    direction: str | None
+    direction_rule: str | None
+    license: str | None
+    license_url: str | None
+    artist: str | None
+    local_path: str | None = None
+    local_width: int | None = None
+    local_height: int | None = None
+    status: str = "skipped"
+    reason: str | None = None
+    file_sha1: str | None = field(default=None, repr=False)
+    """The sha1 whose download fills this row (its own, or the first page with its bytes)."""
+
+    def record(self) -> dict[str, Any]:
+        data = dataclasses.asdict(self)
+        return {k: data[k] for k in schemas.IMAGES.names}
+
+
+def _plain(value: Any) -> str | None:
+    """extmetadata values are HTML fragments: keep the text."""
+    if isinstance(value, dict):
+        value = value.get("value")
+    if value is None:
+        return None
+    text = html.unescape(re.sub(r"<[^>]+>", "", str(value)))
+    return re.sub(r"\s+", " ", text).strip() or None
+
+
+def _row(config: CrawlConfig, scene: str, pid: int, info: dict, categories: list[str],
+         label: tuple[str | None, str | None]) -> FileRow:  # fmt: skip
+    ii = _ii(info)
+    meta = ii.get("extmetadata") or {}
+    return FileRow(
+        scene=scene, image_id=f"commons:{pid}", page_id=pid, title=info["title"],
+        sha1=ii.get("sha1"), mime=ii.get("mime"), width=ii.get("width"),
+        height=ii.get("height"), size_bytes=ii.get("size"), url=ii.get("url"),
+        thumb_url=ii.get("thumburl") if not config.original else None,
+        description_url=ii.get("descriptionurl"), categories=categories,
+        direction=label[0], direction_rule=label[1],
+        license=_plain(meta.get("LicenseShortName")), license_url=_plain(meta.get("LicenseUrl")),
+        artist=_plain(meta.get("Artist")),
+    )  # fmt: skip
+
+
+def skip_reason(config: CrawlConfig, row: FileRow) -> str | None:
+    """Why a file page gets no download, or None."""
+    if not row.url or not row.sha1:
+        return "no file on the server (description page only)"
+    if row.mime not in RASTER_MIMES:
+        return f"not a raster photo ({row.mime})"
+    if row.direction is None and not config.all_images:
+        return row.direction_rule or "no direction label"
+    if config.original and (row.width or 0) * (row.height or 0) > config.max_pixels:
+        return f"{row.width}x{row.height} is over the {config.max_pixels:,} pixel cap"
+    return None
+
+
+def plan(
+    config: CrawlConfig, scene: str, state: CrawlState
+) -> tuple[list[FileRow], dict[str, DownloadJob]]:
+    """One row per file page, and the downloads still to do (one per sha1)."""
+    files, members = state.files(), state.members()
+    cats = {c["page_id"]: c for c in state.categories()}
+    labels = image_labels(files, members, cats)
+    variant = "original" if config.original else f"w{config.width}"
+    done = state.downloads()
+    rows: list[FileRow] = []
+    jobs: dict[str, DownloadJob] = {}
+    first_of_sha1: dict[str, int] = {}
+    for pid in sorted(files):
+        titles = sorted(cats[c]["title"] for c in members.get(pid, []))
+        row = _row(config, scene, pid, files[pid], titles, labels[pid])
+        row.reason = skip_reason(config, row)
+        rows.append(row)
+        if row.reason is not None or row.sha1 is None:
+            continue
+        if row.sha1 in first_of_sha1:
+            row.reason = f"same file as commons:{first_of_sha1[row.sha1]}"
+            row.file_sha1 = row.sha1
+        elif config.max_images is not None and len(first_of_sha1) >= config.max_images:
+            row.reason = f"over --max-images {config.max_images}"
+        else:
+            first_of_sha1[row.sha1] = pid
+            row.file_sha1 = row.sha1
+            prev = done.get(row.sha1)
+            redo = prev is None or prev["variant"] != variant
+            if redo or (prev["status"] == "failed" and config.retry_failed):
+                url = row.url if config.original else row.thumb_url or row.url
+                jobs[row.sha1] = DownloadJob(sha1=row.sha1, url=url, check_sha1=config.original)
+    return rows, jobs
+
+
+def finish_rows(rows: list[FileRow], done: dict[str, dict]) -> list[FileRow]:
+    """Fill download results into the rows; duplicates point at the file downloaded once."""
+    for row in rows:
+        result = done.get(row.file_sha1) if row.file_sha1 else None
+        if result is None:
+            continue
+        row.local_path = result["local_path"]
+        row.local_width, row.local_height = result["local_width"], result["local_height"]
+        if row.reason is None:
+            row.status, row.reason = result["status"], result["reason"]
+    return rows

@@ -1,0 +1,1 @@
+"""Stage: `doppel-data discover` (see :mod:`.stage`)."""

@@ -1,0 +1,37 @@
+"""Settings of ``discover`` and ``check-landmarks`` (light: the CLI reads them)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from doppel_data.commons.names import COMMONS_API
+from doppel_data.config import option
+
+
+@dataclass(kw_only=True)
+class DiscoverConfig:
+    """Where to look for landmarks."""
+
+    seed: list[str] = option([], help="Category to walk for landmarks (repeatable).")
+    search: list[str] = option(
+        [], help="Phrase to search category names for (repeatable; default: direction phrases "
+                 "in five languages, when no --seed is given)."
+    )  # fmt: skip
+    api_url: str = option(COMMONS_API, help="api.php of the wiki.")
+    contact: str | None = option(
+        None, envvar="DOPPEL_DATA_CONTACT", help="E-mail or URL for the User-Agent (Wikimedia)."
+    )
+    max_depth: int = option(2, help="How deep to walk seed categories.")
+    limit: int = option(200, help="Search hits per phrase at most.")
+
+
+@dataclass(kw_only=True)
+class CheckConfig:
+    """The landmark list to check."""
+
+    landmarks: Path = option(help="CSV of scene,category,split.", argument=True)
+    api_url: str = option(COMMONS_API, help="api.php of the wiki.")
+    contact: str | None = option(
+        None, envvar="DOPPEL_DATA_CONTACT", help="E-mail or URL for the User-Agent (Wikimedia)."
+    )

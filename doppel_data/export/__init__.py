@@ -1,0 +1,1 @@
+"""Stage: `doppel-data export` (see :mod:`.stage`)."""

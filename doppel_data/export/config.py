@@ -1,0 +1,17 @@
+"""Settings of ``doppel-data export`` (light: the CLI reads them for its help)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from doppel_data.config import option
+
+
+@dataclass(kw_only=True)
+class ExportConfig:
+    """Where and how to write the export."""
+
+    manifest_dir: Path = option(help="A folder written by `doppel-data split`.", argument=True)
+    format: str = option("doppelgangers", help="Export format; only doppelgangers so far.")
+    copy: bool = option(False, help="Copy images instead of linking them.")

@@ -1,0 +1,29 @@
+"""Settings of ``mine-pairs`` and ``filter`` (light: the CLI reads them for its help)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from doppel_data.colmap.options import ColmapConfig
+from doppel_data.config import option
+
+
+@dataclass(kw_only=True)
+class FilterConfig:
+    """How the KNN filter decides that an image is filed under the wrong direction."""
+
+    knn_k: int = option(5, help="Neighbours that vote on each image's label.")
+    min_agreement: float = option(
+        0.5, help="Flag an image when fewer than this share of its neighbours agree."
+    )
+    min_neighbours: int = option(2, help="Images with fewer matched neighbours are not judged.")
+
+
+@dataclass(kw_only=True)
+class MineConfig(ColmapConfig, FilterConfig):
+    """Pair selection, on top of the COLMAP and filter settings."""
+
+    exhaustive_max: int = option(
+        300, help="Match all pairs up to this many images; retrieval above."
+    )
+    k: int = option(50, help="Retrieval: candidate partners per image.")

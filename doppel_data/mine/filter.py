@@ -1,0 +1,24 @@
+"""``doppel-data filter``: the KNN mislabel filter again, alone, on a mined scene."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+
+from doppel_data import stages
+from doppel_data.errors import UsageError
+from doppel_data.mine.config import FilterConfig
+from doppel_data.mine.knn import write_suspicious
+from doppel_data.scene import Scene
+
+
+def run(config: FilterConfig, scene: Scene | Path) -> Path:
+    """Judge every labelled image of a mined scene; returns ``suspicious.parquet``."""
+    scene = Scene.of(scene)
+    if not scene.pairs.exists():
+        raise UsageError(f"{scene.pairs} is missing: run `doppel-data mine-pairs {scene.root}` "
+                         "first")  # fmt: skip
+    votes = write_suspicious(config, scene, pd.read_parquet(scene.pairs))
+    stages.complete("filter", config, scene, {"flagged": int(votes["flagged"].sum())})
+    return scene.suspicious

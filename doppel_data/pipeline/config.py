@@ -1,0 +1,34 @@
+"""Settings of ``doppel-data build`` (light: the CLI reads them for its help)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from doppel_data.config import option
+
+
+@dataclass(kw_only=True)
+class BuildConfig:
+    """What to build and where to run it."""
+
+    landmarks: Path | None = option(None, argument=True,
+                                    help="CSV of scene,category,split (category: Commons, "
+                                         "folder:PATH or synth:SEED); default: the list the "
+                                         "package ships.")  # fmt: skip
+    config: Path | None = option(
+        None,
+        help="TOML with sections colmap, crawl, synth, mine, flip, megadepth, split, report "
+        "(each [name] holds that stage's options); flags override it.",
+    )
+    api_url: str | None = option(None, help="api.php for Commons categories (overrides [crawl]).")
+    contact: str | None = option(
+        None, envvar="DOPPEL_DATA_CONTACT", help="Contact for the User-Agent (overrides [crawl])."
+    )
+    megadepth: Path | None = option(None, help="MegaDepth root; its pairs join the training set.")
+    executor: str = option("local", help="local (a process pool) or ray.", key=False)
+    address: str | None = option(
+        None, help="Ray cluster address (default: start a local one).", key=False
+    )
+    workers: int = option(1, help="Scenes at once with the local executor.", key=False)
+    mine_cpus: int = option(2, help="CPUs a mining task asks Ray for.", key=False)

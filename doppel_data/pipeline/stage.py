@@ -1,0 +1,162 @@
+"""``doppel-data build``: the whole dataset from a landmark list, resumable, local or on Ray.
+
+Per scene: source (crawl, import-folder or synth), mine-pairs with the KNN filter, flip
+(training scenes); then once: megadepth (with ``--megadepth``), split, validate, report.
+Layout: ``OUT/scenes/<scene>``, ``OUT/megadepth``, ``OUT/manifest``, ``OUT/report``,
+``OUT/build.json`` (the summary). Every stage is reached through the registry
+(:mod:`doppel_data.stages`); this module imports none of them.
+"""
+
+from __future__ import annotations
+
+import logging
+import tomllib
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+from doppel_data import markers, stages
+from doppel_data.config import digest
+from doppel_data.errors import DoppelError, UsageError
+from doppel_data.landmarks import landmarks_path, read_landmarks
+from doppel_data.parquet_io import write_json
+from doppel_data.pipeline import executors, tasks
+from doppel_data.pipeline.config import BuildConfig
+from doppel_data.scene import MARKERS, Scene
+
+log = logging.getLogger(__name__)
+
+
+class BuildFailed(DoppelError):
+    exit_code = 1
+
+
+def settings_from(config: BuildConfig) -> dict[str, dict]:
+    """Stage options from the TOML file, checked against the stages' fields."""
+    settings: dict[str, dict] = {}
+    if config.config is not None:
+        if not config.config.is_file():
+            raise UsageError(f"--config {config.config}: no such file")
+        try:
+            data = tomllib.loads(config.config.read_text())
+        except tomllib.TOMLDecodeError as e:
+            raise UsageError(f"--config {config.config}: {e}") from None
+        for section, values in data.items():
+            if section not in tasks.SECTIONS:
+                raise UsageError(
+                    f"--config: unknown section [{section}]; use {', '.join(tasks.SECTIONS)}"
+                )
+            bad = sorted(set(values) - tasks.section_fields(section))
+            if bad:
+                raise UsageError(f"--config [{section}]: unknown option {bad[0]}")
+            settings[section] = dict(values)
+    tasks.colmap_settings(settings)  # refuses COLMAP settings outside [colmap] and [mine]
+    crawl_opts = settings.setdefault("crawl", {})
+    for key in ("api_url", "contact"):
+        if getattr(config, key):
+            crawl_opts[key] = getattr(config, key)
+    return settings
+
+
+def _backend(config: BuildConfig, settings: dict, scenes_dir: Path) -> Any:
+    max_downloads = settings.get("crawl", {}).get("downloads", 2)
+    if config.executor == "local":
+        if config.workers <= 1:
+            return executors.Inline(settings, scenes_dir, max_downloads)
+        return executors.Pool(settings, scenes_dir, max_downloads, config.workers)
+    if config.executor == "ray":
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            raise UsageError(
+                "--executor ray: install the extra, pip install 'doppel-data[ray]'"
+            ) from None
+        return executors.Ray(settings, scenes_dir, max_downloads, config.address,
+                             config.mine_cpus)  # fmt: skip
+    raise UsageError(f"--executor {config.executor}: use local or ray")
+
+
+def run(config: BuildConfig, out_dir: Path) -> Path:
+    """Build everything; returns the report's index.html (exit 1 when any scene failed)."""
+    settings = settings_from(config)
+    rows = read_landmarks(config.landmarks)
+    scenes_dir = out_dir / "scenes"
+    scenes_dir.mkdir(parents=True, exist_ok=True)
+    summary: dict[str, list[dict]] = {}
+    counts: Counter = Counter()
+    workers = config.workers if config.executor == "local" else len(rows)
+
+    def on_result(results: list[dict]) -> None:
+        scene = results[0]["scene"]
+        summary[scene] = results
+        counts["failed" if results[-1]["status"] == "failed" else "done"] += 1
+        left = len(rows) - sum(counts.values())
+        running = min(left, workers)
+        log.info("scenes: %d done, %d running, %d waiting, %d failed; %s: %s", counts["done"],
+                 running, left - running, counts["failed"], scene,
+                 ", ".join(f"{r['stage']} {r['status']}" for r in results))  # fmt: skip
+
+    log.info("building %d scenes with the %s executor", len(rows), config.executor)
+    backend = _backend(config, settings, scenes_dir)
+    try:
+        executors.drive(rows, backend, on_result)
+        permits = backend.permits()
+    finally:
+        getattr(backend, "close", lambda: None)()
+    failed = {s: r[-1] for s, r in summary.items() if r[-1]["status"] == "failed"}
+    write_json(
+        out_dir / "build.json", {"scenes": summary, "failed": sorted(failed), "permits": permits}
+    )
+    index = finish(config, settings, rows, out_dir)
+    if failed:
+        lines = [f"{s}: {r['stage']} failed: {r.get('error')}" for s, r in sorted(failed.items())]
+        head = f"{len(failed)}/{len(rows)} scenes failed (see {out_dir / 'build.json'}):"
+        raise BuildFailed("\n".join([head, *lines]))
+    return index
+
+
+def _config(name: str, **opts: Any) -> Any:
+    return stages.get(name).config_class()(**opts)
+
+
+def finish(config: BuildConfig, settings: dict[str, dict], rows: list[dict], out_dir: Path) -> Path:
+    """The once-per-build stages, skipped when their inputs and options did not change."""
+    scenes_dir = out_dir / "scenes"
+    md_dir = None
+    if config.megadepth is not None:
+        md_dir = out_dir / "megadepth"
+        test = [r["scene"] for r in rows if r["split"] == "test"]
+        md = {**tasks.stage_options("megadepth", settings), "root": config.megadepth}
+        md["exclude"] = sorted(set(md.get("exclude", [])) | set(test))
+        stages.runner("megadepth")(_config("megadepth", **md), md_dir)
+    paths = {"scenes": scenes_dir, "landmarks": landmarks_path(config.landmarks),
+             "megadepth": md_dir}  # fmt: skip
+    split_cfg = _config("split", **{**settings.get("split", {}), **paths})
+    manifest = out_dir / "manifest"
+    inputs = _finish_inputs(scenes_dir, md_dir)
+    inputs["landmarks"] = paths["landmarks"]
+    key = digest(settings)
+    index = out_dir / "report" / "index.html"
+    if markers.is_current(out_dir, "finish", settings=key, inputs=inputs) and index.is_file():
+        log.info("split, validate and report are up to date")
+        return index
+    stages.runner("split")(split_cfg, manifest)
+    stages.runner("validate")(_config("validate", manifest_dir=manifest))
+    rep = {**settings.get("report", {}), "manifest_dir": manifest}
+    index = stages.runner("report")(_config("report", **rep), out_dir / "report")
+    markers.write(out_dir, "finish", settings=key, inputs=inputs)
+    return index
+
+
+def _finish_inputs(scenes_dir: Path, md_dir: Path | None) -> dict[str, Path]:
+    """Every file split reads: each scene's markers and pairs, and MegaDepth's."""
+    out: dict[str, Path] = {}
+    for root in (scenes_dir, md_dir):
+        if root is None:
+            continue
+        for folder in sorted(p for p in root.iterdir() if p.is_dir()):
+            scene = Scene(folder)
+            files = [*sorted((folder / MARKERS).glob("*.json")), scene.pairs, scene.flip_pairs]
+            for path in files:
+                out[str(path.relative_to(root.parent))] = path
+    return out

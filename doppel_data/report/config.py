@@ -1,0 +1,17 @@
+"""Settings of ``doppel-data report`` (light: the CLI reads them for its help)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from doppel_data.config import option
+
+
+@dataclass(kw_only=True)
+class ReportConfig:
+    """What to show."""
+
+    manifest_dir: Path = option(help="A folder written by `doppel-data split`.", argument=True)
+    sheet_pairs: int = option(8, help="Pairs per sheet (hardest negatives, weakest positives).")
+    seed: int = option(0, help="Seed of the samples drawn for plots.")

@@ -1,0 +1,162 @@
+"""The scene folder, written down once: every stage finds a scene's files through here.
+
+A scene folder holds what the stages of one landmark hand each other::
+
+    images/            downloaded or imported photos (crawl, import-folder, synth)
+    images.parquet     one row per file page            (crawl, import-folder, synth)
+    categories.parquet the category tree                (crawl)
+    colmap/database.db features and matches             (mine-pairs, flip)
+    pairs.parquet      one row per matched pair          (mine-pairs)
+    suspicious.parquet the KNN filter's votes            (mine-pairs, filter)
+    flip/images/, flip/images.parquet, flip/pairs.parquet  mirrored negatives (flip)
+    .state/            a stage's resume state            (crawl)
+    .doppel/<stage>.json  done markers                    (doppel_data.markers)
+
+Image ids: ``commons:<pageid>``, ``folder:<path>``, ``synth:<...>``, ``megadepth:<scene>:<name>``;
+a mirrored copy is its source's id with :data:`FLIP_SUFFIX`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+FLIP_SUFFIX = ":flip"
+MARKERS = ".doppel"
+
+
+def flip_id(image_id: str) -> str:
+    """The id of the mirrored copy of an image."""
+    return image_id + FLIP_SUFFIX
+
+
+def is_flip(image_id: str) -> bool:
+    return image_id.endswith(FLIP_SUFFIX)
+
+
+def source_id(image_id: str) -> str:
+    """The image a mirrored copy was made from (the id itself when not a mirror)."""
+    return image_id.removesuffix(FLIP_SUFFIX)
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Paths and readers of one scene folder."""
+
+    root: Path
+
+    @classmethod
+    def of(cls, folder: Scene | Path | str) -> Scene:
+        """A scene from a folder path (library callers pass either)."""
+        return folder if isinstance(folder, Scene) else cls(Path(folder))
+
+    @property
+    def name(self) -> str:
+        return self.root.name
+
+    @property
+    def images_dir(self) -> Path:
+        return self.root / "images"
+
+    @property
+    def images(self) -> Path:
+        return self.root / "images.parquet"
+
+    @property
+    def categories(self) -> Path:
+        return self.root / "categories.parquet"
+
+    @property
+    def colmap_dir(self) -> Path:
+        return self.root / "colmap"
+
+    @property
+    def database(self) -> Path:
+        return self.colmap_dir / "database.db"
+
+    @property
+    def pairs(self) -> Path:
+        return self.root / "pairs.parquet"
+
+    @property
+    def suspicious(self) -> Path:
+        return self.root / "suspicious.parquet"
+
+    @property
+    def flip_dir(self) -> Path:
+        return self.root / "flip"
+
+    @property
+    def flip_images_dir(self) -> Path:
+        return self.flip_dir / "images"
+
+    @property
+    def flip_images(self) -> Path:
+        return self.flip_dir / "images.parquet"
+
+    @property
+    def flip_pairs(self) -> Path:
+        return self.flip_dir / "pairs.parquet"
+
+    @property
+    def state_dir(self) -> Path:
+        return self.root / ".state"
+
+    @property
+    def markers_dir(self) -> Path:
+        return self.root / MARKERS
+
+    def path(self, name: str) -> Path:
+        """A file of the scene by its attribute name (``"pairs"`` -> ``pairs.parquet``)."""
+        value = getattr(self, name)
+        if not isinstance(value, Path):
+            raise AttributeError(f"{name} is not a file of a scene folder")
+        return value
+
+    # --- readers ---------------------------------------------------------------------------
+    def read_images(self, *, with_flips: bool = False) -> pd.DataFrame:
+        """``images.parquet`` (and, with ``with_flips``, the mirrors' rows)."""
+        import pandas as pd
+
+        frames = [pd.read_parquet(self.images)]
+        if with_flips and self.flip_images.is_file():
+            frames.append(pd.read_parquet(self.flip_images))
+        return pd.concat(frames, ignore_index=True) if len(frames) > 1 else frames[0]
+
+    def flagged(self) -> set[str]:
+        """Images the KNN filter flagged (none when the filter has not run here)."""
+        import pandas as pd
+
+        if not self.suspicious.is_file():
+            return set()
+        votes = pd.read_parquet(self.suspicious, columns=["image_id", "flagged"])
+        return set(votes.loc[votes["flagged"], "image_id"])
+
+    def read_pairs(self, path: Path | None = None) -> pd.DataFrame:
+        """A pairs file with ``suspicious`` joined from the filter's own file: pairs touching a
+        flagged image (or a mirror of one). The filter writes only ``suspicious.parquet``."""
+        import pandas as pd
+
+        pairs = pd.read_parquet(path or self.pairs)
+        bad = self.flagged()
+        a, b = pairs["image_a"].map(source_id), pairs["image_b"].map(source_id)
+        pairs["suspicious"] = a.isin(bad) | b.isin(bad)
+        return pairs
+
+    def read_flip_pairs(self) -> pd.DataFrame:
+        return self.read_pairs(self.flip_pairs)
+
+
+def manifest_path(root: str, scene: str, local_path: str) -> str:
+    """A manifest's image path, relative to its dataset root: ``<root>/<scene>/<local>``."""
+    return f"{root}/{scene}/{local_path}"
+
+
+def parse_manifest_path(path: str) -> tuple[str, str, str]:
+    """``(root, scene, local path)`` of a manifest's image path."""
+    root, scene, local = path.split("/", 2)
+    return root, scene, local

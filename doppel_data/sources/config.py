@@ -1,0 +1,36 @@
+"""Settings of ``import-folder`` and ``synth`` (light: the CLI reads them for its help)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from doppel_data.config import option
+
+
+@dataclass(kw_only=True)
+class ImportConfig:
+    """Which folder tree becomes which scene."""
+
+    root: Path = option(help="Folder with one subfolder per direction.", argument=True)
+    scene: str = option(help="Scene folder name.")
+
+    def scene_name(self) -> str:
+        return self.scene
+
+
+@dataclass(kw_only=True)
+class SynthConfig:
+    """The synthetic scene to render."""
+
+    scene: str = option("synth", help="Scene folder name.")
+    seed: int = option(0, help="Random seed: the same seed gives the same files.")
+    views: int = option(6, help="Photos per facade.")
+    mislabel: int = option(0, help="Images filed under the opposite direction.")
+    width: int = option(640, help="Photo width in pixels (height is 3/4 of it).")
+    buildings: int = option(
+        1, help="Unrelated buildings in the scene (sparse overlap, as in a large Commons scene)."
+    )
+
+    def scene_name(self) -> str:
+        return self.scene

@@ -1,0 +1,28 @@
+"""Settings of ``doppel-data split`` (light: the CLI reads them for its help)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from doppel_data.config import option
+
+
+@dataclass(kw_only=True)
+class SplitConfig:
+    """Caps, seed and leakage thresholds; defaults follow the paper."""
+
+    scenes: Path = option(help="Folder of scene folders (crawl, import-folder or synth output).")
+    landmarks: Path | None = option(
+        None, help="CSV of scene,category,split (default: the list the package ships)."
+    )
+    megadepth: Path | None = option(None, help="Folder of MegaDepth scene folders (megadepth).")
+    max_pairs: int = option(3000, help="Pairs per training scene at most (train and train_flip).")
+    max_test_pairs: int | None = option(None, help="Pairs per test scene at most (balanced).")
+    max_megadepth_pairs: int = option(3000, help="Pairs per MegaDepth scene at most.")
+    seed: int = option(0, help="Seed of every sample.")
+    include_suspicious: bool = option(False, help="Keep pairs touching KNN-flagged images.")
+    include_unverified: bool = option(False, help="Keep pairs below --min-inliers of mining.")
+    phash_threshold: int = option(
+        6, help="Images whose 64-bit dHash differ in at most this many bits are the same photo."
+    )

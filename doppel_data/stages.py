@@ -1,0 +1,141 @@
+"""The stage registry: every command, the build and both executors read it.
+
+A stage is a module with a config dataclass and ``run(config, target) -> Path``. What the
+target is depends on the stage's kind:
+
+- ``source``: ``run(config, out_dir)`` makes the scene ``out_dir/<scene>`` (crawl,
+  import-folder, synth) and returns it;
+- ``scene``: ``run(config, scene)`` works on one scene folder (mine-pairs, filter, flip);
+- ``dataset``: ``run(config, out)`` works on a folder of scenes or a manifest (megadepth,
+  split, validate, export, report, build, discover, check-landmarks).
+
+Config classes and runners are named by import path and loaded when used, so that listing
+the commands (``doppel-data --help``) imports no stage. Stage modules never import each
+other; the build reaches them through :func:`runner`.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+from doppel_data import markers
+from doppel_data.config import fingerprint
+from doppel_data.errors import UsageError
+from doppel_data.scene import Scene
+
+Kind = Literal["source", "scene", "dataset"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class Stage:
+    """One stage: its command name, config class, runner, and the scene files it hands on."""
+
+    name: str
+    kind: Kind
+    config: str  # "module:Class"
+    runner: str  # "module:function"
+    help: str
+    inputs: tuple[str, ...] = ()  # Scene attributes it reads (hashed into its marker)
+    outputs: tuple[str, ...] = ()  # Scene attributes it writes (each file has one writer)
+    target_help: str = ""  # the CLI help of its target (--out or the scene folder)
+
+    def config_class(self) -> type:
+        return _load(self.config)
+
+    def load(self) -> Callable[..., Path]:
+        return _load(self.runner)
+
+
+def _load(path: str) -> Any:
+    module, _, attr = path.partition(":")
+    return getattr(importlib.import_module(module), attr)
+
+
+def _stage(name: str, kind: Kind, module: str, config: str, help: str, **kw: Any) -> Stage:
+    return Stage(name=name, kind=kind, config=f"doppel_data.{config}",
+                 runner=f"doppel_data.{module}:run", help=help, **kw)  # fmt: skip
+
+
+SCENE_FOLDER = "A scene folder with images.parquet."
+STAGES: tuple[Stage, ...] = (
+    _stage("crawl", "source", "crawl.stage", "crawl.config:CrawlConfig",
+           "Walk a Commons category tree, label images by direction and download them.",
+           outputs=("images_dir", "images", "categories", "state_dir"),
+           target_help="Dataset folder; scenes go in OUT/<scene>."),
+    _stage("import-folder", "source", "sources.import_folder",
+           "sources.config:ImportConfig",
+           "Make a scene from a folder tree ROOT/<direction>/**/*.jpg.",
+           outputs=("images_dir", "images"),
+           target_help="Dataset folder; scenes go in OUT/<scene>."),
+    _stage("synth", "source", "sources.synth", "sources.config:SynthConfig",
+           "Render a synthetic doppelganger scene with known labels.",
+           outputs=("images_dir", "images"),
+           target_help="Dataset folder; scenes go in OUT/<scene>."),
+    _stage("mine-pairs", "scene", "mine.stage", "mine.config:MineConfig",
+           "Match a scene's images with COLMAP, label pairs, flag mislabeled images.",
+           inputs=("images",), outputs=("database", "pairs", "suspicious"),
+           target_help=SCENE_FOLDER),
+    _stage("filter", "scene", "mine.filter", "mine.config:FilterConfig",
+           "Run the KNN mislabel filter again on a mined scene.",
+           inputs=("images", "pairs"), outputs=("suspicious",), target_help=SCENE_FOLDER),
+    _stage("flip", "scene", "flip.stage", "flip.config:FlipConfig",
+           "Mirror one side of sampled positive pairs into training negatives.",
+           inputs=("images", "pairs", "suspicious"), outputs=("flip_images", "flip_pairs"),
+           target_help="Mined scene folders."),
+    _stage("megadepth", "dataset", "megadepth.stage", "megadepth.config:MegaDepthConfig",
+           "MegaDepth positives by co-visibility overlap and their mirrored negatives.",
+           target_help="Folder for MegaDepth scene pairs."),
+    _stage("split", "dataset", "split.stage", "split.config:SplitConfig",
+           "Write train and test manifests from mined scenes, refusing leakage.",
+           target_help="Manifest folder to write."),
+    _stage("validate", "dataset", "validate.stage", "validate.config:ValidateConfig",
+           "Check a manifest folder's schema and invariants; exit 1 on any problem."),
+    _stage("export", "dataset", "export.stage", "export.config:ExportConfig",
+           "Export a manifest folder in the official Doppelgangers layout.",
+           target_help="Export folder to write."),
+    _stage("report", "dataset", "report.stage", "report.config:ReportConfig",
+           "Tables, baselines, plots and sheets of pairs of a manifest folder.",
+           target_help="Report folder to write."),
+    _stage("build", "dataset", "pipeline.stage", "pipeline.config:BuildConfig",
+           "Crawl or make, mine, flip every scene of a landmark list, then split and report.",
+           target_help="Build folder (scenes, manifest, report)."),
+    _stage("discover", "dataset", "discover.stage", "discover.config:DiscoverConfig",
+           "Find landmark categories with direction subcategories (seeds and search).",
+           target_help="CSV of candidate landmarks to write."),
+    Stage(name="check-landmarks", kind="dataset", config="doppel_data.discover.config:CheckConfig",
+          runner="doppel_data.discover.stage:check",
+          help="Say for each row of a landmark list whether its category exists and has sides."),
+)  # fmt: skip
+REGISTRY: dict[str, Stage] = {s.name: s for s in STAGES}
+
+
+def get(name: str) -> Stage:
+    """A stage by name; an unknown name is an error, never a silent no-op."""
+    try:
+        return REGISTRY[name]
+    except KeyError:
+        raise UsageError(f"unknown stage {name!r}; stages: {', '.join(REGISTRY)}") from None
+
+
+def runner(name: str) -> Callable[..., Path]:
+    return get(name).load()
+
+
+def inputs_of(name: str, scene: Scene) -> dict[str, Path]:
+    return {attr: scene.path(attr) for attr in get(name).inputs}
+
+
+def complete(name: str, config: Any, scene: Scene, summary: dict[str, Any] | None = None) -> Path:
+    """The stage's done marker, written last: its settings and the inputs it read."""
+    return markers.write(scene.root, name, settings=fingerprint(config),
+                         inputs=inputs_of(name, scene), summary=summary)  # fmt: skip
+
+
+def up_to_date(name: str, config: Any, scene: Scene) -> bool:
+    """Done with these settings on the very input files it would read now."""
+    return markers.is_current(scene.root, name, settings=fingerprint(config),
+                              inputs=inputs_of(name, scene))  # fmt: skip

@@ -1,0 +1,1 @@
+"""Stage: `doppel-data validate` (see :mod:`.stage`)."""
