@@ -19,7 +19,7 @@ import pycolmap
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from doppel_data.mine import colmap
+from doppel_data.colmap import options as colmap
 
 
 def main(scene_dir: Path) -> None:
@@ -30,7 +30,7 @@ def main(scene_dir: Path) -> None:
     colmap.quiet()
     pycolmap.extract_features(
         db, scene_dir, image_names=names, camera_mode=pycolmap.CameraMode.PER_IMAGE,
-        extraction_options=colmap.extraction_options(1024, 8192),
+        extraction_options=colmap.extraction_options(colmap.ColmapConfig()),
     )  # fmt: skip
     with tempfile.NamedTemporaryFile("w", suffix=".txt") as f:
         f.write("".join(f"{a} {b}\n" for a, b in itertools.combinations(names, 2)))

@@ -135,3 +135,51 @@ def test_ray_crawls_keep_politeness_cluster_wide(
     north = pd.read_parquet(tmp_path / "out" / "scenes" / "north" / "images.parquet")
     assert (north["status"] == "ok").sum() > 100
     assert os.path.isfile(tmp_path / "out" / "scenes" / "south" / "pairs.parquet")
+
+
+def _peaks(gate) -> dict[tuple[str, str], int]:
+    """Most holders at once of each (kind, host) under 8 threads per pair."""
+    import threading
+    import time
+
+    held: dict = {}
+    peak: dict = {}
+    lock = threading.Lock()
+
+    def work(kind: str, host: str) -> None:
+        with gate.api(host) if kind == "api" else gate.download(host):
+            with lock:
+                held[kind, host] = held.get((kind, host), 0) + 1
+                peak[kind, host] = max(peak.get((kind, host), 0), held[kind, host])
+            time.sleep(0.02)
+            with lock:
+                held[kind, host] -= 1
+
+    threads = [threading.Thread(target=work, args=(k, h)) for k in ("api", "download")
+               for h in ("a.example", "b.example") for _ in range(8)]  # fmt: skip
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    return peak
+
+
+def test_local_pool_and_ray_gates_grant_the_same_limits_per_host(ray_cluster) -> None:
+    from doppel_data.http import LocalGate
+    from doppel_data.pipeline import executors
+
+    want = {("api", h): 1 for h in ("a.example", "b.example")}
+    want |= {("download", h): 2 for h in ("a.example", "b.example")}
+    threads = _peaks(LocalGate.for_threads(2))
+    manager = executors._Manager()
+    manager.start()
+    try:
+        pool = _peaks(LocalGate(manager.Permits(2)))
+    finally:
+        manager.shutdown()
+    actor = executors.start_ray_permits(2)
+    try:
+        cluster = _peaks(executors.ray_gate())
+    finally:
+        ray.kill(actor)
+    assert threads == pool == cluster == want

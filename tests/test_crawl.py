@@ -296,3 +296,26 @@ def test_sigkill_at_any_moment_then_resume_gives_the_same_manifest(
     wiki.clear_log()
     assert again.wait(60) == 0
     assert not wiki.requests_seen()
+
+
+def test_bot_password_login_through_mwclient(wiki: LocalWiki, tmp_path: Path) -> None:
+    from doppel_data.commons.api import connect
+    from doppel_data.http import Politeness
+
+    password = "doppeltestbotpassword0123456789a"
+    try:
+        wiki.php("createBotPassword.php", "--appid", "crawler", "--grants", "basic", "Admin",
+                 password)  # fmt: skip
+    except RuntimeError as e:  # the session's wiki already has it (a rerun)
+        assert "exists" in str(e)
+    api = connect(wiki.api_url, Politeness(contact=CONTACT), user="Admin@crawler",
+                  password=password)  # fmt: skip
+    who = api.call({"action": "query", "meta": "userinfo"})["query"]["userinfo"]
+    assert who["name"] == "Admin" and not who.get("anon")
+    assert all(CONTACT in r["ua"] for r in wiki.requests_seen())
+    with pytest.raises(UsageError, match="login as Admin@crawler refused"):
+        connect(wiki.api_url, Politeness(contact=CONTACT), user="Admin@crawler",
+                password="wrong" * 7)  # fmt: skip
+    # a crawl logged in gets the same files
+    df = images(crawl.run(config(wiki, bot_user="Admin@crawler", bot_password=password), tmp_path))
+    assert (df["status"] == "ok").sum() > 0

@@ -10,9 +10,9 @@ import pandas as pd
 import pycolmap
 import pytest
 
+from doppel_data.colmap import options as colmap
 from doppel_data.errors import UsageError
 from doppel_data.megadepth import stage as megadepth
-from doppel_data.mine import colmap
 
 
 def _set_overlap(rec: pycolmap.Reconstruction, a: str, b: str) -> float:
@@ -51,8 +51,8 @@ def megadepth_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
     work = scene.parent.parent / "work"
     work.mkdir()
     colmap.quiet()
-    pycolmap.extract_features(work / "db.db", scene / "images",
-                              extraction_options=colmap.extraction_options(1024, 4096))  # fmt: skip
+    opts = colmap.extraction_options(colmap.ColmapConfig(max_num_features=4096))
+    pycolmap.extract_features(work / "db.db", scene / "images", extraction_options=opts)
     pycolmap.match_exhaustive(work / "db.db")
     models = pycolmap.incremental_mapping(work / "db.db", scene / "images", work / "sparse")
     model_dir = scene / "sparse" / "manhattan" / "0"

@@ -1,0 +1,77 @@
+"""The shape of the code: stages import no other stage, the registry drives every command."""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from doppel_data import stages
+from doppel_data.errors import UsageError
+
+PACKAGE = Path(__file__).resolve().parents[1] / "doppel_data"
+# packages that hold stages; everything else in doppel_data is a library
+STAGE_PACKAGES = {"crawl", "sources", "mine", "flip", "megadepth", "split", "validate", "export",
+                  "report", "pipeline", "discover"}  # fmt: skip
+
+
+def _imports(path: Path) -> set[str]:
+    """Every doppel_data module a file imports, at the top or inside a function."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            found |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            found.add(node.module)
+            found |= {f"{node.module}.{a.name}" for a in node.names}
+    return {m for m in found if m.startswith("doppel_data.")}
+
+
+def _package(module: str) -> str | None:
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 and parts[1] in STAGE_PACKAGES else None
+
+
+def test_no_stage_imports_another_stage() -> None:
+    wrong = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        own = _package("doppel_data." + ".".join(path.relative_to(PACKAGE).with_suffix("").parts))
+        for module in _imports(path):
+            other = _package(module)
+            if other is not None and other != own:
+                wrong.append(f"{path.relative_to(PACKAGE)} imports {module}")
+    assert wrong == []
+
+
+def test_libraries_import_no_stage() -> None:
+    wrong = [
+        f"{path.relative_to(PACKAGE)} imports {module}"
+        for path in sorted(PACKAGE.rglob("*.py"))
+        if path.relative_to(PACKAGE).parts[0] not in STAGE_PACKAGES
+        and path.name != "cli.py"  # the CLI reads the registry, which names stages by string
+        for module in _imports(path)
+        if _package(module) is not None
+    ]
+    assert wrong == []
+
+
+def test_registry_loads_every_stage_and_refuses_unknown_names() -> None:
+    for stage in stages.STAGES:
+        assert callable(stage.load()) and isinstance(stage.config_class(), type)
+        for attr in (*stage.inputs, *stage.outputs):
+            assert isinstance(getattr(stages.Scene(Path("x")), attr), Path)
+    with pytest.raises(UsageError, match="unknown stage 'mine'"):
+        stages.get("mine")
+
+
+def test_help_imports_no_heavy_module() -> None:
+    code = (
+        "import sys\nfrom doppel_data import cli\n"
+        "heavy = {'pycolmap', 'pandas', 'pyarrow', 'matplotlib', 'ray', 'sklearn', 'scipy'}\n"
+        "print(sorted(heavy & set(sys.modules)))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
