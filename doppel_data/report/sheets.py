@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import sqlite3
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
-import pycolmap
 from PIL import Image, ImageDraw
+
+from doppel_data.colmap.database import Database
+from doppel_data.scene import Scene, parse_manifest_path
 
 ROW_H = 220
 MAX_LINES = 150
@@ -26,33 +26,6 @@ def _thumb(path: Path, height: int) -> tuple[Image.Image, float]:
         return im.resize((max(1, round(im.width * scale)), height)), scale
 
 
-def inlier_points(db: Path, name_a: str, name_b: str) -> tuple[np.ndarray, np.ndarray] | None:
-    """Verified match coordinates (in original pixels) of two images, or None."""
-    if not db.is_file():
-        return None
-    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
-    try:
-        ids = dict(
-            con.execute("SELECT name, image_id FROM images WHERE name IN (?, ?)", (name_a, name_b))
-        )
-    finally:
-        con.close()
-    if len(ids) < 2:
-        return None
-    d = pycolmap.Database.open(db)
-    try:
-        ia, ib = ids[name_a], ids[name_b]
-        if not d.exists_two_view_geometry(ia, ib):
-            return None
-        matches = d.read_two_view_geometry(ia, ib).inlier_matches
-        ka, kb = d.read_keypoints(ia), d.read_keypoints(ib)
-    finally:
-        d.close()
-    if len(matches) == 0:
-        return None
-    return ka[matches[:, 0], :2], kb[matches[:, 1], :2]
-
-
 def pair_sheet(rows: pd.DataFrame, data_root: Path, title: str, out: Path) -> str | None:
     """One row per pair: both images, lines between verified matches, a caption."""
     if rows.empty:
@@ -65,10 +38,9 @@ def pair_sheet(rows: pd.DataFrame, data_root: Path, title: str, out: Path) -> st
         tile.paste(left, (0, 0))
         tile.paste(right, (left.width, 0))
         draw = ImageDraw.Draw(tile)
-        scene_dir = data_root / Path(r.path_a).parts[0] / r.scene
-        local_a = "/".join(Path(r.path_a).parts[2:])
-        local_b = "/".join(Path(r.path_b).parts[2:])
-        pts = inlier_points(scene_dir / "colmap" / "database.db", local_a, local_b)
+        root, scene, local_a = parse_manifest_path(r.path_a)
+        local_b = parse_manifest_path(r.path_b)[2]
+        pts = Database(Scene(data_root / root / scene).database).inlier_points(local_a, local_b)
         if pts is not None:
             pa_, pb_ = pts
             step = max(1, len(pa_) // MAX_LINES)
@@ -101,14 +73,14 @@ def flagged_sheet(data_root: Path, scenes: list[str], out: Path, max_images: int
     """Images the KNN filter flagged, each beside the neighbours that out-voted it."""
     tiles = []
     for scene in scenes:
-        scene_dir = data_root / "scenes" / scene
-        path = scene_dir / "suspicious.parquet"
-        if not path.is_file() or len(tiles) >= max_images:
+        folder = Scene(data_root / "scenes" / scene)
+        scene_dir = folder.root
+        if not folder.suspicious.is_file() or len(tiles) >= max_images:
             continue
-        votes = pd.read_parquet(path)
+        votes = pd.read_parquet(folder.suspicious)
         if "neighbours" not in votes:
             continue
-        images = pd.read_parquet(scene_dir / "images.parquet").drop_duplicates("image_id")
+        images = folder.read_images().drop_duplicates("image_id")
         local = dict(zip(images["image_id"], images["local_path"], strict=True))
         direction = dict(zip(votes["image_id"], votes["direction"], strict=True))
         for r in votes[votes["flagged"]].itertuples(index=False):
