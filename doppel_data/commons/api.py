@@ -18,6 +18,7 @@ from urllib.parse import urlsplit
 import mwclient
 import requests
 
+from doppel_data.commons.names import COMMONS_API
 from doppel_data.errors import RemoteError, UsageError
 from doppel_data.http import Gate, PoliteClient, Politeness
 
@@ -45,12 +46,9 @@ def _site(api_url: str, session: PoliteSession) -> mwclient.Site:
     parts = urlsplit(api_url)
     path, _, script = parts.path.rpartition("/")
     if script != "api.php" or parts.scheme not in ("http", "https") or not parts.hostname:
-        raise UsageError(f"--api-url {api_url}: give the wiki's api.php, e.g. {EXAMPLE_API}")
+        raise UsageError(f"--api-url {api_url}: give the wiki's api.php, e.g. {COMMONS_API}")
     return mwclient.Site(parts.netloc, path=path + "/", scheme=parts.scheme, pool=session,
                          do_init=False, max_retries=0)  # fmt: skip
-
-
-EXAMPLE_API = "https://commons.wikimedia.org/w/api.php"
 
 
 class MediaWikiAPI:

@@ -45,13 +45,13 @@ def image_labels(
         by_page[pid] = found
     by_sha1: dict[str, dict[str, str]] = {}
     for pid, info in files.items():
-        sha1 = _ii(info).get("sha1")
+        sha1 = imageinfo(info).get("sha1")
         if sha1:
             for label, rule in by_page[pid].items():
                 by_sha1.setdefault(sha1, {}).setdefault(label, rule)
     out = {}
     for pid, info in files.items():
-        sha1 = _ii(info).get("sha1")
+        sha1 = imageinfo(info).get("sha1")
         found = by_sha1.get(sha1, by_page[pid]) if sha1 else by_page[pid]
         if len(found) == 1:
             out[pid] = next(iter(found.items()))
@@ -62,5 +62,5 @@ def image_labels(
     return out
 
 
-def _ii(info: dict) -> dict:
+def imageinfo(info: dict) -> dict:
     return (info.get("imageinfo") or [{}])[0]

@@ -15,7 +15,7 @@ from typing import Any
 from doppel_data import schemas
 from doppel_data.crawl.config import CrawlConfig
 from doppel_data.crawl.download import DownloadJob
-from doppel_data.crawl.labels import _ii, image_labels
+from doppel_data.crawl.labels import image_labels, imageinfo
 from doppel_data.crawl.state import CrawlState
 from doppel_data.images import RASTER_MIMES
 
@@ -67,7 +67,7 @@ def _plain(value: Any) -> str | None:
 
 def _row(config: CrawlConfig, scene: str, pid: int, info: dict, categories: list[str],
          label: tuple[str | None, str | None]) -> FileRow:  # fmt: skip
-    ii = _ii(info)
+    ii = imageinfo(info)
     meta = ii.get("extmetadata") or {}
     return FileRow(
         scene=scene, image_id=f"commons:{pid}", page_id=pid, title=info["title"],
