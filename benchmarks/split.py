@@ -44,8 +44,21 @@ def make_scene(root: Path, name: str, n_pairs: int, rng: np.random.Generator) ->
     }).drop_duplicates(["image_a", "image_b"])  # fmt: skip
     pairs["verified"] = pairs["n_inliers"] >= 15
     pairs["label"] = (pairs["direction_a"] == pairs["direction_b"]).astype("Int8")
-    pairs["suspicious"] = rng.random(len(pairs)) < 0.01
     scene = root / name
+    # the KNN filter's verdicts: about 1% of the images flagged (their pairs are left out)
+    flagged = rng.random(n_img) < 0.01
+    votes = pd.DataFrame(
+        {
+            "image_id": ids,
+            "direction": dirs,
+            "neighbour_directions": [[]] * n_img,
+            "neighbours": [[]] * n_img,
+            "agreement": np.nan,
+            "flagged": flagged,
+        }
+    )
+    write_table(pa.Table.from_pandas(votes, schema=schemas.SUSPICIOUS, preserve_index=False),
+                scene / "suspicious.parquet")  # fmt: skip
     write_table(pa.Table.from_pandas(pairs[schemas.PAIRS.names], schema=schemas.PAIRS,
                                      preserve_index=False), scene / "pairs.parquet")  # fmt: skip
     images = pd.DataFrame({k: None for k in schemas.IMAGES.names}, index=range(n_img))

@@ -44,9 +44,11 @@ def _setup_logging(verbose: bool) -> None:
 def _target(stage: stages.Stage) -> dict[str, tuple[type, Any]]:
     """The command's own path parameter: --out, a scene folder, or none."""
     if stage.name == "flip":
-        return {"scene_dirs": (list[Path], typer.Argument(help=stage.target_help))}
+        arg = typer.Argument(help=stage.target_help, metavar="SCENE_DIR...")
+        return {"scene_dirs": (list[Path], arg)}
     if stage.kind == "scene":
-        return {"scene_dir": (Path, typer.Argument(help=stage.target_help))}
+        arg = typer.Argument(help=stage.target_help, metavar="SCENE_DIR")
+        return {"scene_dir": (Path, arg)}
     if stage.target_help:
         return {"out_dir": (Path, typer.Option("--out", help=stage.target_help))}
     return {}
@@ -70,7 +72,7 @@ def _params(config_cls: type) -> list[inspect.Parameter]:
         if f.default_factory is not dataclasses.MISSING:
             default = f.default_factory()
         if meta.get("argument"):
-            info = typer.Argument(help=meta["help"], show_default=False)
+            info = typer.Argument(help=meta["help"], show_default=False, metavar=f.name.upper())
         else:
             decls = [meta["flag"]] if meta.get("flag") else []
             info = typer.Option(*decls, help=meta["help"], envvar=meta.get("envvar"))

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -143,17 +143,18 @@ class Scene:
 
         pairs = pd.read_parquet(path or self.pairs)
         bad = self.flagged()
-        a, b = pairs["image_a"].map(source_id), pairs["image_b"].map(source_id)
-        pairs["suspicious"] = a.isin(bad) | b.isin(bad)
+        bad |= {flip_id(i) for i in bad}
+        pairs["suspicious"] = pairs["image_a"].isin(bad) | pairs["image_b"].isin(bad)
         return pairs
 
     def read_flip_pairs(self) -> pd.DataFrame:
         return self.read_pairs(self.flip_pairs)
 
 
-def manifest_path(root: str, scene: str, local_path: str) -> str:
-    """A manifest's image path, relative to its dataset root: ``<root>/<scene>/<local>``."""
-    return f"{root}/{scene}/{local_path}"
+def manifest_path(root: str, scene: str, local_path: Any) -> Any:
+    """A manifest's image path, relative to its dataset root: ``<root>/<scene>/<local>``
+    (``local_path`` may be a pandas Series of paths: the result is one too)."""
+    return root + "/" + scene + "/" + local_path
 
 
 def parse_manifest_path(path: str) -> tuple[str, str, str]:

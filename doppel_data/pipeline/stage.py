@@ -149,14 +149,15 @@ def finish(config: BuildConfig, settings: dict[str, dict], rows: list[dict], out
 
 
 def _finish_inputs(scenes_dir: Path, md_dir: Path | None) -> dict[str, Path]:
-    """Every file split reads: each scene's markers and pairs, and MegaDepth's."""
+    """Every file split reads (images, pairs, the filter's votes, flips) and the markers."""
     out: dict[str, Path] = {}
     for root in (scenes_dir, md_dir):
         if root is None:
             continue
         for folder in sorted(p for p in root.iterdir() if p.is_dir()):
             scene = Scene(folder)
-            files = [*sorted((folder / MARKERS).glob("*.json")), scene.pairs, scene.flip_pairs]
+            files = [*sorted((folder / MARKERS).glob("*.json")), scene.images, scene.pairs,
+                     scene.suspicious, scene.flip_images, scene.flip_pairs]  # fmt: skip
             for path in files:
                 out[str(path.relative_to(root.parent))] = path
     return out

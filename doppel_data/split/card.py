@@ -20,9 +20,9 @@ def _hash_inputs(config) -> dict[str, str]:
     for name, root in roots.items():
         if root is None:
             continue
-        for path in sorted(root.glob("*/pairs.parquet")) + sorted(
-            root.glob("*/flip/pairs.parquet")
-        ):
+        # suspicious.parquet: the filter's votes decide which pairs split leaves out
+        patterns = ("*/pairs.parquet", "*/flip/pairs.parquet", "*/suspicious.parquet")
+        for path in (p for pattern in patterns for p in sorted(root.glob(pattern))):
             out[f"{name}/{path.relative_to(root)}"] = hashlib.sha1(path.read_bytes()).hexdigest()
     out["landmarks"] = hashlib.sha1(config.landmarks.read_bytes()).hexdigest()
     return out

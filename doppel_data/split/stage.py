@@ -84,8 +84,7 @@ def _rows(
         if missing.any():
             raise UsageError(f"{scene.root}: image {ids[missing].iloc[0]} of a pair is not in "
                              "images.parquet; mine the scene again")  # fmt: skip
-        local = ids.map(images["local_path"])
-        out[f"path_{side}"] = [manifest_path(prefix, scene.name, p) for p in local]
+        out[f"path_{side}"] = manifest_path(prefix, scene.name, ids.map(images["local_path"]))
         out[f"sha1_{side}"] = ids.map(images["sha1"])
     out["source"] = out["source"].fillna("natural") if "source" in out else "natural"
     if "flipped" not in out:
