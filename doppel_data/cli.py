@@ -54,13 +54,13 @@ def _target(stage: stages.Stage) -> dict[str, tuple[type, Any]]:
     return {}
 
 
-def _invoke(stage: stages.Stage, config: Any, paths: dict[str, Any]) -> Path:
-    run = stage.load()
+def _invoke(stage: stages.Stage, config: Any, paths: dict[str, Any], wait: bool) -> Path:
     if "scene_dirs" in paths:  # flip takes several scene folders
-        return [run(config, Scene(p)) for p in paths["scene_dirs"]][-1]
+        runs = [stages.call(stage.name, config, Scene(p), wait=wait) for p in paths["scene_dirs"]]
+        return runs[-1]
     if stage.kind == "scene":
-        return run(config, Scene(paths["scene_dir"]))
-    return run(config, *paths.values())
+        return stages.call(stage.name, config, Scene(paths["scene_dir"]), wait=wait)
+    return stages.call(stage.name, config, *paths.values(), wait=wait)
 
 
 def _params(config_cls: type) -> list[inspect.Parameter]:
@@ -89,6 +89,10 @@ def stage_command(stage: stages.Stage) -> None:
     for pname, (ptype, info) in target.items():
         params.append(inspect.Parameter(pname, inspect.Parameter.KEYWORD_ONLY,
                                         annotation=Annotated[ptype, info]))  # fmt: skip
+    if stage.kind != "dataset" or (stage.writes_folder and stage.target_help):
+        wait = typer.Option("--wait", help="If another process writes the folder, wait for it.")
+        params.append(inspect.Parameter("wait", inspect.Parameter.KEYWORD_ONLY, default=False,
+                                        annotation=Annotated[bool, wait]))  # fmt: skip
     verbose = typer.Option("--verbose", "-v", help="Debug logging.")
     params.append(inspect.Parameter("verbose", inspect.Parameter.KEYWORD_ONLY, default=False,
                                     annotation=Annotated[bool, verbose]))  # fmt: skip
@@ -96,10 +100,11 @@ def stage_command(stage: stages.Stage) -> None:
 
     def command(**kwargs: Any) -> None:
         _setup_logging(kwargs.pop("verbose"))
-        config = config_cls(**{k: v for k, v in kwargs.items() if k in config_names})
+        wait = kwargs.pop("wait", False)
         paths = {k: v for k, v in kwargs.items() if k not in config_names}
         try:
-            out = _invoke(stage, config, paths)
+            config = config_cls(**{k: v for k, v in kwargs.items() if k in config_names})
+            out = _invoke(stage, config, paths, wait)
         except DoppelError as e:
             typer.echo(f"doppel-data {stage.name}: error: {e}", err=True)
             raise typer.Exit(e.exit_code) from None

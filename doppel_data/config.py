@@ -15,6 +15,8 @@ import json
 from dataclasses import field
 from typing import Any
 
+from doppel_data.errors import UsageError
+
 
 def option(
     default: Any = dataclasses.MISSING,
@@ -24,13 +26,34 @@ def option(
     envvar: str | None = None,
     flag: str | None = None,
     key: bool = True,
+    min: float | None = None,
+    max: float | None = None,
+    choices: tuple[str, ...] | None = None,
 ) -> Any:
-    """A config field with its help text; ``argument`` makes it positional on the CLI."""
-    meta = {"help": help, "argument": argument, "envvar": envvar, "flag": flag, "key": key}
+    """A config field with its help text; ``argument`` makes it positional on the CLI.
+    ``min``, ``max`` and ``choices`` bound its value (checked by :func:`check`)."""
+    meta = {"help": help, "argument": argument, "envvar": envvar, "flag": flag, "key": key,
+            "min": min, "max": max, "choices": choices}  # fmt: skip
     if isinstance(default, list | dict | set):
         value = default
         return field(default_factory=lambda: type(value)(value), metadata=meta)
     return field(default=default, metadata=meta)
+
+
+def check(config: Any) -> Any:
+    """Refuse values out of their declared bounds, naming the flag (one line, exit 2)."""
+    for f in dataclasses.fields(config):
+        value, meta = getattr(config, f.name), f.metadata
+        if value is None or isinstance(value, bool):
+            continue
+        where = flag_name(f.name)
+        if meta.get("choices") and value not in meta["choices"]:
+            raise UsageError(f"{where} {value}: use {' or '.join(meta['choices'])}")
+        if meta.get("min") is not None and value < meta["min"]:
+            raise UsageError(f"{where} {value}: must be at least {meta['min']:g}")
+        if meta.get("max") is not None and value > meta["max"]:
+            raise UsageError(f"{where} {value}: must be at most {meta['max']:g}")
+    return config
 
 
 def flag_name(name: str) -> str:

@@ -16,6 +16,7 @@ import email.utils
 import logging
 import os
 import random
+import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -270,6 +271,10 @@ class PoliteClient:
                 )  # fmt: skip
                 _ = resp.content  # read the body inside the retry loop: truncation raises here
             except (requests.ConnectionError, requests.Timeout) as e:
+                if unresolvable(e):  # a name that does not resolve won't after a backoff
+                    host = urlsplit(url).hostname
+                    raise RemoteError(f"{host}: the host name does not resolve; check the "
+                                      "URL or the network") from None  # fmt: skip
                 raise TransientError(f"{type(e).__name__}: {e}") from e
             except requests.exceptions.ChunkedEncodingError as e:
                 raise TransientError(f"truncated body: {e}") from e
@@ -287,6 +292,30 @@ class PoliteClient:
             raise RemoteError(f"refusing redirect from {source} to another scheme: {target}")
         if (dst.hostname or "").lower() not in self.allowed_hosts:
             raise RemoteError(f"refusing redirect from {source} to an unknown host: {target}")
+
+
+def unresolvable(error: BaseException) -> bool:
+    """Whether a connection error is a DNS failure (anywhere in its chain of causes)."""
+    seen: set[int] = set()
+    todo: list[BaseException] = [error]
+    while todo:
+        e = todo.pop()
+        if id(e) in seen:
+            continue
+        seen.add(id(e))
+        if isinstance(e, socket.gaierror) or type(e).__name__ == "NameResolutionError":
+            return True
+        todo += [x for x in (e.__cause__, e.__context__, getattr(e, "reason", None),
+                             *e.args) if isinstance(x, BaseException)]  # fmt: skip
+    return False
+
+
+def check_url(url: str, *, where: str = "--api-url") -> str:
+    """An http(s) URL with a host, or a one-line UsageError."""
+    parts = urlsplit(url)
+    if parts.scheme not in ("http", "https") or not parts.hostname:
+        raise UsageError(f"{where} {url!r}: give an http:// or https:// URL of api.php")
+    return url
 
 
 def require_contact(url: str, contact: str | None) -> None:

@@ -6,15 +6,23 @@ from pathlib import Path
 
 import pandas as pd
 
+from doppel_data.errors import UsageError
+from doppel_data.parquet_io import read_checked
+from doppel_data.scene import parse_manifest_path
+from doppel_data.schemas import MANIFEST
+
 SETS = ("train", "train_flip", "train_megadepth", "test")
 
 
 def read_manifest(manifest_dir: str | Path, set: str) -> pd.DataFrame:
     """One set of a manifest folder, with ``abs_path_a`` and ``abs_path_b`` added."""
     if set not in SETS:
-        raise ValueError(f"set must be one of {SETS}, not {set!r}")
+        raise UsageError(f"set must be one of {SETS}, not {set!r}")
     folder = Path(manifest_dir)
-    df = pd.read_parquet(folder / f"{set}.parquet")
+    df = read_checked(folder / f"{set}.parquet", MANIFEST, hint=f"run doppel-data split {folder}")
+    for side in ("a", "b"):
+        for path in df[f"path_{side}"].unique():
+            parse_manifest_path(path)  # refuses a path that leaves the dataset root
     root = (folder / "data").resolve()
     for side in ("a", "b"):
         df[f"abs_path_{side}"] = [str(root / p) for p in df[f"path_{side}"]]

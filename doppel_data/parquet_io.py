@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import tempfile
@@ -12,11 +13,29 @@ if TYPE_CHECKING:  # pyarrow loads in a fraction of a second: not for the CLI's 
     import pyarrow as pa
 
 
+@functools.cache
+def _umask() -> int:
+    """The process umask (read without changing it where /proc tells it)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def atomic_path(path: Path) -> Path:
-    """A temporary sibling of ``path``; rename it over ``path`` when complete."""
+    """A temporary sibling of ``path``; rename it over ``path`` when complete. It gets the
+    mode a plain ``open`` would give (mkstemp's 0600 would hide a dataset from its team)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".tmp-{path.name}-", dir=path.parent)
-    os.close(fd)
+    try:
+        os.fchmod(fd, 0o666 & ~_umask())
+    finally:
+        os.close(fd)
     return Path(tmp)
 
 
@@ -58,3 +77,48 @@ def write_json(path: Path, data: Any) -> Path:
     text = json.dumps(data, indent=2, sort_keys=True, default=str)
     write_bytes_atomic(path, (text + "\n").encode())
     return path
+
+
+def _family(t: pa.DataType) -> str:
+    import pyarrow as pa
+
+    for name, test in (("integer", pa.types.is_integer), ("float", pa.types.is_floating),
+                       ("bool", pa.types.is_boolean), ("list", pa.types.is_list),
+                       ("null", pa.types.is_null)):  # fmt: skip
+        if test(t):
+            return name
+    if pa.types.is_string(t) or pa.types.is_large_string(t) or pa.types.is_dictionary(t):
+        return "string"
+    return str(t)
+
+
+def _compatible(have: pa.DataType, want: pa.DataType) -> bool:
+    h, w = _family(have), _family(want)
+    return h == w or h == "null" or (h == "integer" and w == "float")
+
+
+def read_checked(
+    path: Path, schema: pa.Schema | None = None, *, hint: str, columns: list[str] | None = None
+) -> Any:
+    """A parquet file as a DataFrame, refused in one line (naming the file and what writes
+    it: ``hint``) when it is missing, truncated, not parquet, or lacks ``schema``'s columns."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from doppel_data.errors import UsageError
+
+    if not path.is_file():
+        raise UsageError(f"{path}: no such file; {hint}")
+    try:
+        table = pq.read_table(path, columns=columns)
+    except (pa.ArrowException, OSError, ValueError) as e:
+        raise UsageError(f"{path}: not a readable parquet file ({e}); {hint}") from None
+    for f in schema or []:
+        if columns is not None and f.name not in columns:
+            continue
+        if f.name not in table.schema.names:
+            raise UsageError(f"{path}: no column {f.name}; {hint}")
+        have = table.schema.field(f.name).type
+        if not _compatible(have, f.type):
+            raise UsageError(f"{path}: column {f.name} holds {have}, not {f.type}; {hint}")
+    return table.to_pandas()

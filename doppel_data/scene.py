@@ -22,10 +22,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from doppel_data.errors import UsageError
+
 if TYPE_CHECKING:
     import pandas as pd
 
 FLIP_SUFFIX = ":flip"
+MANIFEST_ROOTS = ("scenes", "megadepth")  # the folders under a manifest's data/
 MARKERS = ".doppel"
 
 
@@ -118,30 +121,41 @@ class Scene:
         return value
 
     # --- readers ---------------------------------------------------------------------------
+    def _read(self, path: Path, schema: Any, hint: str, columns: list[str] | None = None) -> Any:
+        from doppel_data.parquet_io import read_checked
+
+        return read_checked(path, schema, hint=f"{hint} {self.root}", columns=columns)
+
     def read_images(self, *, with_flips: bool = False) -> pd.DataFrame:
         """``images.parquet`` (and, with ``with_flips``, the mirrors' rows)."""
         import pandas as pd
 
-        frames = [pd.read_parquet(self.images)]
+        from doppel_data.schemas import IMAGES_READ
+
+        frames = [self._read(self.images, IMAGES_READ, "make the scene again: crawl, "
+                             "import-folder or synth into")]  # fmt: skip
         if with_flips and self.flip_images.is_file():
-            frames.append(pd.read_parquet(self.flip_images))
+            frames.append(self._read(self.flip_images, IMAGES_READ, "run doppel-data flip"))
         return pd.concat(frames, ignore_index=True) if len(frames) > 1 else frames[0]
 
     def flagged(self) -> set[str]:
         """Images the KNN filter flagged (none when the filter has not run here)."""
-        import pandas as pd
+        from doppel_data.schemas import SUSPICIOUS
 
         if not self.suspicious.is_file():
             return set()
-        votes = pd.read_parquet(self.suspicious, columns=["image_id", "flagged"])
+        votes = self._read(self.suspicious, SUSPICIOUS, "run doppel-data filter",
+                           columns=["image_id", "flagged"])  # fmt: skip
         return set(votes.loc[votes["flagged"], "image_id"])
 
     def read_pairs(self, path: Path | None = None) -> pd.DataFrame:
         """A pairs file with ``suspicious`` joined from the filter's own file: pairs touching a
         flagged image (or a mirror of one). The filter writes only ``suspicious.parquet``."""
-        import pandas as pd
+        from doppel_data.schemas import PAIRS
 
-        pairs = pd.read_parquet(path or self.pairs)
+        path = path or self.pairs
+        hint = "run doppel-data flip" if path == self.flip_pairs else "run doppel-data mine-pairs"
+        pairs = self._read(path, PAIRS, hint)
         bad = self.flagged()
         bad |= {flip_id(i) for i in bad}
         pairs["suspicious"] = pairs["image_a"].isin(bad) | pairs["image_b"].isin(bad)
@@ -158,6 +172,14 @@ def manifest_path(root: str, scene: str, local_path: Any) -> Any:
 
 
 def parse_manifest_path(path: str) -> tuple[str, str, str]:
-    """``(root, scene, local path)`` of a manifest's image path."""
-    root, scene, local = path.split("/", 2)
-    return root, scene, local
+    """``(root, scene, local path)`` of a manifest's image path; a path that could leave the
+    dataset root (``..``, absolute, an unknown root, a scene that is no folder name) is a
+    UsageError."""
+    from doppel_data.paths import relative, scene_name
+
+    where = "manifest path"
+    parts = relative(path, where=where).parts
+    if len(parts) < 3 or parts[0] not in MANIFEST_ROOTS:
+        raise UsageError(f"{where} {path!r}: expected <scenes|megadepth>/<scene>/<file>")
+    scene_name(parts[1], where=f"{where} {path!r}: scene")
+    return parts[0], parts[1], "/".join(parts[2:])

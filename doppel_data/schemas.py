@@ -32,6 +32,11 @@ IMAGES = pa.schema(
     ]
 )
 
+# what every reader of images.parquet relies on (a MegaDepth or mirror table has these too)
+IMAGES_READ = pa.schema(
+    [IMAGES.field(n) for n in ("image_id", "local_path", "sha1", "direction", "status")]
+)
+
 CATEGORIES = pa.schema(
     [
         ("scene", pa.string()),

@@ -16,14 +16,15 @@ other; the build reaches them through :func:`runner`.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from doppel_data import markers
-from doppel_data.config import fingerprint
+from doppel_data import locks, markers, paths
+from doppel_data.config import check, fingerprint
 from doppel_data.errors import UsageError
 from doppel_data.scene import Scene
 
@@ -42,6 +43,7 @@ class Stage:
     inputs: tuple[str, ...] = ()  # Scene attributes it reads (hashed into its marker)
     outputs: tuple[str, ...] = ()  # Scene attributes it writes (each file has one writer)
     target_help: str = ""  # the CLI help of its target (--out or the scene folder)
+    writes_folder: bool = True  # its target is a folder it writes (and locks while it runs)
 
     def config_class(self) -> type:
         return _load(self.config)
@@ -93,7 +95,8 @@ STAGES: tuple[Stage, ...] = (
            "Write train and test manifests from mined scenes, refusing leakage.",
            target_help="Manifest folder to write."),
     _stage("validate", "dataset", "validate.stage", "validate.config:ValidateConfig",
-           "Check a manifest folder's schema and invariants; exit 1 on any problem."),
+           "Check a manifest folder's schema and invariants; exit 1 on any problem.",
+           writes_folder=False),
     _stage("export", "dataset", "export.stage", "export.config:ExportConfig",
            "Export a manifest folder in the official Doppelgangers layout.",
            target_help="Export folder to write."),
@@ -105,10 +108,11 @@ STAGES: tuple[Stage, ...] = (
            target_help="Build folder (scenes, manifest, report)."),
     _stage("discover", "dataset", "discover.stage", "discover.config:DiscoverConfig",
            "Find landmark categories with direction subcategories (seeds and search).",
-           target_help="CSV of candidate landmarks to write."),
+           target_help="CSV of candidate landmarks to write.", writes_folder=False),
     Stage(name="check-landmarks", kind="dataset", config="doppel_data.discover.config:CheckConfig",
           runner="doppel_data.discover.stage:check",
-          help="Say for each row of a landmark list whether its category exists and has sides."),
+          help="Say for each row of a landmark list whether its category exists and has sides.",
+          writes_folder=False),
 )  # fmt: skip
 REGISTRY: dict[str, Stage] = {s.name: s for s in STAGES}
 
@@ -139,3 +143,41 @@ def up_to_date(name: str, config: Any, scene: Scene) -> bool:
     """Done with these settings on the very input files it would read now."""
     return markers.is_current(scene.root, name, settings=fingerprint(config),
                               inputs=inputs_of(name, scene))  # fmt: skip
+
+
+def source_folder(config: Any, out_dir: Path) -> Path:
+    """Where a source stage makes its scene: ``out_dir/<scene>``, the name checked here."""
+    return out_dir / paths.scene_name(config.scene_name())
+
+
+def written_folder(stage: Stage, config: Any, target: Any) -> Path | None:
+    """The folder a run writes (and locks): the scene, or the stage's output folder."""
+    if stage.kind == "source":
+        return source_folder(config, target)
+    if stage.kind == "scene":
+        return Scene.of(target).root
+    return target if stage.writes_folder and target is not None else None
+
+
+def call(name: str, config: Any, target: Any = None, *, wait: bool = False, **extra: Any) -> Path:
+    """Run a stage as every caller must: options checked, its folder locked, its old marker
+    dropped first (so that a run killed half-way leaves no marker that says done)."""
+    stage = get(name)
+    check(config)
+    folder = written_folder(stage, config, target)
+    hold = locks.hold(folder, name, wait=wait) if folder else contextlib.nullcontext()
+    with hold:
+        if folder is not None and stage.kind != "dataset":
+            markers.clear(folder, name)
+        args = () if target is None else (target,)
+        return stage.load()(config, *args, **extra)
+
+
+def require(name: str, scene: Scene, *, hint: str | None = None) -> None:
+    """Refuse a scene whose ``name`` stage did not finish, or finished on other inputs."""
+    data = markers.read(scene.root, name)
+    todo = hint or f"run doppel-data {name} {scene.root}"
+    if data is None:
+        raise UsageError(f"{scene.root}: {name} did not finish here (no done marker); {todo}")
+    if data.get("inputs") != markers.hash_inputs(inputs_of(name, scene)):
+        raise UsageError(f"{scene.root}: {name} is older than the files it read; {todo}")

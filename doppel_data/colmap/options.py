@@ -23,11 +23,18 @@ class ColmapConfig:
     """Feature extraction and verification: mine-pairs, flip and megadepth share them."""
 
     device: str = option(
-        "auto", help="auto, cpu or cuda (needs a CUDA build of pycolmap).", key=False
+        "auto",
+        choices=("auto", "cpu", "cuda"),
+        help="auto, cpu or cuda (needs a CUDA build of pycolmap).",
+        key=False,
     )
-    max_image_size: int = option(1024, help="Images are resized to this longest side for SIFT.")
-    max_num_features: int = option(8192, help="SIFT features per image at most.")
-    min_inliers: int = option(15, help="Verified when a pair has at least this many inliers.")
+    max_image_size: int = option(
+        1024, min=16, help="Images are resized to this longest side for SIFT."
+    )
+    max_num_features: int = option(8192, min=1, help="SIFT features per image at most.")
+    min_inliers: int = option(
+        15, min=1, help="Verified when a pair has at least this many inliers."
+    )
 
 
 # fields of ColmapConfig that change what the database holds (min_inliers and device do not)

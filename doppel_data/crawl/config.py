@@ -39,8 +39,10 @@ class CrawlConfig:
     scene: str | None = option(None, help="Scene folder name (default: a slug of the category).")
     width: int = option(1280, help=f"Thumbnail width, one of {', '.join(map(str, THUMB_STEPS))}.")
     original: bool = option(False, help="Download originals (sha1-checked) instead of thumbnails.")
-    max_depth: int = option(4, help="How deep to follow subcategories (0: the category only).")
-    max_images: int | None = option(None, help="Download at most this many images.")
+    max_depth: int = option(
+        4, min=0, help="How deep to follow subcategories (0: the category only)."
+    )
+    max_images: int | None = option(None, min=1, help="Download at most this many images.")
     all_images: bool = option(False, help="Also download images without a direction label.")
     directions: Path | None = option(
         None, help="CSV of category,direction overriding detection (empty direction: none)."
@@ -48,10 +50,16 @@ class CrawlConfig:
     dry_run: bool = option(
         False, help="Print the category tree with labels and counts; no files.", key=False
     )
-    downloads: int = option(2, help="Downloads at once (at most 2 on Wikimedia hosts).", key=False)
-    max_pixels: int = option(60_000_000, help="Refuse images with more pixels (bomb guard).")
-    timeout: float = option(30.0, help="Seconds before one request times out.", key=False)
-    retries: int = option(5, help="Retries of a request that failed transiently.", key=False)
+    downloads: int = option(
+        2, min=1, max=16, help="Downloads at once (at most 2 on Wikimedia hosts).", key=False
+    )
+    max_pixels: int = option(60_000_000, min=1, help="Refuse images with more pixels (bomb guard).")
+    timeout: float = option(
+        30.0, min=0.1, max=3600, help="Seconds before one request times out.", key=False
+    )
+    retries: int = option(
+        5, min=0, max=100, help="Retries of a request that failed transiently.", key=False
+    )
     retry_failed: bool = option(False, help="Fetch again downloads recorded as failed.", key=False)
     force: bool = option(
         False, help="List the categories again even if a finished crawl exists.", key=False

@@ -12,7 +12,7 @@ from doppel_data.crawl.config import CrawlConfig
 from doppel_data.crawl.state import CrawlState
 from doppel_data.errors import RemoteError
 from doppel_data.http import PoliteClient
-from doppel_data.images import decode
+from doppel_data.images import decode, for_colmap
 from doppel_data.parquet_io import write_bytes_atomic
 from doppel_data.progress import progress_bar
 
@@ -54,7 +54,7 @@ def fetch(client: PoliteClient, job: DownloadJob, images_dir: Path, max_pixels: 
             reason = "sha1 differs from the API's"
             continue
         try:
-            width, height, ext = decode(data, max_pixels)
+            data, width, height, ext = for_colmap(data, max_pixels)
         except ValueError as e:
             reason = str(e)
             if "pixel cap" in reason:

@@ -16,17 +16,21 @@ def read_overrides(path: Path | None) -> dict[str, str | None]:
         return {}
     if not path.is_file():
         raise UsageError(f"--directions {path}: no such file")
+    try:
+        with open(path, newline="", encoding="utf-8") as f:
+            rows = list(csv.reader(f))
+    except (UnicodeDecodeError, csv.Error) as e:
+        raise UsageError(f"--directions {path}: not a UTF-8 CSV file ({e})") from None
     out: dict[str, str | None] = {}
-    with open(path, newline="", encoding="utf-8") as f:
-        for n, row in enumerate(csv.reader(f), 1):
-            if not row or row[0].startswith("#") or row[0].strip().lower() == "category":
-                continue
-            label = (row[1] if len(row) > 1 else "").strip().lower() or None
-            if label == "none":
-                label = None
-            if label is not None and label not in LABELS:
-                raise UsageError(f"{path}:{n}: unknown direction {label!r}; use one of {LABELS}")
-            out[category_title(row[0]).removeprefix("Category:")] = label
+    for n, row in enumerate(rows, 1):
+        if not row or row[0].startswith("#") or row[0].strip().lower() == "category":
+            continue
+        label = (row[1] if len(row) > 1 else "").strip().lower() or None
+        if label == "none":
+            label = None
+        if label is not None and label not in LABELS:
+            raise UsageError(f"{path}:{n}: unknown direction {label!r}; use one of {LABELS}")
+        out[category_title(row[0]).removeprefix("Category:")] = label
     return out
 
 

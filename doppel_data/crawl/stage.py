@@ -56,7 +56,7 @@ def run(config: CrawlConfig, out_dir: Path, *, gate: Gate | None = None) -> Path
     the politeness permits with other crawls (a build; see doppel_data.pipeline)."""
     validate(config)
     overrides = read_overrides(config.directions)
-    scene = Scene(out_dir / config.scene_name())
+    scene = Scene(stages.source_folder(config, out_dir))
     api = connect(config.api_url, _politeness(config), gate=gate,
                   user=config.bot_user, password=config.bot_password)  # fmt: skip
     if config.dry_run:

@@ -22,8 +22,8 @@ class DiscoverConfig:
     contact: str | None = option(
         None, envvar="DOPPEL_DATA_CONTACT", help="E-mail or URL for the User-Agent (Wikimedia)."
     )
-    max_depth: int = option(2, help="How deep to walk seed categories.")
-    limit: int = option(200, help="Search hits per phrase at most.")
+    max_depth: int = option(2, min=0, help="How deep to walk seed categories.")
+    limit: int = option(200, min=1, help="Search hits per phrase at most.")
 
 
 @dataclass(kw_only=True)

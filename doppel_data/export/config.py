@@ -13,5 +13,9 @@ class ExportConfig:
     """Where and how to write the export."""
 
     manifest_dir: Path = option(help="A folder written by `doppel-data split`.", argument=True)
-    format: str = option("doppelgangers", help="Export format; only doppelgangers so far.")
+    format: str = option(
+        "doppelgangers",
+        choices=("doppelgangers",),
+        help="Export format; only doppelgangers so far.",
+    )
     copy: bool = option(False, help="Copy images instead of linking them.")

@@ -12,5 +12,5 @@ from doppel_data.config import option
 class FlipConfig(ColmapConfig):
     """Which positives to mirror; the COLMAP settings must be those the scene was mined with."""
 
-    max_pairs: int = option(1000, help="Positive pairs mirrored per scene at most.")
+    max_pairs: int = option(1000, min=0, help="Positive pairs mirrored per scene at most.")
     seed: int = option(0, help="Seed of the pair sample and of which side is mirrored.")

@@ -18,7 +18,6 @@ import pyarrow as pa
 from doppel_data import schemas, stages
 from doppel_data.colmap.features import use_database
 from doppel_data.colmap.mirror import match_id_pairs, mirror_pairs, with_counts
-from doppel_data.errors import UsageError
 from doppel_data.flip.config import FlipConfig
 from doppel_data.parquet_io import write_table
 from doppel_data.sampling import sample, scene_rng
@@ -30,9 +29,7 @@ log = logging.getLogger(__name__)
 def run(config: FlipConfig, scene: Scene | Path) -> Path:
     """Mirror and match one mined scene; returns ``flip/pairs.parquet``."""
     scene = Scene.of(scene)
-    if not scene.pairs.exists():
-        raise UsageError(f"{scene.pairs} is missing: run `doppel-data mine-pairs {scene.root}` "
-                         "first")  # fmt: skip
+    stages.require("mine-pairs", scene)
     use_database(config, scene.database, owner=False)
     pairs = scene.read_pairs()
     rng = scene_rng(config.seed, scene.name)

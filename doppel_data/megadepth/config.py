@@ -16,6 +16,8 @@ class MegaDepthConfig(ColmapConfig):
     root: Path = option(help="MegaDepth folder (or any COLMAP model with an images folder).",
                         argument=True)  # fmt: skip
     overlap: tuple[float, float] = option((0.1, 0.7), help="Overlap range of positive pairs.")
-    max_pairs: int = option(500, help="Positive pairs per scene at most (each gets a mirror).")
+    max_pairs: int = option(
+        500, min=0, help="Positive pairs per scene at most (each gets a mirror)."
+    )
     exclude: list[str] = option([], help="Scenes to leave out (the test landmarks), repeatable.")
     seed: int = option(0, help="Seed of the pair sample and of which side is mirrored.")

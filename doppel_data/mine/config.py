@@ -12,11 +12,13 @@ from doppel_data.config import option
 class FilterConfig:
     """How the KNN filter decides that an image is filed under the wrong direction."""
 
-    knn_k: int = option(5, help="Neighbours that vote on each image's label.")
+    knn_k: int = option(5, min=1, help="Neighbours that vote on each image's label.")
     min_agreement: float = option(
-        0.5, help="Flag an image when fewer than this share of its neighbours agree."
+        0.5, min=0, max=1, help="Flag an image when fewer than this share of its neighbours agree."
     )
-    min_neighbours: int = option(2, help="Images with fewer matched neighbours are not judged.")
+    min_neighbours: int = option(
+        2, min=1, help="Images with fewer matched neighbours are not judged."
+    )
 
 
 @dataclass(kw_only=True)
@@ -24,6 +26,6 @@ class MineConfig(ColmapConfig, FilterConfig):
     """Pair selection, on top of the COLMAP and filter settings."""
 
     exhaustive_max: int = option(
-        300, help="Match all pairs up to this many images; retrieval above."
+        300, min=0, help="Match all pairs up to this many images; retrieval above."
     )
-    k: int = option(50, help="Retrieval: candidate partners per image.")
+    k: int = option(50, min=1, help="Retrieval: candidate partners per image.")

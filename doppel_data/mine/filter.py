@@ -4,8 +4,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import pandas as pd
-
 from doppel_data import stages
 from doppel_data.errors import UsageError
 from doppel_data.mine.config import FilterConfig
@@ -19,6 +17,7 @@ def run(config: FilterConfig, scene: Scene | Path) -> Path:
     if not scene.pairs.exists():
         raise UsageError(f"{scene.pairs} is missing: run `doppel-data mine-pairs {scene.root}` "
                          "first")  # fmt: skip
-    votes = write_suspicious(config, scene, pd.read_parquet(scene.pairs))
+    pairs = scene.read_pairs().drop(columns="suspicious")
+    votes = write_suspicious(config, scene, pairs)
     stages.complete("filter", config, scene, {"flagged": int(votes["flagged"].sum())})
     return scene.suspicious

@@ -26,9 +26,11 @@ class BuildConfig:
         None, envvar="DOPPEL_DATA_CONTACT", help="Contact for the User-Agent (overrides [crawl])."
     )
     megadepth: Path | None = option(None, help="MegaDepth root; its pairs join the training set.")
-    executor: str = option("local", help="local (a process pool) or ray.", key=False)
+    executor: str = option(
+        "local", choices=("local", "ray"), help="local (a process pool) or ray.", key=False
+    )
     address: str | None = option(
         None, help="Ray cluster address (default: start a local one).", key=False
     )
-    workers: int = option(1, help="Scenes at once with the local executor.", key=False)
-    mine_cpus: int = option(2, help="CPUs a mining task asks Ray for.", key=False)
+    workers: int = option(1, min=1, help="Scenes at once with the local executor.", key=False)
+    mine_cpus: int = option(2, min=1, help="CPUs a mining task asks Ray for.", key=False)

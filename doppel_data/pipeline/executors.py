@@ -9,9 +9,14 @@ actor for a cluster, so every worker obeys the same per-host limits and pauses.
 
 from __future__ import annotations
 
+import logging
 import multiprocessing as mp
+import os
+import threading
+import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from multiprocessing.managers import BaseManager
 from pathlib import Path
 from typing import Any, Protocol
@@ -19,6 +24,7 @@ from typing import Any, Protocol
 from doppel_data.http import LocalGate, Permits
 from doppel_data.pipeline import tasks
 
+log = logging.getLogger(__name__)
 PERMITS_ACTOR = "doppel-data-permits"
 
 
@@ -71,32 +77,68 @@ class _Manager(BaseManager):
 
 
 _Manager.register("Permits", Permits)
+WATCH_S = 0.5
+
+
+def _watch_parent(parent: int) -> None:
+    """Runs in each pool process: end it when the build that started it is gone (a SIGKILL
+    of the build runs no cleanup, and an orphan would go on writing its scene)."""
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(WATCH_S)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
 
 
 class Pool:
-    """``workers`` processes (spawned: pycolmap and threads don't survive fork)."""
+    """``workers`` processes (spawned: pycolmap and threads don't survive fork). A worker
+    that dies (a native crash) fails its unit, and a fresh pool takes the next ones."""
 
     def __init__(self, settings: dict, scenes_dir: Path, max_downloads: int, workers: int):
-        self.settings, self.scenes_dir = settings, scenes_dir
-        ctx = mp.get_context("spawn")
-        self.manager = _Manager(ctx=ctx)
-        self.manager.start()
+        self.settings, self.scenes_dir, self.workers = settings, scenes_dir, workers
+        self.ctx = mp.get_context("spawn")
+        self.manager = _Manager(ctx=self.ctx)
+        self.manager.start(_watch_parent, (os.getpid(),))
         self.gate = LocalGate(self.manager.Permits(max_downloads))
-        self.pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+        self.pool = self._new_pool()
+        self.units: dict[Future, tuple[dict, str]] = {}
+
+    def _new_pool(self) -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(max_workers=self.workers, mp_context=self.ctx,
+                                   initializer=_watch_parent, initargs=(os.getpid(),))  # fmt: skip
 
     def submit(self, row: dict, unit: str) -> Future:
-        return self.pool.submit(tasks.run_unit, row, unit, self.settings, self.scenes_dir,
-                                self.gate)  # fmt: skip
+        try:
+            fut = self.pool.submit(tasks.run_unit, row, unit, self.settings, self.scenes_dir,
+                                   self.gate)  # fmt: skip
+        except BrokenProcessPool:
+            self.pool = self._new_pool()
+            return self.submit(row, unit)
+        self.units[fut] = (row, unit)
+        return fut
 
     def wait(self, handles: list[Future]) -> list[tuple[Future, dict]]:
         done, _ = wait(handles, return_when=FIRST_COMPLETED)
-        return [(h, h.result()) for h in done]
+        return [(h, self._result(h)) for h in done]
+
+    def _result(self, fut: Future) -> dict:
+        row, unit = self.units.pop(fut)
+        try:
+            return fut.result()
+        except BrokenProcessPool:
+            log.error("%s: %s: a worker process died; see its log above", row["scene"], unit)
+            error = "the worker process died (a crash in native code?); see the log"
+            return {"scene": row["scene"], "stage": unit, "status": "failed", "error": error}
 
     def permits(self) -> dict[str, int]:
         return self.gate.permits.stats()
 
     def close(self) -> None:
-        self.pool.shutdown()
+        self.pool.shutdown(wait=False, cancel_futures=True)
+        for proc in list(getattr(self.pool, "_processes", {}).values()):
+            proc.terminate()  # interrupted: running units end too (their writes are atomic)
         self.manager.shutdown()
 
 

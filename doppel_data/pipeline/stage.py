@@ -9,9 +9,13 @@ Layout: ``OUT/scenes/<scene>``, ``OUT/megadepth``, ``OUT/manifest``, ``OUT/repor
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import signal
+import threading
 import tomllib
 from collections import Counter
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -99,8 +103,9 @@ def run(config: BuildConfig, out_dir: Path) -> Path:
     log.info("building %d scenes with the %s executor", len(rows), config.executor)
     backend = _backend(config, settings, scenes_dir)
     try:
-        executors.drive(rows, backend, on_result)
-        permits = backend.permits()
+        with _terminate_as_interrupt():
+            executors.drive(rows, backend, on_result)
+            permits = backend.permits()
     finally:
         getattr(backend, "close", lambda: None)()
     failed = {s: r[-1] for s, r in summary.items() if r[-1]["status"] == "failed"}
@@ -113,6 +118,23 @@ def run(config: BuildConfig, out_dir: Path) -> Path:
         head = f"{len(failed)}/{len(rows)} scenes failed (see {out_dir / 'build.json'}):"
         raise BuildFailed("\n".join([head, *lines]))
     return index
+
+
+@contextlib.contextmanager
+def _terminate_as_interrupt() -> Iterator[None]:
+    """SIGTERM ends the build as Ctrl-C does: workers stopped, a one-line message."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _config(name: str, **opts: Any) -> Any:
@@ -131,7 +153,9 @@ def finish(config: BuildConfig, settings: dict[str, dict], rows: list[dict], out
         stages.runner("megadepth")(_config("megadepth", **md), md_dir)
     paths = {"scenes": scenes_dir, "landmarks": landmarks_path(config.landmarks),
              "megadepth": md_dir}  # fmt: skip
-    split_cfg = _config("split", **{**settings.get("split", {}), **paths})
+    # a failed scene is in build.json; the dataset is made of the scenes that finished
+    split_opts = {"skip_unfinished": True, **settings.get("split", {}), **paths}
+    split_cfg = _config("split", **split_opts)
     manifest = out_dir / "manifest"
     inputs = _finish_inputs(scenes_dir, md_dir)
     inputs["landmarks"] = paths["landmarks"]

@@ -95,12 +95,11 @@ def run_unit(row: dict, unit: str, settings: dict[str, dict], scenes_dir: Path,
             return {**result, "status": "skipped"}
         t = time.perf_counter()
         log.info("%s: %s ...", row["scene"], unit)
-        stage = stages.get(name)
-        if stage.kind == "source":
+        if stages.get(name).kind == "source":
             extra = {"gate": gate} if name == "crawl" else {}
-            stage.load()(config, scenes_dir, **extra)
+            stages.call(name, config, scenes_dir, **extra)
         else:
-            stage.load()(config, scene)
+            stages.call(name, config, scene)
     except DoppelError as e:
         return {**result, "status": "failed", "error": str(e)}
     except Exception as e:  # a scene's bug must not stop the others; it is reported in full

@@ -13,5 +13,7 @@ class ReportConfig:
     """What to show."""
 
     manifest_dir: Path = option(help="A folder written by `doppel-data split`.", argument=True)
-    sheet_pairs: int = option(8, help="Pairs per sheet (hardest negatives, weakest positives).")
+    sheet_pairs: int = option(
+        8, min=0, help="Pairs per sheet (hardest negatives, weakest positives)."
+    )
     seed: int = option(0, help="Seed of the samples drawn for plots.")

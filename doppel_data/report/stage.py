@@ -13,8 +13,9 @@ from pathlib import Path
 
 import pandas as pd
 
+from doppel_data import markers
 from doppel_data.errors import UsageError
-from doppel_data.manifest import SETS
+from doppel_data.manifest import SETS, read_manifest
 from doppel_data.parquet_io import write_bytes_atomic, write_json
 from doppel_data.progress import progress_bar
 from doppel_data.report import plots, sheets
@@ -25,11 +26,15 @@ log = logging.getLogger(__name__)
 
 
 def load(manifest_dir: Path) -> dict[str, pd.DataFrame]:
+    """The sets of a manifest folder that split finished writing."""
+    if manifest_dir.is_dir() and markers.read(manifest_dir, "split") is None:
+        raise UsageError(f"{manifest_dir}: split did not finish here (no done marker); run "
+                         f"doppel-data split --out {manifest_dir}")  # fmt: skip
     sets = {}
     for s in SETS:
         path = manifest_dir / f"{s}.parquet"
         if path.is_file():
-            sets[s] = pd.read_parquet(path)
+            sets[s] = read_manifest(manifest_dir, s)
     if not sets:
         raise UsageError(f"{manifest_dir}: no manifest parquet files; run `doppel-data split`")
     return sets

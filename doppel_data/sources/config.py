@@ -14,6 +14,7 @@ class ImportConfig:
 
     root: Path = option(help="Folder with one subfolder per direction.", argument=True)
     scene: str = option(help="Scene folder name.")
+    max_mb: int = option(200, min=1, help="Refuse files larger than this many megabytes.")
 
     def scene_name(self) -> str:
         return self.scene
@@ -25,11 +26,14 @@ class SynthConfig:
 
     scene: str = option("synth", help="Scene folder name.")
     seed: int = option(0, help="Random seed: the same seed gives the same files.")
-    views: int = option(6, help="Photos per facade.")
-    mislabel: int = option(0, help="Images filed under the opposite direction.")
-    width: int = option(640, help="Photo width in pixels (height is 3/4 of it).")
+    views: int = option(6, min=2, max=100, help="Photos per facade.")
+    mislabel: int = option(0, min=0, help="Images filed under the opposite direction.")
+    width: int = option(640, min=64, max=4096, help="Photo width in pixels (height is 3/4 of it).")
     buildings: int = option(
-        1, help="Unrelated buildings in the scene (sparse overlap, as in a large Commons scene)."
+        1,
+        min=1,
+        max=20,
+        help="Unrelated buildings in the scene (sparse overlap, as in a large Commons scene).",
     )
 
     def scene_name(self) -> str:

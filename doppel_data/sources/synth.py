@@ -111,7 +111,7 @@ def render(facade: Image.Image, rng: np.random.Generator, width: int) -> Image.I
 
 def run(config: SynthConfig, out_dir: Path) -> Path:
     """Render the scene into ``out_dir/<scene>``; returns the scene folder."""
-    scene_dir = out_dir / config.scene
+    scene_dir = stages.source_folder(config, out_dir)
     rng = np.random.default_rng(config.seed)
     fronts = [facades(config.seed * 1000 + b) for b in range(config.buildings)]
     per_building = config.views * len(FACADES)

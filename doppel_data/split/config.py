@@ -17,12 +17,23 @@ class SplitConfig:
         None, help="CSV of scene,category,split (default: the list the package ships)."
     )
     megadepth: Path | None = option(None, help="Folder of MegaDepth scene folders (megadepth).")
-    max_pairs: int = option(3000, help="Pairs per training scene at most (train and train_flip).")
-    max_test_pairs: int | None = option(None, help="Pairs per test scene at most (balanced).")
-    max_megadepth_pairs: int = option(3000, help="Pairs per MegaDepth scene at most.")
+    skip_unfinished: bool = option(
+        False,
+        help="Leave out scenes whose mining or flip did not finish (default: refuse them).",
+    )
+    max_pairs: int = option(
+        3000, min=0, help="Pairs per training scene at most (train and train_flip)."
+    )
+    max_test_pairs: int | None = option(
+        None, min=0, help="Pairs per test scene at most (balanced)."
+    )
+    max_megadepth_pairs: int = option(3000, min=0, help="Pairs per MegaDepth scene at most.")
     seed: int = option(0, help="Seed of every sample.")
     include_suspicious: bool = option(False, help="Keep pairs touching KNN-flagged images.")
     include_unverified: bool = option(False, help="Keep pairs below --min-inliers of mining.")
     phash_threshold: int = option(
-        6, help="Images whose 64-bit dHash differ in at most this many bits are the same photo."
+        6,
+        min=0,
+        max=64,
+        help="Images whose 64-bit dHash differ in at most this many bits are the same photo.",
     )

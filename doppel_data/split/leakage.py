@@ -66,13 +66,22 @@ def phashes(images: pd.DataFrame, roots: dict[str, Path | None]) -> dict[str, np
     cache_path = roots["scenes"] / "phash.parquet"
     cache = {}
     if cache_path.is_file():
-        df = pd.read_parquet(cache_path)
+        try:
+            df = pd.read_parquet(cache_path)
+        except (pa.ArrowException, OSError, ValueError):
+            df = pd.DataFrame({"sha1": [], "dhash": []})  # a cache: rebuilt when unreadable
         cache = dict(zip(df["sha1"], df["dhash"].astype(np.uint64), strict=True))
     todo = images[~images["sha1"].isin(cache)].drop_duplicates("sha1")
     with progress_bar("hashing images", total=len(todo)) as advance:
         for sha1, path in zip(todo["sha1"], todo["path"], strict=True):
             root, scene, local = parse_manifest_path(path)
-            cache[sha1] = np.uint64(dhash(roots[root] / scene / local))
+            file = roots[root] / scene / local
+            try:
+                cache[sha1] = np.uint64(dhash(file))
+            except (OSError, ValueError) as e:
+                todo_msg = f"fix or remove it and mine {roots[root] / scene} again"
+                raise UsageError(f"{file}: can't be decoded for the leakage check ({e}); "
+                                 f"{todo_msg}") from None  # fmt: skip
             advance(1)
     if len(todo):
         table = pa.table({"sha1": list(cache), "dhash": np.array(list(cache.values()), np.uint64)})

@@ -18,7 +18,8 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 
-from doppel_data import __version__, schemas
+from doppel_data import __version__, markers, schemas, stages
+from doppel_data.config import fingerprint
 from doppel_data.errors import UsageError
 from doppel_data.landmarks import landmarks_path, read_landmarks
 from doppel_data.parquet_io import write_table
@@ -61,11 +62,27 @@ def balanced(
     return pd.concat(take, ignore_index=True)
 
 
-def scene_folders(root: Path) -> list[Scene]:
+def scene_folders(root: Path, config: SplitConfig, made_by: str = "mine-pairs") -> list[Scene]:
+    """The scenes with pairs whose stages finished on the files now there (see
+    :func:`doppel_data.stages.require`); an unfinished one is refused, or left out with
+    ``--skip-unfinished``."""
     if not root.is_dir():
         raise UsageError(f"{root} is not a folder of scene folders")
-    return sorted((Scene(p) for p in root.iterdir() if Scene(p).pairs.is_file()),
-                  key=lambda s: s.name)  # fmt: skip
+    out = []
+    for scene in sorted((Scene(p) for p in root.iterdir() if p.is_dir()), key=lambda s: s.name):
+        if not scene.pairs.is_file():
+            continue
+        try:
+            stages.require(made_by, scene)
+            if scene.flip_pairs.is_file():
+                stages.require("flip", scene)
+        except UsageError as e:
+            if not config.skip_unfinished:
+                raise UsageError(f"{e} (or pass --skip-unfinished)") from None
+            log.warning("left out: %s", e)
+            continue
+        out.append(scene)
+    return out
 
 
 def _images(scene: Scene) -> pd.DataFrame:
@@ -98,7 +115,7 @@ def _rows(
 def gather(config: SplitConfig, landmarks: dict[str, str]) -> dict[str, list[pd.DataFrame]]:
     """Every set's rows, scene by scene, with the paper's caps and balance."""
     sets: dict[str, list[pd.DataFrame]] = {s: [] for s in SETS}
-    scenes = scene_folders(config.scenes)
+    scenes = scene_folders(config.scenes, config)
     if not scenes:
         raise UsageError(f"--scenes {config.scenes}: no scene folder with pairs.parquet")
     for scene in scenes:
@@ -121,7 +138,7 @@ def gather(config: SplitConfig, landmarks: dict[str, str]) -> dict[str, list[pd.
             rows = pd.concat([flips, sources], ignore_index=True)
             sets["train_flip"].append(_rows(rows, scene, "scenes", "train_flip", "train"))
     if config.megadepth is not None:
-        for scene in scene_folders(config.megadepth):
+        for scene in scene_folders(config.megadepth, config, "megadepth"):
             if landmarks.get(scene.name) == "test":
                 raise UsageError(
                     f"MegaDepth scene {scene.name} is a test landmark in "
@@ -161,6 +178,7 @@ def run(config: SplitConfig, out_dir: Path) -> Path:
         write_table(table, out_dir / f"{s}.parquet")
         log.info("%s: %s pairs over %d scenes", s, f"{len(df):,}", df["scene"].nunique())
     write_card(out_dir, tables, config, __version__)
+    markers.write(out_dir, "split", settings=fingerprint(config), inputs={})
     return out_dir
 
 

@@ -7,11 +7,13 @@ import logging
 from pathlib import Path
 
 import pandas as pd
+import pyarrow as pa
 import pyarrow.parquet as pq
 
 from doppel_data import schemas
 from doppel_data.errors import DoppelError, UsageError
 from doppel_data.manifest import SETS
+from doppel_data.scene import parse_manifest_path
 from doppel_data.validate.config import ValidateConfig
 
 log = logging.getLogger(__name__)
@@ -31,18 +33,43 @@ def problems(folder: Path) -> list[str]:
         if not path.is_file():
             found.append(f"{path.name}: missing")
             continue
-        schema = pq.read_schema(path)
-        for field in schemas.MANIFEST:
-            if field.name not in schema.names:
-                found.append(f"{path.name}: column {field.name} missing")
-            elif not (got := schema.field(field.name).type).equals(field.type):
-                found.append(f"{path.name}: column {field.name} is {got}, expected {field.type}")
-        tables[s] = pd.read_parquet(path)
+        try:
+            schema = pq.read_schema(path)
+            table = pd.read_parquet(path)
+        except (pa.ArrowException, OSError, ValueError) as e:
+            found.append(f"{path.name}: not a readable parquet file ({e})")
+            continue
+        bad = _schema_problems(path.name, schema)
+        found += bad
+        if not bad:  # the checks below read these columns
+            tables[s] = table
     for s, df in tables.items():
         found += _set_problems(folder, s, df)
     found += _leakage(tables)
     found += _caps(folder, tables)
     return found
+
+
+def _schema_problems(name: str, schema: pa.Schema) -> list[str]:
+    out = []
+    for field in schemas.MANIFEST:
+        if field.name not in schema.names:
+            out.append(f"{name}: column {field.name} missing")
+        elif not (got := schema.field(field.name).type).equals(field.type):
+            out.append(f"{name}: column {field.name} is {got}, expected {field.type}")
+    return out
+
+
+def _path_problems(s: str, df: pd.DataFrame) -> list[str]:
+    """Paths that would leave the dataset root (an exporter would write them anywhere)."""
+    out = []
+    for side in ("a", "b"):
+        for p in df[f"path_{side}"].unique():
+            try:
+                parse_manifest_path(p)
+            except UsageError as e:
+                out.append(f"{s}: {e}")
+    return out[:MAX_LISTED]
 
 
 def _set_problems(folder: Path, s: str, df: pd.DataFrame) -> list[str]:
@@ -70,6 +97,9 @@ def _set_problems(folder: Path, s: str, df: pd.DataFrame) -> list[str]:
     flips = df[df["source"] == "flip"]
     out += [f"{s}: flip pair {p} has label 1" for p in flips.loc[flips["label"] != 0, "pair_id"]]
     root = folder / "data"
+    unsafe = _path_problems(s, df)
+    if unsafe:
+        return out + unsafe
     for side in ("a", "b"):
         missing = [p for p in df[f"path_{side}"].unique() if not (root / p).exists()]
         out += [f"{s}: image file missing: data/{p}" for p in missing[:MAX_LISTED]]
@@ -100,7 +130,10 @@ def _caps(folder: Path, tables: dict[str, pd.DataFrame]) -> list[str]:
     card = folder / "card.json"
     if not card.is_file():
         return ["card.json: missing"]
-    cap = json.loads(card.read_text())["parameters"]["max_pairs"]
+    try:
+        cap = int(json.loads(card.read_text())["parameters"]["max_pairs"])
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        return [f"card.json: unreadable or without parameters.max_pairs ({type(e).__name__}: {e})"]
     out = []
     for s in ("train", "train_flip"):
         for scene, n in (

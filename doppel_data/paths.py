@@ -1,0 +1,49 @@
+"""Names and paths that come from users or files, checked once: nothing escapes its root.
+
+A scene name becomes a folder under ``--out``; a manifest path is resolved under its dataset
+root; a file found under an import root must stay under it. Each check raises a
+:class:`~doppel_data.errors.UsageError` that names the offending value.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path, PurePosixPath
+
+from doppel_data.errors import UsageError
+
+MAX_NAME = 120
+_BAD_CHARS = re.compile(r"[/\\\x00-\x1f\x7f]")
+
+
+def scene_name(name: str, *, where: str = "--scene") -> str:
+    """A scene folder name: one path component, not empty, not ``.``/``..``, not hidden."""
+    if not isinstance(name, str) or not name.strip():
+        raise UsageError(f"{where}: a scene name can't be empty")
+    if _BAD_CHARS.search(name):
+        raise UsageError(f"{where} {name!r}: a scene name is one folder name (no / or \\)")
+    if name.startswith(".") or name != name.strip():
+        raise UsageError(f"{where} {name!r}: a scene name can't start with '.' or a space")
+    if len(name) > MAX_NAME:
+        raise UsageError(f"{where} {name[:40]!r}...: a scene name has at most {MAX_NAME} chars")
+    return name
+
+
+def relative(path: str, *, where: str) -> PurePosixPath:
+    """A relative path with no ``..`` and no empty or absolute part (from a manifest)."""
+    if not isinstance(path, str) or not path:
+        raise UsageError(f"{where}: empty path")
+    p = PurePosixPath(path)
+    if p.is_absolute() or "\\" in path or any(part in ("..", ".") for part in path.split("/")):
+        raise UsageError(f"{where} {path!r}: paths must be relative, without '..'")
+    if "" in path.split("/"):
+        raise UsageError(f"{where} {path!r}: paths can't hold empty parts")
+    return p
+
+
+def inside(root: Path, path: Path, *, where: str) -> Path:
+    """``path`` resolved (links followed), refused unless it lies under ``root``."""
+    resolved, base = path.resolve(), root.resolve()
+    if resolved != base and base not in resolved.parents:
+        raise UsageError(f"{where} {path}: leads outside {root}")
+    return resolved
