@@ -53,6 +53,8 @@ def check(config: Any) -> Any:
             raise UsageError(f"{where} {value}: must be at least {meta['min']:g}")
         if meta.get("max") is not None and value > meta["max"]:
             raise UsageError(f"{where} {value}: must be at most {meta['max']:g}")
+    if hasattr(config, "check"):  # what bounds can't say (a URL's form)
+        config.check()
     return config
 
 

@@ -310,14 +310,6 @@ def unresolvable(error: BaseException) -> bool:
     return False
 
 
-def check_url(url: str, *, where: str = "--api-url") -> str:
-    """An http(s) URL with a host, or a one-line UsageError."""
-    parts = urlsplit(url)
-    if parts.scheme not in ("http", "https") or not parts.hostname:
-        raise UsageError(f"{where} {url!r}: give an http:// or https:// URL of api.php")
-    return url
-
-
 def require_contact(url: str, contact: str | None) -> None:
     """Wikimedia blocks anonymous tools; refuse to crawl its hosts without a contact."""
     if is_wikimedia(url) and not contact:

@@ -45,31 +45,44 @@ def holder(folder: Path) -> str:
 
 @contextlib.contextmanager
 def hold(folder: Path, stage: str, *, wait: bool = False) -> Iterator[None]:
-    """Hold ``folder``'s lock for the block; a second writer fails at once, or waits."""
+    """Hold ``folder``'s lock for the block; a second writer fails at once, or waits. The
+    lock file (and the folders made for it, when still empty) go when the block ends."""
     path = lock_path(folder)
+    made = [d for d in (folder, path.parent) if not d.exists()]
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    fd = _acquire(path, folder, wait)
     try:
-        _acquire(fd, folder, wait)
         info = {"pid": os.getpid(), "host": socket.gethostname(), "stage": stage,
                 "since": time.time()}  # fmt: skip
-        os.ftruncate(fd, 0)
         os.pwrite(fd, json.dumps(info).encode(), 0)
-        try:
-            yield
-        finally:
-            os.ftruncate(fd, 0)
+        yield
     finally:
-        os.close(fd)  # closing drops the flock
+        path.unlink(missing_ok=True)  # before the unlock: a waiter re-checks the path
+        os.close(fd)
+        for d in reversed(made):
+            with contextlib.suppress(OSError):
+                d.rmdir()
 
 
-def _acquire(fd: int, folder: Path, wait: bool) -> None:
+def _acquire(path: Path, folder: Path, wait: bool) -> int:
+    """An fd holding the flock of the file now at ``path`` (a waiter may have locked a file
+    its holder unlinked on release: it tries again on the new one)."""
     while True:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            return
         except BlockingIOError:
+            os.close(fd)
             if not wait:
                 raise Locked(f"{folder} is being written by {holder(folder)}; wait for it "
                              "to end, or pass --wait") from None  # fmt: skip
             time.sleep(POLL_S)
+            continue
+        try:
+            same = os.stat(path).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            os.ftruncate(fd, 0)
+            return fd
+        os.close(fd)

@@ -92,7 +92,8 @@ def _family(t: pa.DataType) -> str:
     return str(t)
 
 
-def _compatible(have: pa.DataType, want: pa.DataType) -> bool:
+def compatible(have: pa.DataType, want: pa.DataType) -> bool:
+    """Readable as ``want`` once in pandas (int8 as int64, a string as a large string)."""
     h, w = _family(have), _family(want)
     return h == w or h == "null" or (h == "integer" and w == "float")
 
@@ -119,6 +120,6 @@ def read_checked(
         if f.name not in table.schema.names:
             raise UsageError(f"{path}: no column {f.name}; {hint}")
         have = table.schema.field(f.name).type
-        if not _compatible(have, f.type):
+        if not compatible(have, f.type):
             raise UsageError(f"{path}: column {f.name} holds {have}, not {f.type}; {hint}")
     return table.to_pandas()

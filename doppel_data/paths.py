@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import re
 from pathlib import Path, PurePosixPath
+from urllib.parse import urlsplit
 
 from doppel_data.errors import UsageError
 
@@ -47,3 +48,11 @@ def inside(root: Path, path: Path, *, where: str) -> Path:
     if resolved != base and base not in resolved.parents:
         raise UsageError(f"{where} {path}: leads outside {root}")
     return resolved
+
+
+def http_url(url: str, *, where: str = "--api-url") -> str:
+    """An http(s) URL with a host, or a one-line UsageError."""
+    parts = urlsplit(url)
+    if parts.scheme not in ("http", "https") or not parts.hostname:
+        raise UsageError(f"{where} {url!r}: give an http:// or https:// URL of api.php")
+    return url

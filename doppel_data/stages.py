@@ -151,7 +151,10 @@ def source_folder(config: Any, out_dir: Path) -> Path:
 
 
 def written_folder(stage: Stage, config: Any, target: Any) -> Path | None:
-    """The folder a run writes (and locks): the scene, or the stage's output folder."""
+    """The folder a run writes (and locks): the scene, or the stage's output folder; none
+    for a dry run, which writes nothing."""
+    if getattr(config, "dry_run", False):
+        return None
     if stage.kind == "source":
         return source_folder(config, target)
     if stage.kind == "scene":

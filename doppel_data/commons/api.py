@@ -20,7 +20,8 @@ import requests
 
 from doppel_data.commons.names import COMMONS_API
 from doppel_data.errors import RemoteError, UsageError
-from doppel_data.http import Gate, PoliteClient, Politeness, check_url
+from doppel_data.http import Gate, PoliteClient, Politeness
+from doppel_data.paths import http_url
 
 log = logging.getLogger(__name__)
 
@@ -116,7 +117,7 @@ class MediaWikiAPI:
 def connect(api_url: str, politeness: Politeness, *, gate: Gate | None = None,
             user: str | None = None, password: str | None = None) -> MediaWikiAPI:  # fmt: skip
     """The API of one wiki, logged in when a bot password is given."""
-    check_url(api_url)
+    http_url(api_url)
     client = PoliteClient(politeness, allowed_hosts={urlsplit(api_url).hostname or ""}, gate=gate)
     api = MediaWikiAPI(api_url, client)
     if user and password:

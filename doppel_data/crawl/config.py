@@ -7,6 +7,7 @@ from pathlib import Path
 
 from doppel_data.commons.names import COMMONS_API, slug
 from doppel_data.config import option
+from doppel_data.paths import http_url
 
 THUMB_STEPS = (250, 330, 500, 960, 1280, 1920, 3840)
 
@@ -67,6 +68,9 @@ class CrawlConfig:
     trust_counts: bool = option(
         True, help="Send no request for categories the wiki counts as empty (counts can drift)."
     )
+
+    def check(self) -> None:
+        http_url(self.api_url)
 
     def scene_name(self) -> str:
         return self.scene or slug(self.category)

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from doppel_data.commons.names import COMMONS_API
 from doppel_data.config import option
+from doppel_data.paths import http_url
 
 
 @dataclass(kw_only=True)
@@ -25,6 +26,9 @@ class DiscoverConfig:
     max_depth: int = option(2, min=0, help="How deep to walk seed categories.")
     limit: int = option(200, min=1, help="Search hits per phrase at most.")
 
+    def check(self) -> None:
+        http_url(self.api_url)
+
 
 @dataclass(kw_only=True)
 class CheckConfig:
@@ -35,3 +39,6 @@ class CheckConfig:
     contact: str | None = option(
         None, envvar="DOPPEL_DATA_CONTACT", help="E-mail or URL for the User-Agent (Wikimedia)."
     )
+
+    def check(self) -> None:
+        http_url(self.api_url)

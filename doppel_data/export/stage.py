@@ -58,10 +58,11 @@ def run(config: ExportConfig, out_dir: Path) -> Path:
     missing = [s for s in SETS if not (config.manifest_dir / f"{s}.parquet").is_file()]
     if missing:
         raise UsageError(f"{config.manifest_dir}: no {missing[0]}.parquet; run `doppel-data split`")
+    manifests = {s: read_manifest(config.manifest_dir, s) for s in SETS}  # all checked first
     meta = out_dir / "pairs_metadata"
     meta.mkdir(parents=True, exist_ok=True)
     for name, (folder, sets) in LAYOUT.items():
-        frames = [read_manifest(config.manifest_dir, s) for s in sets]
+        frames = [manifests[s] for s in sets]
         df = pd.concat(frames, ignore_index=True).drop_duplicates("pair_id")
         rows = np.empty((len(df), 4), dtype=object)
         with progress_bar(f"exporting {name}", total=len(df)) as advance:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import logging
 import multiprocessing as mp
 import os
+import signal
 import threading
 import time
 from collections.abc import Callable
@@ -78,11 +79,26 @@ class _Manager(BaseManager):
 
 _Manager.register("Permits", Permits)
 WATCH_S = 0.5
+PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:
+    """Linux: the kernel sends SIGTERM to this process when its parent dies (instant, and
+    works while native code holds the GIL; the thread below is the portable fallback)."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    except (OSError, AttributeError):
+        pass
 
 
 def _watch_parent(parent: int) -> None:
     """Runs in each pool process: end it when the build that started it is gone (a SIGKILL
     of the build runs no cleanup, and an orphan would go on writing its scene)."""
+
+    _die_with_parent()
 
     def watch() -> None:
         while os.getppid() == parent:
@@ -135,10 +151,14 @@ class Pool:
     def permits(self) -> dict[str, int]:
         return self.gate.permits.stats()
 
-    def close(self) -> None:
-        self.pool.shutdown(wait=False, cancel_futures=True)
-        for proc in list(getattr(self.pool, "_processes", {}).values()):
-            proc.terminate()  # interrupted: running units end too (their writes are atomic)
+    def close(self, abort: bool = False) -> None:
+        """Wait for the workers, or (``abort``: interrupted) end them, running units too
+        (their writes are atomic, their markers unwritten: the next build redoes them)."""
+        procs = list((getattr(self.pool, "_processes", None) or {}).values())
+        self.pool.shutdown(wait=not abort, cancel_futures=True)
+        if abort:
+            for proc in procs:
+                proc.terminate()
         self.manager.shutdown()
 
 
@@ -217,5 +237,5 @@ class Ray:
     def permits(self) -> dict[str, int]:
         return _RayPermits(self.actor).stats()
 
-    def close(self) -> None:
+    def close(self, abort: bool = False) -> None:
         self.ray.kill(self.actor)

@@ -102,12 +102,15 @@ def run(config: BuildConfig, out_dir: Path) -> Path:
 
     log.info("building %d scenes with the %s executor", len(rows), config.executor)
     backend = _backend(config, settings, scenes_dir)
+    close = getattr(backend, "close", lambda abort=False: None)
     try:
         with _terminate_as_interrupt():
             executors.drive(rows, backend, on_result)
             permits = backend.permits()
-    finally:
-        getattr(backend, "close", lambda: None)()
+    except BaseException:
+        close(abort=True)
+        raise
+    close()
     failed = {s: r[-1] for s, r in summary.items() if r[-1]["status"] == "failed"}
     write_json(
         out_dir / "build.json", {"scenes": summary, "failed": sorted(failed), "permits": permits}

@@ -13,6 +13,7 @@ import pyarrow.parquet as pq
 from doppel_data import schemas
 from doppel_data.errors import DoppelError, UsageError
 from doppel_data.manifest import SETS
+from doppel_data.parquet_io import compatible
 from doppel_data.scene import parse_manifest_path
 from doppel_data.validate.config import ValidateConfig
 
@@ -39,10 +40,10 @@ def problems(folder: Path) -> list[str]:
         except (pa.ArrowException, OSError, ValueError) as e:
             found.append(f"{path.name}: not a readable parquet file ({e})")
             continue
-        bad = _schema_problems(path.name, schema)
-        found += bad
-        if not bad:  # the checks below read these columns
-            tables[s] = table
+        found += _schema_problems(path.name, schema)
+        if all(f.name in schema.names and compatible(schema.field(f.name).type, f.type)
+               for f in schemas.MANIFEST):  # fmt: skip
+            tables[s] = table  # the checks below can read its columns
     for s, df in tables.items():
         found += _set_problems(folder, s, df)
     found += _leakage(tables)
