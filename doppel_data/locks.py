@@ -49,7 +49,6 @@ def hold(folder: Path, stage: str, *, wait: bool = False) -> Iterator[None]:
     lock file (and the folders made for it, when still empty) go when the block ends."""
     path = lock_path(folder)
     made = [d for d in (folder, path.parent) if not d.exists()]
-    path.parent.mkdir(parents=True, exist_ok=True)
     fd = _acquire(path, folder, wait)
     try:
         info = {"pid": os.getpid(), "host": socket.gethostname(), "stage": stage,
@@ -68,7 +67,11 @@ def _acquire(path: Path, folder: Path, wait: bool) -> int:
     """An fd holding the flock of the file now at ``path`` (a waiter may have locked a file
     its holder unlinked on release: it tries again on the new one)."""
     while True:
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+        path.parent.mkdir(parents=True, exist_ok=True)  # a holder removes it when empty
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+        except FileNotFoundError:
+            continue
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:

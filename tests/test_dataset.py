@@ -90,9 +90,10 @@ def test_split_refuses_leakage(mined: Path, tmp_path: Path) -> None:
     train_images.assign(
         sha1=np.where(train_images["image_id"] == victim, "other", train_images["sha1"])
     ).to_parquet(scenes / "ta" / "images.parquet")
-    # as if mined on these files: mining's marker names the images it read
-    markers.write(scenes / "ta", "mine-pairs", settings="test",
-                  inputs=stages.inputs_of("mine-pairs", Scene(scenes / "ta")))  # fmt: skip
+    # as if mined and flipped on these files: the markers name the files they read
+    for stage in ("mine-pairs", "flip"):
+        markers.write(scenes / "ta", stage, settings="test",
+                      inputs=stages.inputs_of(stage, Scene(scenes / "ta")))  # fmt: skip
     config = split.SplitConfig(scenes=scenes, landmarks=mined / "landmarks.csv")
     with pytest.raises(UsageError, match="look like the same photo"):
         split.run(config, tmp_path / "m")

@@ -25,7 +25,6 @@ import pytest
 from PIL import Image
 
 from doppel_data import markers
-from doppel_data.locks import lock_path
 
 ENV = {**os.environ, "DOPPEL_DATA_SLEEP_SCALE": "0.01", "COLUMNS": "200"}
 
@@ -321,6 +320,8 @@ def test_stale_lock_of_a_dead_process_is_taken_over(tmp_path: Path) -> None:
     assert dead.stdout.readline().strip() == "held"
     dead.kill()
     dead.wait()
+    from doppel_data.locks import lock_path
+
     assert json.loads(lock_path(scene).read_text())["pid"] == dead.pid  # left behind
     proc = cli("synth", "--out", tmp_path / "out", "--views", 2)
     assert proc.returncode == 0, proc.stderr
