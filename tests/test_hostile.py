@@ -12,6 +12,7 @@ import os
 import shutil
 import signal
 import socket
+import sqlite3
 import subprocess
 import sys
 import time
@@ -311,6 +312,27 @@ def test_second_writer_is_refused_then_waits(tmp_path: Path) -> None:
     assert proc.returncode == 0, proc.stderr
     assert holder.wait() == 0 and time.monotonic() - t > 0.5
     assert (scene / "images.parquet").is_file()
+
+
+def test_two_mine_pairs_on_one_scene(dataset: Path) -> None:
+    """The second is refused at once, naming the first; the first ends as if alone."""
+    scene = dataset / "scenes" / "te"
+    lock = scene / ".doppel" / "lock"
+    first = subprocess.Popen([sys.executable, "-m", "doppel_data.cli", "mine-pairs", str(scene),
+                              "--max-num-features", "1024"], env=ENV, stdout=subprocess.DEVNULL,
+                             stderr=subprocess.PIPE, text=True)  # fmt: skip
+    deadline = time.monotonic() + 60
+    while not (lock.is_file() and lock.read_text()) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    second = cli("mine-pairs", scene, "--max-num-features", 1024)
+    refused(second, 2, f"pid {first.pid}", "mine-pairs", "--wait")
+    _, err = first.communicate(timeout=300)
+    assert first.returncode == 0, err
+    with sqlite3.connect(scene / "colmap" / "database.db") as db:
+        cameras = db.execute("SELECT COUNT(*) FROM cameras").fetchone()[0]
+        images = db.execute("SELECT COUNT(*) FROM images").fetchone()[0]
+    assert cameras <= images
+    assert markers.read(scene, "mine-pairs") is not None
 
 
 def test_stale_lock_of_a_dead_process_is_taken_over(tmp_path: Path) -> None:
