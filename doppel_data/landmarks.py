@@ -7,6 +7,7 @@ in the wheel as ``doppel_data/manifests/``) is the default wherever the tool run
 from __future__ import annotations
 
 import csv
+import io
 from importlib import resources
 from pathlib import Path
 
@@ -14,14 +15,48 @@ from doppel_data.errors import UsageError
 from doppel_data.paths import scene_name
 
 PACKAGED = "landmarks.csv"
+PACKAGED_FLIP = "landmarks_flip.csv"  # training scenes beyond the paper's named ones
 SPLITS = ("train", "test")
 
 
-def landmarks_path(path: Path | None) -> Path:
+def landmarks_path(path: Path | None, packaged: str = PACKAGED) -> Path:
     """``path``, or the packaged list when it is None."""
     if path is not None:
         return path
-    return Path(str(resources.files("doppel_data") / "manifests" / PACKAGED))
+    return Path(str(resources.files("doppel_data") / "manifests" / packaged))
+
+
+def read_lists(main: Path | None, flip: Path | None, *, packaged_flip: bool) -> list[dict]:
+    """The rows of a build: the main list, then the flip-only list (``flip``, or the packaged
+    one with ``packaged_flip``), whose rows must all be training scenes; each scene once."""
+    rows = [{**r, "list": str(landmarks_path(main))} for r in read_landmarks(main)]
+    if flip is None and not packaged_flip:
+        return rows
+    flip_path = landmarks_path(flip, PACKAGED_FLIP)
+    first = {r["scene"]: r["list"] for r in rows}
+    for row in read_landmarks(flip_path):
+        if row["split"] != "train":
+            raise UsageError(f"{flip_path}: scene {row['scene']} is {row['split']}; the "
+                             "flip-only list holds training scenes only")  # fmt: skip
+        if row["scene"] in first:
+            raise UsageError(f"{flip_path}: scene {row['scene']} is also in {first[row['scene']]}"
+                             "; one row per scene")  # fmt: skip
+        rows.append({**row, "list": str(flip_path)})
+    return rows
+
+
+def write_landmarks(rows: list[dict], path: Path) -> Path:
+    """One CSV of several lists (the build's ``OUT/landmarks.csv``, which split reads)."""
+    from doppel_data.parquet_io import write_bytes_atomic
+
+    columns = ["scene", "category", "split"]
+    columns += sorted({k for r in rows for k in r} - set(columns))
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n", restval="")
+    writer.writeheader()
+    writer.writerows(rows)
+    write_bytes_atomic(path, buf.getvalue().encode())
+    return path
 
 
 def read_landmarks(path: Path | None) -> list[dict[str, str]]:

@@ -32,7 +32,7 @@ def test_check_landmarks_says_what_exists(wiki: LocalWiki, tmp_path: Path) -> No
         "ghost,No such landmark,test\n"
         "made,synth:1,train\n"
     )
-    cmd = ["check-landmarks", str(lm), "--api-url", wiki.api_url]
+    cmd = ["check-landmarks", str(lm), "--api-url", wiki.api_url, "--out", str(tmp_path / "c.csv")]
     proc = subprocess.run(
         [sys.executable, "-m", "doppel_data.cli", *cmd], capture_output=True, text=True
     )
@@ -44,3 +44,12 @@ def test_check_landmarks_says_what_exists(wiki: LocalWiki, tmp_path: Path) -> No
     assert lines[2] == "ghost: No such landmark: MISSING"
     assert lines[3] == "made: synth:1: ok"
     assert "1/4 landmarks missing: ghost" in proc.stderr
+    with open(tmp_path / "c.csv", encoding="utf-8") as f:
+        checked = list(csv.DictReader(f))
+    assert [r["scene"] for r in checked] == ["arch", "carolina", "ghost", "made"]
+    arch = checked[0]
+    assert arch["exists"] == "True" and arch["redirected"] == "True"
+    assert arch["resolved_title"] == fixture.ROOT and arch["direction_subcategories"] == "4"
+    counts = dict(kv.split(":") for kv in arch["files_per_direction"].split(";"))
+    assert set(counts) == {"north", "south", "east", "west"} and int(counts["north"]) > 0
+    assert checked[2]["exists"] == "False" and checked[3]["exists"] == "True"

@@ -35,6 +35,9 @@ class CheckConfig:
     """The landmark list to check."""
 
     landmarks: Path = option(help="CSV of scene,category,split.", argument=True)
+    out: Path | None = option(
+        None, help="Also write the results as CSV: the list's columns, then what was found."
+    )
     api_url: str = option(COMMONS_API, help="api.php of the wiki.")
     contact: str | None = option(
         None, envvar="DOPPEL_DATA_CONTACT", help="E-mail or URL for the User-Agent (Wikimedia)."

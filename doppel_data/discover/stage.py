@@ -126,32 +126,61 @@ class CheckFailed(DoppelError):
     exit_code = 1
 
 
+CHECK_COLUMNS = ["exists", "resolved_title", "redirected", "direction_subcategories",
+                 "directions", "files_per_direction", "has_opposite"]  # fmt: skip
+
+
 def check(config: CheckConfig) -> Path:
-    """Print, per row: exists, redirects, direction subcategories. Exit 1 when any is missing."""
+    """Print, per row: exists, redirects, direction subcategories and files per direction;
+    with ``--out``, the same as CSV (the list's columns, then these). Exit 1 when any is
+    missing."""
     rows = read_landmarks(config.landmarks)
     api = None
     problems = []
+    results = []
     for row in rows:
         category = row["category"]
         if category.startswith(("synth:", "folder:")):
             ok = category.startswith("synth:") or Path(category[7:]).is_dir()
             print(f"{row['scene']}: {category}: {'ok' if ok else 'folder missing'}")
+            results.append({**row, "exists": ok})
             if not ok:
                 problems.append(row["scene"])
             continue
         api = api or _api(config.api_url, config.contact)
-        walker = Walker(api)
-        try:
-            page, origin = walker.resolve(category_title(category))
-        except UsageError:
+        found = _check_category(Walker(api), category)
+        results.append({**row, **found})
+        if not found["exists"]:
             print(f"{row['scene']}: {category}: MISSING")
             problems.append(row["scene"])
             continue
-        d = describe(walker, page["pageid"], page["title"])
-        red = f", redirects to {page['title']}" if origin else ""
-        sides = f"{d['labelled_subcategories']} direction subcategories"
-        print(f"{row['scene']}: {category}: exists{red}; {sides} ({d['directions'] or 'none'}), "
-              f"opposite: {d['has_opposite']}")  # fmt: skip
+        red = f", redirects to Category:{found['resolved_title']}" if found["redirected"] else ""
+        print(f"{row['scene']}: {category}: exists{red}; {found['direction_subcategories']} "
+              f"direction subcategories ({found['files_per_direction'] or 'none'}), opposite: "
+              f"{found['has_opposite']}")  # fmt: skip
+    if config.out is not None:
+        _write_csv(config.out, results, [*rows[0].keys(), *CHECK_COLUMNS] if rows else [])
     if problems:
         raise CheckFailed(f"{len(problems)}/{len(rows)} landmarks missing: {', '.join(problems)}")
-    return config.landmarks
+    return config.out or config.landmarks
+
+
+def _check_category(walker: Walker, category: str) -> dict:
+    try:
+        page, origin = walker.resolve(category_title(category))
+    except UsageError:
+        return {"exists": False}
+    d = describe(walker, page["pageid"], page["title"])
+    return {"exists": True, "resolved_title": page["title"].removeprefix("Category:"),
+            "redirected": bool(origin), "direction_subcategories": d["labelled_subcategories"],
+            "directions": d["directions"], "files_per_direction": d["files_per_direction"],
+            "has_opposite": d["has_opposite"]}  # fmt: skip
+
+
+def _write_csv(path: Path, rows: list[dict], columns: list[str]) -> None:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n", restval="",
+                            extrasaction="ignore")  # fmt: skip
+    writer.writeheader()
+    writer.writerows(rows)
+    write_bytes_atomic(path, buf.getvalue().encode())

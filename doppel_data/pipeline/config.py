@@ -16,6 +16,11 @@ class BuildConfig:
                                     help="CSV of scene,category,split (category: Commons, "
                                          "folder:PATH or synth:SEED); default: the list the "
                                          "package ships.")  # fmt: skip
+    flip_landmarks: Path | None = option(
+        None,
+        help="Second CSV of training scenes with direction subcategories (no test rows), for "
+        "flip pairs; default: the package's flip-only list when LANDMARKS is the default.",
+    )
     config: Path | None = option(
         None,
         help="TOML with sections colmap, crawl, synth, mine, flip, megadepth, split, report "

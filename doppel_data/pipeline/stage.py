@@ -22,7 +22,7 @@ from typing import Any
 from doppel_data import markers, stages
 from doppel_data.config import digest
 from doppel_data.errors import DoppelError, UsageError
-from doppel_data.landmarks import landmarks_path, read_landmarks
+from doppel_data.landmarks import read_lists, write_landmarks
 from doppel_data.parquet_io import write_json
 from doppel_data.pipeline import executors, tasks
 from doppel_data.pipeline.config import BuildConfig
@@ -83,7 +83,8 @@ def _backend(config: BuildConfig, settings: dict, scenes_dir: Path) -> Any:
 def run(config: BuildConfig, out_dir: Path) -> Path:
     """Build everything; returns the report's index.html (exit 1 when any scene failed)."""
     settings = settings_from(config)
-    rows = read_landmarks(config.landmarks)
+    rows = read_lists(config.landmarks, config.flip_landmarks,
+                      packaged_flip=config.landmarks is None)  # fmt: skip
     scenes_dir = out_dir / "scenes"
     scenes_dir.mkdir(parents=True, exist_ok=True)
     summary: dict[str, list[dict]] = {}
@@ -154,8 +155,8 @@ def finish(config: BuildConfig, settings: dict[str, dict], rows: list[dict], out
         md = {**tasks.stage_options("megadepth", settings), "root": config.megadepth}
         md["exclude"] = sorted(set(md.get("exclude", [])) | set(test))
         stages.runner("megadepth")(_config("megadepth", **md), md_dir)
-    paths = {"scenes": scenes_dir, "landmarks": landmarks_path(config.landmarks),
-             "megadepth": md_dir}  # fmt: skip
+    listed = write_landmarks(rows, out_dir / "landmarks.csv")  # every list, as split reads it
+    paths = {"scenes": scenes_dir, "landmarks": listed, "megadepth": md_dir}
     # a failed scene is in build.json; the dataset is made of the scenes that finished
     split_opts = {"skip_unfinished": True, **settings.get("split", {}), **paths}
     split_cfg = _config("split", **split_opts)

@@ -8,13 +8,15 @@ sheets of pairs in ``sheets/``.
 from __future__ import annotations
 
 import html
+import json
 import logging
 from pathlib import Path
 
 import pandas as pd
 
-from doppel_data import markers
+from doppel_data import markers, paper
 from doppel_data.errors import UsageError
+from doppel_data.landmarks import read_landmarks
 from doppel_data.manifest import SETS, read_manifest
 from doppel_data.parquet_io import write_bytes_atomic, write_json
 from doppel_data.progress import progress_bar
@@ -40,12 +42,26 @@ def load(manifest_dir: Path) -> dict[str, pd.DataFrame]:
     return sets
 
 
+def paper_names(manifest_dir: Path) -> dict[str, str]:
+    """Our scene -> the paper's scene, from the ``paper_name`` column of the landmark list the
+    split read (its card names it), else of the list the package ships."""
+    listed = None
+    try:
+        card = json.loads((manifest_dir / "card.json").read_text())
+        listed = Path(card["parameters"]["landmarks"])
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+    rows = read_landmarks(listed if listed is not None and listed.is_file() else None)
+    return {r["scene"]: r["paper_name"] for r in rows if r.get("paper_name")}
+
+
 def run(config: ReportConfig, out_dir: Path) -> Path:
     """Compute, plot and write the report; returns ``index.html``."""
     sets = {k: v for k, v in load(config.manifest_dir).items() if len(v)}
     if not sets:
         raise UsageError(f"{config.manifest_dir}: every set is empty; nothing to report")
     report = summarize(sets)
+    report["paper"] = paper.compare(report, paper_names(config.manifest_dir))
     figures: dict[str, dict[str, str | None]] = {}
     data_root = config.manifest_dir / "data"
     with progress_bar("plotting", total=len(sets)) as advance:
@@ -89,14 +105,31 @@ def _fmt(v) -> str:
 
 
 Table = tuple[str, list[str], list[list[str]]]  # title, header, rows of cells
+SCENE_HEAD = ["split", "paper scene", "our scene", "status", "pairs", "mean", "paper mean", "p95",
+              "paper p95", "#matches AP", "paper #matches AP", "%matches AP",
+              "paper %matches AP"]  # fmt: skip
+
+
+def _cell(v) -> str:
+    return "-" if v is None else _fmt(v)
+
+
+def _scene_cells(r: dict) -> list[str]:
+    return [r["split"], r["paper_name"] or "-", r["scene"] or "-", r["status"],
+            _fmt(r["pairs"]), *(_cell(r.get(k)) for k in
+            ("mean", "paper_mean", "p95", "paper_p95", "ap_matches", "paper_ap_matches",
+             "ap_ratio", "paper_ap_ratio"))]  # fmt: skip
 
 
 def tables(report: dict) -> list[Table]:
     """Every table of the report as cells, rendered by both the HTML and markdown writers."""
     cols = ["images", "pairs", "positives", "negatives", "mean_matches", "p95_matches"]
-    t, p = report["totals"], report["paper_totals"]
-    out: list[Table] = [("Totals", ["", "ours", "paper"],
-                         [[k, _fmt(t[k]), f"about {p[k]:,}"] for k in p])]  # fmt: skip
+    cmp = report["paper"]
+    out: list[Table] = [("Totals beside the paper's", ["", "ours", "paper"],
+                         [[r["figure"], _fmt(r["ours"]), f"{r['paper']:,}"]
+                          for r in cmp["totals"]])]  # fmt: skip
+    out.append(("Scenes beside the paper's (verified matches per pair; AP of the SIFT "
+                "baselines)", SCENE_HEAD, [_scene_cells(r) for r in cmp["scenes"]]))  # fmt: skip
     for name, s in report["sets"].items():
         rows = [[scene, *(_fmt(row[c]) if row[c] is not None else "-" for c in cols)]
                 for scene, row in [*s["scenes"].items(), ("all", s["totals"])]]  # fmt: skip

@@ -7,12 +7,8 @@ import math
 import numpy as np
 import pandas as pd
 
-# Cai et al. 2023: dataset totals (Sec. 4) and Table 1, SIFT+RANSAC baselines on the test set.
-PAPER_TOTALS = {"images": 76_000, "scenes": 222, "pairs": 1_000_000, "negatives": 178_000}
-PAPER_BASELINES = {
-    "matches": {"ap": 83.4, "roc_auc": 80.2},
-    "ratio": {"ap": 81.2, "roc_auc": 77.1},
-}
+from doppel_data import paper
+
 BASELINES = {
     "matches": "#matches: the number of verified matches",
     "ratio": "%matches: verified matches / keypoints of the image with fewer",
@@ -80,8 +76,7 @@ def baseline(df: pd.DataFrame) -> dict:
 
 def summarize(sets: dict[str, pd.DataFrame]) -> dict:
     """Everything the report shows, as plain JSON-able numbers."""
-    report = {"sets": {}, "paper_totals": PAPER_TOTALS, "paper_baselines": PAPER_BASELINES,
-              "baseline_definitions": BASELINES}  # fmt: skip
+    report = {"sets": {}, "paper_baselines": paper.BASELINES, "baseline_definitions": BASELINES}
     for name, df in sets.items():
         report["sets"][name] = {
             "totals": table(df),

@@ -1,0 +1,153 @@
+"""The Doppelgangers paper's own figures (Cai et al., ICCV 2023), and ours set beside them.
+
+``paper_data/scenes.csv`` holds the paper's 56 named scenes (16 test, 40 training with natural
+negatives): mean and 95th-percentile matches per pair, and for test scenes the AP of every
+baseline (``ap_sift_n`` is SIFT+RANSAC #matches, ``ap_sift_pct`` its %matches). The headline
+totals are :data:`TOTALS`. :func:`compare` turns a report's numbers into the side-by-side
+rows that ``report`` shows and ``compare-paper`` checks against :data:`TOLERANCES`.
+"""
+
+from __future__ import annotations
+
+import csv
+from importlib import resources
+from typing import Any
+
+# main paper, dataset statistics (Sec. 4) and baselines (Table 1, SIFT+RANSAC on the test set)
+TOTALS = {
+    "images": 76_000, "scenes": 222, "pairs": 1_000_000, "negatives": 178_000,
+    "test_scenes": 16, "test_pairs": 4_660, "train_scenes": 42, "train_pairs": 73_000,
+    "train_flip_pairs": 92_000, "train_flip_scenes": 164, "train_megadepth_pairs": 57_000,
+    "train_megadepth_scenes": 72,
+}  # fmt: skip
+BASELINES = {"matches": {"ap": 83.4, "roc_auc": 80.2}, "ratio": {"ap": 81.2, "roc_auc": 77.1}}
+MAX_PAIRS_PER_TRAIN_SCENE = 3_000
+
+# What compare-paper calls a difference (see docs/landmarks.md): scene counts exactly, pair
+# counts within a share, per-scene match statistics within a factor, AP within points.
+TOLERANCES = {"scene_count": 0, "pairs_share": 0.25, "matches_factor": 2.0, "ap_points": 10.0}
+
+
+def scenes() -> list[dict[str, Any]]:
+    """The paper's 56 named scenes, numbers as floats (None where the paper gives none)."""
+    path = resources.files("doppel_data") / "paper_data" / "scenes.csv"
+    with path.open(encoding="utf-8", newline="") as f:
+        rows = list(csv.DictReader(f))
+    for row in rows:
+        for k, v in row.items():
+            if k.startswith(("mean_", "p95_", "ap_")) and k != "ap_table_name":
+                row[k] = float(v) if v else None
+    return rows
+
+
+def _ratio_ok(ours: float | None, paper: float | None, factor: float) -> bool:
+    if ours is None or paper is None:
+        return False
+    if ours <= 0 or paper <= 0:
+        return ours == paper
+    return max(ours / paper, paper / ours) <= factor
+
+
+def scene_rows(report: dict, names: dict[str, str]) -> list[dict[str, Any]]:
+    """One row per paper scene and per scene of ours, matched by ``names`` (our scene ->
+    paper name): ``status`` is ``ok``, ``missing`` (no data of ours) or ``not in paper``."""
+    by_paper = {v: k for k, v in names.items()}
+    sets = report["sets"]
+    out = []
+    for p in scenes():
+        ours = by_paper.get(p["paper_name"])
+        set_name = "test" if p["split"] == "test" else "train"
+        row = {"paper_name": p["paper_name"], "split": p["split"], "scene": ours,
+               "paper_mean": p["mean_matches"], "paper_p95": p["p95_matches"],
+               "paper_ap_matches": p["ap_sift_n"], "paper_ap_ratio": p["ap_sift_pct"]}  # fmt: skip
+        table = sets.get(set_name, {}).get("scenes", {}).get(ours) if ours else None
+        row.update(status="ok" if table else "missing", **_ours(sets, set_name, ours, table))
+        out.append(row)
+    mapped = {r["scene"] for r in out if r["scene"]}
+    for set_name in ("test", "train"):
+        for scene, table in sets.get(set_name, {}).get("scenes", {}).items():
+            if scene not in mapped:
+                ours = _ours(sets, set_name, scene, table)
+                out.append({"paper_name": None, "split": set_name, "scene": scene,
+                            "status": "not in paper", **ours})  # fmt: skip
+    return out
+
+
+def _ours(sets: dict, set_name: str, scene: str | None, table: dict | None) -> dict[str, Any]:
+    if not table:
+        return {"mean": None, "p95": None, "ap_matches": None, "ap_ratio": None, "pairs": 0}
+    base = sets[set_name].get("baselines") or {}
+    ap = {k: (base.get(k, {}).get("per_scene", {}).get(scene) or {}).get("ap")
+          for k in ("matches", "ratio")}  # fmt: skip
+    return {"mean": table["mean_matches"], "p95": table["p95_matches"], "pairs": table["pairs"],
+            "ap_matches": ap["matches"], "ap_ratio": ap["ratio"]}  # fmt: skip
+
+
+def totals_rows(report: dict) -> list[dict[str, Any]]:
+    """Our totals beside the paper's: images, scenes, pairs, negatives, each set's pairs."""
+    sets, t = report["sets"], report["totals"]
+
+    def pairs(name: str) -> int:
+        return sets.get(name, {}).get("totals", {}).get("pairs", 0)
+
+    def n_scenes(name: str) -> int:
+        return len(sets.get(name, {}).get("scenes", {}))
+
+    flip_scenes = set(sets.get("train_flip", {}).get("scenes", {}))
+    ours = {
+        "images": t["images"], "scenes": len(set(flip_scenes) | set(
+            sets.get("train", {}).get("scenes", {})) | set(sets.get("test", {}).get("scenes", {}))),
+        "pairs": t["pairs"], "negatives": t["negatives"], "test_scenes": n_scenes("test"),
+        "test_pairs": pairs("test"), "train_scenes": n_scenes("train"),
+        "train_pairs": pairs("train"), "train_flip_pairs": pairs("train_flip"),
+        "train_flip_scenes": n_scenes("train_flip"),
+        "train_megadepth_pairs": pairs("train_megadepth"),
+        "train_megadepth_scenes": n_scenes("train_megadepth"),
+    }  # fmt: skip
+    return [{"figure": k, "ours": ours[k], "paper": v} for k, v in TOTALS.items()]
+
+
+def compare(report: dict, names: dict[str, str]) -> dict[str, Any]:
+    """The comparison report.json carries: scene rows, totals rows, and every difference."""
+    rows, totals = scene_rows(report, names), totals_rows(report)
+    return {"scenes": rows, "totals": totals, "tolerances": TOLERANCES,
+            "differences": differences(rows, totals, report)}  # fmt: skip
+
+
+def differences(rows: list[dict], totals: list[dict], report: dict) -> list[str]:
+    """One line per figure further from the paper's than :data:`TOLERANCES` allows."""
+    tol = TOLERANCES
+    out = []
+    for r in totals:
+        name, ours, paper = r["figure"], r["ours"], r["paper"]
+        if name.endswith("_scenes") or name == "scenes":
+            if abs(ours - paper) > tol["scene_count"]:
+                out.append(f"{name}: {ours:,} vs paper {paper:,}")
+        elif abs(ours - paper) > tol["pairs_share"] * paper:
+            out.append(f"{name}: {ours:,} vs paper about {paper:,} "
+                       f"(more than {tol['pairs_share']:.0%} apart)")  # fmt: skip
+    for r in rows:
+        label = f"{r['split']} scene {r['paper_name'] or r['scene']}"
+        if r["status"] == "missing":
+            out.append(f"{label}: missing (no pairs of ours)")
+            continue
+        if r["status"] == "not in paper":
+            out.append(f"{label}: not a scene of the paper")
+            continue
+        for key in ("mean", "p95"):
+            if not _ratio_ok(r[key], r[f"paper_{key}"], tol["matches_factor"]):
+                out.append(f"{label}: {key} matches {r[key]} vs paper {r[f'paper_{key}']:g} "
+                           f"(more than x{tol['matches_factor']:g} apart)")  # fmt: skip
+        for key in ("ap_matches", "ap_ratio"):
+            paper = r.get(f"paper_{key}")
+            if paper is None:
+                continue
+            if r[key] is None or abs(r[key] - paper) > tol["ap_points"]:
+                out.append(f"{label}: {key} AP {r[key]} vs paper {paper:g} "
+                           f"(more than {tol['ap_points']:g} points apart)")  # fmt: skip
+    test = report["sets"].get("test", {}).get("baselines") or {}
+    for key, paper in BASELINES.items():
+        ours = (test.get(key) or {}).get("ap_mean")
+        if ours is None or abs(ours - paper["ap"]) > tol["ap_points"]:
+            out.append(f"test mean {key} AP: {ours} vs paper {paper['ap']:g}")
+    return out
