@@ -111,7 +111,8 @@ def stage_command(stage: stages.Stage) -> None:
         except KeyboardInterrupt:
             typer.echo(f"doppel-data {stage.name}: interrupted; run it again to resume", err=True)
             raise typer.Exit(130) from None
-        typer.echo(str(out))
+        if out is not None:  # a stage whose output is what it printed returns None
+            typer.echo(str(out))
 
     command.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]
     command.__doc__ = stage.help

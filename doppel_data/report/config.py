@@ -17,3 +17,10 @@ class ReportConfig:
         8, min=0, help="Pairs per sheet (hardest negatives, weakest positives)."
     )
     seed: int = option(0, help="Seed of the samples drawn for plots.")
+
+
+@dataclass(kw_only=True)
+class CompareConfig:
+    """Which manifest folder to hold against the paper."""
+
+    manifest_dir: Path = option(help="A folder written by `doppel-data split`.", argument=True)

@@ -27,6 +27,12 @@ class SplitConfig:
     max_test_pairs: int | None = option(
         None, min=0, help="Pairs per test scene at most (balanced)."
     )
+    test_pairs: int | None = option(
+        4660,
+        min=0,
+        help="Test pairs in all at most (the paper's 4,660), taken evenly from each test "
+        "scene's balanced pairs; none: no total cap.",
+    )
     max_megadepth_pairs: int = option(3000, min=0, help="Pairs per MegaDepth scene at most.")
     seed: int = option(0, help="Seed of every sample.")
     include_suspicious: bool = option(False, help="Keep pairs touching KNN-flagged images.")

@@ -137,6 +137,7 @@ def gather(config: SplitConfig, landmarks: dict[str, str]) -> dict[str, list[pd.
             sources = _flip_sources(flips, natural)
             rows = pd.concat([flips, sources], ignore_index=True)
             sets["train_flip"].append(_rows(rows, scene, "scenes", "train_flip", "train"))
+    sets["test"] = cap_test(sets["test"], config)
     if config.megadepth is not None:
         for scene in scene_folders(config.megadepth, config, "megadepth"):
             if landmarks.get(scene.name) == "test":
@@ -150,6 +151,24 @@ def gather(config: SplitConfig, landmarks: dict[str, str]) -> dict[str, list[pd.
             sets["train_megadepth"].append(_rows(md, scene, "megadepth", "train_megadepth",
                                                  "train"))  # fmt: skip
     return sets
+
+
+def cap_test(frames: list[pd.DataFrame], config: SplitConfig) -> list[pd.DataFrame]:
+    """At most ``--test-pairs`` test pairs: every scene keeps the same share of its balanced
+    pairs (an even number, half of each label), so balance per scene holds."""
+    total = sum(len(f) for f in frames)
+    if config.test_pairs is None or total <= config.test_pairs:
+        return frames
+    share = config.test_pairs / total
+    out = []
+    for frame in (f for f in frames if len(f)):
+        scene = frame["scene"].iloc[0]
+        keep = int(len(frame) * share) // 2 * 2
+        rng = scene_rng(config.seed, "test-cap/" + scene)
+        out.append(balanced(frame, keep, rng, strict=True))
+    log.info("test: kept %s/%s pairs (--test-pairs %s)", f"{sum(len(f) for f in out):,}",
+             f"{total:,}", f"{config.test_pairs:,}")  # fmt: skip
+    return out
 
 
 def _flip_sources(flips: pd.DataFrame, natural: pd.DataFrame) -> pd.DataFrame:
