@@ -51,21 +51,45 @@ def _pattern(rng: np.random.Generator, w: int, h: int, n: int) -> Image.Image:
     return im
 
 
-def facades(seed: int) -> dict[str, Image.Image]:
-    """North and south facades: the same frieze on top, different reliefs below."""
+def shared_share(difficulty: float) -> float:
+    """The share of a facade's height that both facades have in common (the frieze)."""
+    return 0.4 + 0.3 * difficulty
+
+
+def facades(seed: int, difficulty: float = 0.0) -> dict[str, Image.Image]:
+    """North and south facades: the same frieze on top, different reliefs below. With
+    ``difficulty``, the frieze is taller and repeats less (so it matches better), and part of
+    the lower reliefs is the same on both facades."""
     rng = np.random.default_rng(seed)
-    tile_w = FACADE_W // 4
-    tile = _pattern(rng, tile_w, FACADE_H * 2 // 5, 60)
+    repeats = max(1, round(4 - 3 * difficulty))  # a repeated frieze matches less well
+    tile_w = FACADE_W // repeats
+    tile = _pattern(rng, tile_w, int(FACADE_H * shared_share(difficulty)), 60 * 4 // repeats)
     frieze = Image.new("L", (FACADE_W, tile.height))
-    for k in range(4):
+    for k in range(repeats):
         frieze.paste(tile, (k * tile_w, 0))
+    lows = _lower_reliefs(rng, FACADE_H - tile.height, difficulty)
     out = {}
-    for name in FACADES:
+    for name, low in zip(FACADES, lows, strict=True):
         im = Image.new("L", (FACADE_W, FACADE_H))
         im.paste(frieze, (0, 0))
-        im.paste(_pattern(rng, FACADE_W, FACADE_H - tile.height, 220), (0, tile.height))
+        im.paste(low, (0, tile.height))
         out[name] = im.convert("RGB")
     return out
+
+
+def _lower_reliefs(rng: np.random.Generator, height: int, difficulty: float) -> list[Image.Image]:
+    """Each facade's lower part: independent at difficulty 0; otherwise the second is the
+    first with cells of a 4x2 grid repainted, each with chance ``1 - 0.75 * difficulty``."""
+    first = _pattern(rng, FACADE_W, height, 220)
+    if not difficulty:
+        return [first, _pattern(rng, FACADE_W, height, 220)]
+    second = first.copy()
+    cw, ch = FACADE_W // 4, height // 2
+    for i in range(4):
+        for j in range(2):
+            if rng.random() < 1 - 0.75 * difficulty:
+                second.paste(_pattern(rng, cw, ch, 30), (i * cw, j * ch))
+    return [first, second]
 
 
 def _homography(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
@@ -78,16 +102,21 @@ def _homography(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     return np.linalg.solve(np.array(rows, float), np.array(rhs, float))
 
 
-def render(facade: Image.Image, rng: np.random.Generator, width: int) -> Image.Image:
-    """One photo: the facade under a random perspective, scale and light, on clutter."""
+def render(facade: Image.Image, rng: np.random.Generator, width: int,
+           difficulty: float = 0.0) -> Image.Image:  # fmt: skip
+    """One photo: the facade under a random perspective, scale and light, on clutter; with
+    ``difficulty``, closer and off-centre views, so that two photos overlap in part only."""
     height = width * 3 // 4
     scale = rng.uniform(0.65, 0.95)
+    if difficulty:  # (difficulty 0 draws exactly what it always drew)
+        scale *= 1 + difficulty * rng.uniform(0.0, 1.2)
+    sx, sy = 0.08 + 0.35 * difficulty, 0.05 + 0.2 * difficulty
     w, h = width * scale, width * scale * FACADE_H / FACADE_W
     cx, cy = (
-        width / 2 + rng.uniform(-0.08, 0.08) * width,
-        height / 2 + rng.uniform(-0.05, 0.05) * height,
+        width / 2 + rng.uniform(-sx, sx) * width,
+        height / 2 + rng.uniform(-sy, sy) * height,
     )
-    yaw = rng.uniform(-0.25, 0.25)  # the near side looks taller
+    yaw = rng.uniform(-1, 1) * (0.25 + 0.3 * difficulty)  # the near side looks taller
     left, right = 1 + yaw, 1 - yaw
     dst = np.array([
         [cx - w / 2, cy - h / 2 * left], [cx + w / 2, cy - h / 2 * right],
@@ -113,7 +142,7 @@ def run(config: SynthConfig, out_dir: Path) -> Path:
     """Render the scene into ``out_dir/<scene>``; returns the scene folder."""
     scene_dir = stages.source_folder(config, out_dir)
     rng = np.random.default_rng(config.seed)
-    fronts = [facades(config.seed * 1000 + b) for b in range(config.buildings)]
+    fronts = [facades(config.seed * 1000 + b, config.difficulty) for b in range(config.buildings)]
     per_building = config.views * len(FACADES)
     n = per_building * config.buildings
     if not 0 <= config.mislabel <= n:
@@ -126,7 +155,7 @@ def run(config: SynthConfig, out_dir: Path) -> Path:
         for k in range(n):
             building, j = divmod(k, per_building)
             truth = FACADES[j // config.views]
-            photo = render(fronts[building][truth], rng, config.width)
+            photo = render(fronts[building][truth], rng, config.width, config.difficulty)
             buf = io.BytesIO()
             photo.save(buf, "JPEG", quality=92)
             data = buf.getvalue()
