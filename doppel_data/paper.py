@@ -50,7 +50,9 @@ def _ratio_ok(ours: float | None, paper: float | None, factor: float) -> bool:
 
 def scene_rows(report: dict, names: dict[str, str]) -> list[dict[str, Any]]:
     """One row per paper scene and per scene of ours, matched by ``names`` (our scene ->
-    paper name): ``status`` is ``ok``, ``missing`` (no data of ours) or ``not in paper``."""
+    paper name). ``status``: ``ok``; ``missing`` (no pairs of ours); ``no natural negatives``
+    (a paper training scene that mining gave no negative: its flip set's numbers); ``not in
+    paper`` (a scene of ours)."""
     by_paper = {v: k for k, v in names.items()}
     sets = report["sets"]
     out = []
@@ -60,17 +62,27 @@ def scene_rows(report: dict, names: dict[str, str]) -> list[dict[str, Any]]:
         row = {"paper_name": p["paper_name"], "split": p["split"], "scene": ours,
                "paper_mean": p["mean_matches"], "paper_p95": p["p95_matches"],
                "paper_ap_matches": p["ap_sift_n"], "paper_ap_ratio": p["ap_sift_pct"]}  # fmt: skip
-        table = sets.get(set_name, {}).get("scenes", {}).get(ours) if ours else None
-        row.update(status="ok" if table else "missing", **_ours(sets, set_name, ours, table))
+        table = _scene_table(sets, set_name, ours)
+        status = "ok" if table else "missing"
+        if not table and set_name == "train" and _scene_table(sets, "train_flip", ours):
+            set_name, status = "train_flip", "no natural negatives"  # mined, none found
+            table = _scene_table(sets, set_name, ours)
+        row.update(status=status, **_ours(sets, set_name, ours, table))
         out.append(row)
     mapped = {r["scene"] for r in out if r["scene"]}
-    for set_name in ("test", "train"):
+    for set_name in ("test", "train", "train_flip"):
         for scene, table in sets.get(set_name, {}).get("scenes", {}).items():
             if scene not in mapped:
+                mapped.add(scene)
                 ours = _ours(sets, set_name, scene, table)
-                out.append({"paper_name": None, "split": set_name, "scene": scene,
+                split = "test" if set_name == "test" else "train"
+                out.append({"paper_name": None, "split": split, "scene": scene,
                             "status": "not in paper", **ours})  # fmt: skip
     return out
+
+
+def _scene_table(sets: dict, set_name: str, scene: str | None) -> dict | None:
+    return sets.get(set_name, {}).get("scenes", {}).get(scene) if scene else None
 
 
 def _ours(sets: dict, set_name: str, scene: str | None, table: dict | None) -> dict[str, Any]:
@@ -130,6 +142,9 @@ def differences(rows: list[dict], totals: list[dict], report: dict) -> list[str]
         label = f"{r['split']} scene {r['paper_name'] or r['scene']}"
         if r["status"] == "missing":
             out.append(f"{label}: missing (no pairs of ours)")
+            continue
+        if r["status"] == "no natural negatives":
+            out.append(f"{label}: no natural negatives (the paper found some)")
             continue
         if r["status"] == "not in paper":
             out.append(f"{label}: not a scene of the paper")

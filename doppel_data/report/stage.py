@@ -8,7 +8,6 @@ sheets of pairs in ``sheets/``.
 from __future__ import annotations
 
 import html
-import json
 import logging
 from pathlib import Path
 
@@ -43,15 +42,10 @@ def load(manifest_dir: Path) -> dict[str, pd.DataFrame]:
 
 
 def paper_names(manifest_dir: Path) -> dict[str, str]:
-    """Our scene -> the paper's scene, from the ``paper_name`` column of the landmark list the
-    split read (its card names it), else of the list the package ships."""
-    listed = None
-    try:
-        card = json.loads((manifest_dir / "card.json").read_text())
-        listed = Path(card["parameters"]["landmarks"])
-    except (OSError, ValueError, KeyError, TypeError):
-        pass
-    rows = read_landmarks(listed if listed is not None and listed.is_file() else None)
+    """Our scene -> the paper's scene, from the ``paper_name`` column of the landmark list
+    split copied beside the manifests, else of the list the package ships."""
+    listed = manifest_dir / "landmarks.csv"
+    rows = read_landmarks(listed if listed.is_file() else None)
     return {r["scene"]: r["paper_name"] for r in rows if r.get("paper_name")}
 
 

@@ -1,7 +1,8 @@
 """Stage 4, ``doppel-data split``: mined scenes -> train and test manifests, no leakage.
 
 Writes ``MANIFEST_DIR/{train,train_flip,train_megadepth,test}.parquet``, ``card.json`` and a
-``README.md`` dataset card. Image paths are relative to the dataset root
+``README.md`` dataset card, and ``landmarks.csv``, the list it read. Image paths are relative
+to the dataset root
 ``MANIFEST_DIR/data``, which holds relative links ``scenes`` and ``megadepth`` to the input
 folders, so a manifest folder moved together with its inputs still resolves.
 """
@@ -22,7 +23,7 @@ from doppel_data import __version__, markers, schemas, stages
 from doppel_data.config import fingerprint
 from doppel_data.errors import UsageError
 from doppel_data.landmarks import landmarks_path, read_landmarks
-from doppel_data.parquet_io import write_table
+from doppel_data.parquet_io import write_bytes_atomic, write_table
 from doppel_data.sampling import sample, scene_rng
 from doppel_data.scene import Scene, manifest_path, source_id
 from doppel_data.split import leakage
@@ -33,6 +34,7 @@ log = logging.getLogger(__name__)
 
 SETS = ("train", "train_flip", "train_megadepth", "test")
 ROOT = "data"
+LANDMARKS = "landmarks.csv"
 
 
 def _keep(pairs: pd.DataFrame, config: SplitConfig) -> pd.DataFrame:
@@ -196,6 +198,8 @@ def run(config: SplitConfig, out_dir: Path) -> Path:
                                      preserve_index=False)  # fmt: skip
         write_table(table, out_dir / f"{s}.parquet")
         log.info("%s: %s pairs over %d scenes", s, f"{len(df):,}", df["scene"].nunique())
+    # the list it read, beside the manifests: scene -> split and paper name, for the report
+    write_bytes_atomic(out_dir / LANDMARKS, config.landmarks.read_bytes())
     write_card(out_dir, tables, config, __version__)
     markers.write(out_dir, "split", settings=fingerprint(config), inputs={})
     return out_dir
