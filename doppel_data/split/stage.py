@@ -2,9 +2,9 @@
 
 Writes ``MANIFEST_DIR/{train,train_flip,train_megadepth,test}.parquet``, ``card.json`` and a
 ``README.md`` dataset card, and ``landmarks.csv``, the list it read. Image paths are relative
-to the dataset root
-``MANIFEST_DIR/data``, which holds relative links ``scenes`` and ``megadepth`` to the input
-folders, so a manifest folder moved together with its inputs still resolves.
+to the dataset root ``MANIFEST_DIR/data``, which holds relative links ``scenes`` and
+``megadepth`` to the input folders, so a manifest folder moved together with its inputs
+still resolves.
 """
 
 from __future__ import annotations
