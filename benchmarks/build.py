@@ -15,7 +15,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from doppel_data.pipeline import stage as build
 
-TOML = "[synth]\nviews = 5\n\n[mine]\nmax_num_features = 2048\n\n[flip]\nmax_pairs = 10\n"
+TOML = (
+    "[synth]\nviews = 5\ndifficulty = 0.0\n\n[mine]\nmax_num_features = 2048\n\n"
+    "[flip]\nmax_pairs = 10\n"
+)
 
 
 def timed(cfg: build.BuildConfig, out: Path) -> float:

@@ -42,7 +42,9 @@ def main() -> None:
     parser.add_argument("--features", type=int, default=2048)
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        cfg = synth.SynthConfig(scene="big", seed=11, views=args.views, buildings=args.buildings)
+        cfg = synth.SynthConfig(
+            scene="big", seed=11, views=args.views, buildings=args.buildings, difficulty=0.0
+        )  # the figures of docs/benchmarks.md
         scene = synth.run(cfg, Path(tmp))
         n = len(pd.read_parquet(scene / "images.parquet"))
         exhaustive_cfg = mine.MineConfig(max_num_features=args.features, exhaustive_max=n)

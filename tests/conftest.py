@@ -55,7 +55,9 @@ def synth_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("ds")
     scenes = root / "scenes"
     for name, (_, seed) in SCENES.items():
-        scene = synth.run(synth.SynthConfig(scene=name, seed=seed, views=5, mislabel=1), scenes)
+        scene = synth.run(
+            synth.SynthConfig(scene=name, seed=seed, views=5, mislabel=1, difficulty=0.0), scenes
+        )
         mine.run(mine.MineConfig(max_num_features=2048), scene)
     for name in ("ta", "tb"):
         flip.run(flip.FlipConfig(max_pairs=10, max_num_features=2048), scenes / name)

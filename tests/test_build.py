@@ -16,7 +16,10 @@ from doppel_data.pipeline import stage as build
 from tests.mediawiki import fixture
 from tests.mediawiki.wiki import LocalWiki
 
-TOML = "[synth]\nviews = 4\n\n[mine]\nmax_num_features = 1024\n\n[flip]\nmax_pairs = 6\n"
+TOML = (  # easy scenes (difficulty 0): every planted pair is found
+    "[synth]\nviews = 4\ndifficulty = 0.0\n\n[mine]\nmax_num_features = 1024\n\n"
+    "[flip]\nmax_pairs = 6\n"
+)
 
 
 def landmarks(path: Path, rows: list[tuple[str, str, str]]) -> Path:

@@ -21,7 +21,9 @@ from doppel_data.sources import synth
 @pytest.fixture(scope="module")
 def mined(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("colmap")
-    scene = synth.run(synth.SynthConfig(scene="c", seed=2, views=3, mislabel=1), out)
+    scene = synth.run(
+        synth.SynthConfig(scene="c", seed=2, views=3, mislabel=1, difficulty=0.0), out
+    )
     mine.run(mine.MineConfig(max_num_features=2048), scene)
     return scene
 

@@ -365,7 +365,8 @@ def _alive(pid: int) -> bool:
 
 def test_killed_build_leaves_no_worker_and_resumes(tmp_path: Path) -> None:
     (tmp_path / "lm.csv").write_text("scene,category,split\na,synth:1,train\nb,synth:2,test\n")
-    args = ["build", "lm.csv", "--workers", "2", "--out", "out"]
+    (tmp_path / "b.toml").write_text("[synth]\ndifficulty = 0.0\n")
+    args = ["build", "lm.csv", "--workers", "2", "--config", "b.toml", "--out", "out"]
     parent = subprocess.Popen([sys.executable, "-m", "doppel_data.cli", *args], cwd=tmp_path,
                               env=ENV, stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL)  # fmt: skip

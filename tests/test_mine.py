@@ -22,14 +22,16 @@ from doppel_data.sources import import_folder, synth
 @pytest.fixture(scope="module")
 def mined(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("synth")
-    scene = synth.run(synth.SynthConfig(scene="arch", seed=1, views=6, mislabel=2), out)
+    scene = synth.run(
+        synth.SynthConfig(scene="arch", seed=1, views=6, mislabel=2, difficulty=0.0), out
+    )
     mine.run(mine.MineConfig(), scene)
     return scene
 
 
 def test_synth_is_deterministic(tmp_path: Path) -> None:
-    a = synth.run(synth.SynthConfig(scene="s", seed=5, views=2), tmp_path / "a")
-    b = synth.run(synth.SynthConfig(scene="s", seed=5, views=2), tmp_path / "b")
+    a = synth.run(synth.SynthConfig(scene="s", seed=5, views=2, difficulty=0.0), tmp_path / "a")
+    b = synth.run(synth.SynthConfig(scene="s", seed=5, views=2, difficulty=0.0), tmp_path / "b")
     assert (a / "images.parquet").read_bytes() == (b / "images.parquet").read_bytes()
 
 
@@ -78,7 +80,7 @@ def test_rerun_extracts_and_matches_nothing_new_images_only_once(
     assert calls == {"extract": [[]], "match": [[]]}
     pd.testing.assert_frame_equal(before, pd.read_parquet(scene / "pairs.parquet"))
     # a later crawl adds two images: only they are extracted, only their pairs matched
-    extra = synth.run(synth.SynthConfig(scene="more", seed=1, views=1), tmp_path)
+    extra = synth.run(synth.SynthConfig(scene="more", seed=1, views=1, difficulty=0.0), tmp_path)
     images = pd.read_parquet(scene / "images.parquet")
     new = pd.read_parquet(extra / "images.parquet")
     for rel in new["local_path"]:
@@ -106,7 +108,7 @@ def test_corrupt_image_is_recorded_not_fatal(mined: Path, tmp_path: Path) -> Non
 
 
 def test_empty_scene_is_a_clear_error(tmp_path: Path) -> None:
-    scene = synth.run(synth.SynthConfig(scene="s", seed=0, views=1), tmp_path)
+    scene = synth.run(synth.SynthConfig(scene="s", seed=0, views=1, difficulty=0.0), tmp_path)
     images = pd.read_parquet(scene / "images.parquet")
     images.iloc[:0].to_parquet(scene / "images.parquet")
     with pytest.raises(UsageError, match="usable images"):
@@ -152,7 +154,7 @@ def test_knn_filter_scales_and_finds_planted_mislabels() -> None:
 
 def test_retrieval_recovers_most_verified_pairs(tmp_path: Path) -> None:
     # four unrelated buildings: each image overlaps 7 others, as in a sparse real scene
-    cfg = synth.SynthConfig(scene="big", seed=4, views=4, buildings=4)
+    cfg = synth.SynthConfig(scene="big", seed=4, views=4, buildings=4, difficulty=0.0)
     scene = synth.run(cfg, tmp_path / "x")
     exhaustive = pd.read_parquet(mine.run(mine.MineConfig(max_num_features=2048), scene))
     other = tmp_path / "y" / "big"

@@ -124,9 +124,9 @@ def test_a_paper_shaped_build_follows_the_split_rules(tmp_path: Path) -> None:
         writer = csv.writer(f)
         writer.writerow(["scene", "paper_name", "category", "split"])
         writer.writerows(rows)
-    (tmp_path / "b.toml").write_text("[synth]\nviews = 5\nmislabel = 0\n[colmap]\n"
-                                     "max_num_features = 1024\n[split]\nmax_pairs = 12\n"
-                                     "test_pairs = 120\n")  # fmt: skip
+    (tmp_path / "b.toml").write_text("[synth]\nviews = 5\nmislabel = 0\ndifficulty = 0.0\n"
+                                     "[colmap]\nmax_num_features = 1024\n[split]\n"
+                                     "max_pairs = 12\ntest_pairs = 120\n")  # fmt: skip
     proc = cli("build", "lm.csv", "--config", "b.toml", "--out", "out", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     m = tmp_path / "out" / "manifest"
@@ -142,3 +142,20 @@ def test_a_paper_shaped_build_follows_the_split_rules(tmp_path: Path) -> None:
     out = cli("compare-paper", m).stdout.splitlines()
     assert not any(ln.startswith("test_scenes:") for ln in out)
     assert not any("missing" in ln and ln.startswith("test scene") for ln in out)
+
+
+def test_flip_list_refuses_test_rows_and_repeated_scenes(tmp_path: Path) -> None:
+    from doppel_data.errors import UsageError
+
+    main = tmp_path / "main.csv"
+    main.write_text("scene,category,split\na,synth:1,test\n")
+    flip = tmp_path / "flip.csv"
+    flip.write_text("scene,category,split\nb,synth:2,test\n")
+    with pytest.raises(UsageError, match="training scenes only"):
+        read_lists(main, flip, packaged_flip=False)
+    flip.write_text("scene,category,split\na,synth:2,train\n")
+    with pytest.raises(UsageError, match="also in"):
+        read_lists(main, flip, packaged_flip=False)
+    flip.write_text("scene,category,split\nb,synth:2,train\n")
+    assert [r["scene"] for r in read_lists(main, flip, packaged_flip=False)] == ["a", "b"]
+    assert [r["scene"] for r in read_lists(main, None, packaged_flip=False)] == ["a"]

@@ -26,14 +26,15 @@ class SynthConfig:
 
     scene: str = option("synth", help="Scene folder name.")
     seed: int = option(0, help="Random seed: the same seed gives the same files.")
-    views: int = option(6, min=2, max=100, help="Photos per facade.")
+    views: int = option(6, min=1, max=100, help="Photos per facade.")
     mislabel: int = option(0, min=0, help="Images filed under the opposite direction.")
     difficulty: float = option(
-        0.0,
+        0.87,
         min=0,
         max=1,
-        help="0: easy negatives; higher: more structure shared by both facades and photos "
-        "that overlap in part only (see benchmarks/synth_difficulty.py for the AP it gives).",
+        help="How alike the two facades are and how little two photos overlap. The default "
+        "puts the #matches baseline's test AP near the paper's (about 86 against its 83.4; "
+        "benchmarks/synth_difficulty.py); 0: easy negatives.",
     )
     width: int = option(640, min=64, max=4096, help="Photo width in pixels (height is 3/4 of it).")
     buildings: int = option(
