@@ -20,7 +20,10 @@ if [ ! -x .venv/bin/python ]; then
     # reuse packages the interpreter already has; pip installs what is missing or too old
     "$PY" -m venv --system-site-packages .venv
 fi
-.venv/bin/python -m pip install -q --disable-pip-version-check -e '.[test]'
+# torch first, pinned to the CPU build (any other torch pulls a multi-GB CUDA build), then
+# the package with its test and LoFTR extras
+.venv/bin/python -m pip install -q --disable-pip-version-check torch==2.13.0
+.venv/bin/python -m pip install -q --disable-pip-version-check -e '.[test,loftr]'
 
 .venv/bin/python -m ruff check .
 .venv/bin/python -m ruff format --check .

@@ -10,15 +10,32 @@ from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
     Progress,
+    ProgressColumn,
+    Task,
     TextColumn,
     TimeElapsedColumn,
     TimeRemainingColumn,
 )
+from rich.text import Text
+
+
+class _Rate(ProgressColumn):
+    """Items per second, named (``pairs/s``)."""
+
+    def __init__(self, unit: str) -> None:
+        super().__init__()
+        self.unit = unit
+
+    def render(self, task: Task) -> Text:
+        speed = task.finished_speed or task.speed
+        return Text(f"{speed:.1f} {self.unit}/s" if speed else f"- {self.unit}/s")
 
 
 @contextmanager
-def progress_bar(description: str, *, total: int) -> Iterator[Callable[[int], None]]:
-    """Yields ``advance(n)``; draws on stderr when it is a terminal."""
+def progress_bar(
+    description: str, *, total: int, unit: str | None = None
+) -> Iterator[Callable[[int], None]]:
+    """Yields ``advance(n)``; draws on stderr when it is a terminal (with ``unit``: a rate)."""
     if total == 0 or not sys.stderr.isatty():
         yield lambda n=1: None
         return
@@ -26,6 +43,7 @@ def progress_bar(description: str, *, total: int) -> Iterator[Callable[[int], No
         TextColumn("[progress.description]{task.description}"),
         BarColumn(),
         MofNCompleteColumn(),
+        *([_Rate(unit)] if unit else []),
         TimeElapsedColumn(),
         TimeRemainingColumn(),
     )

@@ -70,7 +70,8 @@ def test_registry_loads_every_stage_and_refuses_unknown_names() -> None:
 def test_help_imports_no_heavy_module() -> None:
     code = (
         "import sys\nfrom doppel_data import cli\n"
-        "heavy = {'pycolmap', 'pandas', 'pyarrow', 'matplotlib', 'ray', 'sklearn', 'scipy'}\n"
+        "heavy = {'pycolmap', 'pandas', 'pyarrow', 'matplotlib', 'ray', 'sklearn', 'scipy',\n"
+        "         'torch', 'kornia'}\n"
         "print(sorted(heavy & set(sys.modules)))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

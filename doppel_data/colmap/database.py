@@ -131,15 +131,36 @@ class Database:
         if name_a not in ids or name_b not in ids:
             return None
         ia, ib = ids[name_a], ids[name_b]
-        rows = self._sql("SELECT rows, data FROM two_view_geometries WHERE pair_id = ?",
-                         (pair_id(ia, ib),))  # fmt: skip
+        matches = self._match_rows("two_view_geometries", ia, ib)
+        if matches is None:
+            return None
+        ka, kb = self.keypoints(ia), self.keypoints(ib)
+        return ka[matches[:, 0], :2], kb[matches[:, 1], :2]
+
+    def match_points(self, name_a: str, name_b: str) -> tuple[np.ndarray, np.ndarray,
+                                                              np.ndarray] | None:  # fmt: skip
+        """Every raw match of two images: coordinates in each (original pixels) and whether
+        geometric verification kept it; None when the pair was never matched."""
+        ids = self.image_ids()
+        if name_a not in ids or name_b not in ids:
+            return None
+        ia, ib = ids[name_a], ids[name_b]
+        raw = self._match_rows("matches", ia, ib)
+        if raw is None:
+            return None
+        inliers = self._match_rows("two_view_geometries", ia, ib)
+        kept = set(map(tuple, inliers.tolist())) if inliers is not None else set()
+        verified = np.array([tuple(m) in kept for m in raw.tolist()], bool)
+        ka, kb = self.keypoints(ia), self.keypoints(ib)
+        return ka[raw[:, 0], :2], kb[raw[:, 1], :2], verified
+
+    def _match_rows(self, table: str, ia: int, ib: int) -> np.ndarray | None:
+        """Match index pairs of a table, columns in (ia, ib) order."""
+        rows = self._sql(f"SELECT rows, data FROM {table} WHERE pair_id = ?", (pair_id(ia, ib),))
         if not rows or not rows[0][0]:
             return None
         matches = np.frombuffer(rows[0][1], np.uint32).reshape(-1, 2)
-        if ia > ib:  # COLMAP stores the smaller image id's column first
-            matches = matches[:, ::-1]
-        ka, kb = self.keypoints(ia), self.keypoints(ib)
-        return ka[matches[:, 0], :2], kb[matches[:, 1], :2]
+        return matches[:, ::-1] if ia > ib else matches  # COLMAP stores the smaller id first
 
     def stamp(self) -> dict[str, Any] | None:
         """The settings that filled this database; None for a database we did not stamp."""

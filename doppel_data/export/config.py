@@ -18,4 +18,10 @@ class ExportConfig:
         choices=("doppelgangers",),
         help="Export format; only doppelgangers so far.",
     )
-    copy: bool = option(False, help="Copy images instead of linking them.")
+    copy: bool = option(False, help="Copy images (and match files) instead of linking them.")
+    matches: str | None = option(
+        None,
+        choices=("loftr", "colmap"),
+        help="Also write loftr_matches/<set folder>/<idx>.npy from the match files that "
+        "`doppel-data matches M --matcher ...` computed.",
+    )

@@ -5,6 +5,8 @@ object arrays, rows ``[image_0 (str), image_1 (str), label (int), number_of_SIFT
 with paths relative to ``images/{train_set_noflip,train_set_flip,train_megadepth,test_set}/``.
 The flip set is ``train`` plus ``train_flip`` (its config reads it alone, plus MegaDepth).
 Mirrored images live in folders named ``flip_...``, which is how that code knows them.
+With ``--matches``, ``loftr_matches/{train_set_noflip,train_set_flip,train_set_megadepth,
+test_set}/<idx>.npy`` link the cached match file of row ``idx`` (``doppel-data matches``).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import pandas as pd
 from doppel_data.errors import UsageError
 from doppel_data.export.config import ExportConfig
 from doppel_data.manifest import SETS, read_manifest
+from doppel_data.parquet_io import read_checked
 from doppel_data.progress import progress_bar
 from doppel_data.scene import is_flip, parse_manifest_path
 
@@ -32,6 +35,30 @@ LAYOUT = {
     "train_pairs_megadepth": ("train_megadepth", ("train_megadepth",)),
     "test_pairs": ("test_set", ("test",)),
 }
+
+
+# the official configs read matches from these folders (MegaDepth's differs from its images')
+MATCH_FOLDERS = {
+    "train_pairs_noflip": "train_set_noflip", "train_pairs_flip": "train_set_flip",
+    "train_pairs_megadepth": "train_set_megadepth", "test_pairs": "test_set",
+}  # fmt: skip
+
+
+def _match_files(config: ExportConfig) -> dict[str, str]:
+    """pair_id -> its cached match file, every pair of the manifest covered."""
+    path = config.manifest_dir / f"matches_{config.matches}.parquet"
+    hint = f"run doppel-data matches {config.manifest_dir} --matcher {config.matches}"
+    index = read_checked(path, None, hint=hint)
+    files = dict(zip(index["pair_id"], index["file"], strict=True))
+    for s in SETS:
+        ids = pd.read_parquet(config.manifest_dir / f"{s}.parquet", columns=["pair_id"])
+        missing = set(ids["pair_id"]) - set(files)
+        if missing:
+            raise UsageError(f"{path}: {len(missing)} pairs of {s} have no matches; {hint}")
+    absent = [f for f in set(files.values()) if not Path(f).is_file()]
+    if absent:
+        raise UsageError(f"{absent[0]}: a match file is gone from the cache; {hint}")
+    return files
 
 
 def image_name(row_path: str, image_id: str) -> str:
@@ -59,6 +86,7 @@ def run(config: ExportConfig, out_dir: Path) -> Path:
     if missing:
         raise UsageError(f"{config.manifest_dir}: no {missing[0]}.parquet; run `doppel-data split`")
     manifests = {s: read_manifest(config.manifest_dir, s) for s in SETS}  # all checked first
+    match_files = _match_files(config) if config.matches else None
     meta = out_dir / "pairs_metadata"
     meta.mkdir(parents=True, exist_ok=True)
     for name, (folder, sets) in LAYOUT.items():
@@ -71,6 +99,9 @@ def run(config: ExportConfig, out_dir: Path) -> Path:
                 _place(Path(r.abs_path_a), out_dir / "images" / folder / a, config.copy)
                 _place(Path(r.abs_path_b), out_dir / "images" / folder / b, config.copy)
                 rows[i] = [a, b, int(r.label), int(r.n_inliers)]
+                if match_files is not None:
+                    dst = out_dir / "loftr_matches" / MATCH_FOLDERS[name] / f"{i}.npy"
+                    _place(Path(match_files[r.pair_id]), dst, config.copy)
                 advance(1)
         np.save(meta / f"{name}.npy", rows, allow_pickle=True)
         log.info("%s: %s pairs", name, f"{len(df):,}")
