@@ -120,6 +120,18 @@ def test_cache_is_keyed_by_content_and_resumes(split_dir: Path, tmp_path: Path) 
     assert not list(cache.rglob(".tmp-*"))
 
 
+def test_ray_tasks_write_the_same_files(split_dir: Path, tmp_path: Path) -> None:
+    pytest.importorskip("ray")
+    local, spread = tmp_path / "local", tmp_path / "ray"
+    assert cli("matches", split_dir, "--matcher", "colmap", "--cache", local).returncode == 0
+    proc = cli("matches", split_dir, "--matcher", "colmap", "--executor", "ray", "--chunk", 7,
+               "--cache", spread)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    a = {f.relative_to(local): f.read_bytes() for f in local.rglob("*.npy")}
+    b = {f.relative_to(spread): f.read_bytes() for f in spread.rglob("*.npy")}
+    assert a == b and len(a) > 10
+
+
 def test_export_without_matches_says_what_to_run(split_dir: Path, tmp_path: Path) -> None:
     proc = cli("export", split_dir, "--matches", "colmap", "--out", tmp_path / "e")
     assert proc.returncode == 2 and "Traceback" not in proc.stderr

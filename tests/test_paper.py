@@ -126,7 +126,8 @@ def test_a_paper_shaped_build_follows_the_split_rules(tmp_path: Path) -> None:
         writer.writerows(rows)
     (tmp_path / "b.toml").write_text("[synth]\nviews = 5\nmislabel = 0\ndifficulty = 0.0\n"
                                      "[colmap]\nmax_num_features = 1024\n[split]\n"
-                                     "max_pairs = 12\ntest_pairs = 120\n")  # fmt: skip
+                                     "max_pairs = 12\ntest_pairs = 120\n"
+                                     '[matches]\nmatcher = "colmap"\n')  # fmt: skip
     proc = cli("build", "lm.csv", "--config", "b.toml", "--out", "out", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     m = tmp_path / "out" / "manifest"
@@ -139,6 +140,9 @@ def test_a_paper_shaped_build_follows_the_split_rules(tmp_path: Path) -> None:
         df = pd.read_parquet(m / f"{s}.parquet")
         assert df.groupby("scene").size().max() <= 12
         assert not set(df["scene"]) & set(test["scene"])
+    index = pd.read_parquet(m / "matches_colmap.parquet")  # the build's [matches] step
+    assert set(index.loc[index["set"] == "test", "pair_id"]) == set(test["pair_id"])
+    assert all(Path(f).is_file() for f in index["file"])
     out = cli("compare-paper", m).stdout.splitlines()
     assert not any(ln.startswith("test_scenes:") for ln in out)
     assert not any("missing" in ln and ln.startswith("test scene") for ln in out)

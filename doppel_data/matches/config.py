@@ -29,6 +29,17 @@ class MatchesConfig:
         "auto", choices=("auto", "cpu", "cuda"), key=False, help="Where LoFTR runs."
     )
     batch: int = option(4, min=1, key=False, help="LoFTR pairs per forward pass.")
+    executor: str = option(
+        "local",
+        choices=("local", "ray"),
+        key=False,
+        help="local (one process per CUDA device, or this process) or ray (tasks of --chunk "
+        "pairs, each asking for a GPU with --device cuda).",
+    )
+    address: str | None = option(
+        None, key=False, help="Ray cluster address (default: start a local one)."
+    )
+    chunk: int = option(256, min=1, key=False, help="Pairs per task (ray, several devices).")
     cache: Path | None = option(
         None,
         key=False,

@@ -19,7 +19,7 @@ import pyarrow as pa
 
 from doppel_data.config import digest
 from doppel_data.manifest import SETS, read_manifest
-from doppel_data.matches import cache
+from doppel_data.matches import cache, executors
 from doppel_data.matches import colmap as colmap_matcher
 from doppel_data.matches.config import MatchesConfig
 from doppel_data.matches.frame import DIVISOR, LONG_EDGE
@@ -56,6 +56,18 @@ def _files(manifest_dir: Path, path: str) -> tuple[Path, str]:
     return manifest_dir / "data" / root / scene, local
 
 
+def work(config: MatchesConfig, todo: pd.DataFrame, store: Path,
+         compute: Compute | None = None) -> int:  # fmt: skip
+    """Compute and cache the matches of ``todo`` (a worker builds its own matcher)."""
+    compute = compute or _matcher(config)[0]
+    n = 0
+    for keys, results in compute(todo):
+        for k, r in zip(keys, results, strict=True):
+            cache.write(cache.path(store, k), r["kpt0"], r["kpt1"], r["conf"])
+        n += len(keys)
+    return n
+
+
 def run(config: MatchesConfig) -> Path:
     """Compute what the cache lacks, write the index; returns the index file."""
     rows = manifest_rows(config.manifest_dir)
@@ -68,10 +80,7 @@ def run(config: MatchesConfig) -> Path:
     log.info("%s: %s pairs, %s distinct, %s to compute (the rest cached in %s)", config.matcher,
              f"{len(rows):,}", f"{len(unique):,}", f"{len(todo):,}", store)  # fmt: skip
     with progress_bar(f"matching ({config.matcher})", total=len(todo), unit="pairs") as advance:
-        for keys, results in compute(todo):
-            for k, r in zip(keys, results, strict=True):
-                cache.write(cache.path(store, k), r["kpt0"], r["kpt1"], r["conf"])
-            advance(len(keys))
+        executors.compute(config, todo, store, advance, compute)
     index = rows[["set", "row", "pair_id", "key"]].assign(
         file=[str(cache.path(store, k)) for k in rows["key"]]
     )

@@ -170,6 +170,9 @@ def finish(config: BuildConfig, settings: dict[str, dict], rows: list[dict], out
         return index
     stages.runner("split")(split_cfg, manifest)
     stages.runner("validate")(_config("validate", manifest_dir=manifest))
+    if "matches" in settings:  # off unless the TOML has a [matches] section
+        opts = {**settings["matches"], "manifest_dir": manifest}
+        stages.call("matches", _config("matches", **opts))
     rep = {**settings.get("report", {}), "manifest_dir": manifest}
     index = stages.runner("report")(_config("report", **rep), out_dir / "report")
     markers.write(out_dir, "finish", settings=key, inputs=inputs)

@@ -25,7 +25,7 @@ log = logging.getLogger(__name__)
 # the build's TOML sections: [colmap] feeds every stage that fills a COLMAP database
 SECTIONS = {
     "colmap": None, "crawl": "crawl", "synth": "synth", "mine": "mine-pairs", "flip": "flip",
-    "megadepth": "megadepth", "split": "split", "report": "report",
+    "megadepth": "megadepth", "split": "split", "report": "report", "matches": "matches",
 }  # fmt: skip
 COLMAP_FIELDS = tuple(f.name for f in dataclasses.fields(ColmapConfig))
 COLMAP_USERS = ("mine", "flip", "megadepth")

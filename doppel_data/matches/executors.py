@@ -1,0 +1,83 @@
+"""Where matches are computed: this process, one process per CUDA device, or Ray tasks.
+
+Every worker writes its pairs straight into the cache (atomic files, keyed by content), so
+workers share nothing but the cache folder, and a task that dies leaves only pairs that the
+next run computes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import multiprocessing as mp
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from doppel_data.matches.config import MatchesConfig
+
+
+def chunks(todo: pd.DataFrame, size: int) -> list[pd.DataFrame]:
+    return [todo.iloc[i : i + size] for i in range(0, len(todo), size)]
+
+
+def cuda_devices(config: MatchesConfig) -> list[str]:
+    """The CUDA devices LoFTR may use here ([] for the CPU or the COLMAP matcher)."""
+    if config.matcher != "loftr" or config.device == "cpu":
+        return []
+    try:
+        import torch
+    except ImportError:
+        return []
+    return [f"cuda:{i}" for i in range(torch.cuda.device_count())]
+
+
+def _task(config: MatchesConfig, todo: pd.DataFrame, store: Path) -> int:
+    from doppel_data.matches.stage import work
+
+    return work(config, todo, store)
+
+
+def compute(config: MatchesConfig, todo: pd.DataFrame, store: Path,
+            advance: Callable[[int], None], inline: Any) -> None:  # fmt: skip
+    """Compute ``todo`` with the configured executor, advancing the progress bar."""
+    if not len(todo):
+        return
+    if config.executor == "ray":
+        return _ray(config, todo, store, advance)
+    devices = cuda_devices(config)
+    if len(devices) <= 1:
+        from doppel_data.matches.stage import work
+
+        for chunk in chunks(todo, config.batch):
+            advance(work(config, chunk, store, inline))
+        return
+    ctx = mp.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=len(devices), mp_context=ctx) as pool:
+        pending = {pool.submit(_task, dataclasses.replace(config, device=devices[i % len(devices)]),
+                               chunk, store)
+                   for i, chunk in enumerate(chunks(todo, config.chunk))}  # fmt: skip
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in done:
+                advance(fut.result())
+
+
+def _ray(config: MatchesConfig, todo: pd.DataFrame, store: Path,
+         advance: Callable[[int], None]) -> None:  # fmt: skip
+    from doppel_data.errors import UsageError
+
+    try:
+        import ray
+    except ImportError:
+        raise UsageError("--executor ray: pip install 'doppel-data[ray]'") from None
+    if not ray.is_initialized():
+        ray.init(address=config.address, log_to_driver=False)
+    gpus = 1 if config.matcher == "loftr" and config.device == "cuda" else 0
+    task = ray.remote(_task).options(num_cpus=1, num_gpus=gpus)
+    pending = [task.remote(config, chunk, store) for chunk in chunks(todo, config.chunk)]
+    while pending:
+        ready, pending = ray.wait(pending, num_returns=1)
+        advance(ray.get(ready[0]))
