@@ -93,7 +93,7 @@ def box(tmp_path: Path) -> Path:
 # --- paths that would leave --out ----------------------------------------------------------
 @pytest.mark.parametrize(
     ("scene", "says"),
-    [("../../esc", "'../../esc'"), ("/tmp/abs-scene", "'/tmp/abs-scene'"), ("", "empty"),
+    [("../../esc", "'../../esc'"), ("/abs-scene", "'/abs-scene'"), ("", "empty"),
      ("..", "'..'"), (".hidden", "'.hidden'")],
 )  # fmt: skip
 def test_import_scene_name_cannot_leave_out(box: Path, scene: str, says: str) -> None:
