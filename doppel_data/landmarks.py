@@ -12,6 +12,7 @@ from importlib import resources
 from pathlib import Path
 
 from doppel_data.errors import UsageError
+from doppel_data.parquet_io import write_bytes_atomic
 from doppel_data.paths import scene_name
 
 PACKAGED = "landmarks.csv"
@@ -47,8 +48,6 @@ def read_lists(main: Path | None, flip: Path | None, *, packaged_flip: bool) -> 
 
 def write_landmarks(rows: list[dict], path: Path) -> Path:
     """One CSV of several lists (the build's ``OUT/landmarks.csv``, which split reads)."""
-    from doppel_data.parquet_io import write_bytes_atomic
-
     columns = ["scene", "category", "split"]
     columns += sorted({k for r in rows for k in r} - set(columns))
     buf = io.StringIO()

@@ -1,14 +1,14 @@
 """Names and paths that come from users or files, checked once: nothing escapes its root.
 
 A scene name becomes a folder under ``--out``; a manifest path is resolved under its dataset
-root; a file found under an import root must stay under it. Each check raises a
+root; a URL must be http(s). Each check raises a
 :class:`~doppel_data.errors.UsageError` that names the offending value.
 """
 
 from __future__ import annotations
 
 import re
-from pathlib import Path, PurePosixPath
+from pathlib import PurePosixPath
 from urllib.parse import urlsplit
 
 from doppel_data.errors import UsageError
@@ -40,14 +40,6 @@ def relative(path: str, *, where: str) -> PurePosixPath:
     if "" in path.split("/"):
         raise UsageError(f"{where} {path!r}: paths can't hold empty parts")
     return p
-
-
-def inside(root: Path, path: Path, *, where: str) -> Path:
-    """``path`` resolved (links followed), refused unless it lies under ``root``."""
-    resolved, base = path.resolve(), root.resolve()
-    if resolved != base and base not in resolved.parents:
-        raise UsageError(f"{where} {path}: leads outside {root}")
-    return resolved
 
 
 def http_url(url: str, *, where: str = "--api-url") -> str:

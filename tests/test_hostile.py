@@ -407,6 +407,12 @@ def test_option_out_of_range(tmp_path: Path, args: list[str], names: list[str]) 
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.parametrize("command", ["matches", "compare-paper", "validate"])
+def test_commands_on_a_folder_that_is_no_manifest(tmp_path: Path, command: str) -> None:
+    args = ["--matcher", "colmap"] if command == "matches" else []
+    refused(cli(command, tmp_path / "nothing", *args), 2, "nothing")
+
+
 def test_unresolvable_host_fails_fast(tmp_path: Path) -> None:
     t = time.monotonic()
     proc = cli("crawl", "X", "--api-url", "http://doppel-data-test.invalid/w/api.php", "--out",

@@ -127,13 +127,10 @@ class Database:
 
     def inlier_points(self, name_a: str, name_b: str) -> tuple[np.ndarray, np.ndarray] | None:
         """Verified match coordinates (in original pixels) of two images, or None."""
-        ids = self.image_ids()
-        if name_a not in ids or name_b not in ids:
+        found = self._pair_matches("two_view_geometries", name_a, name_b)
+        if found is None:
             return None
-        ia, ib = ids[name_a], ids[name_b]
-        matches = self._match_rows("two_view_geometries", ia, ib)
-        if matches is None:
-            return None
+        ia, ib, matches = found
         ka, kb = self.keypoints(ia), self.keypoints(ib)
         return ka[matches[:, 0], :2], kb[matches[:, 1], :2]
 
@@ -141,18 +138,25 @@ class Database:
                                                               np.ndarray] | None:  # fmt: skip
         """Every raw match of two images: coordinates in each (original pixels) and whether
         geometric verification kept it; None when the pair was never matched."""
-        ids = self.image_ids()
-        if name_a not in ids or name_b not in ids:
+        found = self._pair_matches("matches", name_a, name_b)
+        if found is None:
             return None
-        ia, ib = ids[name_a], ids[name_b]
-        raw = self._match_rows("matches", ia, ib)
-        if raw is None:
-            return None
+        ia, ib, raw = found
         inliers = self._match_rows("two_view_geometries", ia, ib)
         kept = set(map(tuple, inliers.tolist())) if inliers is not None else set()
         verified = np.array([tuple(m) in kept for m in raw.tolist()], bool)
         ka, kb = self.keypoints(ia), self.keypoints(ib)
         return ka[raw[:, 0], :2], kb[raw[:, 1], :2], verified
+
+    def _pair_matches(self, table: str, name_a: str, name_b: str
+                      ) -> tuple[int, int, np.ndarray] | None:  # fmt: skip
+        """Both image ids and the pair's match rows of a table, or None."""
+        ids = self.image_ids()
+        if name_a not in ids or name_b not in ids:
+            return None
+        ia, ib = ids[name_a], ids[name_b]
+        rows = self._match_rows(table, ia, ib)
+        return None if rows is None else (ia, ib, rows)
 
     def _match_rows(self, table: str, ia: int, ib: int) -> np.ndarray | None:
         """Match index pairs of a table, columns in (ia, ib) order."""

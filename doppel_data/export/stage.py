@@ -44,15 +44,14 @@ MATCH_FOLDERS = {
 }  # fmt: skip
 
 
-def _match_files(config: ExportConfig) -> dict[str, str]:
+def _match_files(config: ExportConfig, manifests: dict[str, pd.DataFrame]) -> dict[str, str]:
     """pair_id -> its cached match file, every pair of the manifest covered."""
     path = config.manifest_dir / f"matches_{config.matches}.parquet"
     hint = f"run doppel-data matches {config.manifest_dir} --matcher {config.matches}"
     index = read_checked(path, None, hint=hint)
     files = dict(zip(index["pair_id"], index["file"], strict=True))
-    for s in SETS:
-        ids = pd.read_parquet(config.manifest_dir / f"{s}.parquet", columns=["pair_id"])
-        missing = set(ids["pair_id"]) - set(files)
+    for s, df in manifests.items():
+        missing = set(df["pair_id"]) - set(files)
         if missing:
             raise UsageError(f"{path}: {len(missing)} pairs of {s} have no matches; {hint}")
     absent = [f for f in set(files.values()) if not Path(f).is_file()]
@@ -86,7 +85,7 @@ def run(config: ExportConfig, out_dir: Path) -> Path:
     if missing:
         raise UsageError(f"{config.manifest_dir}: no {missing[0]}.parquet; run `doppel-data split`")
     manifests = {s: read_manifest(config.manifest_dir, s) for s in SETS}  # all checked first
-    match_files = _match_files(config) if config.matches else None
+    match_files = _match_files(config, manifests) if config.matches else None
     meta = out_dir / "pairs_metadata"
     meta.mkdir(parents=True, exist_ok=True)
     for name, (folder, sets) in LAYOUT.items():

@@ -18,6 +18,7 @@ import pandas as pd
 import pyarrow as pa
 
 from doppel_data.config import digest
+from doppel_data.errors import UsageError
 from doppel_data.manifest import SETS, read_manifest
 from doppel_data.matches import cache, executors
 from doppel_data.matches import colmap as colmap_matcher
@@ -47,6 +48,9 @@ def manifest_rows(manifest_dir: Path) -> pd.DataFrame:
         if (manifest_dir / f"{s}.parquet").is_file():
             df = read_manifest(manifest_dir, s)
             frames.append(df.assign(set=s, row=range(len(df))))
+    if not frames:
+        raise UsageError(f"{manifest_dir}: no manifest parquet files; run doppel-data split "
+                         f"--out {manifest_dir}")  # fmt: skip
     return pd.concat(frames, ignore_index=True)
 
 
