@@ -1,6 +1,11 @@
 """KNN mislabel filter on a generated graph: seconds and peak memory.
 
-python benchmarks/knn_filter.py [--images 10000] [--pairs 1000000]
+python benchmarks/knn_filter.py [--images 10000] [--pairs 1000000] [--reference]
+
+Pairs join random images (no locality: each image shares a matched neighbour with about
+N * (1 - exp(-d^2 / N)) others, the worst case for the sparse product). With --reference the
+verdicts are compared with brute-force cosine neighbours over the dense rows (scikit-learn,
+the filter's method before the sparse product): quadratic, so keep --images small.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--images", type=int, default=10_000)
     parser.add_argument("--pairs", type=int, default=1_000_000)
+    parser.add_argument("--reference", action="store_true")
     args = parser.parse_args()
     rng = np.random.default_rng(0)
     n = args.images
@@ -46,6 +52,32 @@ def main() -> None:
     print(f"{n:,} images, {args.pairs:,} pairs: {seconds:.1f} s, peak RSS {peak / 1024:.0f} MiB "
           f"({(peak - before) / 1024:.0f} MiB over the input); planted {len(planted)}, "
           f"flagged {len(found)}, of them planted {len(found & set(planted))}")  # fmt: skip
+    if args.reference:
+        t = time.perf_counter()
+        old = reference_flags(ids, labels, pairs, FilterConfig())
+        same = (old == votes["flagged"].to_numpy()).all()
+        print(f"brute-force cosine: {time.perf_counter() - t:.1f} s; same verdicts: {same} "
+              f"({int(old.sum())} flagged)")  # fmt: skip
+
+
+def reference_flags(ids: np.ndarray, labels: np.ndarray, pairs: pd.DataFrame,
+                    config: FilterConfig) -> np.ndarray:  # fmt: skip
+    """The verdicts by exhaustive cosine neighbours of the adjacency rows."""
+    import scipy.sparse as sp
+    from sklearn.neighbors import NearestNeighbors
+
+    n = len(ids)
+    pos = {x: i for i, x in enumerate(ids)}
+    a, b = pairs["image_a"].map(pos).to_numpy(), pairs["image_b"].map(pos).to_numpy()
+    w = pairs["n_inliers"].to_numpy(float)
+    adj = sp.coo_matrix((np.r_[w, w], (np.r_[a, b], np.r_[b, a])), shape=(n, n)).tocsr()
+    nn = NearestNeighbors(n_neighbors=config.knn_k + 1, metric="cosine", algorithm="brute")
+    dist, idx = nn.fit(adj).kneighbors(adj)
+    valid = (idx != np.arange(n)[:, None]) & (dist < 1 - 1e-9)
+    keep = valid & (np.cumsum(valid, axis=1) <= config.knn_k)
+    votes = keep.sum(axis=1)
+    agree = (keep & (labels[idx] == labels[:, None])).sum(axis=1) / np.maximum(votes, 1)
+    return (votes >= config.min_neighbours) & (agree < config.min_agreement)
 
 
 if __name__ == "__main__":

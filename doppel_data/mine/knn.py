@@ -11,31 +11,83 @@ photos best, so their neighbours out-vote their label.
 from __future__ import annotations
 
 import logging
+import os
 
 import numpy as np
 import pandas as pd
 import pyarrow as pa
+import pyarrow.compute as pc
 import scipy.sparse as sp
 
 from doppel_data import schemas
 from doppel_data.mine.config import FilterConfig
 from doppel_data.parquet_io import write_table
+from doppel_data.progress import progress_bar
 from doppel_data.scene import Scene
 
 log = logging.getLogger(__name__)
 
 
-def _neighbours(adj: sp.csr_matrix, n: int, knn_k: int) -> tuple[np.ndarray, np.ndarray]:
-    """Indices of each row's nearest rows by cosine, and which of them vote."""
-    if n < 2 or adj.nnz == 0:
-        return np.zeros((n, 0), int), np.zeros((n, 0), bool)
-    from sklearn.neighbors import NearestNeighbors  # slow to import: only when needed
+ROW_BLOCK = 8192  # rows of A·Aᵀ a call: progress shows, and memory stays O(block + N·k)
+TIE_SLACK = 4  # extra neighbours fetched so that ties at the k-th place break by index
 
-    k = min(knn_k + 1, n)
-    nn = NearestNeighbors(n_neighbors=k, metric="cosine", algorithm="brute").fit(adj)
-    dist, idx = nn.kneighbors(adj)
-    valid = (idx != np.arange(n)[:, None]) & (dist < 1 - 1e-9)
-    return idx, valid & (np.cumsum(valid, axis=1) <= knn_k)
+
+def _neighbours(adj: sp.csr_matrix, n: int, knn_k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of each row's nearest rows by cosine, and which of them vote.
+
+    Only images that share a matched neighbour have a similarity above 0, so the product of
+    the row-normalised adjacency with its transpose, sparse and cut to its top entries per
+    row as it is computed, finds them without an N x N matrix.
+    """
+    width = min(knn_k, max(n - 1, 0))
+    if n < 2 or adj.nnz == 0:
+        return np.zeros((n, width), int), np.zeros((n, width), bool)
+    from sparse_dot_topn import sp_matmul_topn  # compiled; only when needed
+
+    # adj is symmetric: scaling its rows gives the unit rows, scaling its columns their transpose
+    norms = np.sqrt(np.asarray(adj.multiply(adj).sum(axis=1)).ravel())
+    inverse = 1 / np.where(norms > 0, norms, 1)
+    rows = np.repeat(np.arange(n), np.diff(adj.indptr))
+    unit = sp.csr_matrix((adj.data * inverse[rows], adj.indices, adj.indptr), shape=adj.shape)
+    unit_t = sp.csr_matrix((adj.data * inverse[adj.indices], adj.indices, adj.indptr), adj.shape)
+    fetch = min(knn_k + 1 + TIE_SLACK, n)
+    idx = np.zeros((n, width), np.int64)
+    keep = np.zeros((n, width), bool)
+    with progress_bar("KNN filter", total=n, unit="images") as advance:
+        for start in range(0, n, ROW_BLOCK):
+            stop = min(start + ROW_BLOCK, n)
+            top = sp_matmul_topn(unit[start:stop], unit_t, top_n=fetch, n_threads=_threads())
+            idx[start:stop], keep[start:stop] = _top_rows(top, start, width)
+            advance(stop - start)
+    return idx, keep
+
+
+def _top_rows(top: sp.csr_matrix, start: int, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ``width`` most similar other rows of each row, most similar first, ties by index."""
+    rows = np.repeat(np.arange(top.shape[0]), np.diff(top.indptr))
+    cols, sims = top.indices.astype(np.int64), top.data
+    ok = (cols != rows + start) & (sims > 1e-9)  # not itself; similarity > 0
+    rows, cols, sims = rows[ok], cols[ok], sims[ok]
+    order = np.lexsort((cols, -np.round(sims, 9), rows))  # sums in another order: equal
+    rows, cols = rows[order], cols[order]
+    first = np.searchsorted(rows, np.arange(top.shape[0]))
+    rank = np.arange(len(rows)) - first[rows]
+    take = rank < width
+    idx = np.zeros((top.shape[0], width), np.int64)
+    keep = np.zeros((top.shape[0], width), bool)
+    idx[rows[take], rank[take]] = cols[take]
+    keep[rows[take], rank[take]] = True
+    return idx, keep
+
+
+def _threads() -> int:
+    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1)
+
+
+def _positions(column: pd.Series, image_ids: list[str]) -> np.ndarray:
+    """Each value's index in ``image_ids`` (-1 when absent): arrow hashes 10M ids in a second."""
+    found = pc.index_in(pa.array(column, pa.string()), value_set=pa.array(image_ids, pa.string()))
+    return found.fill_null(-1).to_numpy(zero_copy_only=False).astype(np.int64)
 
 
 def knn_votes(
@@ -43,12 +95,9 @@ def knn_votes(
 ) -> pd.DataFrame:
     """One row per image: its neighbours' labels, the share that agree, and the verdict."""
     n = len(image_ids)
-    index = {iid: i for i, iid in enumerate(image_ids)}
-    ok = pairs["image_a"].isin(index) & pairs["image_b"].isin(index) & pairs["verified"]
-    p = pairs.loc[ok]
-    a = p["image_a"].map(index).to_numpy()
-    b = p["image_b"].map(index).to_numpy()
-    w = p["n_inliers"].to_numpy(float)
+    a, b = _positions(pairs["image_a"], image_ids), _positions(pairs["image_b"], image_ids)
+    ok = (a >= 0) & (b >= 0) & pairs["verified"].to_numpy(bool)
+    a, b, w = a[ok], b[ok], pairs["n_inliers"].to_numpy(float)[ok]
     adj = sp.coo_matrix((np.r_[w, w], (np.r_[a, b], np.r_[b, a])), shape=(n, n)).tocsr()
     labels = np.asarray(directions, dtype=object)
     idx, keep = _neighbours(adj, n, config.knn_k)

@@ -1,0 +1,120 @@
+"""Large scenes: the sparse KNN filter against dense cosine, the filter on pairs mined
+elsewhere, streamed retrieval and resumable matching."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from doppel_data import schemas
+from doppel_data.mine import knn
+from doppel_data.mine.config import FilterConfig
+from doppel_data.parquet_io import write_table
+
+
+def dense_votes(labels: np.ndarray, adj: np.ndarray, k: int) -> list[list[int]]:
+    """Each image's voting neighbours by dense cosine, most similar first, ties by index."""
+    norms = np.linalg.norm(adj, axis=1)
+    unit = adj / np.where(norms > 0, norms, 1)[:, None]
+    sim = unit @ unit.T
+    out = []
+    for i in range(len(labels)):
+        order = sorted((j for j in range(len(labels)) if j != i and sim[i, j] > 1e-9),
+                       key=lambda j: (-round(sim[i, j], 9), j))  # fmt: skip
+        out.append(order[:k])
+    return out
+
+
+def graph(seed: int, n: int, m: int, weights: str) -> tuple[list[str], pd.DataFrame, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    a, b = rng.integers(0, n, m), rng.integers(0, n, m)
+    a, b = a[a != b], b[a != b]
+    # "ties": few distinct weights, so equal similarities are common
+    w = rng.integers(15, 17, a.size) if weights == "ties" else rng.integers(15, 400, a.size)
+    ids = [f"i{x:03d}" for x in range(n)]
+    pairs = pd.DataFrame({"image_a": np.array(ids)[a], "image_b": np.array(ids)[b],
+                          "n_inliers": w, "verified": rng.random(a.size) < 0.9})  # fmt: skip
+    adj = np.zeros((n, n))
+    v = pairs["verified"].to_numpy()
+    np.add.at(adj, (a[v], b[v]), w[v])
+    np.add.at(adj, (b[v], a[v]), w[v])
+    return ids, pairs, adj
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    n=st.integers(2, 40),
+    density=st.floats(0.0, 3.0),
+    k=st.integers(1, 6),
+    weights=st.sampled_from(["spread", "ties"]),
+)
+def test_sparse_knn_finds_the_dense_cosine_neighbours(
+    seed: int, n: int, density: float, k: int, weights: str
+) -> None:
+    ids, pairs, adj = graph(seed, n, int(density * n), weights)
+    labels = np.array(["north", "south"])[np.random.default_rng(seed).integers(0, 2, n)]
+    config = FilterConfig(knn_k=k)
+    votes = knn.knn_votes(ids, list(labels), pairs, config)
+    want = dense_votes(labels, adj, k)
+    got = [[ids.index(x) for x in row] for row in votes["neighbours"]]
+    assert got == want
+    agree = [np.mean(labels[w] == labels[i]) if w else np.nan for i, w in enumerate(want)]
+    np.testing.assert_allclose(votes["agreement"].to_numpy(float), agree)
+    flagged = [len(w) >= config.min_neighbours and a < config.min_agreement
+               for w, a in zip(want, agree, strict=True)]  # fmt: skip
+    assert votes["flagged"].tolist() == flagged
+
+
+def test_filter_runs_on_a_folder_of_two_parquet_files(tmp_path: Path) -> None:
+    """Pairs mined elsewhere: images.parquet with the columns every reader needs, and
+    pairs.parquet; no images, no database, no marker."""
+    scene = tmp_path / "elsewhere"
+    scene.mkdir()
+    n = 60
+    truth = np.where(np.arange(n) < n // 2, "north", "south")
+    labels = truth.copy()
+    labels[[3, 40]] = ["south", "north"]  # filed under the wrong side
+    ids = [f"x:{i}" for i in range(n)]
+    images = pd.DataFrame({"image_id": ids, "local_path": [f"images/{i}.jpg" for i in range(n)],
+                           "sha1": None, "direction": labels, "status": "ok"})  # fmt: skip
+    write_table(pa.Table.from_pandas(images, schemas.IMAGES_READ, preserve_index=False),
+                scene / "images.parquet")  # fmt: skip
+    rng = np.random.default_rng(1)
+    rows = []
+    for i in range(n):
+        for j in range(i + 1, n):
+            if rng.random() < 0.4:
+                same = truth[i] == truth[j]
+                rows.append({
+                    "scene": "elsewhere", "image_a": ids[i], "image_b": ids[j], "n_kp_a": 900,
+                    "n_kp_b": 900, "n_raw_matches": 200, "config": "CALIBRATED",
+                    "n_inliers": int(rng.integers(80, 200) if same else rng.integers(15, 30)),
+                    "verified": True, "direction_a": labels[i], "direction_b": labels[j],
+                    "label": int(labels[i] == labels[j]),
+                })  # fmt: skip
+    write_table(pa.Table.from_pylist(rows, schema=schemas.PAIRS), scene / "pairs.parquet")
+    cmd = [sys.executable, "-m", "doppel_data.cli", "filter", str(scene)]
+    out = subprocess.run(cmd, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    votes = pd.read_parquet(scene / "suspicious.parquet")
+    assert set(votes.loc[votes["flagged"], "image_id"]) == {"x:3", "x:40"}
+    assert "flagged 2/60 images" in out.stderr
+
+
+@pytest.mark.parametrize("missing", ["images.parquet", "pairs.parquet"])
+def test_filter_names_the_missing_file(tmp_path: Path, missing: str) -> None:
+    test_filter_runs_on_a_folder_of_two_parquet_files(tmp_path)
+    scene = tmp_path / "elsewhere"
+    (scene / missing).unlink()
+    cmd = [sys.executable, "-m", "doppel_data.cli", "filter", str(scene)]
+    out = subprocess.run(cmd, capture_output=True, text=True)
+    assert out.returncode == 2 and missing in out.stderr and "Traceback" not in out.stderr
