@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:  # pyarrow loads in a fraction of a second: not for the CLI's help
+    import pandas as pd
     import pyarrow as pa
 
 
@@ -61,6 +62,25 @@ def write_table(table: pa.Table, path: Path) -> Path:
     tmp = atomic_path(path)
     try:
         pq.write_table(table, tmp, compression="zstd", write_statistics=True)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def write_frame(frame: pd.DataFrame, schema: pa.Schema, path: Path, *,
+                rows: int = 250_000) -> Path:  # fmt: skip
+    """Write a DataFrame atomically in row groups of ``rows``, converting one group at a time:
+    a table of millions of pairs is never held twice (pandas and arrow)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    tmp = atomic_path(path)
+    try:
+        with pq.ParquetWriter(tmp, schema, compression="zstd", write_statistics=True) as writer:
+            for start in range(0, max(len(frame), 1), rows):
+                part = frame.iloc[start : start + rows]
+                writer.write_table(pa.Table.from_pandas(part, schema, preserve_index=False))
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)

@@ -6,6 +6,7 @@ A scene folder holds what the stages of one landmark hand each other::
     images.parquet     one row per file page            (crawl, import-folder, synth)
     categories.parquet the category tree                (crawl)
     colmap/database.db features and matches             (mine-pairs, flip)
+    colmap/candidates-<key>.txt the pairs to match, keyed by what chose them (mine-pairs)
     pairs.parquet      one row per matched pair          (mine-pairs)
     suspicious.parquet the KNN filter's votes            (mine-pairs, filter)
     flip/images/, flip/images.parquet, flip/pairs.parquet  mirrored negatives (flip)

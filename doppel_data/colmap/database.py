@@ -71,26 +71,50 @@ class Database:
         """Image name -> number of keypoints."""
         return dict(self._sql("SELECT name, rows FROM images JOIN keypoints USING (image_id)"))
 
+    def matched_pair_ids(self) -> np.ndarray:
+        """COLMAP pair ids (int64) of the pairs matched already, also those with no match."""
+        return self._frame("SELECT pair_id FROM matches", ("pair_id",))["pair_id"].to_numpy()
+
     def matched_pairs(self) -> set[tuple[str, str]]:
-        """Name pairs (sorted) that were matched already, also those with no match at all."""
+        """Name pairs (sorted) that were matched already (small databases: tests, flip)."""
         names = {iid: n for n, iid in self.image_ids().items()}
-        ids = np.array([r[0] for r in self._sql("SELECT pair_id FROM matches")], np.int64)
-        a, b = split_pair_ids(ids)
+        a, b = split_pair_ids(self.matched_pair_ids())
         return {
             tuple(sorted((names[i], names[j]))) for i, j in zip(a.tolist(), b.tolist(), strict=True)
         }
 
+    def _frame(self, query: str, columns: tuple[str, ...], batch: int = 200_000
+               ) -> pd.DataFrame:  # fmt: skip
+        """Integer columns of a query, fetched in batches into arrays: no list of millions of
+        tuples (the memory of a large scene's pairs is the table itself)."""
+        parts: list[list[np.ndarray]] = [[] for _ in columns]
+        if self.path.exists():
+            with self._connect() as con:
+                try:
+                    cursor = con.execute(query)
+                    while rows := cursor.fetchmany(batch):
+                        for k, values in enumerate(zip(*rows, strict=True)):
+                            parts[k].append(np.array(values, np.int64))
+                except sqlite3.OperationalError as e:
+                    if "no such table" not in str(e):  # stamped, not filled yet
+                        raise
+        return pd.DataFrame({
+            c: np.concatenate(p) if p else np.zeros(0, np.int64)
+            for c, p in zip(columns, parts, strict=True)
+        })  # fmt: skip
+
     def pairs(self) -> pd.DataFrame:
         """One row per pair with raw matches: names (sorted), keypoints, raw matches, inliers,
-        and the two-view geometry's name."""
+        and the two-view geometry's name. Read in batches into arrays: memory is the table."""
         import pycolmap
 
         names = {iid: n for n, iid in self.image_ids().items()}
-        n_kp = dict(self._sql("SELECT image_id, rows FROM keypoints"))
-        raw = pd.DataFrame(self._sql("SELECT pair_id, rows FROM matches WHERE rows > 0"),
-                           columns=["pair_id", "n_raw_matches"])  # fmt: skip
-        geo = pd.DataFrame(self._sql("SELECT pair_id, rows, config FROM two_view_geometries"),
-                           columns=["pair_id", "n_inliers", "config"])  # fmt: skip
+        kp = self._frame("SELECT image_id, rows FROM keypoints", ("image_id", "rows"))
+        n_kp = dict(zip(kp["image_id"].tolist(), kp["rows"].tolist(), strict=True))
+        raw = self._frame("SELECT pair_id, rows FROM matches WHERE rows > 0",
+                          ("pair_id", "n_raw_matches"))  # fmt: skip
+        geo = self._frame("SELECT pair_id, rows, config FROM two_view_geometries",
+                          ("pair_id", "n_inliers", "config"))  # fmt: skip
         df = raw.merge(geo, on="pair_id", how="left")
         df["n_inliers"] = df["n_inliers"].fillna(0).astype(np.int64)
         configs = {
@@ -109,14 +133,22 @@ class Database:
 
     def descriptors(self, name: str) -> np.ndarray:
         """SIFT descriptors of one image (uint8, rows x 128); empty when none."""
-        rows = self._sql(
-            "SELECT d.rows, d.cols, d.data FROM descriptors d JOIN images USING (image_id) "
-            "WHERE name = ?", (name,),
-        )  # fmt: skip
-        if not rows or not rows[0][0]:
-            return np.zeros((0, 128), np.uint8)
-        n, cols, blob = rows[0]
-        return np.frombuffer(blob, np.uint8).reshape(n, cols)
+        return next(self.iter_descriptors([name]))
+
+    def iter_descriptors(self, names: list[str]) -> Iterator[np.ndarray]:
+        """SIFT descriptors of each name in turn, over one connection: one image in memory."""
+        if not self.path.exists():
+            yield from (np.zeros((0, 128), np.uint8) for _ in names)
+            return
+        query = ("SELECT d.rows, d.cols, d.data FROM descriptors d JOIN images USING (image_id) "
+                 "WHERE name = ?")  # fmt: skip
+        with self._connect() as con:
+            for name in names:
+                row = con.execute(query, (name,)).fetchone()
+                if not row or not row[0]:
+                    yield np.zeros((0, 128), np.uint8)
+                else:
+                    yield np.frombuffer(row[2], np.uint8).reshape(row[0], row[1])
 
     def keypoints(self, image_id: int) -> np.ndarray:
         rows = self._sql("SELECT rows, cols, data FROM keypoints WHERE image_id = ?", (image_id,))

@@ -9,16 +9,22 @@ flip pair and a natural pair of one scene are always verified under the same rul
 
 from __future__ import annotations
 
+import itertools
 import logging
+import os
 import tempfile
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from doppel_data.colmap import options
-from doppel_data.colmap.database import Database, write_stamp
+from doppel_data.colmap.database import MAX_IMAGES, Database, write_stamp
 from doppel_data.colmap.options import ColmapConfig
 from doppel_data.config import flag_name
 from doppel_data.errors import UsageError
+from doppel_data.parquet_io import atomic_path
 from doppel_data.progress import progress_bar
 
 log = logging.getLogger(__name__)
@@ -128,18 +134,64 @@ def extract_missing(config: ColmapConfig, db: Path, image_dir: Path, names: list
     return Database(db).extracted()
 
 
-def match_missing(config: ColmapConfig, db: Path, candidates: list[tuple[str, str]]) -> None:
-    """Match and verify the candidate name pairs not matched yet."""
+def write_pair_file(path: Path, pairs: Iterable[tuple[str, str]]) -> int:
+    """The hand-off to matching (hloc's format: ``name_a name_b`` a line), written atomically
+    line by line; returns the number of pairs."""
+    tmp = atomic_path(path)
+    count = 0
+    try:
+        with open(tmp, "w", encoding="utf-8") as f:
+            for a, b in pairs:
+                f.write(f"{a} {b}\n")
+                count += 1
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return count
+
+
+def read_pair_file(path: Path, size: int) -> Iterator[list[tuple[str, str]]]:
+    """The pairs of a pair file, ``size`` at a time."""
+    with open(path, encoding="utf-8") as f:
+        while chunk := [tuple(line.split()) for line in itertools.islice(f, size)]:
+            yield chunk  # type: ignore[misc]
+
+
+def match_missing(config: ColmapConfig, db: Path, pairs: Path | list[tuple[str, str]]) -> None:
+    """Match and verify the pairs (a pair file or a list) not matched yet, in chunks: memory
+    holds one chunk of names and the database's pair ids (8 bytes a matched pair)."""
     dev = options.device(config.device)
-    done = Database(db).matched_pairs()
-    new = [p for p in candidates if p not in done]
-    log.info("matching %s/%s candidate pairs (%s done before)", f"{len(new):,}",
-             f"{len(candidates):,}", f"{len(candidates) - len(new):,}")  # fmt: skip
-    size = max(MATCH_CHUNK, len(new) // 20)
-    with progress_bar("matching pairs", total=len(new)) as advance:
-        for chunk in _chunks(new, size):
-            match(db, chunk, config, dev)
-            advance(len(chunk))
+    reader = Database(db)
+    ids, done = reader.image_ids(), np.sort(reader.matched_pair_ids())
+    total = new = 0
+    for chunk in _pair_chunks(pairs, MATCH_CHUNK):
+        total += len(chunk)
+        new += int((~_is_done(chunk, ids, done)).sum())
+    log.info("matching %s/%s candidate pairs (%s done before)", f"{new:,}", f"{total:,}",
+             f"{total - new:,}")  # fmt: skip
+    with progress_bar("matching pairs", total=new, unit="pairs") as advance:
+        for chunk in _pair_chunks(pairs, max(MATCH_CHUNK, new // 20)):
+            todo = [p for p, d in zip(chunk, _is_done(chunk, ids, done), strict=True) if not d]
+            match(db, todo, config, dev)
+            advance(len(todo))
+
+
+def _pair_chunks(pairs: Path | list[tuple[str, str]], size: int) -> Iterator[list]:
+    if isinstance(pairs, Path):
+        yield from read_pair_file(pairs, size)
+    else:
+        yield from (pairs[i : i + size] for i in range(0, len(pairs), size))
+
+
+def _is_done(chunk: list[tuple[str, str]], ids: dict[str, int], done: np.ndarray) -> np.ndarray:
+    """Which pairs of a chunk the database has a matches row for (also an empty one)."""
+    a = np.array([ids.get(x, -1) for x, _ in chunk], np.int64)
+    b = np.array([ids.get(y, -1) for _, y in chunk], np.int64)
+    if not len(done):
+        return np.zeros(len(chunk), bool)
+    keys = MAX_IMAGES * np.minimum(a, b) + np.maximum(a, b)
+    found = done[np.searchsorted(done, keys).clip(max=len(done) - 1)] == keys
+    return (a >= 0) & (b >= 0) & found
 
 
 def _chunks(items: list, size: int) -> list[list]:

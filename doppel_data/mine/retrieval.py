@@ -1,58 +1,120 @@
-"""Candidate pairs for large scenes: VLAD over the scene's own SIFT descriptors.
+"""Candidate pairs for large scenes: VLAD over the scene's own SIFT descriptors, streamed.
 
 Nothing is downloaded: the visual words are k-means centres fitted on a sample of the
-descriptors already in the COLMAP database.
+descriptors already in the COLMAP database. Memory is O(N·d + N·k), never O(N²) or
+O(all descriptors): descriptors are read one image at a time, each image's VLAD vector is kept
+as float16, reduced by PCA (fitted on a sample of them), and the top k are found one block
+of rows at a time.
 """
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import numpy as np
 
 from doppel_data.colmap.database import Database
+from doppel_data.progress import progress_bar
+
+log = logging.getLogger(__name__)
 
 N_WORDS = 64
-SAMPLE_PER_IMAGE = 200
+SAMPLE_PER_IMAGE = 200  # descriptors of an image in the k-means sample
+SAMPLE_IMAGES = 1000  # images in the k-means sample: 200,000 descriptors at most
+PCA_DIMS = 256  # VLAD dimensions kept (64 words x 128 = 8,192 before)
+PCA_SAMPLE = 4096  # VLAD vectors the PCA is fitted on
+BLOCK = 1024  # rows of the similarity matrix at once (BLOCK x N float32)
+# what decides the candidates beyond k and the features: a candidates file is keyed by it
+SETTINGS = {"words": N_WORDS, "sample": [SAMPLE_PER_IMAGE, SAMPLE_IMAGES],
+            "pca": [PCA_DIMS, PCA_SAMPLE], "version": 2}  # fmt: skip
 
 
-def vlad(db_path: Path, names: list[str], seed: int = 0) -> np.ndarray:
-    """One L2-normalised VLAD vector per image name (rows in the order of ``names``)."""
+def vectors(db_path: Path, names: list[str], seed: int = 0, dims: int = PCA_DIMS) -> np.ndarray:
+    """One L2-normalised descriptor per image name (rows in the order of ``names``)."""
+    db = Database(db_path)
+    rng = np.random.default_rng(seed)
+    centres = visual_words(db, names, rng)
+    full = np.zeros((len(names), centres.size), np.float16)
+    with progress_bar("VLAD", total=len(names), unit="images") as advance:
+        for i, d in enumerate(db.iter_descriptors(names)):
+            full[i] = vlad(d, centres)
+            advance(1)
+    return reduce(full, dims, rng)
+
+
+def visual_words(db: Database, names: list[str], rng: np.random.Generator) -> np.ndarray:
+    """k-means centres of a sample of the scene's descriptors (a sample of its images)."""
     from sklearn.cluster import MiniBatchKMeans  # slow to import: only when needed
 
-    db = Database(db_path)
-    descs = [db.descriptors(n).astype(np.float32) for n in names]
-    rng = np.random.default_rng(seed)
-    sample = np.concatenate(
-        [
-            d[rng.choice(len(d), min(len(d), SAMPLE_PER_IMAGE), replace=False)]
-            for d in descs
-            if len(d)
-        ]
-    )
+    chosen = sorted(rng.choice(len(names), min(len(names), SAMPLE_IMAGES), replace=False))
+    parts = []
+    for d in db.iter_descriptors([names[i] for i in chosen]):
+        if len(d):
+            parts.append(d[rng.choice(len(d), min(len(d), SAMPLE_PER_IMAGE), replace=False)])
+    if not parts:
+        return np.zeros((1, 128), np.float32)
+    sample = np.concatenate(parts).astype(np.float32)
     words = min(N_WORDS, len(sample))
-    km = MiniBatchKMeans(n_clusters=words, random_state=seed, n_init=3, batch_size=4096).fit(sample)
-    out = np.zeros((len(names), words * sample.shape[1]), np.float32)
-    for i, d in enumerate(descs):
-        if not len(d):
-            continue
-        assign = km.predict(d)
-        res = np.zeros((words, d.shape[1]), np.float32)
-        np.add.at(res, assign, d - km.cluster_centers_[assign])
-        res /= np.linalg.norm(res, axis=1, keepdims=True) + 1e-12  # intra-normalisation
-        v = res.ravel()
-        v = np.sign(v) * np.sqrt(np.abs(v))
-        out[i] = v / (np.linalg.norm(v) + 1e-12)
+    km = MiniBatchKMeans(n_clusters=words, random_state=int(rng.integers(2**31)), n_init=3,
+                         batch_size=4096).fit(sample)  # fmt: skip
+    return km.cluster_centers_.astype(np.float32)
+
+
+def vlad(descriptors: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    """Intra-normalised, power-normalised VLAD of one image (zeros when it has no features)."""
+    out = np.zeros(centres.shape, np.float32)
+    if not len(descriptors):
+        return out.ravel()
+    d = descriptors.astype(np.float32)
+    assign = np.argmin((centres**2).sum(1) - 2 * d @ centres.T, axis=1)
+    np.add.at(out, assign, d - centres[assign])
+    out /= np.linalg.norm(out, axis=1, keepdims=True) + 1e-12
+    v = out.ravel()
+    v = np.sign(v) * np.sqrt(np.abs(v))
+    return v / (np.linalg.norm(v) + 1e-12)
+
+
+def reduce(full: np.ndarray, dims: int, rng: np.random.Generator) -> np.ndarray:
+    """PCA to ``dims`` (fitted on a sample of rows), then unit rows, float32."""
+    n = len(full)
+    sample = full[np.sort(rng.choice(n, min(n, PCA_SAMPLE), replace=False))].astype(np.float32)
+    mean = sample.mean(axis=0)
+    if dims <= 0 or dims >= min(sample.shape):
+        basis = None
+    else:
+        _, _, vt = np.linalg.svd(sample - mean, full_matrices=False)
+        basis = vt[:dims].T.copy()
+    out = np.zeros((n, basis.shape[1] if basis is not None else full.shape[1]), np.float32)
+    for start in range(0, n, BLOCK):
+        rows = full[start : start + BLOCK].astype(np.float32)
+        out[start : start + BLOCK] = (rows - mean) @ basis if basis is not None else rows
+    out /= np.linalg.norm(out, axis=1, keepdims=True) + 1e-12
     return out
 
 
-def top_k_pairs(vectors: np.ndarray, names: list[str], k: int) -> list[tuple[str, str]]:
-    """Each image with its k most similar others, as sorted unique name pairs."""
-    sim = vectors @ vectors.T
-    np.fill_diagonal(sim, -np.inf)
-    k = min(k, len(names) - 1)
-    nearest = (
-        np.argpartition(-sim, k - 1, axis=1)[:, :k] if k > 0 else np.zeros((len(names), 0), int)
-    )
-    pairs = {tuple(sorted((names[i], names[j]))) for i in range(len(names)) for j in nearest[i]}
-    return sorted(pairs)
+def top_k(vectors: np.ndarray, k: int) -> np.ndarray:
+    """Each row with its k most similar other rows: unique index pairs (i < j), sorted."""
+    n = len(vectors)
+    k = min(k, n - 1)
+    if k <= 0:
+        return np.zeros((0, 2), np.int64)
+    found = []
+    for start in range(0, n, BLOCK):
+        sim = vectors[start : start + BLOCK] @ vectors.T
+        rows = np.arange(start, start + len(sim))
+        sim[rows - start, rows] = -np.inf
+        nearest = np.argpartition(-sim, k - 1, axis=1)[:, :k]
+        i, j = np.repeat(rows, k), nearest.ravel()
+        found.append(np.minimum(i, j) * n + np.maximum(i, j))
+    keys = np.unique(np.concatenate(found))
+    return np.stack([keys // n, keys % n], axis=1)
+
+
+def candidate_pairs(db_path: Path, names: list[str], k: int, dims: int = PCA_DIMS
+                    ) -> np.ndarray:  # fmt: skip
+    """Index pairs into ``names`` that retrieval proposes for matching."""
+    pairs = top_k(vectors(db_path, names, dims=dims), k)
+    log.info("retrieval: %s candidate pairs for %s images (top %d each)", f"{len(pairs):,}",
+             f"{len(names):,}", k)  # fmt: skip
+    return pairs

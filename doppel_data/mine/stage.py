@@ -14,16 +14,22 @@ import logging
 from pathlib import Path
 
 import pandas as pd
-import pyarrow as pa
 
 from doppel_data import schemas, stages
+from doppel_data.colmap import options
 from doppel_data.colmap.database import Database
-from doppel_data.colmap.features import extract_missing, match_missing, use_database
+from doppel_data.colmap.features import (
+    extract_missing,
+    match_missing,
+    use_database,
+    write_pair_file,
+)
+from doppel_data.config import digest
 from doppel_data.directions import LABELS, opposite
 from doppel_data.errors import UsageError
 from doppel_data.mine import knn, retrieval
 from doppel_data.mine.config import MineConfig
-from doppel_data.parquet_io import write_table
+from doppel_data.parquet_io import write_frame
 from doppel_data.scene import Scene
 
 log = logging.getLogger(__name__)
@@ -53,12 +59,33 @@ def reject_unread(images: pd.DataFrame, extracted: set[str]) -> tuple[pd.DataFra
     return images[~bad].reset_index(drop=True), rejected
 
 
-def candidate_pairs(config: MineConfig, db: Path, names: list[str]) -> list[tuple[str, str]]:
-    if len(names) <= config.exhaustive_max:
-        return [tuple(sorted(p)) for p in itertools.combinations(names, 2)]
-    log.info("%d images > --exhaustive-max %d: retrieval, top %d", len(names),
-             config.exhaustive_max, config.k)  # fmt: skip
-    return retrieval.top_k_pairs(retrieval.vlad(db, names), names, config.k)
+def candidates_file(config: MineConfig, scene: Scene, names: list[str]) -> Path:
+    """The pairs to match, written before matching (``colmap/candidates-<key>.txt``) and
+    keyed by what chose them: a rerun (or a resume after a crash) matches from the file
+    without retrieval; other settings or other images write a new one."""
+    exhaustive = len(names) <= config.exhaustive_max
+    settings = options.database_settings(config)
+    key = digest({
+        "method": "exhaustive" if exhaustive else "retrieval", "names": digest(names),
+        "k": None if exhaustive else config.k, "database": options.settings_fingerprint(settings),
+        "retrieval": None if exhaustive else retrieval.SETTINGS,
+    })  # fmt: skip
+    path = scene.colmap_dir / f"candidates-{key}.txt"
+    if path.is_file():
+        log.info("candidate pairs from %s (written by an earlier run)", path.name)
+        return path
+    for old in scene.colmap_dir.glob("candidates-*.txt"):
+        old.unlink()  # chosen under other settings or for other images
+    if exhaustive:
+        pairs = itertools.combinations(names, 2)  # names are sorted: each pair is too
+    else:
+        log.info("%d images > --exhaustive-max %d: retrieval, top %d", len(names),
+                 config.exhaustive_max, config.k)  # fmt: skip
+        found = retrieval.candidate_pairs(scene.database, names, config.k)
+        pairs = ((names[i], names[j]) for i, j in found.tolist())
+    count = write_pair_file(path, pairs)
+    log.info("%s candidate pairs written to %s", f"{count:,}", path.name)
+    return path
 
 
 def pair_label(a: str | None, b: str | None) -> int | None:
@@ -82,15 +109,19 @@ def run(config: MineConfig, scene: Scene | Path) -> Path:
     if len(images) < 2:
         raise UsageError(f"{scene.root}: {len(images)} readable images; a scene needs at least 2")
     names = sorted(images["local_path"])
-    candidates = candidate_pairs(config, scene.database, names)
+    candidates = candidates_file(config, scene, names)
     match_missing(config, scene.database, candidates)
     pairs = build_pairs(scene.name, images, Database(scene.database).pairs(), config.min_inliers)
-    write_table(pa.Table.from_pandas(pairs, schema=schemas.PAIRS, preserve_index=False),
-                scene.pairs)  # fmt: skip
+    write_frame(pairs, schemas.PAIRS, scene.pairs)
     votes = knn.write_suspicious(config, scene, pairs)
-    counts = summary(scene, pairs, len(names), len(candidates), votes)
+    counts = summary(scene, pairs, len(names), _lines(candidates), votes)
     stages.complete("mine-pairs", config, scene, {**counts, "rejected_images": rejected})
     return scene.pairs
+
+
+def _lines(path: Path) -> int:
+    with open(path, "rb") as f:
+        return sum(chunk.count(b"\n") for chunk in iter(lambda: f.read(1 << 20), b""))
 
 
 def build_pairs(
