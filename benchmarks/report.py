@@ -3,12 +3,15 @@
     python benchmarks/report.py [--pairs 1000000]
 
 There are no image files: sheets show placeholders, so the figure covers the tables,
-baselines, plots and page, not image decoding (sheets draw a handful of pairs anyway).
+baselines, plots and page, not image decoding (sheets draw a handful of pairs anyway). The
+report runs as `doppel-data report` in a child process: its peak RSS is its own.
 """
 
 from __future__ import annotations
 
 import argparse
+import resource
+import subprocess
 import sys
 import tempfile
 import time
@@ -20,9 +23,8 @@ import pyarrow as pa
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from doppel_data import schemas
+from doppel_data import markers, schemas
 from doppel_data.parquet_io import write_table
-from doppel_data.report import stage as report
 
 
 def main() -> None:
@@ -50,10 +52,15 @@ def main() -> None:
             part = df if s == "train" else df.iloc[:0]
             write_table(pa.Table.from_pandas(part, schema=schemas.MANIFEST, preserve_index=False),
                         manifest / f"{s}.parquet")  # fmt: skip
+        markers.write(manifest, "split", settings="benchmark", inputs={})  # as if split wrote it
+        del df
+        cmd = [sys.executable, "-m", "doppel_data.cli", "report", str(manifest), "--out",
+               str(Path(tmp) / "report")]  # fmt: skip
         t = time.perf_counter()
-        report.run(report.ReportConfig(manifest_dir=manifest), Path(tmp) / "report")
+        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
         seconds = time.perf_counter() - t
-    print(f"report of {n:,} pairs over 222 scenes: {seconds:.1f} s")
+        peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    print(f"report of {n:,} pairs over 222 scenes: {seconds:.1f} s, peak RSS {peak:,.0f} MiB")
 
 
 if __name__ == "__main__":

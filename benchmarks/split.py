@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import resource
+import subprocess
 import sys
 import tempfile
 import time
@@ -23,8 +24,10 @@ import pyarrow as pa
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from doppel_data import schemas
+from doppel_data import schemas, stages
+from doppel_data.mine.config import MineConfig
 from doppel_data.parquet_io import write_table
+from doppel_data.scene import Scene
 from doppel_data.split import stage as split
 
 
@@ -66,6 +69,7 @@ def make_scene(root: Path, name: str, n_pairs: int, rng: np.random.Generator) ->
     images["local_path"] = [f"images/{s}.jpg" for s in sha1]
     write_table(pa.Table.from_pandas(images, schema=schemas.IMAGES, preserve_index=False),
                 scene / "images.parquet")  # fmt: skip
+    stages.complete("mine-pairs", MineConfig(), Scene(scene))  # as if mined here
     return list(sha1)
 
 
@@ -86,16 +90,16 @@ def main() -> None:
         lm = Path(tmp) / "landmarks.csv"
         lm.write_text("scene,category,split\n" + "".join(
             f"{n},x,{'test' if k < 16 else 'train'}\n" for k, n in enumerate(names)))  # fmt: skip
-        config = split.SplitConfig(scenes=root, landmarks=lm, phash_threshold=2)
-        before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        out = Path(tmp) / "manifest"
+        cmd = [sys.executable, "-m", "doppel_data.cli", "split", "--scenes", str(root),
+               "--landmarks", str(lm), "--phash-threshold", "2", "--out", str(out)]  # fmt: skip
         t = time.perf_counter()
-        out = split.run(config, Path(tmp) / "manifest")
+        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
         seconds = time.perf_counter() - t
-        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
         sizes = {s: len(pd.read_parquet(out / f"{s}.parquet")) for s in split.SETS}
-    print(f"{args.pairs:,} candidate pairs over {args.scenes} scenes: split in {seconds:.1f} s, "
-          f"peak RSS {peak / 1024:.0f} MiB ({(peak - before) / 1024:.0f} MiB during the split); "
-          f"rows {sizes}")  # fmt: skip
+    print(f"{args.pairs:,} candidate pairs over {args.scenes} scenes: split in {seconds:.1f} s "
+          f"(the CLI, in a child process), peak RSS {peak:,.0f} MiB; rows {sizes}")  # fmt: skip
 
 
 if __name__ == "__main__":

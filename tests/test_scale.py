@@ -118,3 +118,66 @@ def test_filter_names_the_missing_file(tmp_path: Path, missing: str) -> None:
     cmd = [sys.executable, "-m", "doppel_data.cli", "filter", str(scene)]
     out = subprocess.run(cmd, capture_output=True, text=True)
     assert out.returncode == 2 and missing in out.stderr and "Traceback" not in out.stderr
+
+
+def test_block_top_k_equals_the_dense_top_k() -> None:
+    from doppel_data.mine import retrieval
+
+    rng = np.random.default_rng(3)
+    v = rng.normal(size=(2500, 16)).astype(np.float32)  # more rows than one block
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    got = {tuple(p) for p in retrieval.top_k(v, 7).tolist()}
+    sim = v @ v.T
+    np.fill_diagonal(sim, -np.inf)
+    nearest = np.argsort(-sim, axis=1)[:, :7]
+    want = {(min(i, j), max(i, j)) for i in range(len(v)) for j in nearest[i]}
+    assert got == want
+
+
+def test_matching_resumes_from_the_candidates_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    import logging
+    import sqlite3
+
+    from doppel_data import markers
+    from doppel_data.mine import retrieval
+    from doppel_data.mine import stage as mine
+    from doppel_data.sources import synth
+
+    cfg = synth.SynthConfig(scene="big", seed=4, views=3, buildings=3, difficulty=0.0)
+    scene = synth.run(cfg, tmp_path)
+    config = mine.MineConfig(max_num_features=1024, exhaustive_max=10, k=5)
+    first = pd.read_parquet(mine.run(config, scene))
+    files = list((scene / "colmap").glob("candidates-*.txt"))
+    assert len(files) == 1
+    lines = files[0].read_text().splitlines()
+    assert len(lines) == markers.read(scene, "mine-pairs")["summary"]["candidate_pairs"]
+    assert len(lines) < 18 * 17 / 2  # retrieval, not every pair
+    # a crash halfway through matching: the database lost half its pairs
+    con = sqlite3.connect(scene / "colmap" / "database.db")
+    ids = [r[0] for r in con.execute("SELECT pair_id FROM matches ORDER BY pair_id")]
+    gone = ids[::2]
+    con.executemany("DELETE FROM matches WHERE pair_id = ?", [(i,) for i in gone])
+    con.executemany("DELETE FROM two_view_geometries WHERE pair_id = ?", [(i,) for i in gone])
+    con.commit()
+    con.close()
+
+    def no_retrieval(*args: object, **kwargs: object) -> None:
+        raise AssertionError("retrieval ran again: the candidates file was not used")
+
+    monkeypatch.setattr(retrieval, "candidate_pairs", no_retrieval)
+    with caplog.at_level(logging.INFO):
+        again = pd.read_parquet(mine.run(config, scene))
+    text = caplog.text
+    assert "written by an earlier run" in text
+    assert f"matching {len(gone):,}/{len(lines):,} candidate pairs" in text
+    key = ["image_a", "image_b"]
+    both = first.merge(again, on=key, suffixes=("", "_again"))
+    assert len(both) == len(first) == len(again)
+    assert (both["n_raw_matches"] == both["n_raw_matches_again"]).mean() > 0.9
+    # other settings choose other candidates: a new file replaces the old one
+    monkeypatch.undo()
+    mine.run(mine.MineConfig(max_num_features=1024, exhaustive_max=10, k=3), scene)
+    files_now = list((scene / "colmap").glob("candidates-*.txt"))
+    assert len(files_now) == 1 and files_now != files

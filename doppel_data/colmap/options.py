@@ -74,7 +74,11 @@ def device(name: str) -> Any:
     if name not in devices:
         raise UsageError(f"--device {name}: use auto, cpu or cuda")
     if name == "cuda" and not pycolmap.has_cuda:
-        raise UsageError("--device cuda: this pycolmap build has no CUDA; use auto or cpu")
+        raise UsageError(
+            "--device cuda: this pycolmap build has no CUDA; use auto or cpu, or install the "
+            "CUDA build as docs/scale.md says (pip install 'doppel-data[cuda]', then "
+            "pip install --force-reinstall --no-deps pycolmap-cuda12)"
+        )
     return devices[name]
 
 

@@ -63,12 +63,14 @@ def visual_words(db: Database, names: list[str], rng: np.random.Generator) -> np
 
 def vlad(descriptors: np.ndarray, centres: np.ndarray) -> np.ndarray:
     """Intra-normalised, power-normalised VLAD of one image (zeros when it has no features)."""
-    out = np.zeros(centres.shape, np.float32)
     if not len(descriptors):
-        return out.ravel()
+        return np.zeros(centres.size, np.float32)
     d = descriptors.astype(np.float32)
     assign = np.argmin((centres**2).sum(1) - 2 * d @ centres.T, axis=1)
-    np.add.at(out, assign, d - centres[assign])
+    member = np.zeros((len(d), len(centres)), np.float32)
+    member[np.arange(len(d)), assign] = 1
+    # residuals summed per word: sum of members minus count x centre (one matrix product)
+    out = member.T @ d - member.sum(axis=0)[:, None] * centres
     out /= np.linalg.norm(out, axis=1, keepdims=True) + 1e-12
     v = out.ravel()
     v = np.sign(v) * np.sqrt(np.abs(v))
@@ -82,9 +84,11 @@ def reduce(full: np.ndarray, dims: int, rng: np.random.Generator) -> np.ndarray:
     mean = sample.mean(axis=0)
     if dims <= 0 or dims >= min(sample.shape):
         basis = None
-    else:
-        _, _, vt = np.linalg.svd(sample - mean, full_matrices=False)
-        basis = vt[:dims].T.copy()
+    else:  # the top components only: a full SVD of 4,096 x 8,192 takes minutes
+        from sklearn.utils.extmath import randomized_svd
+
+        _, _, vt = randomized_svd(sample - mean, dims, random_state=int(rng.integers(2**31)))
+        basis = vt.T.astype(np.float32)
     out = np.zeros((n, basis.shape[1] if basis is not None else full.shape[1]), np.float32)
     for start in range(0, n, BLOCK):
         rows = full[start : start + BLOCK].astype(np.float32)
