@@ -14,16 +14,23 @@ from doppel_data.schemas import MANIFEST
 SETS = ("train", "train_flip", "train_megadepth", "test")
 
 
-def read_manifest(manifest_dir: str | Path, set: str) -> pd.DataFrame:
-    """One set of a manifest folder, with ``abs_path_a`` and ``abs_path_b`` added."""
+def read_manifest(
+    manifest_dir: str | Path, set: str, columns: list[str] | None = None
+) -> pd.DataFrame:
+    """One set of a manifest folder, with ``abs_path_a`` and ``abs_path_b`` added; with
+    ``columns``, those columns only (no absolute paths): a report of millions of pairs reads
+    what it shows."""
     if set not in SETS:
         raise UsageError(f"set must be one of {SETS}, not {set!r}")
     folder = Path(manifest_dir)
-    df = read_checked(folder / f"{set}.parquet", MANIFEST, hint=f"run doppel-data split {folder}")
+    df = read_checked(folder / f"{set}.parquet", MANIFEST, hint=f"run doppel-data split {folder}",
+                      columns=columns)  # fmt: skip
     for side in ("a", "b"):
-        for path in df[f"path_{side}"].unique():
-            parse_manifest_path(path)  # refuses a path that leaves the dataset root
-    root = (folder / "data").resolve()
-    for side in ("a", "b"):
-        df[f"abs_path_{side}"] = [str(root / p) for p in df[f"path_{side}"]]
+        if f"path_{side}" in df:
+            for path in df[f"path_{side}"].unique():
+                parse_manifest_path(path)  # refuses a path that leaves the dataset root
+    if columns is None:
+        root = str((folder / "data").resolve())
+        for side in ("a", "b"):  # checked above: relative, no "..", no empty part
+            df[f"abs_path_{side}"] = root + "/" + df[f"path_{side}"].astype(str)
     return df

@@ -27,10 +27,12 @@ def dhash(path: Path) -> int:
 
 
 def close_pairs(
-    a: np.ndarray, b: np.ndarray, threshold: int, chunk: int = 2048
+    a: np.ndarray, b: np.ndarray, threshold: int, cells: int = 1 << 22
 ) -> list[tuple[int, int, int]]:
-    """Index pairs (i in a, j in b, distance) whose hashes differ in <= threshold bits."""
+    """Index pairs (i in a, j in b, distance) whose hashes differ in <= threshold bits,
+    compared ``cells`` at a time (4M: 32 MiB of xor, whatever the number of images)."""
     a, b = a.astype(np.uint64), b.astype(np.uint64)
+    chunk = max(1, cells // max(len(b), 1))
     out = []
     for start in range(0, len(a), chunk):
         x = a[start : start + chunk, None] ^ b[None, :]

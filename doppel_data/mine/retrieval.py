@@ -3,8 +3,11 @@
 Nothing is downloaded: the visual words are k-means centres fitted on a sample of the
 descriptors already in the COLMAP database. Memory is O(N·d + N·k), never O(N²) or
 O(all descriptors): descriptors are read one image at a time, each image's VLAD vector is kept
-as float16, reduced by PCA (fitted on a sample of them), and the top k are found one block
-of rows at a time.
+as float16 (no loss of recall), and the top k are found one block of rows at a time. Past
+``FULL_BYTES`` of float32 vectors (32,768 images) they are reduced by PCA, fitted on a sample:
+PCA costs a little recall (0.947 -> 0.943 at 300 images, docs/benchmarks.md), so it is kept
+for the scenes that need it; whitening, which helps on large generic collections, loses
+most of it on one scene's own vectors.
 """
 
 from __future__ import annotations
@@ -22,16 +25,19 @@ log = logging.getLogger(__name__)
 N_WORDS = 64
 SAMPLE_PER_IMAGE = 200  # descriptors of an image in the k-means sample
 SAMPLE_IMAGES = 1000  # images in the k-means sample: 200,000 descriptors at most
-PCA_DIMS = 256  # VLAD dimensions kept (64 words x 128 = 8,192 before)
+FULL_BYTES = 1 << 30  # float32 vectors kept whole up to this size; PCA above
+PCA_DIMS = 1024  # VLAD dimensions kept by the PCA (64 words x 128 = 8,192 before)
 PCA_SAMPLE = 4096  # VLAD vectors the PCA is fitted on
 BLOCK = 1024  # rows of the similarity matrix at once (BLOCK x N float32)
 # what decides the candidates beyond k and the features: a candidates file is keyed by it
 SETTINGS = {"words": N_WORDS, "sample": [SAMPLE_PER_IMAGE, SAMPLE_IMAGES],
-            "pca": [PCA_DIMS, PCA_SAMPLE], "version": 2}  # fmt: skip
+            "pca": [FULL_BYTES, PCA_DIMS, PCA_SAMPLE], "version": 2}  # fmt: skip
 
 
-def vectors(db_path: Path, names: list[str], seed: int = 0, dims: int = PCA_DIMS) -> np.ndarray:
-    """One L2-normalised descriptor per image name (rows in the order of ``names``)."""
+def vectors(db_path: Path, names: list[str], seed: int = 0, dims: int | None = None
+            ) -> np.ndarray:  # fmt: skip
+    """One L2-normalised descriptor per image name (rows in the order of ``names``); ``dims``
+    forces a PCA size (0: none), else it follows ``FULL_BYTES``."""
     db = Database(db_path)
     rng = np.random.default_rng(seed)
     centres = visual_words(db, names, rng)
@@ -40,6 +46,8 @@ def vectors(db_path: Path, names: list[str], seed: int = 0, dims: int = PCA_DIMS
         for i, d in enumerate(db.iter_descriptors(names)):
             full[i] = vlad(d, centres)
             advance(1)
+    if dims is None:
+        dims = 0 if full.size * 4 <= FULL_BYTES else PCA_DIMS
     return reduce(full, dims, rng)
 
 
@@ -78,21 +86,22 @@ def vlad(descriptors: np.ndarray, centres: np.ndarray) -> np.ndarray:
 
 
 def reduce(full: np.ndarray, dims: int, rng: np.random.Generator) -> np.ndarray:
-    """PCA to ``dims`` (fitted on a sample of rows), then unit rows, float32."""
-    n = len(full)
-    sample = full[np.sort(rng.choice(n, min(n, PCA_SAMPLE), replace=False))].astype(np.float32)
-    mean = sample.mean(axis=0)
-    if dims <= 0 or dims >= min(sample.shape):
-        basis = None
-    else:  # the top components only: a full SVD of 4,096 x 8,192 takes minutes
+    """PCA to ``dims`` (fitted on a sample of rows; 0: none), then unit rows, float32."""
+    n, width = full.shape
+    basis, mean = None, np.zeros(width, np.float32)
+    if 0 < dims < min(n, width):  # the top components only: a full SVD takes minutes
         from sklearn.utils.extmath import randomized_svd
 
+        sample = full[np.sort(rng.choice(n, min(n, PCA_SAMPLE), replace=False))]
+        sample = sample.astype(np.float32)
+        mean = sample.mean(axis=0)
         _, _, vt = randomized_svd(sample - mean, dims, random_state=int(rng.integers(2**31)))
         basis = vt.T.astype(np.float32)
-    out = np.zeros((n, basis.shape[1] if basis is not None else full.shape[1]), np.float32)
-    for start in range(0, n, BLOCK):
-        rows = full[start : start + BLOCK].astype(np.float32)
-        out[start : start + BLOCK] = (rows - mean) @ basis if basis is not None else rows
+        log.info("retrieval: VLAD reduced by PCA to %d dimensions (%s images)", dims, f"{n:,}")
+    out = np.empty((n, width if basis is None else basis.shape[1]), np.float32)
+    for start in range(0, n, BLOCK):  # one block in float32 at a time
+        rows = full[start : start + BLOCK].astype(np.float32) - mean
+        out[start : start + BLOCK] = rows if basis is None else rows @ basis
     out /= np.linalg.norm(out, axis=1, keepdims=True) + 1e-12
     return out
 
@@ -115,7 +124,7 @@ def top_k(vectors: np.ndarray, k: int) -> np.ndarray:
     return np.stack([keys // n, keys % n], axis=1)
 
 
-def candidate_pairs(db_path: Path, names: list[str], k: int, dims: int = PCA_DIMS
+def candidate_pairs(db_path: Path, names: list[str], k: int, dims: int | None = None
                     ) -> np.ndarray:  # fmt: skip
     """Index pairs into ``names`` that retrieval proposes for matching."""
     pairs = top_k(vectors(db_path, names, dims=dims), k)

@@ -25,6 +25,10 @@ from doppel_data.report.stats import summarize
 
 log = logging.getLogger(__name__)
 
+# what the report reads of a manifest (not the ids, hashes and absolute paths of every pair)
+COLUMNS = ["split", "set", "scene", "image_a", "image_b", "path_a", "path_b", "label",
+           "n_raw_matches", "n_inliers", "n_kp_a", "n_kp_b", "source", "flipped"]  # fmt: skip
+
 
 def load(manifest_dir: Path) -> dict[str, pd.DataFrame]:
     """The sets of a manifest folder that split finished writing."""
@@ -35,7 +39,7 @@ def load(manifest_dir: Path) -> dict[str, pd.DataFrame]:
     for s in SETS:
         path = manifest_dir / f"{s}.parquet"
         if path.is_file():
-            sets[s] = read_manifest(manifest_dir, s)
+            sets[s] = read_manifest(manifest_dir, s, columns=COLUMNS)
     if not sets:
         raise UsageError(f"{manifest_dir}: no manifest parquet files; run `doppel-data split`")
     return sets
@@ -65,11 +69,11 @@ def run(config: ReportConfig, out_dir: Path) -> Path:
                 "curves": plots.curves(df, name, out_dir / "plots"),
                 "scatter": plots.scatter(df, name, out_dir / "plots", config.seed),
                 "hard_negatives": sheets.pair_sheet(
-                    df[df["label"] == 0].nlargest(config.sheet_pairs, "n_inliers"), data_root,
+                    _extreme(df, 0, config.sheet_pairs, largest=True), data_root,
                     f"{name}: negatives with the most verified matches (hardest doppelgangers)",
                     out_dir / "sheets" / f"hard_negatives_{name}.png"),
                 "weak_positives": sheets.pair_sheet(
-                    df[df["label"] == 1].nsmallest(config.sheet_pairs, "n_inliers"), data_root,
+                    _extreme(df, 1, config.sheet_pairs, largest=False), data_root,
                     f"{name}: positives with the fewest verified matches",
                     out_dir / "sheets" / f"weak_positives_{name}.png"),
             }  # fmt: skip
@@ -90,6 +94,13 @@ def run(config: ReportConfig, out_dir: Path) -> Path:
         "report of %s pairs in %d sets: %s", f"{report['totals']['pairs']:,}", len(sets), index
     )
     return index
+
+
+def _extreme(df: pd.DataFrame, label: int, n: int, *, largest: bool) -> pd.DataFrame:
+    """The n pairs of a label with the most (or fewest) inliers, without copying the rest."""
+    inliers = df.loc[df["label"] == label, "n_inliers"]
+    chosen = inliers.nlargest(n) if largest else inliers.nsmallest(n)
+    return df.loc[chosen.index]
 
 
 def _fmt(v) -> str:
