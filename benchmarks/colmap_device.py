@@ -1,6 +1,10 @@
 """SIFT extraction (images/s) and matching (pairs/s): the CPU against CUDA, in one run.
 
     python benchmarks/colmap_device.py [--views 10] [--buildings 3] [--features 8192]
+    python benchmarks/colmap_device.py --photos ../shared/data/sacre_coeur [more folders]
+
+With --photos, the JPEG files of those folders are used instead of a synth scene (real
+Internet photos have more features than synth renders, so they cost more a pair).
 
 CUDA runs only where pycolmap is a CUDA build (``pip install 'doppel-data[cuda]'``, see
 docs/scale.md) and sees a GPU; elsewhere the script says so and prints the CPU figures. Each
@@ -11,16 +15,19 @@ from __future__ import annotations
 
 import argparse
 import itertools
+import shutil
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from doppel_data.colmap import features
+from doppel_data.colmap.database import Database
 from doppel_data.colmap.options import ColmapConfig
 from doppel_data.sources import synth
 
@@ -53,16 +60,29 @@ def measure(device: str, scene: Path, names: list[str], features_max: int, db: P
     return len(names) / extract, len(pairs) / match
 
 
+def images(tmp: Path, args: argparse.Namespace) -> tuple[Path, list[str]]:
+    """The scene folder and its image names: a synth scene, or copies of real photos."""
+    if not args.photos:
+        cfg = synth.SynthConfig(scene="dev", seed=3, views=args.views, buildings=args.buildings)
+        scene = synth.run(cfg, tmp)
+        return scene, sorted(pd.read_parquet(scene / "images.parquet")["local_path"])
+    scene = tmp / "photos"
+    (scene / "images").mkdir(parents=True)
+    for k, folder in enumerate(args.photos):
+        for photo in sorted(folder.glob("*.[jJ][pP][gG]")):
+            shutil.copy(photo, scene / "images" / f"{k}_{photo.name}")
+    return scene, sorted(f"images/{p.name}" for p in (scene / "images").iterdir())
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--views", type=int, default=10)
     parser.add_argument("--buildings", type=int, default=3)
     parser.add_argument("--features", type=int, default=8192)
+    parser.add_argument("--photos", type=Path, nargs="*", default=[])
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        cfg = synth.SynthConfig(scene="dev", seed=3, views=args.views, buildings=args.buildings)
-        scene = synth.run(cfg, Path(tmp))
-        names = sorted(pd.read_parquet(scene / "images.parquet")["local_path"])
+        scene, names = images(Path(tmp), args)
         n_pairs = len(names) * (len(names) - 1) // 2
         print(f"{len(names)} images, {n_pairs:,} pairs, up to {args.features:,} SIFT features")
         rates = {}
@@ -70,8 +90,9 @@ def main() -> None:
         for device in ("cpu", "cuda") if ok else ("cpu",):
             db = Path(tmp) / f"{device}.db"
             rates[device] = measure(device, scene, names, args.features, db)
-            print(f"{device}: extraction {rates[device][0]:.2f} images/s, "
-                  f"matching {rates[device][1]:.1f} pairs/s")  # fmt: skip
+            kp = np.mean(list(Database(db).keypoint_counts().values()))
+            print(f"{device}: extraction {rates[device][0]:.2f} images/s, matching "
+                  f"{rates[device][1]:.1f} pairs/s ({kp:,.0f} keypoints an image)")  # fmt: skip
         if ok:
             (ce, cm), (ge, gm) = rates["cpu"], rates["cuda"]
             print(f"cuda / cpu: extraction x{ge / ce:.1f}, matching x{gm / cm:.1f}")

@@ -181,3 +181,17 @@ def test_matching_resumes_from_the_candidates_file(
     mine.run(mine.MineConfig(max_num_features=1024, exhaustive_max=10, k=3), scene)
     files_now = list((scene / "colmap").glob("candidates-*.txt"))
     assert len(files_now) == 1 and files_now != files
+
+
+def test_device_cuda_without_a_cuda_build_says_how_to_install_it(tmp_path: Path) -> None:
+    import pycolmap
+
+    from doppel_data.sources import synth
+
+    if pycolmap.has_cuda:
+        pytest.skip("this pycolmap is a CUDA build")
+    scene = synth.run(synth.SynthConfig(scene="s", seed=0, views=1, difficulty=0.0), tmp_path)
+    cmd = [sys.executable, "-m", "doppel_data.cli", "mine-pairs", str(scene), "--device", "cuda"]
+    out = subprocess.run(cmd, capture_output=True, text=True)
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert "pycolmap-cuda12" in out.stderr and "docs/scale.md" in out.stderr
