@@ -1,11 +1,17 @@
 """Retrieval against exhaustive matching on one synthetic scene of 300 images.
 
     python benchmarks/retrieval.py [--buildings 10] [--views 15] [--k 50]
+    python benchmarks/retrieval.py --variants [--seeds 4]
 
 Ten unrelated buildings, two facades each (their friezes match across the facades), so each
 image overlaps about 29 others, like a large Commons scene. Features are extracted once;
 prints the share of exhaustive's verified pairs that retrieval (VLAD top-k) recovers and its
 matching time (VLAD included) as a ratio to exhaustive's, both measured in this run.
+
+With --variants, exhaustive runs once and retrieval is not matched: for several k-means seeds
+it prints the share of exhaustive's verified pairs among the candidates of the full float16
+VLAD, of PCA to 128 dimensions, and of PCA-whitening (matching a candidate pair gives the
+same result as in the exhaustive run, so this is the recall retrieval would reach).
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from doppel_data.mine import retrieval
 from doppel_data.mine import stage as mine
 from doppel_data.sources import synth
 
@@ -40,6 +47,8 @@ def main() -> None:
     parser.add_argument("--views", type=int, default=15)
     parser.add_argument("--k", type=int, default=50)
     parser.add_argument("--features", type=int, default=2048)
+    parser.add_argument("--variants", action="store_true")
+    parser.add_argument("--seeds", type=int, default=4)
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         cfg = synth.SynthConfig(
@@ -52,6 +61,9 @@ def main() -> None:
         mine.run(exhaustive_cfg, scene)
         total = time.perf_counter() - t
         exhaustive = pd.read_parquet(scene / "pairs.parquet")
+        if args.variants:
+            variants(scene, exhaustive, args)
+            return
         # the same features, matched again from scratch: exhaustive's matching time alone
         clear_matches(scene / "colmap" / "database.db")
         t = time.perf_counter()
@@ -77,6 +89,37 @@ def main() -> None:
     strong = exhaustive.loc[exhaustive["n_inliers"] >= 20, key]
     share = len(strong.merge(got, on=key)) / len(strong)
     print(f"of exhaustive's pairs with >= 20 inliers: {share:.3f} recovered ({len(strong):,})")
+
+
+def variants(scene: Path, exhaustive: pd.DataFrame, args: argparse.Namespace) -> None:
+    import numpy as np
+
+    from doppel_data.colmap.database import Database
+
+    images = pd.read_parquet(scene / "images.parquet")
+    names = sorted(images["local_path"])
+    row = {n: i for i, n in enumerate(names)}
+    path = dict(zip(images["image_id"], images["local_path"], strict=True))
+    v = exhaustive[exhaustive["verified"]]
+    want = {tuple(sorted((row[path[a]], row[path[b]])))
+            for a, b in zip(v["image_a"], v["image_b"], strict=True)}  # fmt: skip
+    db = Database(scene / "colmap" / "database.db")
+    for seed in range(args.seeds):
+        rng = np.random.default_rng(seed)
+        centres = retrieval.visual_words(db, names, rng)
+        full = np.stack([retrieval.vlad(d, centres) for d in db.iter_descriptors(names)])
+        shares = []
+        for label, dims, whiten in (("float16", 0, False), ("PCA 128", 128, False),
+                                    ("PCA-whitened 128", 128, True)):  # fmt: skip
+            x = full.astype(np.float16).astype(np.float32)
+            if dims:
+                centred = x - x.mean(axis=0)
+                _, sv, vt = np.linalg.svd(centred, full_matrices=False)
+                x = centred @ vt[:dims].T / (sv[:dims] if whiten else 1)
+                x /= np.linalg.norm(x, axis=1, keepdims=True)
+            got = {tuple(p) for p in retrieval.top_k(x, args.k).tolist()}
+            shares.append(f"{label} {len(want & got) / len(want):.3f}")
+        print(f"seed {seed}: " + ", ".join(shares))
 
 
 if __name__ == "__main__":
