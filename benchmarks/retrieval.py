@@ -8,10 +8,11 @@ image overlaps about 29 others, like a large Commons scene. Features are extract
 prints the share of exhaustive's verified pairs that retrieval (VLAD top-k) recovers and its
 matching time (VLAD included) as a ratio to exhaustive's, both measured in this run.
 
-With --variants, exhaustive runs once and retrieval is not matched: for several k-means seeds
-it prints the share of exhaustive's verified pairs among the candidates of the full float16
-VLAD, of PCA to 128 dimensions, and of PCA-whitening (matching a candidate pair gives the
-same result as in the exhaustive run, so this is the recall retrieval would reach).
+With --variants, exhaustive runs once (or --scene names a scene it already mined) and
+retrieval is not matched: for several k-means seeds it prints the share of exhaustive's
+verified pairs among the candidates of VLAD without and with unit residuals, as float16, with
+PCA to 128 dimensions and with PCA-whitening (matching a candidate pair gives the same result
+as in the exhaustive run, so this is the recall retrieval would reach).
 """
 
 from __future__ import annotations
@@ -49,7 +50,11 @@ def main() -> None:
     parser.add_argument("--features", type=int, default=2048)
     parser.add_argument("--variants", action="store_true")
     parser.add_argument("--seeds", type=int, default=4)
+    parser.add_argument("--scene", type=Path, help="with --variants: a scene mined exhaustively")
     args = parser.parse_args()
+    if args.variants and args.scene:
+        variants(args.scene, pd.read_parquet(args.scene / "pairs.parquet"), args)
+        return
     with tempfile.TemporaryDirectory() as tmp:
         cfg = synth.SynthConfig(
             scene="big", seed=11, views=args.views, buildings=args.buildings, difficulty=0.0
@@ -107,11 +112,15 @@ def variants(scene: Path, exhaustive: pd.DataFrame, args: argparse.Namespace) ->
     for seed in range(args.seeds):
         rng = np.random.default_rng(seed)
         centres = retrieval.visual_words(db, names, rng)
+        plain = np.stack([retrieval.vlad(d, centres, unit_residuals=False)
+                          for d in db.iter_descriptors(names)])  # fmt: skip
         full = np.stack([retrieval.vlad(d, centres) for d in db.iter_descriptors(names)])
         shares = []
-        for label, dims, whiten in (("float16", 0, False), ("PCA 128", 128, False),
-                                    ("PCA-whitened 128", 128, True)):  # fmt: skip
-            x = full.astype(np.float16).astype(np.float32)
+        for label, x, dims, whiten in (
+            ("residuals not normalised", plain, 0, False), ("float16", full, 0, False),
+            ("PCA 128", full, 128, False), ("PCA-whitened 128", full, 128, True),
+        ):  # fmt: skip
+            x = x.astype(np.float16).astype(np.float32)
             if dims:
                 centred = x - x.mean(axis=0)
                 _, sv, vt = np.linalg.svd(centred, full_matrices=False)

@@ -5,7 +5,7 @@ descriptors already in the COLMAP database. Memory is O(N·d + N·k), never O(N�
 O(all descriptors): descriptors are read one image at a time, each image's VLAD vector is kept
 as float16 (no loss of recall), and the top k are found one block of rows at a time. Past
 ``FULL_BYTES`` of float32 vectors (32,768 images) they are reduced by PCA, fitted on a sample:
-PCA costs a little recall (0.947 -> 0.943 at 300 images, docs/benchmarks.md), so it is kept
+PCA costs a little recall (0.950 -> 0.943 at 300 images, docs/benchmarks.md), so it is kept
 for the scenes that need it; whitening, which helps on large generic collections, loses
 most of it on one scene's own vectors.
 """
@@ -31,7 +31,7 @@ PCA_SAMPLE = 4096  # VLAD vectors the PCA is fitted on
 BLOCK = 1024  # rows of the similarity matrix at once (BLOCK x N float32)
 # what decides the candidates beyond k and the features: a candidates file is keyed by it
 SETTINGS = {"words": N_WORDS, "sample": [SAMPLE_PER_IMAGE, SAMPLE_IMAGES],
-            "pca": [FULL_BYTES, PCA_DIMS, PCA_SAMPLE], "version": 2}  # fmt: skip
+            "pca": [FULL_BYTES, PCA_DIMS, PCA_SAMPLE], "version": 3}  # fmt: skip
 
 
 def vectors(db_path: Path, names: list[str], seed: int = 0, dims: int | None = None
@@ -69,16 +69,24 @@ def visual_words(db: Database, names: list[str], rng: np.random.Generator) -> np
     return km.cluster_centers_.astype(np.float32)
 
 
-def vlad(descriptors: np.ndarray, centres: np.ndarray) -> np.ndarray:
-    """Intra-normalised, power-normalised VLAD of one image (zeros when it has no features)."""
+def vlad(descriptors: np.ndarray, centres: np.ndarray, *, unit_residuals: bool = True
+         ) -> np.ndarray:  # fmt: skip
+    """Intra-normalised, power-normalised VLAD of one image (zeros when it has no features).
+
+    Each residual is scaled to unit length before it is summed (Delhumeau et al. 2013), so a
+    descriptor far from its word does not outweigh the rest: +0.003 to 0.004 recall of
+    exhaustive's verified pairs on every seed measured (docs/benchmarks.md).
+    """
     if not len(descriptors):
         return np.zeros(centres.size, np.float32)
     d = descriptors.astype(np.float32)
     assign = np.argmin((centres**2).sum(1) - 2 * d @ centres.T, axis=1)
+    residuals = d - centres[assign]
+    if unit_residuals:
+        residuals /= np.linalg.norm(residuals, axis=1, keepdims=True) + 1e-12
     member = np.zeros((len(d), len(centres)), np.float32)
     member[np.arange(len(d)), assign] = 1
-    # residuals summed per word: sum of members minus count x centre (one matrix product)
-    out = member.T @ d - member.sum(axis=0)[:, None] * centres
+    out = member.T @ residuals  # residuals summed per word: one matrix product
     out /= np.linalg.norm(out, axis=1, keepdims=True) + 1e-12
     v = out.ravel()
     v = np.sign(v) * np.sqrt(np.abs(v))
@@ -113,13 +121,15 @@ def top_k(vectors: np.ndarray, k: int) -> np.ndarray:
     if k <= 0:
         return np.zeros((0, 2), np.int64)
     found = []
-    for start in range(0, n, BLOCK):
-        sim = vectors[start : start + BLOCK] @ vectors.T
-        rows = np.arange(start, start + len(sim))
-        sim[rows - start, rows] = -np.inf
-        nearest = np.argpartition(-sim, k - 1, axis=1)[:, :k]
-        i, j = np.repeat(rows, k), nearest.ravel()
-        found.append(np.minimum(i, j) * n + np.maximum(i, j))
+    with progress_bar("nearest images", total=n, unit="images") as advance:
+        for start in range(0, n, BLOCK):
+            sim = vectors[start : start + BLOCK] @ vectors.T
+            rows = np.arange(start, start + len(sim))
+            sim[rows - start, rows] = -np.inf
+            nearest = np.argpartition(-sim, k - 1, axis=1)[:, :k]
+            i, j = np.repeat(rows, k), nearest.ravel()
+            found.append(np.minimum(i, j) * n + np.maximum(i, j))
+            advance(len(rows))
     keys = np.unique(np.concatenate(found))
     return np.stack([keys // n, keys % n], axis=1)
 
