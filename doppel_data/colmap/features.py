@@ -142,6 +142,9 @@ def write_pair_file(path: Path, pairs: Iterable[tuple[str, str]]) -> int:
     try:
         with open(tmp, "w", encoding="utf-8") as f:
             for a, b in pairs:
+                if len(a.split()) != 1 or len(b.split()) != 1:
+                    raise UsageError(f"image name {a!r} or {b!r} holds whitespace: COLMAP's "
+                                     "pair lists can't name it; rename the file")  # fmt: skip
                 f.write(f"{a} {b}\n")
                 count += 1
         os.replace(tmp, path)
