@@ -81,7 +81,11 @@ def _top_rows(top: sp.csr_matrix, start: int, width: int) -> tuple[np.ndarray, n
 
 
 def _threads() -> int:
-    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1)
+    """The cores this process may use: OMP_NUM_THREADS where set (Ray sets it to a task's
+    CPUs), else the CPU affinity."""
+    if os.environ.get("OMP_NUM_THREADS", "").isdigit():
+        return max(1, int(os.environ["OMP_NUM_THREADS"]))
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
 def _positions(column: pd.Series, image_ids: list[str]) -> np.ndarray:
