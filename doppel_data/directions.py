@@ -297,3 +297,12 @@ def detect(name: str) -> Detection:
     if len(labels) > 1:
         return Detection(label=None, rule="ambiguous: " + ", ".join(labels))
     return Detection(label=labels[0], rule=hits[0][1])
+
+
+def pair_label(a: str | None, b: str | None) -> int | None:
+    """1 same direction, 0 opposite, None otherwise (unlabelled, or e.g. north vs east)."""
+    if a is None or b is None or a not in LABELS or b not in LABELS:
+        return None
+    if a == b:
+        return 1
+    return 0 if opposite(a) == b else None

@@ -9,6 +9,7 @@ A scene folder holds what the stages of one landmark hand each other::
     colmap/candidates-<key>.txt the pairs to match, keyed by what chose them (mine-pairs)
     pairs.parquet      one row per matched pair          (mine-pairs)
     suspicious.parquet the KNN filter's votes            (mine-pairs, filter)
+    review.parquet     a person's decisions              (review)
     flip/images/, flip/images.parquet, flip/pairs.parquet  mirrored negatives (flip)
     .state/            a stage's resume state            (crawl)
     .doppel/<stage>.json  done markers                    (doppel_data.markers)
@@ -89,6 +90,10 @@ class Scene:
     @property
     def suspicious(self) -> Path:
         return self.root / "suspicious.parquet"
+
+    @property
+    def review(self) -> Path:
+        return self.root / "review.parquet"
 
     @property
     def flip_dir(self) -> Path:

@@ -15,7 +15,7 @@ from doppel_data.errors import UsageError
 PACKAGE = Path(__file__).resolve().parents[1] / "doppel_data"
 # packages that hold stages; everything else in doppel_data is a library
 STAGE_PACKAGES = {"crawl", "sources", "mine", "flip", "megadepth", "split", "validate", "export",
-                  "report", "pipeline", "discover"}  # fmt: skip
+                  "report", "pipeline", "discover", "matches", "review"}  # fmt: skip
 
 
 def _imports(path: Path) -> set[str]:

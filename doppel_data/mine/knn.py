@@ -19,7 +19,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import scipy.sparse as sp
 
-from doppel_data import schemas
+from doppel_data import reviews, schemas
 from doppel_data.mine.config import FilterConfig
 from doppel_data.parquet_io import write_table
 from doppel_data.progress import progress_bar
@@ -123,10 +123,12 @@ def knn_votes(
 
 def write_suspicious(config: FilterConfig, scene: Scene, pairs: pd.DataFrame) -> pd.DataFrame:
     """Judge every labelled image of the scene on its mined pairs; write the votes."""
-    images = scene.read_images()
+    review = reviews.read(scene)
+    images = reviews.apply_images(scene.read_images(), review)
     images = images[(images["status"] == "ok") & images["direction"].notna()]
     images = images.drop_duplicates("local_path")
     votes = knn_votes(images["image_id"].tolist(), images["direction"].tolist(), pairs, config)
+    votes.loc[votes["image_id"].isin(review.kept), "flagged"] = False  # a person looked
     table = pa.Table.from_pylist(votes.to_dict("records"), schema=schemas.SUSPICIOUS)
     write_table(table, scene.suspicious)
     bad = set(votes.loc[votes["flagged"], "image_id"])

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from doppel_data import schemas, stages
+from doppel_data import reviews, schemas, stages
 from doppel_data.colmap import options
 from doppel_data.colmap.database import Database
 from doppel_data.colmap.features import (
@@ -25,7 +25,7 @@ from doppel_data.colmap.features import (
     write_pair_file,
 )
 from doppel_data.config import digest
-from doppel_data.directions import LABELS, opposite
+from doppel_data.directions import pair_label
 from doppel_data.errors import UsageError
 from doppel_data.mine import knn, retrieval
 from doppel_data.mine.config import MineConfig
@@ -88,15 +88,6 @@ def candidates_file(config: MineConfig, scene: Scene, names: list[str]) -> Path:
     return path
 
 
-def pair_label(a: str | None, b: str | None) -> int | None:
-    """1 same direction, 0 opposite, None otherwise (unlabelled, or e.g. north vs east)."""
-    if a is None or b is None or a not in LABELS or b not in LABELS:
-        return None
-    if a == b:
-        return 1
-    return 0 if opposite(a) == b else None
-
-
 def run(config: MineConfig, scene: Scene | Path) -> Path:
     """Mine one scene folder; returns ``pairs.parquet``."""
     scene = Scene.of(scene)
@@ -111,10 +102,14 @@ def run(config: MineConfig, scene: Scene | Path) -> Path:
     names = sorted(images["local_path"])
     candidates = candidates_file(config, scene, names)
     match_missing(config, scene.database, candidates)
-    pairs = build_pairs(scene.name, images, Database(scene.database).pairs(), config.min_inliers)
+    review = reviews.read(scene)  # a person's decisions: labels change, nothing is re-matched
+    raw = Database(scene.database).pairs()
+    pairs = build_pairs(scene.name, reviews.apply_images(images, review), raw, config.min_inliers)
+    pairs = reviews.apply_pairs(pairs, review)
     write_frame(pairs, schemas.PAIRS, scene.pairs)
     votes = knn.write_suspicious(config, scene, pairs)
     counts = summary(scene, pairs, len(names), _lines(candidates), votes)
+    counts["review"] = review.counts()
     stages.complete("mine-pairs", config, scene, {**counts, "rejected_images": rejected})
     return scene.pairs
 

@@ -8,22 +8,10 @@ import pandas as pd
 from PIL import Image, ImageDraw
 
 from doppel_data.colmap.database import Database
+from doppel_data.drawing import matches_tile, thumbnail
 from doppel_data.scene import Scene, parse_manifest_path
 
 ROW_H = 220
-MAX_LINES = 150
-
-
-def _thumb(path: Path, height: int) -> tuple[Image.Image, float]:
-    """A resized copy, or a grey placeholder when the file is gone (a moved dataset)."""
-    if not path.is_file():
-        tile = Image.new("RGB", (height * 4 // 3, height), (200, 200, 200))
-        ImageDraw.Draw(tile).text((6, height // 2), "image file missing", fill="black")
-        return tile, 0.0
-    with Image.open(path) as im:
-        im = im.convert("RGB")
-        scale = height / im.height
-        return im.resize((max(1, round(im.width * scale)), height)), scale
 
 
 def pair_sheet(rows: pd.DataFrame, data_root: Path, title: str, out: Path) -> str | None:
@@ -32,26 +20,16 @@ def pair_sheet(rows: pd.DataFrame, data_root: Path, title: str, out: Path) -> st
         return None
     tiles = []
     for r in rows.itertuples(index=False):
-        left, sa = _thumb(data_root / r.path_a, ROW_H)
-        right, sb = _thumb(data_root / r.path_b, ROW_H)
-        tile = Image.new("RGB", (left.width + right.width, ROW_H + 24), "white")
-        tile.paste(left, (0, 0))
-        tile.paste(right, (left.width, 0))
-        draw = ImageDraw.Draw(tile)
         root, scene, local_a = parse_manifest_path(r.path_a)
         local_b = parse_manifest_path(r.path_b)[2]
         pts = Database(Scene(data_root / root / scene).database).inlier_points(local_a, local_b)
-        if pts is not None:
-            pa_, pb_ = pts
-            step = max(1, len(pa_) // MAX_LINES)
-            for (xa, ya), (xb, yb) in zip(pa_[::step], pb_[::step], strict=True):
-                draw.line(
-                    [(xa * sa, ya * sa), (left.width + xb * sb, yb * sb)], fill=(0, 200, 0), width=1
-                )
+        pair = matches_tile(data_root / r.path_a, data_root / r.path_b, pts, ROW_H)
+        tile = Image.new("RGB", (pair.width, ROW_H + 24), "white")
+        tile.paste(pair, (0, 0))
         label = "positive" if r.label == 1 else "negative"
         caption = (f"{r.scene} | {label} ({r.source}) | {r.n_inliers} verified, "
                    f"{r.n_raw_matches} raw, {r.n_kp_a}/{r.n_kp_b} keypoints")  # fmt: skip
-        draw.text((4, ROW_H + 6), caption, fill="black")
+        ImageDraw.Draw(tile).text((4, ROW_H + 6), caption, fill="black")
         tiles.append(tile)
     return _stack(tiles, title, out)
 
@@ -85,7 +63,7 @@ def flagged_sheet(data_root: Path, scenes: list[str], out: Path, max_images: int
         direction = dict(zip(votes["image_id"], votes["direction"], strict=True))
         for r in votes[votes["flagged"]].itertuples(index=False):
             ids = [r.image_id, *list(r.neighbours)[:5]]
-            thumbs = [_thumb(scene_dir / local[i], 140)[0] for i in ids if i in local]
+            thumbs = [thumbnail(scene_dir / local[i], 140)[0] for i in ids if i in local]
             tile = Image.new("RGB", (sum(t.width + 4 for t in thumbs), 140 + 24), "white")
             x = 0
             draw = ImageDraw.Draw(tile)

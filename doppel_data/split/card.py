@@ -8,7 +8,9 @@ from pathlib import Path
 
 import pandas as pd
 
+from doppel_data import reviews
 from doppel_data.parquet_io import write_bytes_atomic, write_json
+from doppel_data.scene import Scene
 
 PAPER = {"test": 4660, "train": 73_000, "train_flip": 92_000, "train_megadepth": 57_000}
 
@@ -21,11 +23,25 @@ def _hash_inputs(config) -> dict[str, str]:
         if root is None:
             continue
         # suspicious.parquet: the filter's votes decide which pairs split leaves out
-        patterns = ("*/pairs.parquet", "*/flip/pairs.parquet", "*/suspicious.parquet")
+        patterns = (
+            "*/pairs.parquet",
+            "*/flip/pairs.parquet",
+            "*/suspicious.parquet",
+            "*/review.parquet",
+        )
         for path in (p for pattern in patterns for p in sorted(root.glob(pattern))):
             out[f"{name}/{path.relative_to(root)}"] = hashlib.sha1(path.read_bytes()).hexdigest()
     out["landmarks"] = hashlib.sha1(config.landmarks.read_bytes()).hexdigest()
     return out
+
+
+def review_counts(scenes_dir: Path) -> dict[str, dict[str, int]]:
+    """What people's reviews changed, per scene with a review.parquet and in total."""
+    per_scene = {}
+    for folder in sorted(p for p in scenes_dir.iterdir() if (p / "review.parquet").is_file()):
+        per_scene[folder.name] = reviews.read(Scene(folder)).counts()
+    total = {k: sum(c[k] for c in per_scene.values()) for k in reviews.Reviews().counts()}
+    return {"total": total, "per_scene": per_scene}
 
 
 def write_card(out_dir: Path, tables: dict[str, pd.DataFrame], config, version: str) -> None:
@@ -40,8 +56,9 @@ def write_card(out_dir: Path, tables: dict[str, pd.DataFrame], config, version: 
     params = {
         k: str(v) if isinstance(v, Path) else v for k, v in dataclasses.asdict(config).items()
     }
+    review = review_counts(config.scenes)
     card = {"version": version, "counts": counts, "parameters": params, "seed": config.seed,
-            "dataset_root": "data", "inputs": _hash_inputs(config)}  # fmt: skip
+            "dataset_root": "data", "inputs": _hash_inputs(config), "review": review}  # fmt: skip
     write_json(out_dir / "card.json", card)
     lines = [
         "# Doppelgangers-style pair dataset", "",
@@ -60,5 +77,9 @@ def write_card(out_dir: Path, tables: dict[str, pd.DataFrame], config, version: 
         "balanced per scene). Image paths are relative to `data/` in this folder.",
         "Every image keeps its license, author and source URL in its scene's `images.parquet`.",
         "Read them with `doppel_data.read_manifest(folder, set)`.",
+        "",
+        "Changed by review (`doppel-data review`): "
+        + ", ".join(f"{v:,} {k.replace('_', ' ')}" for k, v in review["total"].items())
+        + ".",
     ]
     write_bytes_atomic(out_dir / "README.md", ("\n".join(lines) + "\n").encode())

@@ -10,11 +10,12 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from doppel_data import schemas
+from doppel_data import reviews, schemas
+from doppel_data.directions import pair_label
 from doppel_data.errors import DoppelError, UsageError
 from doppel_data.manifest import SETS
 from doppel_data.parquet_io import compatible
-from doppel_data.scene import parse_manifest_path
+from doppel_data.scene import Scene, parse_manifest_path, source_id
 from doppel_data.validate.config import ValidateConfig
 
 log = logging.getLogger(__name__)
@@ -48,6 +49,7 @@ def problems(folder: Path) -> list[str]:
         found += _set_problems(folder, s, df)
     found += _leakage(tables)
     found += _caps(folder, tables)
+    found += _review_problems(folder, tables)
     return found
 
 
@@ -143,6 +145,36 @@ def _caps(folder: Path, tables: dict[str, pd.DataFrame]) -> list[str]:
             if n > cap:
                 out.append(f"{s}: scene {scene} has {n} pairs, over the cap of {cap}")
     return out
+
+
+def _review_problems(folder: Path, tables: dict[str, pd.DataFrame]) -> list[str]:
+    """The manifests agree with each scene's review.parquet: nothing dropped is in a set, and
+    pairs of moved images (or judged wrong) carry the label the review gives them."""
+    out: list[str] = []
+    for s, df in tables.items():
+        for scene_name, rows in df[df["path_a"].str.startswith("scenes/")].groupby("scene"):
+            scene = Scene(folder / "data" / "scenes" / str(scene_name))
+            if not scene.review.is_file():
+                continue
+            review = reviews.read(scene)
+            direction = reviews.apply_images(scene.read_images(), review).set_index("image_id")[
+                "direction"
+            ]
+            for r in rows.itertuples(index=False):
+                a, b = source_id(r.image_a), source_id(r.image_b)
+                if {a, b} & review.dropped_images:
+                    out.append(f"{s}: pair {r.pair_id} has an image review dropped")
+                elif (a, b) in review.dropped_pairs:
+                    out.append(f"{s}: pair {r.pair_id} was dropped by review")
+                elif r.source == "natural" and ({a, b} & review.moved.keys()
+                                                or (a, b) in review.wrong_pairs):  # fmt: skip
+                    want = pair_label(direction.get(a), direction.get(b))
+                    want = 1 - want if want is not None and (a, b) in review.wrong_pairs else want
+                    if want != r.label:
+                        out.append(f"{s}: pair {r.pair_id} has label {r.label}; review says "
+                                   f"{want}: run mine-pairs and split again")  # fmt: skip
+    return out[:MAX_LISTED] + ([f"... and {len(out) - MAX_LISTED} more review problems"]
+                               if len(out) > MAX_LISTED else [])  # fmt: skip
 
 
 def run(config: ValidateConfig) -> Path:

@@ -1,0 +1,149 @@
+"""The review page and its small JSON API, served by the standard library on 127.0.0.1.
+
+Routes: ``/`` the page; ``/api/items`` both queues and the decisions so far; ``POST
+/api/decide`` and ``POST /api/undo`` (each written to the scene's ``review.parquet`` before the
+answer); ``/thumb`` and ``/pair`` JPEG thumbnails (the pair with its verified matches drawn).
+Nothing is loaded from the network.
+"""
+
+from __future__ import annotations
+
+import functools
+import io
+import json
+import logging
+import threading
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from typing import Any
+from urllib.parse import parse_qs, urlparse
+
+from doppel_data import reviews
+from doppel_data.colmap.database import Database
+from doppel_data.drawing import matches_tile, thumbnail
+from doppel_data.review import decisions
+from doppel_data.review.catalog import SceneData, items
+from doppel_data.review.page import PAGE
+
+log = logging.getLogger(__name__)
+
+
+class Review:
+    """The state behind the page: the scenes, and one lock for every write."""
+
+    def __init__(self, data: dict[str, SceneData], n_pairs: int) -> None:
+        self.data, self.n_pairs = data, n_pairs
+        self.lock = threading.Lock()
+
+    def listing(self) -> dict[str, Any]:
+        return {"items": items(self.data, self.n_pairs), "decisions": self.decided()}
+
+    def decided(self) -> dict[str, dict[str, Any]]:
+        out = {}
+        for name, d in self.data.items():
+            for r in reviews.read_frame(d.scene).itertuples(index=False):
+                key = (f"image|{name}|{r.image_id}" if r.kind == "image"
+                       else f"pair|{name}|{r.image_a}|{r.image_b}")  # fmt: skip
+                out[key] = {"decision": r.decision, "direction": r.direction}
+        return out
+
+    def change(self, row: dict[str, Any], *, undo: bool) -> tuple[int, dict[str, Any]]:
+        why = decisions.problem(self.data, row, undo=undo)
+        if why:
+            return 400, {"error": why}
+        with self.lock:
+            d = self.data[row["scene"]]
+            decisions.undo(d, row) if undo else decisions.record(d, [row])
+        return 200, {"decisions": self.decided()}
+
+    @functools.lru_cache(maxsize=4096)  # noqa: B019 (one Review a process)
+    def thumb(self, scene: str, image_id: str, height: int) -> bytes | None:
+        d = self.data.get(scene)
+        if d is None or image_id not in d.images.index:
+            return None
+        return _jpeg(thumbnail(d.scene.root / d.images.loc[image_id, "local_path"], height)[0])
+
+    @functools.lru_cache(maxsize=1024)  # noqa: B019
+    def pair(self, scene: str, a: str, b: str, height: int) -> bytes | None:
+        d = self.data.get(scene)
+        if d is None or a not in d.images.index or b not in d.images.index:
+            return None
+        la, lb = d.images.loc[a, "local_path"], d.images.loc[b, "local_path"]
+        points = Database(d.scene.database).inlier_points(la, lb)
+        return _jpeg(matches_tile(d.scene.root / la, d.scene.root / lb, points, height))
+
+
+def _jpeg(image: Any) -> bytes:
+    buf = io.BytesIO()
+    image.save(buf, "JPEG", quality=85)
+    return buf.getvalue()
+
+
+def handler(review: Review) -> type[BaseHTTPRequestHandler]:
+    class Handler(BaseHTTPRequestHandler):
+        def log_message(self, format: str, *args: Any) -> None:
+            log.debug(format, *args)
+
+        def do_GET(self) -> None:
+            url = urlparse(self.path)
+            q = {k: v[0] for k, v in parse_qs(url.query).items()}
+            if url.path == "/":
+                self._send(200, PAGE.encode(), "text/html; charset=utf-8")
+            elif url.path == "/api/items":
+                self._json(200, review.listing())
+            elif url.path == "/thumb":
+                self._image(review.thumb(q.get("scene", ""), q.get("image", ""),
+                                         _height(q, 160)))  # fmt: skip
+            elif url.path == "/pair":
+                self._image(review.pair(q.get("scene", ""), q.get("a", ""), q.get("b", ""),
+                                        _height(q, 260)))  # fmt: skip
+            else:
+                self._json(404, {"error": "not found"})
+
+        def do_POST(self) -> None:
+            route = urlparse(self.path).path
+            if route not in ("/api/decide", "/api/undo"):
+                self._json(404, {"error": "not found"})
+                return
+            try:
+                length = int(self.headers.get("Content-Length", "0"))
+                row = json.loads(self.rfile.read(min(length, 1 << 16)) or b"{}")
+            except ValueError:
+                self._json(400, {"error": "the body must be JSON"})
+                return
+            self._json(*review.change(row, undo=route == "/api/undo"))
+
+        def _image(self, data: bytes | None) -> None:
+            if data is None:
+                self._json(404, {"error": "no such image"})
+            else:
+                self._send(200, data, "image/jpeg", cache=True)
+
+        def _json(self, status: int, body: dict[str, Any]) -> None:
+            self._send(status, json.dumps(body).encode(), "application/json")
+
+        def _send(self, status: int, body: bytes, kind: str, cache: bool = False) -> None:
+            self.send_response(status)
+            self.send_header("Content-Type", kind)
+            self.send_header("Content-Length", str(len(body)))
+            self.send_header("Cache-Control", "max-age=3600" if cache else "no-store")
+            self.end_headers()
+            self.wfile.write(body)
+
+    return Handler
+
+
+def _height(q: dict[str, str], default: int) -> int:
+    try:
+        return min(max(int(q.get("h", default)), 32), 1024)
+    except ValueError:
+        return default
+
+
+def serve(review: Review, port: int) -> ThreadingHTTPServer:
+    """A server bound to 127.0.0.1 (port 0: a free one); the caller runs ``serve_forever``."""
+    return ThreadingHTTPServer(("127.0.0.1", port), handler(review))
+
+
+def address(server: ThreadingHTTPServer) -> str:
+    host, port = server.server_address[:2]
+    return f"http://{host}:{port}/"

@@ -1,0 +1,203 @@
+"""review: decisions by keyboard in headless Chromium, kept across a killed server, honoured
+by mine-pairs, the filter, split and validate; CSV export and import; bad input."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+import requests
+from PIL import Image
+
+from doppel_data.mine import stage as mine
+from doppel_data.sources import synth
+from tests.browser import chromium
+
+CLI = [sys.executable, "-m", "doppel_data.cli"]
+IMAGE_BUTTONS = ["btn-keep", "btn-opposite", "btn-move-north", "btn-move-south", "btn-drop"]
+PAIR_BUTTONS = ["btn-correct", "btn-wrong", "btn-drop"]
+NAV_BUTTONS = ["btn-prev", "btn-next", "btn-undo"]
+
+
+@pytest.fixture(scope="module")
+def mined(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    scenes = tmp_path_factory.mktemp("review") / "scenes"
+    scene = synth.run(
+        synth.SynthConfig(scene="arch", seed=1, views=6, mislabel=2, difficulty=0.0), scenes
+    )
+    mine.run(mine.MineConfig(), scene)
+    return scenes
+
+
+@pytest.fixture
+def scenes(mined: Path, tmp_path: Path) -> Path:
+    out = tmp_path / "scenes"
+    shutil.copytree(mined, out)
+    return out
+
+
+def planted(scene: Path) -> set[str]:
+    images = pd.read_parquet(scene / "images.parquet")
+    return set(images.loc[images["direction"] != images["true_direction"], "image_id"])
+
+
+def start(scenes: Path) -> tuple[subprocess.Popen, str]:
+    server = subprocess.Popen([*CLI, "review", str(scenes)], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True)  # fmt: skip
+    address = server.stdout.readline().strip()
+    assert address.startswith("http://127.0.0.1:"), server.stderr.read()
+    return server, address
+
+
+def decisions(scene: Path) -> pd.DataFrame:
+    path = scene / "review.parquet"
+    return pd.read_parquet(path) if path.is_file() else pd.DataFrame(columns=["kind"])
+
+
+def layout(browser, buttons: list[str]) -> dict:
+    script = ("return {images: Array.from(document.images).map(i => "
+              "[i.getAttribute('src'), i.complete && i.naturalWidth > 0]), "
+              "buttons: Array.from(document.querySelectorAll('button')).map(b => b.id), "
+              "counter: document.getElementById('counter').textContent};")  # fmt: skip
+    return browser.wait(lambda: (lambda v: v if v["images"] and all(ok for _, ok in v["images"])
+                                 else None)(browser.run(script)))  # fmt: skip
+
+
+def test_keyboard_review_fixes_the_planted_images_and_survives_a_kill(
+    scenes: Path, tmp_path: Path
+) -> None:
+    scene = scenes / "arch"
+    wrong = planted(scene)
+    assert len(wrong) == 2
+    server, address = start(scenes)
+    try:
+        with chromium(tmp_path / "profile") as browser:
+            browser.get(address)
+            page = layout(browser, IMAGE_BUTTONS)
+            assert set(IMAGE_BUTTONS + NAV_BUTTONS) <= set(page["buttons"])
+            assert page["counter"].startswith("0 decided / ")
+            shot = browser.screenshot(tmp_path / "image.png")
+            with Image.open(shot) as im:
+                assert im.size[0] >= 800 and im.size[1] >= 500
+            # one key press an image: "o" moves it to the opposite side
+            for n in range(1, len(wrong) + 1):
+                browser.press("o")
+                browser.wait(lambda n=n: len(decisions(scene)) == n)
+            page = layout(browser, PAIR_BUTTONS)  # the queue moved on to the pairs
+            assert set(PAIR_BUTTONS + NAV_BUTTONS) <= set(page["buttons"])
+            assert any("/pair?" in src for src, _ in page["images"])
+            browser.press("x")  # drop the hardest negative
+            browser.wait(lambda: len(decisions(scene)) == 3)
+    finally:
+        server.send_signal(signal.SIGKILL)  # mid-queue, no chance to clean up
+        server.wait(10)
+    got = decisions(scene)
+    moved = got[got["kind"] == "image"]
+    assert set(moved["image_id"]) == wrong and set(moved["decision"]) == {"move"}
+    truth = pd.read_parquet(scene / "images.parquet").set_index("image_id")["true_direction"]
+    assert all(moved["direction"].to_numpy() == truth[moved["image_id"]].to_numpy())
+    dropped = got[got["kind"] == "pair"].iloc[0]
+    assert dropped["decision"] == "drop"
+
+    # a new server resumes: the three decisions are there
+    server, address = start(scenes)
+    try:
+        listing = requests.get(address + "api/items", timeout=10).json()
+        assert len(listing["decisions"]) == 3
+    finally:
+        server.terminate()
+        server.wait(10)
+
+    # later stages honour the decisions
+    out = subprocess.run([*CLI, "split", "--scenes", str(scenes), "--landmarks",
+                          str(landmarks(tmp_path)), "--out", str(tmp_path / "m")],
+                         capture_output=True, text=True)  # fmt: skip
+    assert out.returncode == 2 and "run doppel-data mine-pairs" in out.stderr  # reviews changed
+    subprocess.run([*CLI, "mine-pairs", str(scene)], check=True, capture_output=True)
+    pairs = pd.read_parquet(scene / "pairs.parquet")
+    for side in ("a", "b"):
+        rows = pairs[pairs[f"image_{side}"].isin(wrong)]
+        assert (rows[f"direction_{side}"] == rows[f"image_{side}"].map(truth)).all()
+    same = pairs["image_a"].map(truth) == pairs["image_b"].map(truth)
+    assert (pairs["label"] == same.astype(int)).all()  # every label now the truth's
+    key = (dropped["image_a"], dropped["image_b"])
+    assert key not in set(zip(pairs["image_a"], pairs["image_b"], strict=True))
+    votes = pd.read_parquet(scene / "suspicious.parquet")
+    assert not votes["flagged"].any()
+    subprocess.run([*CLI, "split", "--scenes", str(scenes), "--landmarks",
+                    str(landmarks(tmp_path)), "--out", str(tmp_path / "m")], check=True,
+                   capture_output=True)  # fmt: skip
+    for s in ("train", "train_flip", "train_megadepth", "test"):
+        df = pd.read_parquet(tmp_path / "m" / f"{s}.parquet")
+        assert key not in set(zip(df["image_a"], df["image_b"], strict=True))
+    card = json.loads((tmp_path / "m" / "card.json").read_text())
+    assert card["review"]["total"]["moved_images"] == 2
+    assert card["review"]["total"]["dropped_pairs"] == 1
+    out = subprocess.run([*CLI, "validate", str(tmp_path / "m")], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+
+
+def landmarks(tmp_path: Path) -> Path:
+    path = tmp_path / "landmarks.csv"
+    path.write_text("scene,category,split\narch,synth:1,train\n")
+    return path
+
+
+def test_csv_export_import_undo_and_bad_input(scenes: Path, tmp_path: Path) -> None:
+    scene = scenes / "arch"
+    wrong = sorted(planted(scene))
+    csv = tmp_path / "d.csv"
+    csv.write_text("scene,kind,image_id,image_a,image_b,decision,direction\n"
+                   f"arch,image,{wrong[0]},,,move,north\n"
+                   f"arch,image,{wrong[1]},,,keep,\n")  # fmt: skip
+    out = subprocess.run([*CLI, "review", str(scenes), "--import", str(csv)], capture_output=True,
+                         text=True)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert len(decisions(scene)) == 2
+    back = tmp_path / "back.csv"
+    subprocess.run([*CLI, "review", str(scenes), "--export", str(back)], check=True)
+    assert back.read_text().splitlines() == csv.read_text().splitlines()
+
+    # an unknown image: one line naming the row, nothing imported
+    bad = tmp_path / "bad.csv"
+    bad.write_text("scene,kind,image_id,image_a,image_b,decision,direction\n"
+                   f"arch,image,{wrong[0]},,,drop,\narch,image,synth:nope,,,keep,\n")  # fmt: skip
+    out = subprocess.run([*CLI, "review", str(scenes), "--import", str(bad)], capture_output=True,
+                         text=True)  # fmt: skip
+    assert out.returncode == 2 and "line 3" in out.stderr and "synth:nope" in out.stderr
+    assert "Traceback" not in out.stderr
+    assert set(decisions(scene)["decision"]) == {"move", "keep"}
+    bad.write_text("scene,kind,image_id,image_a,image_b,decision,direction\n"
+                   "elsewhere,image,x,,,keep,\n")  # fmt: skip
+    out = subprocess.run([*CLI, "review", str(scenes), "--import", str(bad)], capture_output=True,
+                         text=True)  # fmt: skip
+    assert out.returncode == 2 and "unknown scene 'elsewhere'" in out.stderr
+
+    # a second server is refused while the first runs; undo removes a decision
+    server, address = start(scenes)
+    try:
+        out = subprocess.run([*CLI, "review", str(scenes)], capture_output=True, text=True)
+        assert out.returncode == 2 and "another review runs there" in out.stderr
+        body = {"scene": "arch", "kind": "image", "image_id": wrong[1]}
+        answer = requests.post(address + "api/undo", json=body, timeout=10).json()
+        assert f"image|arch|{wrong[1]}" not in answer["decisions"]
+        answer = requests.post(address + "api/decide", json={**body, "decision": "sideways"},
+                               timeout=10)  # fmt: skip
+        assert answer.status_code == 400 and "sideways" in answer.json()["error"]
+    finally:
+        server.terminate()
+        server.wait(10)
+    assert list(decisions(scene)["image_id"]) == [wrong[0]]
+
+
+def test_a_scene_without_the_filter_votes_names_the_command(scenes: Path) -> None:
+    (scenes / "arch" / "suspicious.parquet").unlink()
+    out = subprocess.run([*CLI, "review", str(scenes)], capture_output=True, text=True)
+    assert out.returncode == 2 and "doppel-data mine-pairs" in out.stderr
+    assert "Traceback" not in out.stderr
