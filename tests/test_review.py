@@ -160,6 +160,11 @@ def test_csv_export_import_undo_and_bad_input(scenes: Path, tmp_path: Path) -> N
                          text=True)  # fmt: skip
     assert out.returncode == 0, out.stderr
     assert len(decisions(scene)) == 2
+    # the filter votes on the reviewed labels, and a kept image is not flagged again
+    subprocess.run([*CLI, "filter", str(scene)], check=True, capture_output=True)
+    votes = pd.read_parquet(scene / "suspicious.parquet").set_index("image_id")
+    assert not votes.loc[wrong, "flagged"].any()
+    assert votes.loc[wrong[0], "direction"] == "north"
     back = tmp_path / "back.csv"
     subprocess.run([*CLI, "review", str(scenes), "--export", str(back)], check=True)
     assert back.read_text().splitlines() == csv.read_text().splitlines()

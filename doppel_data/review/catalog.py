@@ -11,6 +11,7 @@ import pandas as pd
 from doppel_data import reviews
 from doppel_data.directions import LABELS
 from doppel_data.errors import UsageError
+from doppel_data.parquet_io import read_checked
 from doppel_data.scene import Scene
 from doppel_data.schemas import SUSPICIOUS
 
@@ -53,7 +54,7 @@ def _scene(scene: Scene) -> SceneData:
     images = scene.read_images().drop_duplicates("image_id").set_index("image_id")
     pairs = scene.read_pairs()
     pairs = pairs[pairs["verified"]][["image_a", "image_b", "label", "n_inliers"]]
-    votes = scene._read(scene.suspicious, SUSPICIOUS, "run doppel-data filter")
+    votes = read_checked(scene.suspicious, SUSPICIOUS, hint=f"run doppel-data filter {scene.root}")
     found = set(images["direction"].dropna())
     directions = [d for d in LABELS if d in found] or list(LABELS)
     keys = zip(pairs["image_a"], pairs["image_b"], strict=True)
