@@ -20,7 +20,6 @@ from pathlib import Path
 import pandas as pd
 import pyarrow as pa
 
-from doppel_data.directions import pair_label
 from doppel_data.parquet_io import read_checked, write_table
 from doppel_data.scene import Scene
 
@@ -105,25 +104,14 @@ def apply_images(images: pd.DataFrame, reviews: Reviews) -> pd.DataFrame:
 
 
 def apply_pairs(pairs: pd.DataFrame, reviews: Reviews) -> pd.DataFrame:
-    """Pairs of dropped images and dropped pairs leave; moved images' pairs are relabelled;
-    pairs judged wrong get the other label."""
-    if not any(reviews.counts().values()):
+    """Of pairs built from :func:`apply_images`' table (so moved images are relabelled and
+    dropped ones gone already): dropped pairs leave, pairs judged wrong get the other label."""
+    if not (reviews.dropped_pairs or reviews.wrong_pairs):
         return pairs
     keys = list(zip(pairs["image_a"], pairs["image_b"], strict=True))
-    drop = pairs["image_a"].isin(reviews.dropped_images) | pairs["image_b"].isin(
-        reviews.dropped_images
-    )
-    drop |= pd.Series([k in reviews.dropped_pairs for k in keys], index=pairs.index)
-    out = pairs[~drop].copy()
-    for side in ("a", "b"):
-        new = out[f"image_{side}"].map(reviews.moved)
-        out[f"direction_{side}"] = new.where(new.notna(), out[f"direction_{side}"])
-    labels = [pair_label(a, b) for a, b in zip(out["direction_a"], out["direction_b"], strict=True)]
-    wrong = [(a, b) in reviews.wrong_pairs for a, b in zip(out["image_a"], out["image_b"],
-                                                              strict=True)]  # fmt: skip
-    out["label"] = pd.array(
-        [None if lab is None else (1 - lab if w else lab) for lab, w in zip(labels, wrong,
-                                                                             strict=True)],
-        dtype="Int8",
-    )  # fmt: skip
+    out = pairs[[k not in reviews.dropped_pairs for k in keys]].copy()
+    keys = zip(out["image_a"], out["image_b"], strict=True)
+    wrong = pd.Series([k in reviews.wrong_pairs for k in keys], index=out.index)
+    wrong &= out["label"].notna()
+    out.loc[wrong, "label"] = 1 - out.loc[wrong, "label"]
     return out

@@ -44,6 +44,9 @@ class Browser:
         body = {"actions": [{"type": "key", "id": "keyboard", "actions": actions}]}
         requests.post(f"{self.url}/actions", json=body, timeout=60)
 
+    def title(self) -> str:
+        return requests.get(f"{self.url}/title", timeout=10).json()["value"]
+
     def screenshot(self, out: Path) -> Path:
         data = requests.get(f"{self.url}/screenshot", timeout=60).json()["value"]
         out.write_bytes(base64.b64decode(data))

@@ -5,22 +5,16 @@ from __future__ import annotations
 import json
 import re
 import shutil
-import socket
-import subprocess
-import time
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
-import requests
 from sklearn.metrics import average_precision_score, roc_auc_score
 
 from doppel_data.report import stage as report
 from doppel_data.split import stage as split
-
-CHROME_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-               "--disable-component-update", "--no-first-run"]  # fmt: skip
+from tests.browser import chromium
 
 
 @pytest.fixture(scope="module")
@@ -91,46 +85,16 @@ def test_a_single_label_manifest_reports_undefined_ap(
     assert "undefined (one label)" in index.read_text()
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_page_opens_in_headless_chromium_without_broken_images(
     reported: tuple[Path, Path], tmp_path: Path
 ) -> None:
-    if not (shutil.which("chromium") and shutil.which("chromedriver")):
-        pytest.skip("Debian packages chromium and chromium-driver are not installed")
     _, index = reported
-    port = _free_port()
-    driver = subprocess.Popen(["chromedriver", f"--port={port}"], stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL)  # fmt: skip
-    base = f"http://127.0.0.1:{port}"
-    try:
-        for _ in range(100):
-            try:
-                requests.get(f"{base}/status", timeout=1)
-                break
-            except requests.ConnectionError:
-                time.sleep(0.1)
-        caps = {"capabilities": {"alwaysMatch": {"browserName": "chrome", "goog:chromeOptions": {
-            "binary": shutil.which("chromium"),
-            "args": [*CHROME_ARGS, f"--user-data-dir={tmp_path / 'profile'}"]}}}}  # fmt: skip
-        session = requests.post(f"{base}/session", json=caps, timeout=60).json()["value"][
-            "sessionId"
-        ]
-        url = f"{base}/session/{session}"
-        requests.post(f"{url}/url", json={"url": index.resolve().as_uri()}, timeout=60)
+    with chromium(tmp_path / "profile") as browser:
+        browser.get(index.resolve().as_uri())
         script = ("return Array.from(document.images).map(i => "
                   "[i.getAttribute('src'), i.complete && i.naturalWidth > 0]);")  # fmt: skip
-        images = requests.post(f"{url}/execute/sync", json={"script": script, "args": []},
-                               timeout=60).json()["value"]  # fmt: skip
-        title = requests.get(f"{url}/title", timeout=10).json()["value"]
-        requests.delete(url, timeout=30)
-    finally:
-        driver.terminate()
-        driver.wait(10)
+        images = browser.run(script)
+        title = browser.title()
     assert title == "Dataset report"
     assert len(images) >= 10
     assert [src for src, ok in images if not ok] == []

@@ -75,14 +75,6 @@ class Database:
         """COLMAP pair ids (int64) of the pairs matched already, also those with no match."""
         return self._frame("SELECT pair_id FROM matches", ("pair_id",))["pair_id"].to_numpy()
 
-    def matched_pairs(self) -> set[tuple[str, str]]:
-        """Name pairs (sorted) that were matched already (small databases: tests, flip)."""
-        names = {iid: n for n, iid in self.image_ids().items()}
-        a, b = split_pair_ids(self.matched_pair_ids())
-        return {
-            tuple(sorted((names[i], names[j]))) for i, j in zip(a.tolist(), b.tolist(), strict=True)
-        }
-
     def _frame(self, query: str, columns: tuple[str, ...], batch: int = 200_000
                ) -> pd.DataFrame:  # fmt: skip
         """Integer columns of a query, fetched in batches into arrays: no list of millions of

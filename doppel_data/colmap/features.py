@@ -160,9 +160,10 @@ def read_pair_file(path: Path, size: int) -> Iterator[list[tuple[str, str]]]:
             yield chunk  # type: ignore[misc]
 
 
-def match_missing(config: ColmapConfig, db: Path, pairs: Path | list[tuple[str, str]]) -> None:
+def match_missing(config: ColmapConfig, db: Path, pairs: Path | list[tuple[str, str]]) -> int:
     """Match and verify the pairs (a pair file or a list) not matched yet, in chunks: memory
-    holds one chunk of names and the database's pair ids (8 bytes a matched pair)."""
+    holds one chunk of names and the database's pair ids (8 bytes a matched pair). Returns
+    the number of pairs asked for."""
     dev = options.device(config.device)
     reader = Database(db)
     ids, done = reader.image_ids(), np.sort(reader.matched_pair_ids())
@@ -177,6 +178,7 @@ def match_missing(config: ColmapConfig, db: Path, pairs: Path | list[tuple[str, 
             todo = [p for p, d in zip(chunk, _is_done(chunk, ids, done), strict=True) if not d]
             match(db, todo, config, dev)
             advance(len(todo))
+    return total
 
 
 def _pair_chunks(pairs: Path | list[tuple[str, str]], size: int) -> Iterator[list]:

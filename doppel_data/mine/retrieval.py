@@ -34,10 +34,9 @@ SETTINGS = {"words": N_WORDS, "sample": [SAMPLE_PER_IMAGE, SAMPLE_IMAGES],
             "pca": [FULL_BYTES, PCA_DIMS, PCA_SAMPLE], "version": 3}  # fmt: skip
 
 
-def vectors(db_path: Path, names: list[str], seed: int = 0, dims: int | None = None
-            ) -> np.ndarray:  # fmt: skip
-    """One L2-normalised descriptor per image name (rows in the order of ``names``); ``dims``
-    forces a PCA size (0: none), else it follows ``FULL_BYTES``."""
+def vectors(db_path: Path, names: list[str], seed: int = 0) -> np.ndarray:
+    """One L2-normalised descriptor per image name (rows in the order of ``names``), reduced
+    by PCA past ``FULL_BYTES``."""
     db = Database(db_path)
     rng = np.random.default_rng(seed)
     centres = visual_words(db, names, rng)
@@ -46,9 +45,7 @@ def vectors(db_path: Path, names: list[str], seed: int = 0, dims: int | None = N
         for i, d in enumerate(db.iter_descriptors(names)):
             full[i] = vlad(d, centres)
             advance(1)
-    if dims is None:
-        dims = 0 if full.size * 4 <= FULL_BYTES else PCA_DIMS
-    return reduce(full, dims, rng)
+    return reduce(full, 0 if full.size * 4 <= FULL_BYTES else PCA_DIMS, rng)
 
 
 def visual_words(db: Database, names: list[str], rng: np.random.Generator) -> np.ndarray:
@@ -134,10 +131,9 @@ def top_k(vectors: np.ndarray, k: int) -> np.ndarray:
     return np.stack([keys // n, keys % n], axis=1)
 
 
-def candidate_pairs(db_path: Path, names: list[str], k: int, dims: int | None = None
-                    ) -> np.ndarray:  # fmt: skip
+def candidate_pairs(db_path: Path, names: list[str], k: int) -> np.ndarray:
     """Index pairs into ``names`` that retrieval proposes for matching."""
-    pairs = top_k(vectors(db_path, names, dims=dims), k)
+    pairs = top_k(vectors(db_path, names), k)
     log.info("retrieval: %s candidate pairs for %s images (top %d each)", f"{len(pairs):,}",
              f"{len(names):,}", k)  # fmt: skip
     return pairs

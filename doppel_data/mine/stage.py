@@ -101,22 +101,17 @@ def run(config: MineConfig, scene: Scene | Path) -> Path:
         raise UsageError(f"{scene.root}: {len(images)} readable images; a scene needs at least 2")
     names = sorted(images["local_path"])
     candidates = candidates_file(config, scene, names)
-    match_missing(config, scene.database, candidates)
+    n_candidates = match_missing(config, scene.database, candidates)
     review = reviews.read(scene)  # a person's decisions: labels change, nothing is re-matched
     raw = Database(scene.database).pairs()
     pairs = build_pairs(scene.name, reviews.apply_images(images, review), raw, config.min_inliers)
     pairs = reviews.apply_pairs(pairs, review)
     write_frame(pairs, schemas.PAIRS, scene.pairs)
     votes = knn.write_suspicious(config, scene, pairs)
-    counts = summary(scene, pairs, len(names), _lines(candidates), votes)
+    counts = summary(scene, pairs, len(names), n_candidates, votes)
     counts["review"] = review.counts()
     stages.complete("mine-pairs", config, scene, {**counts, "rejected_images": rejected})
     return scene.pairs
-
-
-def _lines(path: Path) -> int:
-    with open(path, "rb") as f:
-        return sum(chunk.count(b"\n") for chunk in iter(lambda: f.read(1 << 20), b""))
 
 
 def build_pairs(

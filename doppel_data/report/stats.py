@@ -88,15 +88,7 @@ def summarize(sets: dict[str, pd.DataFrame]) -> dict:
 
 
 def totals(frames: list[pd.DataFrame]) -> dict:
-    """:func:`table` over every set at once, without concatenating the sets."""
-    inl = np.concatenate([f["n_inliers"].to_numpy(float) for f in frames])
-    ids = pd.concat([f[c] for f in frames for c in ("image_a", "image_b")], ignore_index=True)
-    return {
-        "images": int(ids.nunique()),
-        "pairs": len(inl),
-        "positives": sum(int((f["label"] == 1).sum()) for f in frames),
-        "negatives": sum(int((f["label"] == 0).sum()) for f in frames),
-        "mean_matches": _num(inl.mean()) if len(inl) else None,
-        "p95_matches": _num(np.percentile(inl, 95)) if len(inl) else None,
-        "scenes": int(pd.concat([f["scene"] for f in frames]).nunique()),
-    }
+    """:func:`table` over every set at once, concatenating only the columns it reads."""
+    cols = ["scene", "image_a", "image_b", "label", "n_inliers"]
+    every = pd.concat([f[cols] for f in frames], ignore_index=True)
+    return {**table(every), "scenes": int(every["scene"].nunique())}

@@ -154,27 +154,34 @@ def _review_problems(folder: Path, tables: dict[str, pd.DataFrame]) -> list[str]
     for s, df in tables.items():
         for scene_name, rows in df[df["path_a"].str.startswith("scenes/")].groupby("scene"):
             scene = Scene(folder / "data" / "scenes" / str(scene_name))
-            if not scene.review.is_file():
-                continue
-            review = reviews.read(scene)
-            direction = reviews.apply_images(scene.read_images(), review).set_index("image_id")[
-                "direction"
-            ]
-            for r in rows.itertuples(index=False):
-                a, b = source_id(r.image_a), source_id(r.image_b)
-                if {a, b} & review.dropped_images:
-                    out.append(f"{s}: pair {r.pair_id} has an image review dropped")
-                elif (a, b) in review.dropped_pairs:
-                    out.append(f"{s}: pair {r.pair_id} was dropped by review")
-                elif r.source == "natural" and ({a, b} & review.moved.keys()
-                                                or (a, b) in review.wrong_pairs):  # fmt: skip
-                    want = pair_label(direction.get(a), direction.get(b))
-                    want = 1 - want if want is not None and (a, b) in review.wrong_pairs else want
-                    if want != r.label:
-                        out.append(f"{s}: pair {r.pair_id} has label {r.label}; review says "
-                                   f"{want}: run mine-pairs and split again")  # fmt: skip
-    return out[:MAX_LISTED] + ([f"... and {len(out) - MAX_LISTED} more review problems"]
-                               if len(out) > MAX_LISTED else [])  # fmt: skip
+            if scene.review.is_file():
+                out += _scene_review_problems(s, scene, rows)
+    extra = (
+        [f"... and {len(out) - MAX_LISTED} more review problems"] if len(out) > MAX_LISTED else []
+    )
+    return out[:MAX_LISTED] + extra
+
+
+def _scene_review_problems(s: str, scene: Scene, rows: pd.DataFrame) -> list[str]:
+    review = reviews.read(scene)
+    images = reviews.apply_images(scene.read_images(), review)
+    direction = images.set_index("image_id")["direction"]
+    out = []
+    for r in rows.itertuples(index=False):
+        a, b = source_id(r.image_a), source_id(r.image_b)
+        if {a, b} & review.dropped_images:
+            out.append(f"{s}: pair {r.pair_id} has an image review dropped")
+        elif (a, b) in review.dropped_pairs:
+            out.append(f"{s}: pair {r.pair_id} was dropped by review")
+        elif r.source == "natural" and ({a, b} & review.moved.keys()
+                                         or (a, b) in review.wrong_pairs):  # fmt: skip
+            want = pair_label(direction.get(a), direction.get(b))
+            if want is not None and (a, b) in review.wrong_pairs:
+                want = 1 - want
+            if want != r.label:
+                out.append(f"{s}: pair {r.pair_id} has label {r.label}; review says {want}: "
+                           "run mine-pairs and split again")  # fmt: skip
+    return out
 
 
 def run(config: ValidateConfig) -> Path:
