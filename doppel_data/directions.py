@@ -105,7 +105,7 @@ for _entry in (
 
 # Facade-like nouns -> languages.
 _NOUNS: dict[str, frozenset[str]] = {}
-for _langs, _nouns in (
+for _lang, _nouns in (
     (
         "en",
         "facade facades side sides face faces elevation elevations view views front fronts "
@@ -117,7 +117,7 @@ for _langs, _nouns in (
     ("it", "facciata facciate lato fianco prospetto vista veduta parete portale"),
 ):
     for _noun in _nouns.split():
-        _NOUNS[_noun] = _NOUNS.get(_noun, frozenset()) | {_langs}
+        _NOUNS[_noun] = _NOUNS.get(_noun, frozenset()) | {_lang}
 
 # Words allowed between a noun and the direction that follows it ("view from the north").
 _CONNECTIVES = {

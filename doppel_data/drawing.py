@@ -18,8 +18,8 @@ def thumbnail(path: Path, height: int) -> tuple[Image.Image, float]:
         tile = Image.new("RGB", (height * 4 // 3, height), (200, 200, 200))
         ImageDraw.Draw(tile).text((6, height // 2), "image file missing", fill="black")
         return tile, 0.0
-    with Image.open(path) as im:
-        im = im.convert("RGB")
+    with Image.open(path) as opened:
+        im = opened.convert("RGB")
         scale = height / im.height
         return im.resize((max(1, round(im.width * scale)), height)), scale
 

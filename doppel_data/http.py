@@ -26,6 +26,7 @@ from typing import Any, Protocol
 from urllib.parse import urljoin, urlsplit
 
 import requests
+from requests.__version__ import __version__ as requests_version
 
 from doppel_data import __version__
 from doppel_data.errors import RemoteError, UsageError
@@ -47,7 +48,7 @@ def is_wikimedia(url: str) -> bool:
 def user_agent(contact: str | None) -> str:
     """The User-Agent of the Wikimedia policy: tool/version (contact) library/version."""
     who = f" ({contact})" if contact else ""
-    return f"doppel-data/{__version__}{who} requests/{requests.__version__}"
+    return f"doppel-data/{__version__}{who} requests/{requests_version}"
 
 
 @dataclass(kw_only=True)
@@ -151,7 +152,7 @@ class LocalGate:
         self.permits.pause(host, seconds)
 
     def pause_left(self, host: str) -> float:
-        return self.permits.pause_left(host)
+        return float(self.permits.pause_left(host))
 
 
 class TransientError(Exception):
@@ -212,23 +213,24 @@ class PoliteClient:
         while (left := self.gate.pause_left(host)) > 0:
             self._sleep(min(left, 1.0))
 
-    def api_permit(self, url: str):
+    def api_permit(self, url: str) -> AbstractContextManager[None]:
         """One API request at a time to this host (across the cluster with a Ray gate)."""
         return self.gate.api(urlsplit(url).hostname or "")
 
-    def download_permit(self, url: str):
+    def download_permit(self, url: str) -> AbstractContextManager[None]:
         return self.gate.download(urlsplit(url).hostname or "")
 
     def _backoff(self, attempt: int) -> float:
         p = self.politeness
-        base = min(p.backoff_max_s, p.backoff_s * 2**attempt)
+        base = min(p.backoff_max_s, p.backoff_s * 2.0**attempt)
         return base * random.uniform(0.5, 1.0) * self.scale
 
-    def get(self, url: str, params: dict | None = None) -> requests.Response:
+    def get(self, url: str, params: dict[str, Any] | None = None) -> requests.Response:
         return self.request("GET", url, params=params)
 
-    def request(self, method: str, url: str, *, params: dict | None = None,
-                data: Any = None, headers: dict | None = None) -> requests.Response:  # fmt: skip
+    def request(self, method: str, url: str, *, params: dict[str, Any] | None = None,
+                data: Any = None,
+                headers: dict[str, Any] | None = None) -> requests.Response:  # fmt: skip
         """A request with retries; returns the last response (maybe 4xx), body fully read.
         Retry-After on 429, 503 and database lag (maxlag) pauses every request to the host."""
         last = "no attempt"
@@ -260,8 +262,8 @@ class PoliteClient:
             "the server may be down or rate-limiting, try again later"
         )
 
-    def _following(self, method: str, url: str, params: dict | None, data: Any,
-                   headers: dict | None) -> requests.Response:  # fmt: skip
+    def _following(self, method: str, url: str, params: dict[str, Any] | None, data: Any,
+                   headers: dict[str, Any] | None) -> requests.Response:  # fmt: skip
         for _ in range(MAX_REDIRECTS + 1):
             try:
                 self.requests_sent += 1

@@ -10,6 +10,7 @@ import csv
 import io
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 from doppel_data.errors import UsageError
 from doppel_data.parquet_io import write_bytes_atomic
@@ -27,7 +28,9 @@ def landmarks_path(path: Path | None, packaged: str = PACKAGED) -> Path:
     return Path(str(resources.files("doppel_data") / "manifests" / packaged))
 
 
-def read_lists(main: Path | None, flip: Path | None, *, packaged_flip: bool) -> list[dict]:
+def read_lists(
+    main: Path | None, flip: Path | None, *, packaged_flip: bool
+) -> list[dict[str, Any]]:
     """The rows of a build: the main list, then the flip-only list (``flip``, or the packaged
     one with ``packaged_flip``), whose rows must all be training scenes; each scene once."""
     rows = [{**r, "list": str(landmarks_path(main))} for r in read_landmarks(main)]
@@ -46,7 +49,7 @@ def read_lists(main: Path | None, flip: Path | None, *, packaged_flip: bool) -> 
     return rows
 
 
-def write_landmarks(rows: list[dict], path: Path) -> Path:
+def write_landmarks(rows: list[dict[str, Any]], path: Path) -> Path:
     """One CSV of several lists (the build's ``OUT/landmarks.csv``, which split reads)."""
     columns = ["scene", "category", "split"]
     columns += sorted({k for r in rows for k in r} - set(columns))
@@ -72,7 +75,8 @@ def read_landmarks(path: Path | None) -> list[dict[str, str]]:
         raise UsageError(f"{path}: not UTF-8 text ({e.reason} at byte {e.start})") from None
     except csv.Error as e:
         raise UsageError(f"{path}: not a CSV file ({e})") from None
-    out, seen = [], {}
+    out: list[dict[str, Any]] = []
+    seen: dict[str, int] = {}
     for line, raw in rows:
         if None in raw:
             raise UsageError(f"{path}:{line}: more fields than the header names")

@@ -10,6 +10,7 @@ rows that ``report`` shows and ``compare-paper`` checks against :data:`TOLERANCE
 from __future__ import annotations
 
 import csv
+import io
 from importlib import resources
 from typing import Any
 
@@ -31,8 +32,7 @@ TOLERANCES = {"scene_count": 0, "pairs_share": 0.25, "matches_factor": 2.0, "ap_
 def scenes() -> list[dict[str, Any]]:
     """The paper's 56 named scenes, numbers as floats (None where the paper gives none)."""
     path = resources.files("doppel_data") / "paper_data" / "scenes.csv"
-    with path.open(encoding="utf-8", newline="") as f:
-        rows = list(csv.DictReader(f))
+    rows = list(csv.DictReader(io.StringIO(path.read_text(encoding="utf-8"), newline="")))
     for row in rows:
         for k, v in row.items():
             if k.startswith(("mean_", "p95_", "ap_")) and k != "ap_table_name":
@@ -48,7 +48,7 @@ def _ratio_ok(ours: float | None, paper: float | None, factor: float) -> bool:
     return max(ours / paper, paper / ours) <= factor
 
 
-def scene_rows(report: dict, names: dict[str, str]) -> list[dict[str, Any]]:
+def scene_rows(report: dict[str, Any], names: dict[str, str]) -> list[dict[str, Any]]:
     """One row per paper scene and per scene of ours, matched by ``names`` (our scene ->
     paper name). ``status``: ``ok``; ``missing`` (no pairs of ours); ``no natural negatives``
     (a paper training scene that mining gave no negative: its flip set's numbers); ``not in
@@ -74,18 +74,20 @@ def scene_rows(report: dict, names: dict[str, str]) -> list[dict[str, Any]]:
         for scene, table in sets.get(set_name, {}).get("scenes", {}).items():
             if scene not in mapped:
                 mapped.add(scene)
-                ours = _ours(sets, set_name, scene, table)
+                figures = _ours(sets, set_name, scene, table)
                 split = "test" if set_name == "test" else "train"
                 out.append({"paper_name": None, "split": split, "scene": scene,
-                            "status": "not in paper", **ours})  # fmt: skip
+                            "status": "not in paper", **figures})  # fmt: skip
     return out
 
 
-def _scene_table(sets: dict, set_name: str, scene: str | None) -> dict | None:
+def _scene_table(sets: dict[str, Any], set_name: str, scene: str | None) -> dict[str, Any] | None:
     return sets.get(set_name, {}).get("scenes", {}).get(scene) if scene else None
 
 
-def _ours(sets: dict, set_name: str, scene: str | None, table: dict | None) -> dict[str, Any]:
+def _ours(
+    sets: dict[str, Any], set_name: str, scene: str | None, table: dict[str, Any] | None
+) -> dict[str, Any]:
     if not table:
         return {"mean": None, "p95": None, "ap_matches": None, "ap_ratio": None, "pairs": 0}
     base = sets[set_name].get("baselines") or {}
@@ -95,12 +97,12 @@ def _ours(sets: dict, set_name: str, scene: str | None, table: dict | None) -> d
             "ap_matches": ap["matches"], "ap_ratio": ap["ratio"]}  # fmt: skip
 
 
-def totals_rows(report: dict) -> list[dict[str, Any]]:
+def totals_rows(report: dict[str, Any]) -> list[dict[str, Any]]:
     """Our totals beside the paper's: images, scenes, pairs, negatives, each set's pairs."""
     sets, t = report["sets"], report["totals"]
 
     def pairs(name: str) -> int:
-        return sets.get(name, {}).get("totals", {}).get("pairs", 0)
+        return int(sets.get(name, {}).get("totals", {}).get("pairs", 0))
 
     def n_scenes(name: str) -> int:
         return len(sets.get(name, {}).get("scenes", {}))
@@ -119,14 +121,16 @@ def totals_rows(report: dict) -> list[dict[str, Any]]:
     return [{"figure": k, "ours": ours[k], "paper": v} for k, v in TOTALS.items()]
 
 
-def compare(report: dict, names: dict[str, str]) -> dict[str, Any]:
+def compare(report: dict[str, Any], names: dict[str, str]) -> dict[str, Any]:
     """The comparison report.json carries: scene rows, totals rows, and every difference."""
     rows, totals = scene_rows(report, names), totals_rows(report)
     return {"scenes": rows, "totals": totals, "tolerances": TOLERANCES,
             "differences": differences(rows, totals, report)}  # fmt: skip
 
 
-def differences(rows: list[dict], totals: list[dict], report: dict) -> list[str]:
+def differences(
+    rows: list[dict[str, Any]], totals: list[dict[str, Any]], report: dict[str, Any]
+) -> list[str]:
     """One line per figure further from the paper's than :data:`TOLERANCES` allows."""
     tol = TOLERANCES
     out = []

@@ -33,7 +33,7 @@ def close_pairs(
     compared ``cells`` at a time (4M: 32 MiB of xor, whatever the number of images)."""
     a, b = a.astype(np.uint64), b.astype(np.uint64)
     chunk = max(1, cells // max(len(b), 1))
-    out = []
+    out: list[tuple[int, int, int]] = []
     for start in range(0, len(a), chunk):
         x = a[start : start + chunk, None] ^ b[None, :]
         dist = np.bitwise_count(x)

@@ -31,13 +31,17 @@ class _Rate(ProgressColumn):
         return Text(f"{speed:.1f} {self.unit}/s" if speed else f"- {self.unit}/s")
 
 
+def _no_progress(n: int = 1) -> None:
+    pass
+
+
 @contextmanager
 def progress_bar(
     description: str, *, total: int, unit: str | None = None
 ) -> Iterator[Callable[[int], None]]:
     """Yields ``advance(n)``; draws on stderr when it is a terminal (with ``unit``: a rate)."""
     if total == 0 or not sys.stderr.isatty():
-        yield lambda n=1: None
+        yield _no_progress
         return
     columns = (
         TextColumn("[progress.description]{task.description}"),
@@ -49,4 +53,8 @@ def progress_bar(
     )
     with Progress(*columns, transient=True) as progress:
         task = progress.add_task(description, total=total)
-        yield lambda n=1: progress.advance(task, n)
+
+        def advance(n: int = 1) -> None:
+            progress.advance(task, n)
+
+        yield advance

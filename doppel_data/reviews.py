@@ -110,8 +110,8 @@ def apply_pairs(pairs: pd.DataFrame, reviews: Reviews) -> pd.DataFrame:
         return pairs
     keys = list(zip(pairs["image_a"], pairs["image_b"], strict=True))
     out = pairs[[k not in reviews.dropped_pairs for k in keys]].copy()
-    keys = zip(out["image_a"], out["image_b"], strict=True)
-    wrong = pd.Series([k in reviews.wrong_pairs for k in keys], index=out.index)
+    kept = zip(out["image_a"], out["image_b"], strict=True)
+    wrong = pd.Series([k in reviews.wrong_pairs for k in kept], index=out.index)
     wrong &= out["label"].notna()
     out.loc[wrong, "label"] = 1 - out.loc[wrong, "label"]
     return out

@@ -46,10 +46,12 @@ class Stage:
     writes_folder: bool = True  # its target is a folder it writes (and locks while it runs)
 
     def config_class(self) -> type:
-        return _load(self.config)
+        cls: type = _load(self.config)
+        return cls
 
     def load(self) -> Callable[..., Path]:
-        return _load(self.runner)
+        runner: Callable[..., Path] = _load(self.runner)
+        return runner
 
 
 def _load(path: str) -> Any:

@@ -49,7 +49,7 @@ class Database:
         finally:
             con.close()
 
-    def _sql(self, query: str, args: tuple = ()) -> list[tuple]:
+    def _sql(self, query: str, args: tuple[object, ...] = ()) -> list[tuple[Any, ...]]:
         if not self.path.exists():
             return []
         with self._connect() as con:
@@ -73,7 +73,10 @@ class Database:
 
     def matched_pair_ids(self) -> np.ndarray:
         """COLMAP pair ids (int64) of the pairs matched already, also those with no match."""
-        return self._frame("SELECT pair_id FROM matches", ("pair_id",))["pair_id"].to_numpy()
+        ids: np.ndarray = self._frame("SELECT pair_id FROM matches", ("pair_id",))[
+            "pair_id"
+        ].to_numpy()
+        return ids
 
     def _frame(self, query: str, columns: tuple[str, ...], batch: int = 200_000
                ) -> pd.DataFrame:  # fmt: skip

@@ -181,7 +181,7 @@ def match_missing(config: ColmapConfig, db: Path, pairs: Path | list[tuple[str, 
     return total
 
 
-def _pair_chunks(pairs: Path | list[tuple[str, str]], size: int) -> Iterator[list]:
+def _pair_chunks(pairs: Path | list[tuple[str, str]], size: int) -> Iterator[list[tuple[str, str]]]:
     if isinstance(pairs, Path):
         yield from read_pair_file(pairs, size)
     else:
@@ -196,9 +196,10 @@ def _is_done(chunk: list[tuple[str, str]], ids: dict[str, int], done: np.ndarray
         return np.zeros(len(chunk), bool)
     keys = MAX_IMAGES * np.minimum(a, b) + np.maximum(a, b)
     found = done[np.searchsorted(done, keys).clip(max=len(done) - 1)] == keys
-    return (a >= 0) & (b >= 0) & found
+    done_here: np.ndarray = (a >= 0) & (b >= 0) & found
+    return done_here
 
 
-def _chunks(items: list, size: int) -> list[list]:
+def _chunks(items: list[Any], size: int) -> list[list[Any]]:
     """Work in pieces so that progress shows (each pycolmap call is opaque)."""
     return [items[i : i + size] for i in range(0, len(items), size)] or [[]]

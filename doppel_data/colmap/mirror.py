@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import io
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -23,7 +24,7 @@ from doppel_data.parquet_io import write_bytes_atomic, write_table
 from doppel_data.scene import FLIP_SUFFIX, Scene, flip_id
 
 
-def mirror(scene: Scene, image: pd.Series) -> dict:
+def mirror(scene: Scene, image: pd.Series) -> dict[str, Any]:
     """Write the mirrored copy of one image (once); its images.parquet row."""
     from PIL import Image, ImageOps
 
@@ -54,7 +55,7 @@ def mirror_pairs(
     image id -> path for originals and mirrors, and the number of mirrors."""
     images = images.drop_duplicates("image_id").set_index("image_id", drop=False)
     sides = rng.choice(["a", "b"], size=len(pairs))
-    rows: dict[str, dict] = {}
+    rows: dict[str, dict[str, Any]] = {}
     for source in (pairs[f"image_{side}"].iloc[k] for k, side in enumerate(sides)):
         if source not in rows:
             rows[source] = mirror(scene, images.loc[source])

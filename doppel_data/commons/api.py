@@ -37,8 +37,16 @@ class PoliteSession(requests.Session):
         super().__init__()
         self.client = client
 
-    def request(self, method: str, url: str, params: Any = None, data: Any = None,
-                headers: Any = None, **_: Any) -> requests.Response:  # fmt: skip
+    # narrower than Session.request on purpose: mwclient passes only these
+    def request(  # type: ignore[override]
+        self,
+        method: str,
+        url: str,
+        params: Any = None,
+        data: Any = None,
+        headers: Any = None,
+        **_: Any,
+    ) -> requests.Response:
         with self.client.api_permit(url):
             return self.client.request(method, url, params=params, data=data, headers=headers)
 
@@ -85,7 +93,8 @@ class MediaWikiAPI:
         error = data.get("error")
         if error:
             raise RemoteError(f"API error {error.get('code')}: {error.get('info')}")
-        return data
+        answer: dict[str, Any] = data
+        return answer
 
     def query(self, params: dict[str, Any]) -> Iterator[dict[str, Any]]:
         """Every response of a query, following ``continue`` until nothing is left."""
@@ -97,9 +106,11 @@ class MediaWikiAPI:
                 return
             cont = data["continue"]
 
-    def query_pages(self, params: dict[str, Any]) -> tuple[dict[int, dict], dict[str, str]]:
+    def query_pages(
+        self, params: dict[str, Any]
+    ) -> tuple[dict[int, dict[str, Any]], dict[str, str]]:
         """Pages of a query merged by page id, and the redirects met (from title -> to)."""
-        pages: dict[int, dict] = {}
+        pages: dict[int, dict[str, Any]] = {}
         redirects: dict[str, str] = {}
         missing = -1
         for data in self.query(params):
@@ -127,7 +138,7 @@ def connect(api_url: str, politeness: Politeness, *, gate: Gate | None = None,
     return api
 
 
-def _merge(into: dict, page: dict) -> None:
+def _merge(into: dict[str, Any], page: dict[str, Any]) -> None:
     """Continuation repeats a page with more of its props: extend lists, keep the rest."""
     for key, value in page.items():
         if isinstance(value, list) and isinstance(into.get(key), list):

@@ -11,6 +11,7 @@ import logging
 import re
 from collections import deque
 from dataclasses import dataclass, field
+from typing import Any
 
 from doppel_data.commons.api import MediaWikiAPI, category_page, subcategory_listing
 from doppel_data.commons.names import category_title
@@ -56,7 +57,7 @@ class Walker:
     def __init__(self, api: MediaWikiAPI) -> None:
         self.api = api
 
-    def resolve(self, title: str) -> tuple[dict, str | None]:
+    def resolve(self, title: str) -> tuple[dict[str, Any], str | None]:
         """The page of a category after redirects, and the title it was reached from."""
         origin = None
         for _ in range(MAX_SOFT_HOPS + 1):
@@ -74,7 +75,7 @@ class Walker:
             origin, title = origin or title, target
         raise UsageError(f"{title}: more than {MAX_SOFT_HOPS} category redirects in a row")
 
-    def subcategories(self, page_id: int) -> list[tuple[dict, str | None]]:
+    def subcategories(self, page_id: int) -> list[tuple[dict[str, Any], str | None]]:
         """Subcategory pages (redirects followed) of one category, in title order."""
         pages, redirects = self.api.query_pages(subcategory_listing(page_id))
         back = {to: frm for frm, to in redirects.items()}
@@ -90,20 +91,20 @@ class Walker:
         return out
 
 
-def _n_files(page: dict) -> int:
+def _n_files(page: dict[str, Any]) -> int:
     info = page.get("categoryinfo")
     return int(info.get("files", -1)) if info else -1
 
 
-def _n_subcats(page: dict) -> int:
+def _n_subcats(page: dict[str, Any]) -> int:
     info = page.get("categoryinfo")
     return int(info.get("subcats", -1)) if info else -1
 
 
-def _content(page: dict) -> str:
+def _content(page: dict[str, Any]) -> str:
     revs = page.get("revisions") or [{}]
     slots = revs[0].get("slots", {})
-    return slots.get("main", {}).get("content", "") or revs[0].get("content", "")
+    return str(slots.get("main", {}).get("content", "") or revs[0].get("content", ""))
 
 
 def walk(

@@ -53,7 +53,7 @@ def image_labels(
         if sha1:
             for label, rule in by_page[pid].items():
                 by_sha1.setdefault(sha1, {}).setdefault(label, rule)
-    out = {}
+    out: dict[int, tuple[str | None, str | None]] = {}
     for pid, info in files.items():
         sha1 = imageinfo(info).get("sha1")
         found = by_sha1.get(sha1, by_page[pid]) if sha1 else by_page[pid]

@@ -122,9 +122,10 @@ def plan(
             first_of_sha1[row.sha1] = pid
             row.file_sha1 = row.sha1
             prev = done.get(row.sha1)
-            redo = prev is None or prev["variant"] != variant
-            if redo or (prev["status"] == "failed" and config.retry_failed):
+            retry = prev is not None and prev["status"] == "failed" and config.retry_failed
+            if prev is None or prev["variant"] != variant or retry:
                 url = row.url if config.original else row.thumb_url or row.url
+                assert url is not None  # imageinfo gives every file with a sha1 its url
                 jobs[row.sha1] = DownloadJob(sha1=row.sha1, url=url, check_sha1=config.original)
     return rows, jobs
 

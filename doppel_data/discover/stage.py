@@ -78,8 +78,8 @@ def _parents(api: MediaWikiAPI, titles: list[str]) -> dict[str, int]:
         batch = "|".join(titles[start : start + 50])
         params = {"titles": batch, "prop": "categories", "clshow": "!hidden", "cllimit": "max"}
         pages, _ = api.query_pages(params)
-        parents = {c["title"] for p in pages.values() for c in p.get("categories", [])}
-        parents = [t for t in parents if not detect(t.removeprefix("Category:")).label]
+        titles_up = {c["title"] for p in pages.values() for c in p.get("categories", [])}
+        parents = [t for t in titles_up if not detect(t.removeprefix("Category:")).label]
         if parents:
             info, _ = api.query_pages({"titles": "|".join(sorted(parents)[:50])})
             out.update({p["title"]: p["pageid"] for p in info.values() if p.get("pageid")})

@@ -31,11 +31,12 @@ def write(file: Path, kpt0: np.ndarray, kpt1: np.ndarray, conf: np.ndarray) -> N
         with open(tmp, "wb") as f:
             data = {"kpt0": np.asarray(kpt0, np.float32), "kpt1": np.asarray(kpt1, np.float32),
                     "conf": np.asarray(conf, np.float32)}  # fmt: skip
-            np.save(f, data, allow_pickle=True)
+            np.save(f, np.array(data, dtype=object), allow_pickle=True)
         os.replace(tmp, file)
     finally:
         tmp.unlink(missing_ok=True)
 
 
-def read(file: Path) -> dict:
-    return np.load(file, allow_pickle=True).item()
+def read(file: Path) -> dict[str, np.ndarray]:
+    data: dict[str, np.ndarray] = np.load(file, allow_pickle=True).item()
+    return data

@@ -118,6 +118,7 @@ def _matcher(config: MatchesConfig) -> tuple[Compute, Callable[[str], str]]:
     from doppel_data.matches.loftr import LoFTRMatcher, weights_sha1
 
     model = LoFTRMatcher(config.weights, config.device)
+    assert config.weights is not None  # the matcher refused None
     loftr_fp = digest({"matcher": "loftr", "weights": weights_sha1(config.weights),
                        "frame": [LONG_EDGE, DIVISOR]})  # fmt: skip
 

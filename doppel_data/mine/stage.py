@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import itertools
 import logging
+from collections.abc import Iterable
 from pathlib import Path
 
 import pandas as pd
@@ -76,6 +77,7 @@ def candidates_file(config: MineConfig, scene: Scene, names: list[str]) -> Path:
         return path
     for old in scene.colmap_dir.glob("candidates-*.txt"):
         old.unlink()  # chosen under other settings or for other images
+    pairs: Iterable[tuple[str, str]]
     if exhaustive:
         pairs = itertools.combinations(names, 2)  # names are sorted: each pair is too
     else:

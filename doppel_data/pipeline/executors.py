@@ -117,7 +117,8 @@ class Pool:
         self.ctx = mp.get_context("spawn")
         self.manager = _Manager(ctx=self.ctx)
         self.manager.start(_watch_parent, (os.getpid(),))
-        self.gate = LocalGate(self.manager.Permits(max_downloads))
+        # Permits is registered on the manager class at import: mypy can't see it
+        self.gate = LocalGate(self.manager.Permits(max_downloads))  # type: ignore[attr-defined]
         self.pool = self._new_pool()
         self.units: dict[Future, tuple[dict, str]] = {}
 

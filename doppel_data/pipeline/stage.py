@@ -162,7 +162,7 @@ def finish(config: BuildConfig, settings: dict[str, dict], rows: list[dict], out
     split_cfg = _config("split", **split_opts)
     manifest = out_dir / "manifest"
     inputs = _finish_inputs(scenes_dir, md_dir)
-    inputs["landmarks"] = paths["landmarks"]
+    inputs["landmarks"] = listed
     key = digest(settings)
     index = out_dir / "report" / "index.html"
     if markers.is_current(out_dir, "finish", settings=key, inputs=inputs) and index.is_file():

@@ -34,7 +34,9 @@ COLMAP_USERS = ("mine", "flip", "megadepth")
 def section_fields(section: str) -> set[str]:
     if section == "colmap":
         return set(COLMAP_FIELDS)
-    return {f.name for f in dataclasses.fields(stages.get(SECTIONS[section]).config_class())}
+    stage = SECTIONS[section]
+    assert stage is not None  # colmap, the only section of no stage, is handled above
+    return {f.name for f in dataclasses.fields(stages.get(stage).config_class())}
 
 
 def colmap_settings(settings: dict[str, dict]) -> dict[str, Any]:

@@ -49,7 +49,7 @@ def _stack(tiles: list[Image.Image], title: str, out: Path) -> str:
 
 def flagged_sheet(data_root: Path, scenes: list[str], out: Path, max_images: int = 8) -> str | None:
     """Images the KNN filter flagged, each beside the neighbours that out-voted it."""
-    tiles = []
+    tiles: list[Image.Image] = []
     for scene in scenes:
         folder = Scene(data_root / "scenes" / scene)
         scene_dir = folder.root

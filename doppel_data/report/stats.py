@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -47,7 +48,7 @@ def baseline(df: pd.DataFrame) -> dict:
 
     out = {}
     for name in BASELINES:
-        per_scene = {}
+        per_scene: dict[str, dict[str, float | None]] = {}
         for scene, g in df.groupby("scene", sort=True):
             y = g["label"].to_numpy(int)
             if len(np.unique(y)) < 2:
@@ -63,8 +64,10 @@ def baseline(df: pd.DataFrame) -> dict:
         pooled = len(np.unique(y)) == 2
         out[name] = {
             "per_scene": per_scene,
-            "ap_mean": _num(np.mean([v["ap"] for v in defined])) if defined else None,
-            "roc_auc_mean": _num(np.mean([v["roc_auc"] for v in defined])) if defined else None,
+            "ap_mean": _num(float(np.mean([v["ap"] for v in defined]))) if defined else None,
+            "roc_auc_mean": _num(float(np.mean([v["roc_auc"] for v in defined])))
+            if defined
+            else None,
             "ap_pooled": _num(100 * average_precision_score(y, scores(df)[name]))
             if pooled
             else None,
@@ -76,7 +79,11 @@ def baseline(df: pd.DataFrame) -> dict:
 
 def summarize(sets: dict[str, pd.DataFrame]) -> dict:
     """Everything the report shows, as plain JSON-able numbers."""
-    report = {"sets": {}, "paper_baselines": paper.BASELINES, "baseline_definitions": BASELINES}
+    report: dict[str, Any] = {
+        "sets": {},
+        "paper_baselines": paper.BASELINES,
+        "baseline_definitions": BASELINES,
+    }
     for name, df in sets.items():
         report["sets"][name] = {
             "totals": table(df),

@@ -98,6 +98,7 @@ def _pair_items(name: str, d: SceneData, decided: pd.DataFrame, n: int) -> list[
     p = d.pairs
     hard = p[p["label"] == 0].nlargest(n, "n_inliers")
     weak = p[p["label"] == 1].nsmallest(n, "n_inliers")
+    rows: list[tuple[str, str, int | None, int | None, str]]
     rows = [(r.image_a, r.image_b, int(r.label), int(r.n_inliers), why)
             for frame, why in ((hard, "hard negative"), (weak, "weak positive"))
             for r in frame.itertuples(index=False)]  # fmt: skip

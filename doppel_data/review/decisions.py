@@ -67,7 +67,7 @@ def undo(d: SceneData, row: dict[str, Any]) -> pd.DataFrame:
 
 
 def _entry(d: SceneData, row: dict[str, Any], when: str) -> dict[str, Any]:
-    entry = {f: None for f in reviews.SCHEMA.names}
+    entry: dict[str, Any] = {f: None for f in reviews.SCHEMA.names}
     entry.update(scene=d.scene.name, kind=row["kind"], decision=row.get("decision"),
                  decided_at=when)  # fmt: skip
     if row["kind"] == "image":
@@ -120,7 +120,7 @@ def import_csv(data: dict[str, SceneData], path: Path) -> int:
             raise UsageError(f"{path} line {line}: {why}; nothing imported")
     by_scene: dict[str, list[dict[str, Any]]] = {}
     for row in rows:
-        by_scene.setdefault(row["scene"], []).append(row)
+        by_scene.setdefault(str(row["scene"]), []).append(row)
     for scene, scene_rows in by_scene.items():
         record(data[scene], scene_rows)
     return len(rows)

@@ -14,6 +14,7 @@ import logging
 import os
 import stat
 from pathlib import Path
+from typing import Any
 
 import pyarrow as pa
 
@@ -95,7 +96,7 @@ def _import(path: Path, config: ImportConfig, scene_dir: Path) -> dict:
     rel = path.relative_to(config.root)
     folder = rel.parts[0] if len(rel.parts) > 1 else ""
     found = detect(folder) if folder else None
-    row = {name: None for name in schemas.IMAGES.names}
+    row: dict[str, Any] = {name: None for name in schemas.IMAGES.names}
     row.update(scene=scene_dir.name, image_id=f"folder:{rel.as_posix()}", title=rel.as_posix(),
                categories=[folder] if folder else [],
                direction=found.label if found else None,

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 
@@ -35,9 +36,9 @@ def _hash_inputs(config) -> dict[str, str]:
     return out
 
 
-def review_counts(scenes_dir: Path) -> dict[str, dict[str, int]]:
+def review_counts(scenes_dir: Path) -> dict[str, Any]:
     """What people's reviews changed, per scene with a review.parquet and in total."""
-    per_scene = {}
+    per_scene: dict[str, dict[str, int]] = {}
     for folder in sorted(p for p in scenes_dir.iterdir() if (p / "review.parquet").is_file()):
         per_scene[folder.name] = reviews.read(Scene(folder)).counts()
     total = {k: sum(c[k] for c in per_scene.values()) for k in reviews.Reviews().counts()}

@@ -63,7 +63,9 @@ def _images(pairs: pd.DataFrame) -> pd.DataFrame:
 
 def phashes(images: pd.DataFrame, roots: dict[str, Path | None]) -> dict[str, np.uint64]:
     """sha1 -> dHash, from the cache or the files (paths start with their root's name)."""
-    cache_path = roots["scenes"] / "phash.parquet"
+    scenes = roots["scenes"]
+    assert scenes is not None  # split always has its scenes folder
+    cache_path = scenes / "phash.parquet"
     cache = {}
     if cache_path.is_file():
         try:
@@ -75,11 +77,13 @@ def phashes(images: pd.DataFrame, roots: dict[str, Path | None]) -> dict[str, np
     with progress_bar("hashing images", total=len(todo)) as advance:
         for sha1, path in zip(todo["sha1"], todo["path"], strict=True):
             root, scene, local = parse_manifest_path(path)
-            file = roots[root] / scene / local
+            base = roots[root]
+            assert base is not None  # parse_manifest_path only names roots the split has
+            file = base / scene / local
             try:
                 cache[sha1] = np.uint64(dhash(file))
             except (OSError, ValueError) as e:
-                todo_msg = f"fix or remove it and mine {roots[root] / scene} again"
+                todo_msg = f"fix or remove it and mine {base / scene} again"
                 raise UsageError(f"{file}: can't be decoded for the leakage check ({e}); "
                                  f"{todo_msg}") from None  # fmt: skip
             advance(1)

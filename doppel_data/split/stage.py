@@ -199,7 +199,7 @@ def run(config: SplitConfig, out_dir: Path) -> Path:
         write_table(table, out_dir / f"{s}.parquet")
         log.info("%s: %s pairs over %d scenes", s, f"{len(df):,}", df["scene"].nunique())
     # the list it read, beside the manifests: scene -> split and paper name, for the report
-    write_bytes_atomic(out_dir / LANDMARKS, config.landmarks.read_bytes())
+    write_bytes_atomic(out_dir / LANDMARKS, landmarks_path(config.landmarks).read_bytes())
     write_card(out_dir, tables, config, __version__)
     markers.write(out_dir, "split", settings=fingerprint(config), inputs={})
     return out_dir
