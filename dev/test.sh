@@ -1,15 +1,27 @@
 #!/usr/bin/env bash
-# Install everything the tests need on a fresh Debian machine, then run lint and the suite.
+# Install everything the tests need on a fresh Debian machine, then run lint, types and tests.
+#
+#   bash dev/test.sh            the whole suite, as CI runs it (.ci/run)
+#   bash dev/test.sh --quick    the quick tier: no MediaWiki, browser, torch or slow tests
+#   bash dev/test.sh [--quick] ARGS...   ARGS go to pytest (-k NAME, a file, -x ...)
+#
 # Debian packages: a real MediaWiki + PHP for the crawler tests (no apache2: micro-httpd and
-# php-cgi satisfy the package's dependencies), Chromium and its driver for the report page
-# test. Python packages: into .venv.
+# php-cgi satisfy the package's dependencies), Chromium and its driver for the report and
+# review pages; the quick tier needs none of them. Python packages: into .venv, reinstalled
+# only when pyproject.toml changed since the last install.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+
+QUICK=0
+if [ "${1:-}" = "--quick" ]; then
+    QUICK=1
+    shift
+fi
 
 SUDO=""
 if [ "$(id -u)" != 0 ]; then SUDO="sudo"; fi
 DEB_PACKAGES="mediawiki php-sqlite3 php-gd php-cli php8.2-cgi micro-httpd chromium chromium-driver"
-if ! dpkg -s $DEB_PACKAGES >/dev/null 2>&1; then
+if [ "$QUICK" = 0 ] && ! dpkg -s $DEB_PACKAGES >/dev/null 2>&1; then
     $SUDO apt-get update -qq
     DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends \
         $DEB_PACKAGES >/dev/null
@@ -20,11 +32,23 @@ if [ ! -x .venv/bin/python ]; then
     # reuse packages the interpreter already has; pip installs what is missing or too old
     "$PY" -m venv --system-site-packages .venv
 fi
-# torch first, pinned to the CPU build (any other torch pulls a multi-GB CUDA build), then
-# the package with its test and LoFTR extras
-.venv/bin/python -m pip install -q --disable-pip-version-check torch==2.13.0
-.venv/bin/python -m pip install -q --disable-pip-version-check -e '.[test,loftr]'
+STAMP=.venv/.doppel-installed
+WANT="$(sha1sum pyproject.toml | cut -d' ' -f1)"
+if [ "$(cat "$STAMP" 2>/dev/null)" != "$WANT" ]; then
+    # torch first, pinned to the CPU build (any other torch pulls a multi-GB CUDA build),
+    # then the package with its test and LoFTR extras
+    .venv/bin/python -m pip install -q --disable-pip-version-check torch==2.13.0
+    .venv/bin/python -m pip install -q --disable-pip-version-check -e '.[test,loftr]'
+    echo "$WANT" >"$STAMP"
+fi
 
 .venv/bin/python -m ruff check .
 .venv/bin/python -m ruff format --check .
-DOPPEL_REQUIRE_WIKI=1 .venv/bin/python -m pytest -q "$@"
+.venv/bin/python -m mypy
+
+if [ "$QUICK" = 1 ]; then
+    .venv/bin/python -m pytest -q -m "not mediawiki and not browser and not torch and not slow" \
+        --durations=15 "$@"
+else
+    DOPPEL_REQUIRE_WIKI=1 .venv/bin/python -m pytest -q --durations=15 "$@"
+fi

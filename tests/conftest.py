@@ -1,4 +1,5 @@
-"""Shared fixtures: the real MediaWiki on loopback, and the photos in ../shared/data."""
+"""Shared fixtures, each built once a session and read-only (copy before changing one): the
+real MediaWiki on loopback, mined synth scenes, and the photos in ../shared/data."""
 
 from __future__ import annotations
 
@@ -15,6 +16,15 @@ from tests.mediawiki import fixture
 from tests.mediawiki.wiki import LocalWiki, available
 
 SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """A test that uses the wiki needs MediaWiki: mark it so that the quick tier leaves it."""
+    for item in items:
+        if "wiki" in getattr(item, "fixturenames", ()) or "wiki_server" in getattr(
+            item, "fixturenames", ()
+        ):
+            item.add_marker(pytest.mark.mediawiki)
 
 
 @pytest.fixture(scope="session")
@@ -45,6 +55,18 @@ def shared_data() -> Path:
     if not SHARED_DATA.is_dir():
         pytest.skip("../shared/data is not there")
     return SHARED_DATA
+
+
+@pytest.fixture(scope="session")
+def mined_scene(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One synth scene of two facades, 24 images, two of them filed under the wrong side,
+    mined with the default settings: ``<tmp>/scenes/arch``."""
+    scenes = tmp_path_factory.mktemp("mined") / "scenes"
+    scene = synth.run(
+        synth.SynthConfig(scene="arch", seed=1, views=6, mislabel=2, difficulty=0.0), scenes
+    )
+    mine.run(mine.MineConfig(), scene)
+    return scene
 
 
 SCENES = {"ta": ("train", 1), "tb": ("train", 2), "te": ("test", 3)}

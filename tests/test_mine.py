@@ -19,14 +19,9 @@ from doppel_data.scene import Scene
 from doppel_data.sources import import_folder, synth
 
 
-@pytest.fixture(scope="module")
-def mined(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("synth")
-    scene = synth.run(
-        synth.SynthConfig(scene="arch", seed=1, views=6, mislabel=2, difficulty=0.0), out
-    )
-    mine.run(mine.MineConfig(), scene)
-    return scene
+@pytest.fixture
+def mined(mined_scene: Path) -> Path:
+    return mined_scene
 
 
 def test_synth_is_deterministic(tmp_path: Path) -> None:

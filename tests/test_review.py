@@ -15,8 +15,6 @@ import pytest
 import requests
 from PIL import Image
 
-from doppel_data.mine import stage as mine
-from doppel_data.sources import synth
 from tests.browser import chromium
 
 CLI = [sys.executable, "-m", "doppel_data.cli"]
@@ -25,20 +23,11 @@ PAIR_BUTTONS = ["btn-correct", "btn-wrong", "btn-drop"]
 NAV_BUTTONS = ["btn-prev", "btn-next", "btn-undo"]
 
 
-@pytest.fixture(scope="module")
-def mined(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    scenes = tmp_path_factory.mktemp("review") / "scenes"
-    scene = synth.run(
-        synth.SynthConfig(scene="arch", seed=1, views=6, mislabel=2, difficulty=0.0), scenes
-    )
-    mine.run(mine.MineConfig(), scene)
-    return scenes
-
-
 @pytest.fixture
-def scenes(mined: Path, tmp_path: Path) -> Path:
+def scenes(mined_scene: Path, tmp_path: Path) -> Path:
+    """A copy of the session's mined scene, free to change: ``<tmp>/scenes/arch``."""
     out = tmp_path / "scenes"
-    shutil.copytree(mined, out)
+    shutil.copytree(mined_scene.parent, out)
     return out
 
 
