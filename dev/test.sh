@@ -4,6 +4,7 @@
 #   bash dev/test.sh            the whole suite, as CI runs it (.ci/run)
 #   bash dev/test.sh --quick    the quick tier: no MediaWiki, browser, torch or slow tests
 #   bash dev/test.sh [--quick] ARGS...   ARGS go to pytest (-k NAME, a file, -x ...)
+#   DOPPEL_TEST_WORKERS=0 bash dev/test.sh ...   no parallel workers (a debugger, -s)
 #
 # Debian packages: a real MediaWiki + PHP for the crawler tests (no apache2: micro-httpd and
 # php-cgi satisfy the package's dependencies), Chromium and its driver for the report and
@@ -46,9 +47,12 @@ fi
 .venv/bin/python -m ruff format --check .
 .venv/bin/python -m mypy
 
+# in parallel, a worker a core (DOPPEL_TEST_WORKERS=0: in this process); tests of one server
+# share a worker (tests/conftest.py)
+PYTEST=(.venv/bin/python -m pytest -q --durations=15 -n "${DOPPEL_TEST_WORKERS:-auto}"
+        --maxprocesses=4 --dist loadgroup)
 if [ "$QUICK" = 1 ]; then
-    .venv/bin/python -m pytest -q -m "not mediawiki and not browser and not torch and not slow" \
-        --durations=15 "$@"
+    "${PYTEST[@]}" -m "not mediawiki and not browser and not torch and not slow" "$@"
 else
-    DOPPEL_REQUIRE_WIKI=1 .venv/bin/python -m pytest -q --durations=15 "$@"
+    DOPPEL_REQUIRE_WIKI=1 "${PYTEST[@]}" "$@"
 fi

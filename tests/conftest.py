@@ -1,10 +1,19 @@
-"""Shared fixtures, each built once a session and read-only (copy before changing one): the
-real MediaWiki on loopback, mined synth scenes, and the photos in ../shared/data."""
+"""Shared fixtures, each built once a run and read-only (copy before changing one): the real
+MediaWiki on loopback, mined synth scenes and their split, and the photos in ../shared/data.
+
+The suite runs in parallel (pytest-xdist, dev/test.sh): folders are built once for all
+workers (:func:`_built_once`), and every test that needs the wiki or a Ray cluster runs on
+one worker (the ``xdist_group`` they get below), which starts it once.
+"""
 
 from __future__ import annotations
 
+import fcntl
 import os
-from collections.abc import Iterator
+import shutil
+import subprocess
+import sys
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -16,15 +25,43 @@ from tests.mediawiki import fixture
 from tests.mediawiki.wiki import LocalWiki, available
 
 SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+ONE_WORKER = {"wiki", "wiki_server", "ray_cluster"}  # fixtures that hold a server
+# modules whose module-scoped fixtures are costly: each runs on one worker, built once
+ONE_MODULE = {"test_colmap.py", "test_megadepth.py", "test_report.py"}
+# synth photos at 320 px: SIFT 2.7x faster than at the default 640, and still every planted
+# mislabel flagged and every pair verified (the tests' margins hold)
+W = 320
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """A test that uses the wiki needs MediaWiki: mark it so that the quick tier leaves it."""
+    """A test that uses the wiki needs MediaWiki: mark it, so that the quick tier leaves it.
+    Tests of the wiki or of a Ray cluster share one worker, so each server starts once."""
     for item in items:
-        if "wiki" in getattr(item, "fixturenames", ()) or "wiki_server" in getattr(
-            item, "fixturenames", ()
-        ):
+        used = set(getattr(item, "fixturenames", ()))
+        if used & {"wiki", "wiki_server"}:
             item.add_marker(pytest.mark.mediawiki)
+        if used & ONE_WORKER:
+            item.add_marker(pytest.mark.xdist_group("servers"))
+        elif item.path.name in ONE_MODULE:
+            item.add_marker(pytest.mark.xdist_group(item.path.name))
+
+
+def _built_once(factory: pytest.TempPathFactory, name: str, build: Callable[[Path], None]) -> Path:
+    """``<run's temp>/<name>``, built by whichever worker asks first; the others wait for it.
+    A folder is complete once its ``.built`` file exists (a build that failed is redone)."""
+    base = factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        base = base.parent  # the workers' folders sit side by side in the run's folder
+    target = base / "shared" / name
+    target.parent.mkdir(parents=True, exist_ok=True)
+    with open(target.parent / f"{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not (target / ".built").is_file():
+            shutil.rmtree(target, ignore_errors=True)
+            target.mkdir()
+            build(target)
+            (target / ".built").touch()
+    return target
 
 
 @pytest.fixture(scope="session")
@@ -57,28 +94,30 @@ def shared_data() -> Path:
     return SHARED_DATA
 
 
-@pytest.fixture(scope="session")
-def mined_scene(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """One synth scene of two facades, 24 images, two of them filed under the wrong side,
-    mined with the default settings: ``<tmp>/scenes/arch``."""
-    scenes = tmp_path_factory.mktemp("mined") / "scenes"
+def _mine_arch(root: Path) -> None:
     scene = synth.run(
-        synth.SynthConfig(scene="arch", seed=1, views=6, mislabel=2, difficulty=0.0), scenes
+        synth.SynthConfig(scene="arch", seed=1, views=6, mislabel=2, difficulty=0.0, width=W),
+        root / "scenes",
     )
     mine.run(mine.MineConfig(), scene)
-    return scene
+
+
+@pytest.fixture(scope="session")
+def mined_scene(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One synth scene of two facades, 12 images each, two of them filed under the wrong
+    side, mined with the default settings: ``<shared>/scenes/arch``."""
+    return _built_once(tmp_path_factory, "mined", _mine_arch) / "scenes" / "arch"
 
 
 SCENES = {"ta": ("train", 1), "tb": ("train", 2), "te": ("test", 3)}
 
 
-@pytest.fixture(scope="session")
-def synth_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    root = tmp_path_factory.mktemp("ds")
+def _mine_dataset(root: Path) -> None:
     scenes = root / "scenes"
     for name, (_, seed) in SCENES.items():
         scene = synth.run(
-            synth.SynthConfig(scene=name, seed=seed, views=5, mislabel=1, difficulty=0.0), scenes
+            synth.SynthConfig(scene=name, seed=seed, views=5, mislabel=1, difficulty=0.0, width=W),
+            scenes,
         )
         mine.run(mine.MineConfig(max_num_features=2048), scene)
     for name in ("ta", "tb"):
@@ -87,4 +126,26 @@ def synth_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
     lm.write_text(
         "scene,category,split\n" + "".join(f"{n},synth:{s},{sp}\n" for n, (sp, s) in SCENES.items())
     )
-    return root
+
+
+@pytest.fixture(scope="session")
+def synth_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Three mined synth scenes (ta, tb: train, with flips; te: test) and their
+    ``landmarks.csv``."""
+    return _built_once(tmp_path_factory, "ds", _mine_dataset)
+
+
+def _split(root: Path, dataset: Path) -> None:
+    shutil.copytree(dataset, root, symlinks=True, dirs_exist_ok=True)
+    (root / ".built").unlink()
+    proc = subprocess.run([sys.executable, "-m", "doppel_data.cli", "split", "--scenes", "scenes",
+                           "--landmarks", "landmarks.csv", "--out", "manifest"], cwd=root,
+                          capture_output=True, text=True)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+
+
+@pytest.fixture(scope="session")
+def split_dataset(synth_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The synth dataset split by the command (run in its folder, with relative paths) into
+    ``manifest``. Copy it whole (``symlinks=True``): the manifest links ``../scenes``."""
+    return _built_once(tmp_path_factory, "split", lambda root: _split(root, synth_dataset))

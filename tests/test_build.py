@@ -17,7 +17,7 @@ from tests.mediawiki import fixture
 from tests.mediawiki.wiki import LocalWiki
 
 TOML = (  # easy scenes (difficulty 0): every planted pair is found
-    "[synth]\nviews = 4\ndifficulty = 0.0\n\n[mine]\nmax_num_features = 1024\n\n"
+    "[synth]\nviews = 4\ndifficulty = 0.0\nwidth = 320\n\n[mine]\nmax_num_features = 1024\n\n"
     "[flip]\nmax_pairs = 6\n"
 )
 
@@ -34,6 +34,7 @@ def markers(out: Path) -> dict[str, float]:
     }
 
 
+@pytest.mark.slow
 def test_local_build_resumes_and_reports_failures(tmp_path: Path, shared_data: Path) -> None:
     lm = landmarks(tmp_path / "lm.csv", [
         ("sa", "synth:1", "train"), ("sb", "synth:2", "train"), ("sc", "synth:3", "test"),
@@ -85,6 +86,7 @@ def names(root: Path) -> list[str]:
     return sorted(str(p.relative_to(root)) for p in files if not p.name.endswith(skip))
 
 
+@pytest.mark.slow
 def test_ray_build_writes_the_same_files_as_local(ray_cluster, tmp_path: Path) -> None:
     lm = landmarks(tmp_path / "lm.csv", [("ra", "synth:5", "train"), ("rb", "synth:6", "test")])
     (tmp_path / "b.toml").write_text(TOML)
@@ -111,6 +113,7 @@ def test_ray_build_writes_the_same_files_as_local(ray_cluster, tmp_path: Path) -
         assert close.mean() >= 0.97  # RANSAC tolerance, as in test_mine
 
 
+@pytest.mark.slow
 def test_ray_crawls_keep_politeness_cluster_wide(
     ray_cluster, wiki: LocalWiki, tmp_path: Path
 ) -> None:
@@ -167,6 +170,7 @@ def _peaks(gate) -> dict[tuple[str, str], int]:
     return peak
 
 
+@pytest.mark.slow
 def test_local_pool_and_ray_gates_grant_the_same_limits_per_host(ray_cluster) -> None:
     from doppel_data.http import LocalGate
     from doppel_data.pipeline import executors

@@ -256,6 +256,7 @@ def test_wikimedia_host_needs_a_contact(tmp_path: Path, monkeypatch: pytest.Monk
         crawl.run(crawl.CrawlConfig(category="Arc de Triomphe"), tmp_path)
 
 
+@pytest.mark.slow
 def test_sigkill_at_any_moment_then_resume_gives_the_same_manifest(
     wiki: LocalWiki, tmp_path: Path
 ) -> None:

@@ -172,13 +172,11 @@ def test_webp_is_converted_on_import(box: Path) -> None:
 
 # --- manifests and exports -----------------------------------------------------------------
 @pytest.fixture
-def dataset(synth_dataset: Path, tmp_path: Path) -> Path:
-    """A copy of the mined synth dataset, split into ``manifest``: free to break."""
+def dataset(split_dataset: Path, tmp_path: Path) -> Path:
+    """A copy of the mined synth dataset, split into ``manifest`` by the command: free to
+    break."""
     root = tmp_path / "ds"
-    shutil.copytree(synth_dataset, root, symlinks=True)
-    proc = cli("split", "--scenes", "scenes", "--landmarks", "landmarks.csv", "--out",
-               "manifest", cwd=root)  # fmt: skip
-    assert proc.returncode == 0, proc.stderr
+    shutil.copytree(split_dataset, root, symlinks=True)
     return root
 
 
@@ -300,7 +298,8 @@ with hold(Path(sys.argv[1]), "mine-pairs"):
 
 def test_second_writer_is_refused_then_waits(tmp_path: Path) -> None:
     scene = tmp_path / "out" / "synth"
-    holder = subprocess.Popen([sys.executable, "-c", HOLD, str(scene), "3"], env=ENV,
+    # held for 6 s: the refused command must start and end inside it, on a loaded machine too
+    holder = subprocess.Popen([sys.executable, "-c", HOLD, str(scene), "6"], env=ENV,
                               stdout=subprocess.PIPE, text=True)  # fmt: skip
     assert holder.stdout.readline().strip() == "held"
     before = snapshot(tmp_path)
@@ -363,9 +362,10 @@ def _alive(pid: int) -> bool:
         return False
 
 
+@pytest.mark.slow
 def test_killed_build_leaves_no_worker_and_resumes(tmp_path: Path) -> None:
     (tmp_path / "lm.csv").write_text("scene,category,split\na,synth:1,train\nb,synth:2,test\n")
-    (tmp_path / "b.toml").write_text("[synth]\ndifficulty = 0.0\n")
+    (tmp_path / "b.toml").write_text("[synth]\ndifficulty = 0.0\nwidth = 320\n")
     args = ["build", "lm.csv", "--workers", "2", "--config", "b.toml", "--out", "out"]
     parent = subprocess.Popen([sys.executable, "-m", "doppel_data.cli", *args], cwd=tmp_path,
                               env=ENV, stdout=subprocess.DEVNULL,

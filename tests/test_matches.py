@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -47,11 +48,10 @@ def test_prepared_image_is_padded_square_with_its_mask(tmp_path: Path) -> None:
 
 
 @pytest.fixture
-def split_dir(synth_dataset: Path, tmp_path: Path) -> Path:
-    proc = cli("split", "--scenes", synth_dataset / "scenes", "--landmarks",
-               synth_dataset / "landmarks.csv", "--out", tmp_path / "m")  # fmt: skip
-    assert proc.returncode == 0, proc.stderr
-    return tmp_path / "m"
+def split_dir(split_dataset: Path, tmp_path: Path) -> Path:
+    """A copy of the split synth dataset: its manifest (``data/scenes`` links its scenes)."""
+    shutil.copytree(split_dataset, tmp_path / "ds", symlinks=True)
+    return tmp_path / "ds" / "manifest"
 
 
 def test_colmap_matches_exported_as_the_official_loader_reads_them(
@@ -120,6 +120,7 @@ def test_cache_is_keyed_by_content_and_resumes(split_dir: Path, tmp_path: Path) 
     assert not list(cache.rglob(".tmp-*"))
 
 
+@pytest.mark.slow
 def test_ray_tasks_write_the_same_files(split_dir: Path, tmp_path: Path) -> None:
     pytest.importorskip("ray")
     local, spread = tmp_path / "local", tmp_path / "ray"
@@ -138,6 +139,8 @@ def test_export_without_matches_says_what_to_run(split_dir: Path, tmp_path: Path
     assert "run doppel-data matches" in proc.stderr
 
 
+@pytest.mark.torch
+@pytest.mark.slow
 def test_loftr_needs_weights_and_reads_both_checkpoint_layouts(
     synth_dataset: Path, tmp_path: Path
 ) -> None:
@@ -156,10 +159,18 @@ def test_loftr_needs_weights_and_reads_both_checkpoint_layouts(
                official)  # fmt: skip
     plain = tmp_path / "kornia.pt"
     torch.save(model.state_dict(), plain)
-    for weights, cache in ((official, tmp_path / "c1"), (plain, tmp_path / "c2")):
+    from doppel_data.matches.loftr import weights_digest
+
+    other = kornia_feature.LoFTR(pretrained=None)  # other random weights: another key
+    assert weights_digest(other.state_dict()) != weights_digest(model.state_dict())
+    # both layouts load the same tensors: the second run finds every file in the cache (the
+    # fingerprint is the loaded weights', not the checkpoint file's)
+    cache = tmp_path / "c1"
+    for weights, computed in ((official, 2), (plain, 0)):
         proc = cli("matches", manifest, "--matcher", "loftr", "--weights", weights, "--device",
                    "cpu", "--cache", cache)  # fmt: skip
         assert proc.returncode == 0, proc.stderr[-2000:]
+        assert to_compute(proc) == computed
         files = sorted(cache.rglob("*.npy"))
         assert len(files) == 2
         for f in files:

@@ -61,6 +61,7 @@ def megadepth_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return root.parent
 
 
+@pytest.mark.slow
 def test_megadepth_pairs_from_a_real_reconstruction(megadepth_root: Path, tmp_path: Path) -> None:
     rec = pycolmap.Reconstruction(
         megadepth_root / "MegaDepth_v1_SfM" / "sacre_coeur" / "sparse" / "manhattan" / "0"

@@ -17,6 +17,7 @@ from doppel_data.mine import stage as mine
 from doppel_data.mine.config import FilterConfig
 from doppel_data.scene import Scene
 from doppel_data.sources import import_folder, synth
+from tests.conftest import W
 
 
 @pytest.fixture
@@ -75,7 +76,9 @@ def test_rerun_extracts_and_matches_nothing_new_images_only_once(
     assert calls == {"extract": [[]], "match": [[]]}
     pd.testing.assert_frame_equal(before, pd.read_parquet(scene / "pairs.parquet"))
     # a later crawl adds two images: only they are extracted, only their pairs matched
-    extra = synth.run(synth.SynthConfig(scene="more", seed=1, views=1, difficulty=0.0), tmp_path)
+    extra = synth.run(
+        synth.SynthConfig(scene="more", seed=1, views=1, difficulty=0.0, width=W), tmp_path
+    )
     images = pd.read_parquet(scene / "images.parquet")
     new = pd.read_parquet(extra / "images.parquet")
     for rel in new["local_path"]:
@@ -110,6 +113,7 @@ def test_empty_scene_is_a_clear_error(tmp_path: Path) -> None:
         mine.run(mine.MineConfig(), scene)
 
 
+@pytest.mark.slow
 def test_real_photos_of_one_building_verify(shared_data: Path, tmp_path: Path) -> None:
     root = tmp_path / "tree"
     (root / "front").mkdir(parents=True)
@@ -147,9 +151,10 @@ def test_knn_filter_scales_and_finds_planted_mislabels() -> None:
     assert flagged == set(planted)
 
 
+@pytest.mark.slow
 def test_retrieval_recovers_most_verified_pairs(tmp_path: Path) -> None:
     # four unrelated buildings: each image overlaps 7 others, as in a sparse real scene
-    cfg = synth.SynthConfig(scene="big", seed=4, views=4, buildings=4, difficulty=0.0)
+    cfg = synth.SynthConfig(scene="big", seed=4, views=4, buildings=4, difficulty=0.0, width=W)
     scene = synth.run(cfg, tmp_path / "x")
     exhaustive = pd.read_parquet(mine.run(mine.MineConfig(max_num_features=2048), scene))
     other = tmp_path / "y" / "big"

@@ -52,9 +52,11 @@ def test_flip_list_is_training_only_with_provenance() -> None:
     assert main_names  # no flip row is one of the paper's named scenes (by category)
 
 
-@pytest.fixture
-def beside(synth_dataset: Path, tmp_path: Path) -> dict:
-    """The synth dataset split with a list that names te and ta after paper scenes."""
+@pytest.fixture(scope="module")
+def beside(synth_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """The synth dataset split with a list that names te and ta after paper scenes, and its
+    report (read-only: both tests only read them)."""
+    tmp_path = tmp_path_factory.mktemp("beside")
     lm = tmp_path / "lm.csv"
     lm.write_text("scene,paper_name,category,split\nte,Berlin Cathedral,synth:3,test\n"
                   "ta,Taj Mahal,synth:1,train\ntb,,synth:2,train\n")  # fmt: skip
@@ -116,6 +118,7 @@ def test_compare_paper_lists_each_difference(beside: dict) -> None:
 PAPER_TEST = [s["paper_name"] for s in paper.scenes() if s["split"] == "test"]
 
 
+@pytest.mark.slow
 def test_a_paper_shaped_build_follows_the_split_rules(tmp_path: Path) -> None:
     """16 test scenes named after the paper's and a few training ones, synth, small caps."""
     rows = [(f"t{i:02d}", name, f"synth:{i}", "test") for i, name in enumerate(PAPER_TEST)]
@@ -125,6 +128,7 @@ def test_a_paper_shaped_build_follows_the_split_rules(tmp_path: Path) -> None:
         writer.writerow(["scene", "paper_name", "category", "split"])
         writer.writerows(rows)
     (tmp_path / "b.toml").write_text("[synth]\nviews = 5\nmislabel = 0\ndifficulty = 0.0\n"
+                                     "width = 320\n"
                                      "[colmap]\nmax_num_features = 1024\n[split]\n"
                                      "max_pairs = 12\ntest_pairs = 120\n"
                                      '[matches]\nmatcher = "colmap"\n')  # fmt: skip

@@ -85,6 +85,7 @@ def test_a_single_label_manifest_reports_undefined_ap(
     assert "undefined (one label)" in index.read_text()
 
 
+@pytest.mark.browser
 def test_page_opens_in_headless_chromium_without_broken_images(
     reported: tuple[Path, Path], tmp_path: Path
 ) -> None:

@@ -58,6 +58,7 @@ def layout(browser, buttons: list[str]) -> dict:
                                  else None)(browser.run(script)))  # fmt: skip
 
 
+@pytest.mark.browser
 def test_keyboard_review_fixes_the_planted_images_and_survives_a_kill(
     scenes: Path, tmp_path: Path
 ) -> None:

@@ -145,7 +145,7 @@ def test_matching_resumes_from_the_candidates_file(
     from doppel_data.mine import stage as mine
     from doppel_data.sources import synth
 
-    cfg = synth.SynthConfig(scene="big", seed=4, views=3, buildings=3, difficulty=0.0)
+    cfg = synth.SynthConfig(scene="big", seed=4, views=3, buildings=3, difficulty=0.0, width=320)
     scene = synth.run(cfg, tmp_path)
     config = mine.MineConfig(max_num_features=1024, exhaustive_max=10, k=5)
     first = pd.read_parquet(mine.run(config, scene))

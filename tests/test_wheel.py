@@ -7,9 +7,12 @@ import sys
 import venv
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.mark.slow
 def test_wheel_install_runs_help_and_a_synth_build_outside_the_checkout(tmp_path: Path) -> None:
     pip = [sys.executable, "-m", "pip", "--disable-pip-version-check", "-q"]
     subprocess.run([*pip, "wheel", "--no-deps", "--no-build-isolation", "-w", tmp_path / "dist",
@@ -50,7 +53,7 @@ def test_wheel_install_runs_help_and_a_synth_build_outside_the_checkout(tmp_path
     assert int(listed.stdout) >= 30  # the packaged list, found from any folder
     (work / "lm.csv").write_text("scene,category,split\nwa,synth:1,train\nwb,synth:2,test\n")
     (work / "b.toml").write_text(
-        "[synth]\nviews = 5\ndifficulty = 0.0\n[colmap]\nmax_num_features = 1024\n"
+        "[synth]\nviews = 5\ndifficulty = 0.0\nwidth = 320\n[colmap]\nmax_num_features = 1024\n"
         "[flip]\nmax_pairs = 4\n"
     )
     out = cli("build", "lm.csv", "--config", "b.toml", "--out", "data")

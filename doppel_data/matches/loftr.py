@@ -17,8 +17,16 @@ from doppel_data.matches.config import WEIGHTS_HELP
 from doppel_data.matches.frame import prepare
 
 
-def weights_sha1(path: Path) -> str:
-    return hashlib.sha1(path.read_bytes()).hexdigest()
+def weights_digest(state: dict[str, Any]) -> str:
+    """sha1 of the tensors a model holds (names, dtypes, shapes, bytes): the same weights in
+    either checkpoint layout, or saved again, key the same cached matches."""
+    torch = _torch()
+    h = hashlib.sha1()
+    for name in sorted(state):
+        t = state[name].detach().cpu().contiguous()
+        h.update(f"{name}|{t.dtype}|{tuple(t.shape)}|".encode())
+        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
+    return h.hexdigest()
 
 
 def _torch() -> Any:
@@ -63,6 +71,7 @@ class LoFTRMatcher:
             self.model.load_state_dict(dict(state))
         except (RuntimeError, TypeError, ValueError) as e:
             raise UsageError(f"--weights {weights}: not LoFTR weights ({e})") from None
+        self.digest = weights_digest(self.model.state_dict())
         self.model = self.model.eval().to(self.device)
 
     def match(self, pairs: list[tuple[Path, Path]]) -> list[dict[str, np.ndarray]]:

@@ -115,11 +115,10 @@ def _matcher(config: MatchesConfig) -> tuple[Compute, Callable[[str], str]]:
                                                  name_a, name_b)]  # fmt: skip
 
         return compute, fp
-    from doppel_data.matches.loftr import LoFTRMatcher, weights_sha1
+    from doppel_data.matches.loftr import LoFTRMatcher
 
     model = LoFTRMatcher(config.weights, config.device)
-    assert config.weights is not None  # the matcher refused None
-    loftr_fp = digest({"matcher": "loftr", "weights": weights_sha1(config.weights),
+    loftr_fp = digest({"matcher": "loftr", "weights": model.digest,
                        "frame": [LONG_EDGE, DIVISOR]})  # fmt: skip
 
     def compute_loftr(todo: pd.DataFrame) -> Iterator[tuple[list[str], list[dict]]]:
