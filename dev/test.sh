@@ -49,8 +49,8 @@ fi
 
 # in parallel, a worker a core (DOPPEL_TEST_WORKERS=0: in this process); tests of one server
 # share a worker (tests/conftest.py)
-PYTEST=(.venv/bin/python -m pytest -q --durations=15 -n "${DOPPEL_TEST_WORKERS:-auto}"
-        --maxprocesses=4 --dist loadgroup)
+PYTEST=(.venv/bin/python -m pytest -q -p no:benchmark --durations=15
+        -n "${DOPPEL_TEST_WORKERS:-auto}" --maxprocesses=4 --dist loadgroup)
 if [ "$QUICK" = 1 ]; then
     "${PYTEST[@]}" -m "not mediawiki and not browser and not torch and not slow" "$@"
 else

@@ -29,7 +29,8 @@ ONE_WORKER = {"wiki", "wiki_server", "ray_cluster"}  # fixtures that hold a serv
 # modules whose module-scoped fixtures are costly: each runs on one worker, built once
 ONE_MODULE = {"test_colmap.py", "test_megadepth.py", "test_report.py"}
 # synth photos at 320 px: SIFT 2.7x faster than at the default 640, and still every planted
-# mislabel flagged and every pair verified (the tests' margins hold)
+# mislabel flagged and every pair verified (the tests' margins hold). Not where flips must
+# verify: a mirrored pair has 15 inliers (the threshold) at 640 px, 10 at 400
 W = 320
 
 
@@ -116,8 +117,7 @@ def _mine_dataset(root: Path) -> None:
     scenes = root / "scenes"
     for name, (_, seed) in SCENES.items():
         scene = synth.run(
-            synth.SynthConfig(scene=name, seed=seed, views=5, mislabel=1, difficulty=0.0, width=W),
-            scenes,
+            synth.SynthConfig(scene=name, seed=seed, views=5, mislabel=1, difficulty=0.0), scenes
         )
         mine.run(mine.MineConfig(max_num_features=2048), scene)
     for name in ("ta", "tb"):

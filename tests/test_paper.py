@@ -128,7 +128,6 @@ def test_a_paper_shaped_build_follows_the_split_rules(tmp_path: Path) -> None:
         writer.writerow(["scene", "paper_name", "category", "split"])
         writer.writerows(rows)
     (tmp_path / "b.toml").write_text("[synth]\nviews = 5\nmislabel = 0\ndifficulty = 0.0\n"
-                                     "width = 320\n"
                                      "[colmap]\nmax_num_features = 1024\n[split]\n"
                                      "max_pairs = 12\ntest_pairs = 120\n"
                                      '[matches]\nmatcher = "colmap"\n')  # fmt: skip

@@ -1,0 +1,87 @@
+"""Where a camera stood and looked, from a photo's EXIF GPS block.
+
+Every phone writes ``GPSLatitude``/``GPSLongitude`` (degrees, minutes, seconds as rationals,
+with an N/S and E/W reference letter) and most write ``GPSImgDirection`` (degrees from true or
+magnetic north). Anything malformed gives no position and a reason, never an exception.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+GPS_IFD = 0x8825
+LAT_REF, LAT, LON_REF, LON, DIR_REF, DIR = 1, 2, 3, 4, 16, 17
+
+
+@dataclass(frozen=True, kw_only=True)
+class CameraPosition:
+    lat: float | None = None
+    lon: float | None = None
+    heading: float | None = None
+    reason: str | None = None  # why there is no position, when there is none
+
+
+def _number(value: Any) -> float:
+    """One EXIF rational (Pillow's IFDRational, a (num, den) pair, or a plain number)."""
+    if isinstance(value, tuple | list) and len(value) == 2:
+        num, den = value
+        value = float(num) / float(den)
+    out = float(value)
+    if not math.isfinite(out):
+        raise ValueError(f"rational {value!r} is not a number")
+    return out
+
+
+def _degrees(parts: Any, ref: Any, positive: str, negative: str) -> float:
+    if isinstance(ref, bytes):
+        ref = ref.decode("ascii", "replace")
+    ref = str(ref).strip("\x00 ").upper()
+    if ref not in (positive, negative):
+        raise ValueError(f"GPS reference {ref!r} is neither {positive} nor {negative}")
+    if not isinstance(parts, Sequence) or isinstance(parts, str | bytes) or not parts:
+        raise ValueError(f"GPS coordinate {parts!r} is not degrees, minutes, seconds")
+    values = [_number(p) for p in parts][:3]
+    d = (
+        values[0]
+        + (values[1] / 60 if len(values) > 1 else 0)
+        + (values[2] / 3600 if len(values) > 2 else 0)
+    )
+    return -d if ref == negative else d
+
+
+def from_gps_ifd(gps: Mapping[int, Any]) -> CameraPosition:
+    """The position and heading in a GPS IFD (tag number -> value)."""
+    if LAT not in gps or LON not in gps:
+        return CameraPosition(reason="no position")
+    try:
+        lat = _degrees(gps[LAT], gps.get(LAT_REF, ""), "N", "S")
+        lon = _degrees(gps[LON], gps.get(LON_REF, ""), "E", "W")
+    except (ValueError, TypeError, ZeroDivisionError, OverflowError) as e:
+        return CameraPosition(reason=f"malformed EXIF GPS: {e}")
+    if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+        return CameraPosition(reason=f"position {lat:.6f}, {lon:.6f} out of range")
+    heading = None
+    if DIR in gps:
+        try:
+            heading = _number(gps[DIR])
+        except (ValueError, TypeError, ZeroDivisionError, OverflowError):
+            heading = None
+        if heading is not None and not 0 <= heading <= 360:
+            heading = None
+    return CameraPosition(lat=lat, lon=lon, heading=heading)
+
+
+def from_image_bytes(data: bytes) -> CameraPosition:
+    """The GPS block of an image file's EXIF, read with Pillow."""
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(io.BytesIO(data)) as im:
+            gps = dict(im.getexif().get_ifd(GPS_IFD))
+    except (OSError, UnidentifiedImageError, ValueError, SyntaxError) as e:
+        return CameraPosition(reason=f"EXIF unreadable: {e}")
+    return from_gps_ifd(gps)
