@@ -85,3 +85,36 @@ def from_image_bytes(data: bytes) -> CameraPosition:
     except (OSError, UnidentifiedImageError, ValueError, SyntaxError) as e:
         return CameraPosition(reason=f"EXIF unreadable: {e}")
     return from_gps_ifd(gps)
+
+
+def _rational(value: float, scale: int) -> Any:
+    from PIL.TiffImagePlugin import IFDRational
+
+    return IFDRational(round(value * scale), scale)
+
+
+def gps_exif(lat: float, lon: float, heading: float | None) -> bytes:
+    """An EXIF block with a GPS IFD as a phone writes it (degrees, minutes, seconds)."""
+    from PIL import Image
+
+    def dms(value: float) -> tuple[Any, Any, Any]:
+        value = abs(value)
+        d, rest = int(value), (abs(value) - int(value)) * 60
+        m = int(rest)
+        return _rational(d, 1), _rational(m, 1), _rational((rest - m) * 60, 10_000)
+
+    block = Image.Exif()
+    gps = block.get_ifd(GPS_IFD)
+    gps.update({LAT_REF: "N" if lat >= 0 else "S", LAT: dms(lat),
+                LON_REF: "E" if lon >= 0 else "W", LON: dms(lon)})  # fmt: skip
+    if heading is not None:
+        gps.update({DIR_REF: "T", DIR: _rational(heading % 360.0, 100)})
+    return bytes(block.tobytes())
+
+
+def camera_columns(position: CameraPosition) -> dict[str, Any]:
+    """The images.parquet columns of a position read from EXIF."""
+    found = position.lat is not None
+    return {"camera_lat": position.lat, "camera_lon": position.lon,
+            "camera_heading": position.heading, "geo_source": "exif" if found else None,
+            "geo_reason": None if found else position.reason}  # fmt: skip

@@ -10,11 +10,60 @@ stage.
 
 from __future__ import annotations
 
+import logging
 import math
+from collections import Counter
 from dataclasses import dataclass
+from typing import Any
+
+from doppel_data.config import option
+from doppel_data.errors import UsageError
+
+log = logging.getLogger(__name__)
 
 EARTH_RADIUS_M = 6_371_008.8  # the mean radius (IUGG): haversine's error is below 0.5 %
 SECTORS = ("north", "east", "south", "west")
+ON_CONFLICT = ("skip", "category", "geometry")
+
+
+@dataclass(kw_only=True)
+class GeoConfig:
+    """Geometry as a second labeller: import-folder, synth and crawl share these options."""
+
+    lat: float | None = option(
+        None, min=-90, max=90, help="The landmark's latitude (degrees); with --lon, photos are "
+        "also labelled by where they were taken (docs/labels.md)."
+    )  # fmt: skip
+    lon: float | None = option(None, min=-180, max=180, help="The landmark's longitude.")
+    geo_oblique: float = option(
+        15.0, min=0, max=45, help="No geometry label within this many degrees of a sector "
+        "border (a corner of the building)."
+    )  # fmt: skip
+    geo_min_m: float = option(
+        10.0, min=0, help="No geometry label closer than this to the landmark (GPS error)."
+    )
+    geo_max_m: float = option(1000.0, min=0, help="No geometry label farther than this.")
+    geo_max_look: float = option(
+        60.0, min=0, max=180, help="No geometry label when the camera's heading points more "
+        "than this away from the landmark."
+    )  # fmt: skip
+    on_conflict: str = option(
+        "skip", choices=ON_CONFLICT, help="Category and geometry disagree: no label (skip, "
+        "until a review settles it), or trust the category or the geometry."
+    )  # fmt: skip
+
+    def check(self) -> None:
+        if (self.lat is None) != (self.lon is None):
+            given = "--lat" if self.lat is not None else "--lon"
+            raise UsageError(f"{given} without {'--lon' if given == '--lat' else '--lat'}: "
+                             "give the landmark's position as both")  # fmt: skip
+
+    def landmark(self) -> tuple[float, float] | None:
+        return None if self.lat is None or self.lon is None else (self.lat, self.lon)
+
+    def rule(self) -> GeoRule:
+        return GeoRule(oblique=self.geo_oblique, min_m=self.geo_min_m, max_m=self.geo_max_m,
+                       max_look=self.geo_max_look)  # fmt: skip
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -60,6 +109,16 @@ def distance_bearing(lat1: float, lon1: float, lat2: float, lon2: float) -> tupl
     return distance, math.degrees(math.atan2(y, x)) % 360.0
 
 
+def destination(lat: float, lon: float, bearing: float, metres: float) -> tuple[float, float]:
+    """The point ``metres`` from (lat, lon) along ``bearing``, on the sphere."""
+    p1, l1, b = math.radians(lat), math.radians(lon), math.radians(bearing)
+    d = metres / EARTH_RADIUS_M
+    p2 = math.asin(math.sin(p1) * math.cos(d) + math.cos(p1) * math.sin(d) * math.cos(b))
+    l2 = l1 + math.atan2(math.sin(b) * math.sin(d) * math.cos(p1),
+                         math.cos(d) - math.sin(p1) * math.sin(p2))  # fmt: skip
+    return math.degrees(p2), (math.degrees(l2) + 540.0) % 360.0 - 180.0
+
+
 def angle_between(a: float, b: float) -> float:
     """The smaller angle between two compass directions, in [0, 180]."""
     d = abs(a - b) % 360.0
@@ -100,3 +159,65 @@ def label(
     if side is None:
         return GeoLabel(direction=None, reason="oblique", **figures)
     return GeoLabel(direction=side, reason=None, **figures)
+
+
+def combine(
+    category: str | None, geometry: str | None, on_conflict: str = "skip"
+) -> tuple[str | None, str | None]:
+    """(direction, label_source) from a category's label and geometry's. Geometry judges
+    only compass sides: a category label such as front or north-east stands alone."""
+    if category and category not in SECTORS:
+        return category, "category"
+    if category and geometry:
+        if category == geometry:
+            return category, "both"
+        chosen = {"skip": None, "category": category, "geometry": geometry}[on_conflict]
+        return chosen, "conflict"
+    if category:
+        return category, "category"
+    if geometry:
+        return geometry, "geometry"
+    return None, None
+
+
+def label_rows(rows: list[dict[str, Any]], config: GeoConfig) -> Counter[str]:
+    """Give each row (an images.parquet row with ``camera_*`` filled, its category's label in
+    ``direction``) its geometry label and the combined ``direction`` and ``label_source``.
+    Geometry alone labels a photo only where the scene's category labels are compass sides
+    (or there are none): a "north" beside "front" and "back" would pair the same side as two.
+    Returns counts by label_source, and by reason of the photos geometry left unlabelled."""
+    counts: Counter[str] = Counter()
+    landmark = config.landmark()
+    cats = {r["direction"] for r in rows if r.get("direction")}
+    compass = cats <= set(SECTORS)
+    for row in rows:
+        category = row.get("direction") or None
+        geometry = None
+        if landmark is not None and row.get("status") == "ok":
+            g = label(landmark, (row.get("camera_lat"), row.get("camera_lon")),
+                      row.get("camera_heading"), config.rule())  # fmt: skip
+            row["geo_direction"], row["geo_reason"] = g.direction, g.reason
+            if g.direction and not compass:
+                row["geo_reason"] = "the scene's category labels are not compass sides"
+            geometry = g.direction if compass else None
+            if g.direction is None:
+                counts[f"unlabelled: {row['geo_reason']}"] += 1
+            if geometry and not category:
+                row["direction_rule"] = (f"geometry: bearing {g.bearing:.0f} deg at "
+                                         f"{g.distance_m:.0f} m")  # fmt: skip
+        direction, source = combine(category, geometry, config.on_conflict)
+        if source == "conflict":
+            row["direction_rule"] = (f"conflict: category {category} ({row.get('direction_rule')})"
+                                     f", geometry {geometry}; --on-conflict "
+                                     f"{config.on_conflict}")  # fmt: skip
+        row["direction"], row["label_source"] = direction, source
+        counts[source or "unlabelled"] += 1
+    return counts
+
+
+def log_labels(counts: Counter[str], config: GeoConfig) -> None:
+    """One line: the labels by source, or that geometry is off for want of a position."""
+    if config.landmark() is None:
+        log.info("geometry off: the landmark has no position (--lat and --lon)")
+        return
+    log.info("labels by source: %s", ", ".join(f"{k} {v:,}" for k, v in sorted(counts.items())))

@@ -144,6 +144,16 @@ class Scene:
             frames.append(self._read(self.flip_images, IMAGES_READ, "run doppel-data flip"))
         return pd.concat(frames, ignore_index=True) if len(frames) > 1 else frames[0]
 
+    def confirmed(self) -> set[str]:
+        """Images whose category and geometry agree (``label_source`` both): evidence the KNN
+        filter must not out-vote. None in a scene made before geometry, or without it."""
+        import pyarrow.parquet as pq
+
+        if not self.images.is_file() or "label_source" not in pq.read_schema(self.images).names:
+            return set()
+        table = pq.read_table(self.images, columns=["image_id", "label_source"]).to_pandas()
+        return set(table.loc[table["label_source"] == "both", "image_id"])
+
     def flagged(self) -> set[str]:
         """Images the KNN filter flagged (none when the filter has not run here)."""
         from doppel_data.schemas import SUSPICIOUS

@@ -29,6 +29,14 @@ IMAGES = pa.schema(
         ("artist", pa.string()),
         ("status", pa.string()),  # ok | skipped | failed
         ("reason", pa.string()),
+        # where the camera stood and looked (docs/labels.md), and the side that gives
+        ("camera_lat", pa.float64()),
+        ("camera_lon", pa.float64()),
+        ("camera_heading", pa.float64()),  # degrees from north, clockwise
+        ("geo_source", pa.string()),  # exif | location-template | geodata
+        ("geo_direction", pa.string()),
+        ("geo_reason", pa.string()),  # why geometry gave no side: no position, too far, ...
+        ("label_source", pa.string()),  # category | geometry | both | conflict | review
     ]
 )
 

@@ -129,6 +129,11 @@ def write_suspicious(config: FilterConfig, scene: Scene, pairs: pd.DataFrame) ->
     images = images.drop_duplicates("local_path")
     votes = knn_votes(images["image_id"].tolist(), images["direction"].tolist(), pairs, config)
     votes.loc[votes["image_id"].isin(review.kept), "flagged"] = False  # a person looked
+    sure = votes["flagged"] & votes["image_id"].isin(scene.confirmed())
+    if sure.any():  # category and geometry agree: out-voted by look-alikes, not wrong
+        log.info("kept %d images the filter would flag: category and geometry agree",
+                 int(sure.sum()))  # fmt: skip
+        votes.loc[sure, "flagged"] = False
     table = pa.Table.from_pylist(votes.to_dict("records"), schema=schemas.SUSPICIOUS)
     write_table(table, scene.suspicious)
     bad = set(votes.loc[votes["flagged"], "image_id"])

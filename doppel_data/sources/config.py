@@ -6,13 +6,18 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from doppel_data.config import option
+from doppel_data.geo import GeoConfig
 
 
 @dataclass(kw_only=True)
-class ImportConfig:
+class ImportConfig(GeoConfig):
     """Which folder tree becomes which scene."""
 
-    root: Path = option(help="Folder with one subfolder per direction.", argument=True)
+    root: Path = option(
+        help="Folder with one subfolder per direction; with --lat and --lon, photos whose EXIF "
+        "says where they were taken may lie anywhere in it.",
+        argument=True,
+    )
     scene: str = option(help="Scene folder name.")
     max_mb: int = option(200, min=1, help="Refuse files larger than this many megabytes.")
 
@@ -21,10 +26,13 @@ class ImportConfig:
 
 
 @dataclass(kw_only=True)
-class SynthConfig:
+class SynthConfig(GeoConfig):
     """The synthetic scene to render."""
 
-    scene: str = option("synth", help="Scene folder name.")
+    scene: str = option(
+        "synth", help="Scene folder name. With --lat and --lon, every render carries EXIF GPS "
+        "and heading of a camera placed on its true side."
+    )  # fmt: skip
     seed: int = option(0, help="Random seed: the same seed gives the same files.")
     views: int = option(6, min=1, max=100, help="Photos per facade.")
     mislabel: int = option(0, min=0, help="Images filed under the opposite direction.")

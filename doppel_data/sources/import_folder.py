@@ -1,7 +1,9 @@
 """``doppel-data import-folder``: your own photos, ``ROOT/<direction>/**/*.jpg``, as a scene.
 
 Direction folder names go through the crawler's rules (``north``, ``Nordseite``, ``façade
-sud`` ...), so WikiScenes-like trees work. Files are copied into the scene folder under their
+sud`` ...), so WikiScenes-like trees work. With the landmark's ``--lat`` and ``--lon``, the
+EXIF GPS position and heading of each photo label it too (doppel_data.geo), so a flat folder
+of phone photos needs no direction folders. Files are copied into the scene folder under their
 sha1 (WebP converted to PNG, which every COLMAP build reads), and ``images.parquet`` gets the
 crawler's columns. Links leading out of ROOT, special files and files over ``--max-mb`` are
 refused with a reason in their row.
@@ -21,6 +23,8 @@ import pyarrow as pa
 from doppel_data import schemas, stages
 from doppel_data.directions import detect
 from doppel_data.errors import UsageError
+from doppel_data.exif import camera_columns, from_image_bytes
+from doppel_data.geo import label_rows, log_labels
 from doppel_data.images import for_colmap
 from doppel_data.parquet_io import write_bytes_atomic, write_table
 from doppel_data.progress import progress_bar
@@ -48,6 +52,7 @@ def run(config: ImportConfig, out_dir: Path) -> Path:
             advance(1)
     if not rows:
         raise UsageError(f"{config.root}: no jpg, png or webp files found")
+    log_labels(label_rows(rows, config), config)
     write_table(pa.Table.from_pylist(rows, schema=schemas.IMAGES), Scene(scene_dir).images)
     labelled = sum(1 for r in rows if r["direction"])
     failed = sum(1 for r in rows if r["status"] != "ok")
@@ -105,6 +110,7 @@ def _import(path: Path, config: ImportConfig, scene_dir: Path) -> dict:
     try:
         data = read_bounded(path, config.root, config.max_mb * 1_000_000)
         row.update(sha1=hashlib.sha1(data).hexdigest(), size_bytes=len(data))
+        row.update(camera_columns(from_image_bytes(data)))
         stored, width, height, ext = for_colmap(data, MAX_PIXELS)
     except (OSError, ValueError) as e:
         row.update(status="failed", reason=str(e))

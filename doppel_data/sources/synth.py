@@ -19,6 +19,8 @@ import pyarrow as pa
 from PIL import Image, ImageDraw, ImageEnhance, ImageFilter
 
 from doppel_data import schemas, stages
+from doppel_data.exif import camera_columns, from_image_bytes, gps_exif
+from doppel_data.geo import destination, label_rows, log_labels
 from doppel_data.parquet_io import write_bytes_atomic, write_table
 from doppel_data.progress import progress_bar
 from doppel_data.scene import Scene
@@ -150,26 +152,48 @@ def run(config: SynthConfig, out_dir: Path) -> Path:
 
         raise UsageError(f"--mislabel {config.mislabel}: the scene has only {n} images")
     wrong = set(rng.choice(n, size=config.mislabel, replace=False).tolist())
+    places = np.random.default_rng([config.seed, 20])  # its own draws: renders stay the same
     rows = []
     with progress_bar("rendering", total=n) as advance:
         for k in range(n):
             building, j = divmod(k, per_building)
             truth = FACADES[j // config.views]
             photo = render(fronts[building][truth], rng, config.width, config.difficulty)
+            camera = _camera(config, truth, places)
             buf = io.BytesIO()
-            photo.save(buf, "JPEG", quality=92)
+            photo.save(buf, "JPEG", quality=92, exif=gps_exif(*camera) if camera else b"")
             data = buf.getvalue()
             sha1 = hashlib.sha1(data).hexdigest()
             rel = f"images/{config.scene}_{k:03d}.jpg"
             write_bytes_atomic(scene_dir / rel, data)
             label = FACADES[1 - FACADES.index(truth)] if k in wrong else truth
-            rows.append(_row(config, k, sha1, rel, photo.size, len(data), label, truth))
+            row = _row(config, k, sha1, rel, photo.size, len(data), label, truth)
+            rows.append(row | (camera_columns(from_image_bytes(data)) if camera else {}))
             advance(1)
+    log_labels(label_rows(rows, config), config)
     schema = schemas.IMAGES.append(pa.field("true_direction", pa.string()))
     write_table(pa.Table.from_pylist(rows, schema=schema), Scene(scene_dir).images)
     log.info("rendered %d images (%d mislabeled) into %s", n, len(wrong), scene_dir)
     stages.complete("synth", config, Scene(scene_dir))
     return scene_dir
+
+
+# where cameras stand: within 30 degrees of their facade's normal (the dead zone starts at
+# 45 - 15), 40 to 200 m away, looking back at the building within 20 degrees
+FACING = {"north": 0.0, "south": 180.0}
+
+
+def _camera(
+    config: SynthConfig, truth: str, rng: np.random.Generator
+) -> tuple[float, float, float] | None:
+    """(lat, lon, heading) of the camera of a render of the ``truth`` facade, or None when
+    the landmark has no position (no EXIF then)."""
+    landmark = config.landmark()
+    if landmark is None:
+        return None
+    bearing = (FACING[truth] + rng.uniform(-30, 30)) % 360
+    lat, lon = destination(*landmark, bearing, rng.uniform(40, 200))
+    return lat, lon, ((bearing + 180 + rng.uniform(-20, 20)) % 360)
 
 
 def _row(config: SynthConfig, k: int, sha1: str, rel: str, size: tuple[int, int], nbytes: int,

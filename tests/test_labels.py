@@ -1,0 +1,110 @@
+"""Geometry as a second labeller, end to end: synth renders carry EXIF GPS and heading of a
+camera on their true side, import-folder reads them from a flat folder, conflicts with the
+category are caught, and the KNN filter never flags an image both sources agree on."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from doppel_data.errors import UsageError
+from doppel_data.mine import stage as mine
+from doppel_data.sources import import_folder, synth
+from doppel_data.sources.config import ImportConfig, SynthConfig
+from tests.conftest import W
+
+LAT, LON = 48.8738, 2.2950
+
+
+def images(scene: Path) -> pd.DataFrame:
+    return pd.read_parquet(scene / "images.parquet").set_index("image_id")
+
+
+def test_geometry_labels_every_render_with_its_true_side(tmp_path: Path) -> None:
+    config = SynthConfig(scene="g", seed=4, views=6, mislabel=3, difficulty=0.0, width=W,
+                         lat=LAT, lon=LON)  # fmt: skip
+    df = images(synth.run(config, tmp_path))
+    assert df["geo_source"].eq("exif").all() and df["camera_heading"].between(0, 360).all()
+    assert (df["geo_direction"] == df["true_direction"]).all()
+    wrong = df["direction_rule"].str.contains("planted")
+    assert wrong.sum() == 3
+    # a planted mislabel is a conflict: no label (the default --on-conflict skip)
+    assert (df.loc[wrong, "label_source"] == "conflict").all()
+    assert df.loc[wrong, "direction"].isna().all()
+    assert (df.loc[~wrong, "label_source"] == "both").all()
+    assert (df.loc[~wrong, "direction"] == df.loc[~wrong, "true_direction"]).all()
+    # trusting geometry settles every conflict on the truth
+    trust = synth.run(SynthConfig(**{**config.__dict__, "scene": "h", "on_conflict": "geometry"}),
+                      tmp_path)  # fmt: skip
+    got = images(trust)
+    assert (got["direction"] == got["true_direction"]).all()
+
+
+def test_without_a_position_geometry_is_off(tmp_path: Path) -> None:
+    df = images(synth.run(SynthConfig(scene="n", seed=1, views=2, difficulty=0.0, width=W),
+                          tmp_path))  # fmt: skip
+    assert df["camera_lat"].isna().all() and (df["label_source"] == "category").all()
+
+
+def test_filter_never_flags_what_both_sources_agree_on(tmp_path: Path) -> None:
+    """At the default difficulty the two facades match so well that the filter out-votes
+    correct images; geometry's agreement keeps them."""
+    plain = SynthConfig(scene="p", seed=2, views=6, width=W)
+    scene = synth.run(plain, tmp_path / "plain")
+    mine.run(mine.MineConfig(), scene)
+    flagged_plain = pd.read_parquet(scene / "suspicious.parquet")["flagged"].sum()
+    geo = synth.run(SynthConfig(**{**plain.__dict__, "lat": LAT, "lon": LON}), tmp_path / "geo")
+    mine.run(mine.MineConfig(), geo)
+    votes = pd.read_parquet(geo / "suspicious.parquet").set_index("image_id")
+    both = images(geo)["label_source"] == "both"
+    assert both.all()
+    assert not votes.loc[both[both].index, "flagged"].any()
+    assert flagged_plain > 0  # the filter alone does flag correct images here
+
+
+def test_flat_folder_of_phone_photos_is_labelled_by_geometry(tmp_path: Path) -> None:
+    made = synth.run(SynthConfig(scene="s", seed=5, views=4, difficulty=0.0, width=W, lat=LAT,
+                                 lon=LON), tmp_path / "made")  # fmt: skip
+    truth = images(made)
+    root = tmp_path / "phone"
+    (root / "Nordseite").mkdir(parents=True)
+    for k, row in enumerate(truth.itertuples()):
+        # three in a direction folder: two right, one wrong (a planted conflict); the rest flat
+        if k in (0, 1):
+            dest = root / "Nordseite" / f"{k}.jpg" if row.true_direction == "north" else None
+        elif k == 7:
+            dest = root / "Nordseite" / f"{k}.jpg"  # a south photo filed as north
+        else:
+            dest = root / f"{k}.jpg"
+        shutil.copy(made / row.local_path, dest or root / f"{k}.jpg")
+    scene = import_folder.run(ImportConfig(root=root, scene="phone", lat=LAT, lon=LON), tmp_path)
+    df = pd.read_parquet(scene / "images.parquet").set_index("title")
+    by_name = {f"{k}.jpg": t for k, t in enumerate(truth["true_direction"])}
+    for title, row in df.iterrows():
+        want = by_name[Path(title).name]
+        assert row["geo_direction"] == want, title
+        if title.startswith("Nordseite/") and want != "north":
+            assert row["label_source"] == "conflict" and pd.isna(row["direction"])
+        elif title.startswith("Nordseite/"):
+            assert row["label_source"] == "both" and row["direction"] == "north"
+        else:
+            assert row["label_source"] == "geometry" and row["direction"] == want
+    # the geometry-only photos enter mining
+    pairs = pd.read_parquet(mine.run(mine.MineConfig(), scene))
+    flat = set(df.index[df["label_source"] == "geometry"].map(lambda t: f"folder:{t}"))
+    assert flat <= set(pairs["image_a"]) | set(pairs["image_b"])
+
+
+def test_lat_without_lon_is_one_line(tmp_path: Path) -> None:
+    with pytest.raises(UsageError, match="--lat without --lon"):
+        SynthConfig(lat=1.0).check()
+    out = subprocess.run([sys.executable, "-m", "doppel_data.cli", "synth", "--lat", "1",
+                          "--out", "out"], capture_output=True, text=True,
+                         cwd=tmp_path)  # fmt: skip
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert "--lat without --lon" in out.stderr and not (tmp_path / "out").exists()
