@@ -36,7 +36,9 @@ W = 320
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     """A test that uses the wiki needs MediaWiki: mark it, so that the quick tier leaves it.
-    Tests of the wiki or of a Ray cluster share one worker, so each server starts once."""
+    Tests of the wiki or of a Ray cluster share one worker, so each server starts once.
+    The longest go first (torch, then slow, then the servers' group), so that no worker is
+    left with a long test at the end while the other idles."""
     for item in items:
         used = set(getattr(item, "fixturenames", ()))
         if used & {"wiki", "wiki_server"}:
@@ -45,6 +47,15 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
             item.add_marker(pytest.mark.xdist_group("servers"))
         elif item.path.name in ONE_MODULE:
             item.add_marker(pytest.mark.xdist_group(item.path.name))
+
+    def weight(item: pytest.Item) -> int:
+        if item.get_closest_marker("torch"):
+            return 0
+        if item.get_closest_marker("slow"):
+            return 1
+        return 2 if item.get_closest_marker("xdist_group") else 3
+
+    items.sort(key=weight)
 
 
 def _built_once(factory: pytest.TempPathFactory, name: str, build: Callable[[Path], None]) -> Path:
