@@ -18,7 +18,8 @@ SCATTER_MAX = 20_000
 
 def _save(fig, path: Path) -> str:
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=90, bbox_inches="tight")
+    # zlib level 1: a third of the default's time, the files about a fifth bigger
+    fig.savefig(path, dpi=90, bbox_inches="tight", pil_kwargs={"compress_level": 1})
     plt.close(fig)
     return path.name
 

@@ -43,7 +43,7 @@ def _stack(tiles: list[Image.Image], title: str, out: Path) -> str:
         sheet.paste(t, (0, y))
         y += t.height + 8
     out.parent.mkdir(parents=True, exist_ok=True)
-    sheet.save(out)
+    sheet.save(out, compress_level=1)  # photos barely compress: level 6 took 5x as long
     return out.name
 
 
