@@ -118,3 +118,35 @@ def camera_columns(position: CameraPosition) -> dict[str, Any]:
     return {"camera_lat": position.lat, "camera_lon": position.lon,
             "camera_heading": position.heading, "geo_source": "exif" if found else None,
             "geo_reason": None if found else position.reason}  # fmt: skip
+
+
+def _mediawiki_number(value: Any) -> float:
+    """A metadata value as MediaWiki gives it: a number, or a rational as text ("541/2")."""
+    if isinstance(value, str) and "/" in value:
+        num, _, den = value.partition("/")
+        return _number((float(num), float(den)))
+    return _number(value)
+
+
+def from_mediawiki(metadata: list[dict[str, Any]] | None) -> CameraPosition:
+    """The position in ``imageinfo``'s ``commonmetadata``: MediaWiki has already turned
+    ``GPSLatitude`` and its reference letter into signed decimal degrees."""
+    fields = {m.get("name"): m.get("value") for m in metadata or [] if isinstance(m, dict)}
+    if "GPSLatitude" not in fields or "GPSLongitude" not in fields:
+        return CameraPosition(reason="no position")
+    try:
+        lat = _mediawiki_number(fields["GPSLatitude"])
+        lon = _mediawiki_number(fields["GPSLongitude"])
+    except (ValueError, TypeError, ZeroDivisionError, OverflowError) as e:
+        return CameraPosition(reason=f"malformed EXIF GPS: {e}")
+    if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+        return CameraPosition(reason=f"position {lat:.6f}, {lon:.6f} out of range")
+    heading = None
+    if "GPSImgDirection" in fields:
+        try:
+            heading = _mediawiki_number(fields["GPSImgDirection"])
+        except (ValueError, TypeError, ZeroDivisionError, OverflowError):
+            heading = None
+        if heading is not None and not 0 <= heading <= 360:
+            heading = None
+    return CameraPosition(lat=lat, lon=lon, heading=heading)

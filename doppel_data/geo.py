@@ -193,7 +193,7 @@ def label_rows(rows: list[dict[str, Any]], config: GeoConfig) -> Counter[str]:
     for row in rows:
         category = row.get("direction") or None
         geometry = None
-        if landmark is not None and row.get("status") == "ok":
+        if landmark is not None and row.get("status") != "failed":
             g = label(landmark, (row.get("camera_lat"), row.get("camera_lon")),
                       row.get("camera_heading"), config.rule())  # fmt: skip
             row["geo_direction"], row["geo_reason"] = g.direction, g.reason

@@ -88,5 +88,27 @@ def read_landmarks(path: Path | None) -> list[dict[str, str]]:
             raise UsageError(f"{path}:{line}: scene {row['scene']} is listed twice (also on "
                              f"line {seen[row['scene']]}); one row per scene")  # fmt: skip
         seen[row["scene"]] = line
+        _check_position(row, f"{path}:{line}")
         out.append(row)
     return out
+
+
+def _check_position(row: dict[str, str], where: str) -> None:
+    """The optional ``lat`` and ``lon`` columns: both or neither, in range."""
+    lat, lon = row.get("lat", ""), row.get("lon", "")
+    if not lat and not lon:
+        return
+    try:
+        ok = -90 <= float(lat) <= 90 and -180 <= float(lon) <= 180
+    except ValueError:
+        ok = False
+    if not ok:
+        raise UsageError(f"{where}: lat {lat!r}, lon {lon!r}: give both, in degrees "
+                         "(-90..90, -180..180), or neither")  # fmt: skip
+
+
+def position(row: dict[str, str]) -> dict[str, float]:
+    """``{"lat": ..., "lon": ...}`` of a landmark row with a position, else ``{}``."""
+    if row.get("lat") and row.get("lon"):
+        return {"lat": float(row["lat"]), "lon": float(row["lon"])}
+    return {}

@@ -144,15 +144,28 @@ class Scene:
             frames.append(self._read(self.flip_images, IMAGES_READ, "run doppel-data flip"))
         return pd.concat(frames, ignore_index=True) if len(frames) > 1 else frames[0]
 
-    def confirmed(self) -> set[str]:
-        """Images whose category and geometry agree (``label_source`` both): evidence the KNN
-        filter must not out-vote. None in a scene made before geometry, or without it."""
+    def label_sources(self) -> pd.DataFrame:
+        """``label_source``, ``direction`` and ``direction_rule`` by image id (empty for a
+        scene made before geometry labels, whose images.parquet has no label_source)."""
+        import pandas as pd
         import pyarrow.parquet as pq
 
+        cols = ["image_id", "label_source", "direction", "direction_rule"]
         if not self.images.is_file() or "label_source" not in pq.read_schema(self.images).names:
-            return set()
-        table = pq.read_table(self.images, columns=["image_id", "label_source"]).to_pandas()
-        return set(table.loc[table["label_source"] == "both", "image_id"])
+            return pd.DataFrame(columns=cols).set_index("image_id")
+        return pq.read_table(self.images, columns=cols).to_pandas().set_index("image_id")
+
+    def confirmed(self) -> set[str]:
+        """Images whose category and geometry agree (``label_source`` both): evidence the KNN
+        filter must not out-vote."""
+        sources = self.label_sources()
+        return set(sources.index[sources["label_source"] == "both"])
+
+    def conflicts(self) -> dict[str, str]:
+        """Images whose category and geometry disagree -> what each said (for review)."""
+        sources = self.label_sources()
+        rows = sources[sources["label_source"] == "conflict"]
+        return dict(zip(rows.index, rows["direction_rule"].fillna("conflict"), strict=True))
 
     def flagged(self) -> set[str]:
         """Images the KNN filter flagged (none when the filter has not run here)."""

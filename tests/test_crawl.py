@@ -320,3 +320,35 @@ def test_bot_password_login_through_mwclient(wiki: LocalWiki, tmp_path: Path) ->
     # a crawl logged in gets the same files
     df = images(crawl.run(config(wiki, bot_user="Admin@crawler", bot_password=password), tmp_path))
     assert (df["status"] == "ok").sum() > 0
+
+
+def test_geometry_labels_photos_outside_direction_categories(
+    wiki: LocalWiki, tmp_path: Path
+) -> None:
+    """The root's {{Object location}} places the landmark; EXIF (read by the wiki) and
+    {{Location}} templates place the cameras; conflicts are caught, unlabelled, and downloaded
+    for the review page."""
+    df = images(crawl.run(config(wiki, category=fixture.GEO_ROOT), tmp_path))
+    for title, (_, camera, how, direction, source, reason) in fixture.GEO_FILES.items():
+        row = df.loc[title]
+        assert none_if_na(row["direction"]) == direction, title
+        assert none_if_na(row["label_source"]) == source, title
+        assert none_if_na(row["geo_reason"]) == reason, (title, row["geo_reason"])
+        if camera is not None:
+            assert row["geo_source"] == ("exif" if how == "exif" else "location-template")
+        # every labelled photo, geometry's alone too, is downloaded, and so is a conflict
+        want = "ok" if direction or source == "conflict" else "skipped"
+        assert row["status"] == want, (title, row["reason"])
+    conflict = df.loc["Geo conflict.jpg"]
+    assert conflict["geo_direction"] == "south"
+    assert "category north" in conflict["direction_rule"]
+
+
+def test_geometry_costs_no_extra_request(wiki: LocalWiki, tmp_path: Path) -> None:
+    """EXIF and wikitext come in the listing requests the crawl makes anyway."""
+    counts = []
+    for k, extra in enumerate(({}, {"lat": 48.0, "lon": 2.0})):
+        wiki.clear_log()
+        crawl.run(config(wiki, **extra), tmp_path / str(k))
+        counts.append(sum(r["uri"].startswith("/api.php") for r in wiki.requests_seen()))
+    assert counts[0] == counts[1] > 0

@@ -108,3 +108,76 @@ def test_lat_without_lon_is_one_line(tmp_path: Path) -> None:
                          cwd=tmp_path)  # fmt: skip
     assert out.returncode == 2 and "Traceback" not in out.stderr
     assert "--lat without --lon" in out.stderr and not (tmp_path / "out").exists()
+
+
+def test_conflicts_are_reviewed_counted_and_kept_out_of_manifests(tmp_path: Path) -> None:
+    from doppel_data.report import stage as report
+    from doppel_data.review import catalog
+    from doppel_data.split import stage as split
+    from doppel_data.validate import stage as validate
+
+    scenes = tmp_path / "scenes"
+    config = SynthConfig(scene="g", seed=4, views=6, mislabel=3, difficulty=0.0, width=W,
+                         lat=LAT, lon=LON)  # fmt: skip
+    scene = synth.run(config, scenes)
+    mine.run(mine.MineConfig(), scene)
+    df = images(scene)
+    conflicts = set(df.index[df["label_source"] == "conflict"])
+    assert len(conflicts) == 3
+    # the review page queues each conflict with what both sources said
+    items = catalog.items(catalog.load(scenes), 4)
+    queued = {it["image_id"]: it for it in items if it["kind"] == "image"}
+    assert conflicts <= set(queued)
+    assert all("conflict: category" in queued[i]["note"] for i in conflicts)
+    pairs = pd.read_parquet(scene / "pairs.parquet")
+    touching = pairs["image_a"].isin(conflicts) | pairs["image_b"].isin(conflicts)
+    assert pairs.loc[touching, "label"].isna().all()  # no pair of a conflict carries a label
+    # a review settles one conflict on its true side
+    settled = sorted(conflicts)[0]
+    csv = tmp_path / "d.csv"
+    csv.write_text("scene,kind,image_id,image_a,image_b,decision,direction\n"
+                   f"g,image,{settled},,,move,{df.loc[settled, 'true_direction']}\n")  # fmt: skip
+    out = subprocess.run([sys.executable, "-m", "doppel_data.cli", "review", str(scenes),
+                          "--import", str(csv)], capture_output=True, text=True)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    mine.run(mine.MineConfig(), scene)
+    lm = tmp_path / "lm.csv"
+    lm.write_text("scene,category,split\ng,synth:4,train\n")
+    manifest = split.run(split.SplitConfig(scenes=scenes, landmarks=lm), tmp_path / "m")
+    validate.run(validate.ValidateConfig(manifest_dir=manifest))
+    train = pd.concat(pd.read_parquet(manifest / f"{s}.parquet") for s in split.SETS)
+    used = set(train["image_a"]) | set(train["image_b"])
+    assert not (conflicts - {settled}) & used  # the unreviewed conflicts are in no set
+    index = report.run(report.ReportConfig(manifest_dir=manifest), tmp_path / "r")
+    import json
+
+    got = json.loads((index.parent / "report.json").read_text())["labels"]["g"]
+    assert (got["both"], got["conflict"], got["review"]) == (len(df) - 3, 2, 1)
+    assert got["agreement"] == pytest.approx((len(df) - 3) / len(df), abs=1e-4)
+    assert "Labels by source" in index.read_text()
+    # a conflict that enters a manifest anyway (an edited images.parquet) is named
+    pair = train[train["source"] == "natural"].iloc[0]
+    edited = pd.read_parquet(scene / "images.parquet")
+    edited.loc[edited["image_id"] == pair["image_a"], ["label_source", "direction"]] = (
+        "conflict", None)  # fmt: skip
+    edited.to_parquet(scene / "images.parquet")
+    problems = validate.problems(manifest)
+    assert any("category and geometry disagree" in p and pair["pair_id"] in p for p in problems)
+
+
+def test_landmark_lists_carry_the_position_to_every_source(tmp_path: Path) -> None:
+    from doppel_data.landmarks import read_landmarks
+    from doppel_data.pipeline.tasks import source_stage
+
+    lm = tmp_path / "lm.csv"
+    lm.write_text("scene,category,split,lat,lon\na,synth:1,train,48.87,2.29\n"
+                  "b,folder:/photos,train,,\nc,Some category,test,-33.8,151.2\n")  # fmt: skip
+    rows = {r["scene"]: r for r in read_landmarks(lm)}
+    _, a = source_stage(rows["a"], {})
+    _, b = source_stage(rows["b"], {})
+    _, c = source_stage(rows["c"], {})
+    assert (a.lat, a.lon, b.lat, c.lat, c.lon) == (48.87, 2.29, None, -33.8, 151.2)
+    for bad in ("48.87,", "95,2", "north,2"):
+        lm.write_text(f"scene,category,split,lat,lon\na,synth:1,train,{bad}\n")
+        with pytest.raises(UsageError, match=r"lm\.csv:2: lat"):
+            read_landmarks(lm)

@@ -161,9 +161,10 @@ def subcategory_listing(page_id: int) -> dict[str, Any]:
             "tltemplates": "|".join(SOFT_REDIRECT_TEMPLATES)}  # fmt: skip
 
 
-def file_listing(page_id: int, width: int | None) -> dict[str, Any]:
+def file_listing(page_id: int, width: int | None, geometry: bool = False) -> dict[str, Any]:
     """Files of a category with url, sha1, size, mime, license and author; a thumbnail URL
-    at ``width`` (None: originals, which allow bigger batches)."""
+    at ``width`` (None: originals, which allow bigger batches). With ``geometry``, also the
+    EXIF (``commonmetadata``) and the wikitext (``{{Location}}``), in the same requests."""
     params: dict[str, Any] = {
         "generator": "categorymembers", "gcmpageid": page_id, "gcmtype": "file",
         "gcmlimit": LIST_BATCH if width else "max", "prop": "imageinfo",
@@ -172,4 +173,7 @@ def file_listing(page_id: int, width: int | None) -> dict[str, Any]:
     }  # fmt: skip
     if width:
         params["iiurlwidth"] = width
+    if geometry:
+        params.update(prop="imageinfo|revisions", rvprop="content", rvslots="main",
+                      iiprop=params["iiprop"] + "|commonmetadata")  # fmt: skip
     return params

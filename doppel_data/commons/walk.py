@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from doppel_data.commons.api import MediaWikiAPI, category_page, subcategory_listing
+from doppel_data.commons.location import object_location
 from doppel_data.commons.names import category_title
 from doppel_data.directions import Detection, detect
 from doppel_data.errors import UsageError
@@ -42,6 +43,8 @@ class CategoryNode:
     n_subcats: int = -1
     """Subcategories the wiki counts in it; -1 when unknown. 0 saves a request."""
     own: Detection = field(default_factory=lambda: Detection(label=None, rule=None))
+    position: tuple[float, float] | None = None
+    """The root's {{Object location}}, where its page has one (the landmark's position)."""
     label: str | None = None
     rule: str | None = None
 
@@ -121,6 +124,7 @@ def walk(
     nodes = {page["pageid"]: CategoryNode(
         page_id=page["pageid"], title=page["title"], depth=0, parent_id=None,
         redirect_from=origin, n_files=_n_files(page), n_subcats=_n_subcats(page),
+        position=object_location(_content(page)),
     )}  # fmt: skip
     edges: list[tuple[int, int]] = []
     queue = deque([nodes[page["pageid"]]])

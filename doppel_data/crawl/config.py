@@ -7,14 +7,16 @@ from pathlib import Path
 
 from doppel_data.commons.names import COMMONS_API, slug
 from doppel_data.config import option
+from doppel_data.geo import GeoConfig
 from doppel_data.paths import http_url
 
 THUMB_STEPS = (250, 330, 500, 960, 1280, 1920, 3840)
 
 
 @dataclass(kw_only=True)
-class CrawlConfig:
-    """What to crawl and how politely."""
+class CrawlConfig(GeoConfig):
+    """What to crawl and how politely. Without --lat and --lon, the landmark's position is
+    the root category's {{Object location}}, if it has one (docs/labels.md)."""
 
     category: str = option(help="Commons category to crawl, with or without 'Category:'.",
                            argument=True)  # fmt: skip
@@ -70,6 +72,7 @@ class CrawlConfig:
     )
 
     def check(self) -> None:
+        GeoConfig.check(self)
         http_url(self.api_url)
 
     def scene_name(self) -> str:

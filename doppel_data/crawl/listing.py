@@ -22,7 +22,8 @@ def list_files(config: CrawlConfig, state: CrawlState, api: MediaWikiAPI) -> Non
                 advance(1)
                 continue
             width = None if config.original else config.width
-            pages, _ = api.query_pages(file_listing(cat["page_id"], width))
+            geometry = config.landmark() is not None
+            pages, _ = api.query_pages(file_listing(cat["page_id"], width, geometry))
             files = [p for pid, p in sorted(pages.items()) if pid > 0 and p.get("ns") == 6]
             for f in files:
                 for ii in f.get("imageinfo", [])[:1]:

@@ -13,10 +13,13 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from doppel_data import schemas
+from doppel_data.commons.location import camera_location
 from doppel_data.crawl.config import CrawlConfig
 from doppel_data.crawl.download import DownloadJob
 from doppel_data.crawl.labels import image_labels, imageinfo
 from doppel_data.crawl.state import CrawlState
+from doppel_data.exif import camera_columns, from_mediawiki
+from doppel_data.geo import label_rows, log_labels
 from doppel_data.images import RASTER_MIMES
 
 
@@ -47,6 +50,13 @@ class FileRow:
     local_height: int | None = None
     status: str = "skipped"
     reason: str | None = None
+    camera_lat: float | None = None
+    camera_lon: float | None = None
+    camera_heading: float | None = None
+    geo_source: str | None = None
+    geo_direction: str | None = None
+    geo_reason: str | None = None
+    label_source: str | None = None
     file_sha1: str | None = field(default=None, repr=False)
     """The sha1 whose download fills this row (its own, or the first page with its bytes)."""
 
@@ -78,7 +88,28 @@ def _row(config: CrawlConfig, scene: str, pid: int, info: dict, categories: list
         direction=label[0], direction_rule=label[1],
         license=_plain(meta.get("LicenseShortName")), license_url=_plain(meta.get("LicenseUrl")),
         artist=_plain(meta.get("Artist")),
+        **(_camera(info) if config.landmark() else {}),
     )  # fmt: skip
+
+
+def _camera(info: dict[str, Any]) -> dict[str, Any]:
+    """Where the camera stood: the file's EXIF (as the wiki read it), else the file page's
+    {{Location}} template."""
+    found = from_mediawiki(imageinfo(info).get("commonmetadata"))
+    if found.lat is not None:
+        return camera_columns(found)
+    template = camera_location(page_text(info))
+    if template is None:
+        return camera_columns(found)  # its reason: no position, or malformed EXIF
+    lat, lon, heading = template
+    return {"camera_lat": lat, "camera_lon": lon, "camera_heading": heading,
+            "geo_source": "location-template", "geo_reason": None}  # fmt: skip
+
+
+def page_text(page: dict[str, Any]) -> str:
+    revs = page.get("revisions") or [{}]
+    main = revs[0].get("slots", {}).get("main", {})
+    return str(main.get("content") or main.get("*") or revs[0].get("*") or "")
 
 
 def skip_reason(config: CrawlConfig, row: FileRow) -> str | None:
@@ -87,8 +118,8 @@ def skip_reason(config: CrawlConfig, row: FileRow) -> str | None:
         return "no file on the server (description page only)"
     if row.mime not in RASTER_MIMES:
         return f"not a raster photo ({row.mime})"
-    if row.direction is None and not config.all_images:
-        return row.direction_rule or "no direction label"
+    if row.direction is None and not config.all_images and row.label_source != "conflict":
+        return row.direction_rule or "no direction label"  # a conflict comes, for review
     if config.original and (row.width or 0) * (row.height or 0) > config.max_pixels:
         return f"{row.width}x{row.height} is over the {config.max_pixels:,} pixel cap"
     return None
@@ -108,9 +139,12 @@ def plan(
     first_of_sha1: dict[str, int] = {}
     for pid in sorted(files):
         titles = sorted(cats[c]["title"] for c in members.get(pid, []))
-        row = _row(config, scene, pid, files[pid], titles, labels[pid])
+        rows.append(_row(config, scene, pid, files[pid], titles, labels[pid]))
+    # geometry next to the categories (a row's __dict__ is the row: label_rows fills it)
+    log_labels(label_rows([vars(r) for r in rows], config), config)
+    for row in rows:
+        pid = row.page_id
         row.reason = skip_reason(config, row)
-        rows.append(row)
         if row.reason is not None or row.sha1 is None:
             continue
         if row.sha1 in first_of_sha1:

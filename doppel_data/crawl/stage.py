@@ -8,6 +8,8 @@ are :mod:`.listing`, :mod:`.labels`, :mod:`.plan`, :mod:`.download` and :mod:`.s
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import logging
 from pathlib import Path
 from typing import Any
@@ -33,7 +35,8 @@ from doppel_data.scene import Scene
 log = logging.getLogger(__name__)
 
 STAGE = "crawl"
-LISTING_KEYS = ("category", "api_url", "max_depth", "width", "original", "trust_counts")
+LISTING_KEYS = ("category", "api_url", "max_depth", "width", "original", "trust_counts", "lat",
+                "lon")  # fmt: skip
 
 
 def validate(config: CrawlConfig) -> None:
@@ -76,6 +79,19 @@ def run(config: CrawlConfig, out_dir: Path, *, gate: Gate | None = None) -> Path
     return scene.root
 
 
+def _with_position(config: CrawlConfig, state: CrawlState) -> CrawlConfig:
+    """The settings with the landmark's position: --lat and --lon, or else the root
+    category's {{Object location}} (found by the walk)."""
+    if config.landmark() is not None:
+        return config
+    found = json.loads(state.get_meta("object_location") or "null")
+    if not found:
+        return config
+    log.info("the landmark is at %.6f, %.6f ({{Object location}} of %s)", *found,
+             config.category)  # fmt: skip
+    return dataclasses.replace(config, lat=found[0], lon=found[1])
+
+
 def _politeness(config: CrawlConfig) -> Politeness:
     return Politeness(contact=config.contact, timeout_s=config.timeout,
                       max_retries=config.retries, max_downloads=config.downloads)  # fmt: skip
@@ -105,9 +121,12 @@ def _crawl(config: CrawlConfig, scene: Scene, state: CrawlState, api: MediaWikiA
         state.reset_listing()
         state.set_meta("listing", listing_key)
     if not state.walked():
-        state.save_walk(*_walk(config, api, overrides))
-    list_files(config, state, api)
-    rows, jobs = plan(config, scene.name, state)
+        nodes, edges = _walk(config, api, overrides)
+        state.set_meta("object_location", json.dumps(nodes[0].position))  # before "walked"
+        state.save_walk(nodes, edges)
+    geo = _with_position(config, state)
+    list_files(geo, state, api)
+    rows, jobs = plan(geo, scene.name, state)
     download_all(config, state, api.client, jobs, scene.images_dir)
     records = [r.record() for r in finish_rows(rows, state.downloads())]
     write_table(pa.Table.from_pylist(records, schema=schemas.IMAGES), scene.images)

@@ -18,6 +18,7 @@ from typing import Any
 from doppel_data import stages
 from doppel_data.colmap.options import ColmapConfig
 from doppel_data.errors import DoppelError, UsageError
+from doppel_data.landmarks import position
 from doppel_data.scene import Scene
 
 log = logging.getLogger(__name__)
@@ -60,15 +61,15 @@ def stage_options(section: str, settings: dict[str, dict]) -> dict[str, Any]:
 
 def source_stage(row: dict, settings: dict[str, dict]) -> tuple[str, Any]:
     """What makes the scene: a Commons crawl, a local folder, or a synth scene."""
-    category, scene = row["category"], row["scene"]
+    category, scene, where = row["category"], row["scene"], position(row)
     if category.startswith("synth:"):
-        opts = {**settings.get("synth", {}), "scene": scene, "seed": int(category[6:])}
+        opts = {**settings.get("synth", {}), "scene": scene, "seed": int(category[6:]), **where}
         return "synth", stages.get("synth").config_class()(**opts)
     if category.startswith("folder:"):
         return "import-folder", stages.get("import-folder").config_class()(
-            root=Path(category[7:]), scene=scene
+            root=Path(category[7:]), scene=scene, **where
         )
-    opts = {**settings.get("crawl", {}), "category": category, "scene": scene}
+    opts = {**settings.get("crawl", {}), "category": category, "scene": scene, **where}
     return "crawl", stages.get("crawl").config_class()(**opts)
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import html
 import logging
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 
@@ -19,7 +20,7 @@ from doppel_data.landmarks import read_landmarks
 from doppel_data.manifest import SETS, read_manifest
 from doppel_data.parquet_io import write_bytes_atomic, write_json
 from doppel_data.progress import progress_bar
-from doppel_data.report import plots, sheets
+from doppel_data.report import labels, plots, sheets
 from doppel_data.report.config import ReportConfig
 from doppel_data.report.stats import summarize
 
@@ -86,6 +87,7 @@ def run(config: ReportConfig, out_dir: Path) -> Path:
         for name, figs in figures.items()
     }  # fmt: skip
     report["figures"]["flagged"] = f"sheets/{flagged}" if flagged else None
+    report["labels"] = labels.labels(data_root, scenes)
     write_json(out_dir / "report.json", report)
     write_bytes_atomic(out_dir / "report.md", markdown(report).encode())
     index = out_dir / "index.html"
@@ -135,6 +137,8 @@ def tables(report: dict) -> list[Table]:
                           for r in cmp["totals"]])]  # fmt: skip
     out.append(("Scenes beside the paper's (verified matches per pair; AP of the SIFT "
                 "baselines)", SCENE_HEAD, [_scene_cells(r) for r in cmp["scenes"]]))  # fmt: skip
+    if report.get("labels"):
+        out.append(_labels_table(report["labels"]))
     for name, s in report["sets"].items():
         rows = [[scene, *(_fmt(row[c]) if row[c] is not None else "-" for c in cols)]
                 for scene, row in [*s["scenes"].items(), ("all", s["totals"])]]  # fmt: skip
@@ -151,6 +155,19 @@ def tables(report: dict) -> list[Table]:
             out.append((f"Baselines on {name} ({b['matches']['scenes_scored']} scenes with both "
                         "labels; near 100 means easy negatives)", head, rows))  # fmt: skip
     return out
+
+
+def _labels_table(per_scene: dict[str, dict[str, Any]]) -> Table:
+    head = ["scene", "images", *labels.SOURCES, "agreement", "unlabelled by geometry"]
+    rows = [[scene, _fmt(d["images"]), *(_fmt(d[k]) for k in labels.SOURCES),
+             "-" if d["agreement"] is None else f"{100 * d['agreement']:.1f}%",
+             "; ".join(f"{k} {v}" for k, v in d["unlabelled"].items()) or "-"]
+            for scene, d in per_scene.items()]  # fmt: skip
+    return (
+        "Labels by source (agreement: geometry agrees with the category where both exist)",
+        head,
+        rows,
+    )
 
 
 def markdown(report: dict) -> str:

@@ -75,7 +75,9 @@ def items(data: dict[str, SceneData], n_pairs: int) -> list[dict[str, Any]]:
 
 
 def _image_items(name: str, d: SceneData, decided: pd.DataFrame) -> list[dict[str, Any]]:
+    conflicts = d.scene.conflicts()  # category and geometry disagree: a person decides
     ids = list(d.votes.loc[d.votes["flagged"], "image_id"])
+    ids += [i for i in conflicts if i not in ids]
     ids += [i for i in decided.loc[decided["kind"] == "image", "image_id"] if i not in ids]
     votes = d.votes.set_index("image_id")
     out = []
@@ -86,7 +88,7 @@ def _image_items(name: str, d: SceneData, decided: pd.DataFrame) -> list[dict[st
         out.append({
             "key": f"image|{name}|{image_id}", "kind": "image", "scene": name,
             "image_id": image_id, "direction": _dir(d.images.loc[image_id, "direction"]),
-            "directions": d.directions,
+            "directions": d.directions, "note": conflicts.get(image_id),
             "neighbours": [{"image_id": n, "direction": _dir(d.images.loc[n, "direction"])
                             if n in d.images.index else None, "n_inliers": d.inliers(image_id, n)}
                            for n in nbrs],

@@ -72,7 +72,7 @@ function render() {
   document.getElementById("decision").textContent = d ?
     "decided: " + d.decision + (d.direction ? " to " + d.direction : "") : "";
   if (it.kind === "image") {
-    box.appendChild(thumb(it, it.image_id, 320, "main", "filed as " + it.direction));
+    box.appendChild(thumb(it, it.image_id, 320, "main", it.note || "filed as " + it.direction));
     for (const n of it.neighbours)
       box.appendChild(thumb(it, n.image_id, 160, "", n.direction + ", " +
         (n.n_inliers === null ? "?" : n.n_inliers) + " matches"));

@@ -50,7 +50,28 @@ def problems(folder: Path) -> list[str]:
     found += _leakage(tables)
     found += _caps(folder, tables)
     found += _review_problems(folder, tables)
+    found += _conflict_problems(folder, tables)
     return found
+
+
+def _conflict_problems(folder: Path, tables: dict[str, pd.DataFrame]) -> list[str]:
+    """No pair uses an image whose category and geometry disagree, unless --on-conflict gave
+    it a side or a review moved it to one."""
+    out: list[str] = []
+    for s, df in tables.items():
+        natural = df[df["path_a"].str.startswith("scenes/") & (df["source"] == "natural")]
+        for scene_name, rows in natural.groupby("scene"):
+            scene = Scene(folder / "data" / "scenes" / str(scene_name))
+            sources = scene.label_sources()
+            open_ = sources.index[(sources["label_source"] == "conflict")
+                                  & sources["direction"].isna()]  # fmt: skip
+            undecided = set(open_) - set(reviews.read(scene).moved)
+            for r in rows.itertuples(index=False):
+                if {source_id(r.image_a), source_id(r.image_b)} & undecided:
+                    out.append(f"{s}: pair {r.pair_id} uses an image whose category and "
+                               "geometry disagree; settle it with doppel-data review, or make "
+                               "the scene again with --on-conflict category|geometry")  # fmt: skip
+    return out[:MAX_LISTED]
 
 
 def _schema_problems(name: str, schema: pa.Schema) -> list[str]:

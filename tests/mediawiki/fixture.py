@@ -52,6 +52,38 @@ CATEGORIES = {
 TEMPLATES = {
     "Template:Category redirect": "This category moved to [[:Category:{{{1}}}]].",
     "Template:Meta": "Author: {{{artist}}}; license: {{{license}}}",
+    "Template:Location": "Camera location: {{{1}}}, {{{2}}}",
+    "Template:Object location": "Object location: {{{1}}}, {{{2}}}",
+}
+
+# A second landmark with a position ({{Object location}}): geometry labels its photos too.
+GEO_ROOT = "Geo Arch"
+GEO_NORTH = "North facade of Geo Arch"
+GEO_SOUTH = "South facade of Geo Arch"
+GEO_AT = (48.8738, 2.2950)
+GEO_CATEGORIES = {
+    GEO_ROOT: f"{{{{Object location|{GEO_AT[0]}|{GEO_AT[1]}}}}}\nA landmark with a position.",
+    GEO_NORTH: f"[[Category:{GEO_ROOT}]]",
+    GEO_SOUTH: f"[[Category:{GEO_ROOT}]]",
+}
+# title -> (categories, camera (bearing from the landmark, metres, heading or None) or None,
+# how it is given (exif or template), expected direction, label_source, geo_reason)
+GEO_FILES: dict[
+    str,
+    tuple[
+        list[str], tuple[float, float, float | None] | None, str, str | None, str | None, str | None
+    ],
+] = {
+    "Geo north both.jpg": ([GEO_NORTH], (5, 150, 185), "exif", "north", "both", None),
+    "Geo south both.jpg": ([GEO_SOUTH], (170, 120, None), "exif", "south", "both", None),
+    "Geo flat north.jpg": ([GEO_ROOT], (350, 80, 170), "exif", "north", "geometry", None),
+    "Geo flat south.jpg": ([GEO_ROOT], (185, 300, 10), "exif", "south", "geometry", None),
+    "Geo flat east tpl.jpg": ([GEO_ROOT], (92, 60, 270), "template", "east", "geometry", None),
+    "Geo flat far.jpg": ([GEO_ROOT], (0, 3000, 180), "exif", None, None, "too far"),
+    "Geo flat away.jpg": ([GEO_ROOT], (0, 100, 0), "exif", None, None, "looks away"),
+    "Geo flat corner.jpg": ([GEO_ROOT], (44, 100, None), "exif", None, None, "oblique"),
+    "Geo conflict.jpg": ([GEO_NORTH], (180, 100, 0), "exif", None, "conflict", None),
+    "Geo flat nothing.jpg": ([GEO_ROOT], None, "exif", None, None, "no position"),
 }
 
 # file title -> (categories, expected direction, expected status); bytes made by _image(seed).
@@ -115,7 +147,7 @@ def build(wiki: LocalWiki, work: Path) -> None:
     wiki.install()
     for title, text in TEMPLATES.items():
         wiki.edit(title, text)
-    for name, text in CATEGORIES.items():
+    for name, text in {**CATEGORIES, **GEO_CATEGORIES}.items():
         wiki.edit(f"Category:{name}", text)
     upload = work / "upload"
     upload.mkdir(parents=True)
@@ -128,8 +160,30 @@ def build(wiki: LocalWiki, work: Path) -> None:
         made[title] = data
         (upload / title).write_bytes(data)
         (upload / f"{title}.txt").write_text(description(cats, n))
+    _add_geo(upload)
     wiki.import_images(upload)
     wiki.run_jobs()
     for path in (wiki.data / "images").rglob("Gone_1.jpg"):
         path.unlink()
     shutil.rmtree(upload)
+
+
+def _add_geo(upload: Path) -> None:
+    """The Geo Arch photos: the camera in their EXIF (as a phone writes it) or in a
+    {{Location}} template on their page."""
+    from doppel_data.exif import gps_exif
+    from doppel_data.geo import destination
+
+    for n, (title, (cats, camera, how, *_)) in enumerate(GEO_FILES.items()):
+        data, text = _image(500 + n), description(cats, 500 + n)
+        if camera is not None:
+            lat, lon = destination(*GEO_AT, camera[0], camera[1])
+            if how == "exif":
+                buf = io.BytesIO()
+                Image.open(io.BytesIO(data)).save(buf, "JPEG", exif=gps_exif(lat, lon, camera[2]))
+                data = buf.getvalue()
+            else:
+                heading = f"|heading:{camera[2]:g}" if camera[2] is not None else ""
+                text = f"{{{{Location|{lat:.6f}|{lon:.6f}{heading}}}}}\n" + text
+        (upload / title).write_bytes(data)
+        (upload / f"{title}.txt").write_text(text)

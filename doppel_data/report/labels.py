@@ -1,0 +1,45 @@
+"""Where each scene's labels came from: categories, geometry, both, conflicts, reviews."""
+
+from __future__ import annotations
+
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import pyarrow.parquet as pq
+
+from doppel_data import reviews
+from doppel_data.scene import Scene
+
+SOURCES = ("category", "geometry", "both", "conflict", "review")
+
+
+def scene_labels(scene: Scene) -> dict[str, Any] | None:
+    """Counts by label_source (a conflict a review settled counts as review), the agreement
+    of geometry with the categories where both exist (a measured error rate of the category
+    labels) and why geometry left photos unlabelled; None for a scene without geometry."""
+    if not scene.images.is_file() or "label_source" not in pq.read_schema(scene.images).names:
+        return None
+    cols = ["image_id", "status", "label_source", "geo_reason", "camera_lat"]
+    images = pq.read_table(scene.images, columns=cols).to_pandas()
+    images = images[images["status"] == "ok"].drop_duplicates("image_id")
+    if images["camera_lat"].isna().all() and images["geo_reason"].isna().all():
+        return None  # geometry was off (no landmark position)
+    source = images["label_source"].copy()
+    settled = images["image_id"].isin(reviews.read(scene).moved) & (source == "conflict")
+    source[settled] = "review"
+    counts = {k: int((source == k).sum()) for k in SOURCES}
+    judged = counts["both"] + counts["conflict"] + counts["review"]
+    reasons = Counter(images.loc[images["label_source"].isna(), "geo_reason"].dropna())
+    return {**counts, "images": len(images),
+            "agreement": round(counts["both"] / judged, 4) if judged else None,
+            "unlabelled": dict(reasons.most_common())}  # fmt: skip
+
+
+def labels(data_root: Path, scenes: list[str]) -> dict[str, dict[str, Any]]:
+    out = {}
+    for name in scenes:
+        found = scene_labels(Scene(data_root / "scenes" / name))
+        if found is not None:
+            out[name] = found
+    return out
