@@ -27,8 +27,8 @@ from PIL import Image
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from doppel_data import crawl
 from doppel_data.crawl import stage
+from doppel_data.crawl.config import CrawlConfig
 from doppel_data.exif import gps_exif
 from doppel_data.geo import destination
 from tests.mediawiki.wiki import LocalWiki, available
@@ -85,7 +85,7 @@ def main() -> None:
 
 def run(wiki: LocalWiki, root: Path, latency_ms: float) -> None:
     cfg = dict(category="Bench Arch", api_url=wiki.api_url, contact="bench@example.org", width=500)
-    crawl.run(crawl.CrawlConfig(**cfg), root / "warm")  # renders every thumbnail once
+    stage.run(CrawlConfig(**cfg), root / "warm")  # renders every thumbnail once
     timed: dict[str, float] = {}
     original = stage.download_all
 
@@ -98,7 +98,7 @@ def run(wiki: LocalWiki, root: Path, latency_ms: float) -> None:
     if latency_ms:
         wiki.set_rules([{"match": "#^/images/#", "do": "delay", "ms": latency_ms, "times": 10**9}])
     wiki.clear_log()
-    scene_dir = crawl.run(crawl.CrawlConfig(**cfg), root / "out")
+    scene_dir = stage.run(CrawlConfig(**cfg), root / "out")
     seen = wiki.requests_seen()
     api = sum(r["uri"].startswith("/api.php") for r in seen)
     df = pd.read_parquet(scene_dir / "images.parquet")

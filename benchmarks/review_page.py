@@ -53,7 +53,8 @@ def make(scene: Path, n: int) -> None:
     votes = pd.DataFrame({"image_id": ids, "direction": dirs, "neighbours": nbrs,
                           "neighbour_directions": [[str(dirs[(i + k) % n]) for k in range(1, 6)]
                                                    for i in range(n)],
-                          "agreement": 0.0, "flagged": True})  # fmt: skip
+                          "agreement": 0.0, "flagged": True,
+                          "kept_by_geometry": False})  # fmt: skip
     write_table(pa.Table.from_pandas(votes, schemas.SUSPICIOUS, preserve_index=False),
                 scene / "suspicious.parquet")  # fmt: skip
 

@@ -58,6 +58,7 @@ def make_scene(root: Path, name: str, n_pairs: int, rng: np.random.Generator) ->
             "neighbours": [[]] * n_img,
             "agreement": np.nan,
             "flagged": flagged,
+            "kept_by_geometry": False,
         }
     )
     write_table(pa.Table.from_pandas(votes, schema=schemas.SUSPICIOUS, preserve_index=False),

@@ -118,6 +118,8 @@ SUSPICIOUS = pa.schema(
         ("neighbours", pa.list_(pa.string())),
         ("agreement", pa.float64()),
         ("flagged", pa.bool_()),
+        # out-voted, but its category and geometry agree: not flagged (docs/labels.md)
+        ("kept_by_geometry", pa.bool_()),
     ]
 )
 

@@ -65,6 +65,7 @@ def test_filter_never_flags_what_both_sources_agree_on(tmp_path: Path) -> None:
     assert both.all()
     assert not votes.loc[both[both].index, "flagged"].any()
     assert flagged_plain > 0  # the filter alone does flag correct images here
+    assert votes["kept_by_geometry"].sum() >= 1  # ... which geometry's agreement kept
 
 
 def test_flat_folder_of_phone_photos_is_labelled_by_geometry(tmp_path: Path) -> None:
@@ -155,6 +156,9 @@ def test_conflicts_are_reviewed_counted_and_kept_out_of_manifests(tmp_path: Path
     assert (got["both"], got["conflict"], got["review"]) == (len(df) - 3, 2, 1)
     assert got["agreement"] == pytest.approx((len(df) - 3) / len(df), abs=1e-4)
     assert "Labels by source" in index.read_text()
+    assert got["kept_by_geometry"] == int(
+        pd.read_parquet(scene / "suspicious.parquet")["kept_by_geometry"].sum()
+    )
     # a conflict that enters a manifest anyway (an edited images.parquet) is named
     pair = train[train["source"] == "natural"].iloc[0]
     edited = pd.read_parquet(scene / "images.parquet")

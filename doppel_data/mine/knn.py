@@ -134,6 +134,7 @@ def write_suspicious(config: FilterConfig, scene: Scene, pairs: pd.DataFrame) ->
         log.info("kept %d images the filter would flag: category and geometry agree",
                  int(sure.sum()))  # fmt: skip
         votes.loc[sure, "flagged"] = False
+    votes["kept_by_geometry"] = sure
     table = pa.Table.from_pylist(votes.to_dict("records"), schema=schemas.SUSPICIOUS)
     write_table(table, scene.suspicious)
     bad = set(votes.loc[votes["flagged"], "image_id"])

@@ -6,10 +6,11 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
+import pandas as pd
 import pyarrow.parquet as pq
 
 from doppel_data import reviews
-from doppel_data.scene import Scene
+from doppel_data.scene import Scene, source_id
 
 SOURCES = ("category", "geometry", "both", "conflict", "review")
 
@@ -31,15 +32,40 @@ def scene_labels(scene: Scene) -> dict[str, Any] | None:
     counts = {k: int((source == k).sum()) for k in SOURCES}
     judged = counts["both"] + counts["conflict"] + counts["review"]
     reasons = Counter(images.loc[images["label_source"].isna(), "geo_reason"].dropna())
+    flagged, kept = _votes(scene)
     return {**counts, "images": len(images),
             "agreement": round(counts["both"] / judged, 4) if judged else None,
-            "unlabelled": dict(reasons.most_common())}  # fmt: skip
+            "unlabelled": dict(reasons.most_common()), "flagged": len(flagged),
+            "kept_by_geometry": sorted(kept)}  # fmt: skip
 
 
-def labels(data_root: Path, scenes: list[str]) -> dict[str, dict[str, Any]]:
+def _votes(scene: Scene) -> tuple[set[str], set[str]]:
+    """The filter's flagged images, and those it out-voted that geometry kept."""
+    if not scene.suspicious.is_file():
+        return set(), set()
+    names = pq.read_schema(scene.suspicious).names
+    cols = [c for c in ("image_id", "flagged", "kept_by_geometry") if c in names]
+    votes = pq.read_table(scene.suspicious, columns=cols).to_pandas()
+    kept = votes["kept_by_geometry"] if "kept_by_geometry" in votes else votes["flagged"] & False
+    return set(votes.loc[votes["flagged"], "image_id"]), set(votes.loc[kept, "image_id"])
+
+
+def labels(
+    data_root: Path, scenes: list[str], sets: dict[str, pd.DataFrame]
+) -> dict[str, dict[str, Any]]:
+    """Per scene with geometry: :func:`scene_labels`, and the pairs of the sets that geometry's
+    agreement kept (the filter would have left them out)."""
     out = {}
     for name in scenes:
         found = scene_labels(Scene(data_root / "scenes" / name))
-        if found is not None:
-            out[name] = found
+        if found is None:
+            continue
+        kept = set(found.pop("kept_by_geometry"))
+        found["kept_by_geometry"] = len(kept)
+        found["pairs_kept"] = {
+            s: int((df["scene"].eq(name) & (df["image_a"].map(source_id).isin(kept)
+                    | df["image_b"].map(source_id).isin(kept))).sum())
+            for s, df in sets.items()
+        }  # fmt: skip
+        out[name] = found
     return out

@@ -87,7 +87,7 @@ def run(config: ReportConfig, out_dir: Path) -> Path:
         for name, figs in figures.items()
     }  # fmt: skip
     report["figures"]["flagged"] = f"sheets/{flagged}" if flagged else None
-    report["labels"] = labels.labels(data_root, scenes)
+    report["labels"] = labels.labels(data_root, scenes, sets)
     write_json(out_dir / "report.json", report)
     write_bytes_atomic(out_dir / "report.md", markdown(report).encode())
     index = out_dir / "index.html"
@@ -158,10 +158,13 @@ def tables(report: dict) -> list[Table]:
 
 
 def _labels_table(per_scene: dict[str, dict[str, Any]]) -> Table:
-    head = ["scene", "images", *labels.SOURCES, "agreement", "unlabelled by geometry"]
+    head = ["scene", "images", *labels.SOURCES, "agreement", "unlabelled by geometry",
+            "flagged", "kept by geometry", "pairs it kept"]  # fmt: skip
     rows = [[scene, _fmt(d["images"]), *(_fmt(d[k]) for k in labels.SOURCES),
              "-" if d["agreement"] is None else f"{100 * d['agreement']:.1f}%",
-             "; ".join(f"{k} {v}" for k, v in d["unlabelled"].items()) or "-"]
+             "; ".join(f"{k} {v}" for k, v in d["unlabelled"].items()) or "-",
+             _fmt(d["flagged"]), _fmt(d["kept_by_geometry"]),
+             ", ".join(f"{s} {n}" for s, n in d["pairs_kept"].items() if n) or "-"]
             for scene, d in per_scene.items()]  # fmt: skip
     return (
         "Labels by source (agreement: geometry agrees with the category where both exist)",
