@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 import subprocess
 import sys
@@ -16,7 +17,7 @@ import doppel_data
 from doppel_data import markers, stages
 from doppel_data.errors import UsageError
 from doppel_data.export import stage as export
-from doppel_data.scene import Scene
+from doppel_data.scene import Scene, source_id
 from doppel_data.split import stage as split
 from doppel_data.validate import stage as validate
 
@@ -153,3 +154,70 @@ def test_export_reads_like_the_official_loader(mined: Path, tmp_path: Path) -> N
     assert len(
         np.load(out / "pairs_metadata" / "train_pairs_noflip.npy", allow_pickle=True)
     ) == len(train)
+
+
+def test_export_credits_every_image_file(mined: Path, tmp_path: Path) -> None:
+    manifest = split.run(split_config(mined), tmp_path / "m")
+    out = export.run(export.ExportConfig(manifest_dir=manifest), tmp_path / "export")
+    credits = pd.read_csv(out / "credits.csv", keep_default_na=False)
+    files = sorted(str(p.relative_to(out)) for p in (out / "images").rglob("*.jpg"))
+    assert sorted(credits["path"]) == files and credits["path"].is_unique
+    images = pd.concat(
+        pd.read_parquet(mined / "scenes" / s / "images.parquet") for s in ("ta", "tb", "te")
+    ).set_index("sha1")
+    for r in credits.itertuples(index=False):
+        assert r.derived == ("/flip_images/" in r.path)  # a mirror says it was modified
+        assert (r.source, r.license, r.author) == ("synth", "CC0", "doppel-data synth")
+        assert r.sha1 in images.index  # the original's sha1, for a mirror too
+    text = (out / "CREDITS.md").read_text()
+    assert f"## CC0 ({len(credits)} files)" in text and "| CC0 | " in text
+    assert text.count("(mirrored: modified from the original)") == credits["derived"].sum() > 0
+
+
+def test_licenses_decide_which_images_may_enter_a_set(mined: Path, tmp_path: Path) -> None:
+    scenes = tmp_path / "scenes"
+    shutil.copytree(mined / "scenes", scenes)
+    pairs = Scene(scenes / "ta").read_pairs()
+    used = pairs.loc[pairs["verified"] & ~pairs["suspicious"] & pairs["label"].notna()]
+    ids = list(dict.fromkeys([*used["image_a"], *used["image_b"]]))
+    nc, none, anonymous, pd_anonymous = ids[:4]
+    images = pd.read_parquet(scenes / "ta" / "images.parquet")
+    plant = {nc: ("CC BY-NC 2.0", "Someone"), none: (None, "Someone"),
+             anonymous: ("CC BY-SA 4.0", None), pd_anonymous: ("Public domain", None)}  # fmt: skip
+    for image_id, (lic, who) in plant.items():
+        images.loc[images["image_id"] == image_id, ["license", "artist"]] = (lic, who)
+    images.to_parquet(scenes / "ta" / "images.parquet")
+    for stage in ("mine-pairs", "flip"):
+        markers.write(scenes / "ta", stage, settings="test",
+                      inputs=stages.inputs_of(stage, Scene(scenes / "ta")))  # fmt: skip
+    config = split.SplitConfig(scenes=scenes, landmarks=mined / "landmarks.csv")
+    m = split.run(config, tmp_path / "m")
+    rows = pd.concat(pd.read_parquet(m / f"{s}.parquet") for s in split.SETS)
+    everywhere = set(rows["image_a"].map(source_id)) | set(rows["image_b"].map(source_id))
+    card = json.loads((m / "card.json").read_text())["licenses"]
+    assert card["refused"] == {"license cc by-nc not allowed": 1, "no license recorded": 1}
+    assert not {nc, none} & everywhere
+    assert "CC0" in card["images_by_license"]
+    assert "| CC0 |" in (m / "README.md").read_text()
+    # a synth (local) photo needs no author; a Commons one does, unless public domain or CC0
+    with pytest.raises(UsageError, match="--licenses 'cc by-xyz'"):
+        split.run(split.SplitConfig(scenes=scenes, licenses="cc by,cc by-xyz"), tmp_path / "x")
+
+
+@pytest.mark.parametrize(
+    ("image_id", "lic", "artist", "why"),
+    [("commons:1", "CC BY-SA 4.0", "A", None), ("commons:2", "CC BY-SA 4.0", None,
+      "no author recorded (cc by-sa needs one)"), ("commons:3", "Public domain", None, None),
+     ("commons:4", "CC0", "", None), ("commons:5", "CC BY-NC 2.0", "A",
+      "license cc by-nc not allowed"), ("commons:6", None, "A", "no license recorded"),
+     ("commons:7", "Attribution only", "A", "license 'Attribution only' not known"),
+     ("folder:x.jpg", "own photo", None, None), ("synth:s:1", "CC0", None, None),
+     ("megadepth:0001:x.jpg", "MegaDepth (see its terms)", None, None)],
+)  # fmt: skip
+def test_license_rule(image_id: str, lic: str | None, artist: str | None, why: str | None) -> None:
+    from collections import namedtuple
+
+    from doppel_data.licenses import DEFAULT_LICENSES, allowed_families, refusals
+
+    row = namedtuple("row", "image_id license artist")(image_id, lic, artist)
+    assert refusals([row], allowed_families(DEFAULT_LICENSES)).get(image_id) == why

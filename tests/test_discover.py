@@ -13,11 +13,15 @@ from tests.mediawiki.wiki import LocalWiki
 
 
 def test_discover_by_search_and_by_seed(wiki: LocalWiki, tmp_path: Path) -> None:
+    found = {"search.csv": [fixture.GEO_ROOT, fixture.ROOT], "seed.csv": [fixture.ROOT]}
     for kw, name in (({}, "search.csv"), ({"seed": [f"{fixture.ROOT} (old name)"]}, "seed.csv")):
         out = discover.run(discover.DiscoverConfig(api_url=wiki.api_url, **kw), tmp_path / name)
-        rows = list(csv.DictReader(out.open()))
-        assert [r["category"] for r in rows] == [f"Category:{fixture.ROOT}"]
-        row = rows[0]
+        rows = {r["category"]: r for r in csv.DictReader(out.open())}
+        assert list(rows) == [f"Category:{c}" for c in found[name]]
+        if name == "search.csv":  # the second landmark of the test wiki: two sides
+            geo = rows[f"Category:{fixture.GEO_ROOT}"]
+            assert geo["directions"] == "north;south" and geo["has_opposite"] == "True"
+        row = rows[f"Category:{fixture.ROOT}"]
         assert row["directions"] == "east;north;south;west" and row["has_opposite"] == "True"
         assert row["labelled_subcategories"] == "4"
         assert "north:10" in row["files_per_direction"]  # from the wiki's own counts

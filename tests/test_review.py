@@ -50,12 +50,17 @@ def decisions(scene: Path) -> pd.DataFrame:
 
 
 def layout(browser, buttons: list[str]) -> dict:
+    """The page once it shows ``buttons`` (the next item drawn) and every image loaded."""
     script = ("return {images: Array.from(document.images).map(i => "
               "[i.getAttribute('src'), i.complete && i.naturalWidth > 0]), "
               "buttons: Array.from(document.querySelectorAll('button')).map(b => b.id), "
               "counter: document.getElementById('counter').textContent};")  # fmt: skip
-    return browser.wait(lambda: (lambda v: v if v["images"] and all(ok for _, ok in v["images"])
-                                 else None)(browser.run(script)))  # fmt: skip
+
+    def ready(v: dict) -> dict | None:
+        drawn = set(buttons) <= set(v["buttons"])
+        return v if drawn and v["images"] and all(ok for _, ok in v["images"]) else None
+
+    return browser.wait(lambda: ready(browser.run(script)))
 
 
 @pytest.mark.browser

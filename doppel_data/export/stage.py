@@ -5,6 +5,7 @@ object arrays, rows ``[image_0 (str), image_1 (str), label (int), number_of_SIFT
 with paths relative to ``images/{train_set_noflip,train_set_flip,train_megadepth,test_set}/``.
 The flip set is ``train`` plus ``train_flip`` (its config reads it alone, plus MegaDepth).
 Mirrored images live in folders named ``flip_...``, which is how that code knows them.
+``credits.csv`` and ``CREDITS.md`` credit every image file (:mod:`doppel_data.credits`).
 With ``--matches``, ``loftr_matches/{train_set_noflip,train_set_flip,train_set_megadepth,
 test_set}/<idx>.npy`` link the cached match file of row ``idx`` (``doppel-data matches``).
 """
@@ -19,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from doppel_data import credits
 from doppel_data.errors import UsageError
 from doppel_data.export.config import ExportConfig
 from doppel_data.manifest import SETS, read_manifest
@@ -88,6 +90,8 @@ def run(config: ExportConfig, out_dir: Path) -> Path:
     match_files = _match_files(config, manifests) if config.matches else None
     meta = out_dir / "pairs_metadata"
     meta.mkdir(parents=True, exist_ok=True)
+    catalog = credits.Catalog(config.manifest_dir / "data")
+    credited: dict[str, dict[str, object]] = {}
     for name, (folder, sets) in LAYOUT.items():
         frames = [manifests[s] for s in sets]
         df = pd.concat(frames, ignore_index=True).drop_duplicates("pair_id")
@@ -97,6 +101,10 @@ def run(config: ExportConfig, out_dir: Path) -> Path:
                 a, b = image_name(r.path_a, r.image_a), image_name(r.path_b, r.image_b)
                 _place(Path(r.abs_path_a), out_dir / "images" / folder / a, config.copy)
                 _place(Path(r.abs_path_b), out_dir / "images" / folder / b, config.copy)
+                for rel, path, image_id in ((a, r.path_a, r.image_a), (b, r.path_b, r.image_b)):
+                    key = f"images/{folder}/{rel}"
+                    if key not in credited:
+                        credited[key] = catalog.row(key, path, image_id)
                 rows[i] = [a, b, int(r.label), int(r.n_inliers)]
                 if match_files is not None:
                     dst = out_dir / "loftr_matches" / MATCH_FOLDERS[name] / f"{i}.npy"
@@ -104,4 +112,8 @@ def run(config: ExportConfig, out_dir: Path) -> Path:
                 advance(1)
         np.save(meta / f"{name}.npy", rows, allow_pickle=True)
         log.info("%s: %s pairs", name, f"{len(df):,}")
+    credits.write(out_dir, list(credited.values()))
+    unknown = sum(1 for r in credited.values() if not r["license"])
+    log.info("credits.csv: %s image files (%d without a license recorded)",
+             f"{len(credited):,}", unknown)  # fmt: skip
     return out_dir

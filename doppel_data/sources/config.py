@@ -20,6 +20,11 @@ class ImportConfig(GeoConfig):
     )
     scene: str = option(help="Scene folder name.")
     max_mb: int = option(200, min=1, help="Refuse files larger than this many megabytes.")
+    license: str = option(
+        "own photo", help="The photos' license as credits and split's --licenses read it "
+        "(e.g. 'CC BY-SA 4.0'; the default, 'own photo', is allowed by split)."
+    )  # fmt: skip
+    author: str | None = option(None, help="The photographer, written into the credits.")
 
     def scene_name(self) -> str:
         return self.scene

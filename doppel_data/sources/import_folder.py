@@ -102,6 +102,7 @@ def _import(path: Path, config: ImportConfig, scene_dir: Path) -> dict:
     folder = rel.parts[0] if len(rel.parts) > 1 else ""
     found = detect(folder) if folder else None
     row: dict[str, Any] = {name: None for name in schemas.IMAGES.names}
+    row.update(license=config.license, artist=config.author)
     row.update(scene=scene_dir.name, image_id=f"folder:{rel.as_posix()}", title=rel.as_posix(),
                categories=[folder] if folder else [],
                direction=found.label if found else None,

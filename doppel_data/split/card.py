@@ -45,7 +45,8 @@ def review_counts(scenes_dir: Path) -> dict[str, Any]:
     return {"total": total, "per_scene": per_scene}
 
 
-def write_card(out_dir: Path, tables: dict[str, pd.DataFrame], config, version: str) -> None:
+def write_card(out_dir: Path, tables: dict[str, pd.DataFrame], config, version: str,
+               licenses: dict[str, Any]) -> None:  # fmt: skip
     counts = {
         s: {
             "pairs": len(df), "positives": int((df["label"] == 1).sum()),
@@ -59,7 +60,8 @@ def write_card(out_dir: Path, tables: dict[str, pd.DataFrame], config, version: 
     }
     review = review_counts(config.scenes)
     card = {"version": version, "counts": counts, "parameters": params, "seed": config.seed,
-            "dataset_root": "data", "inputs": _hash_inputs(config), "review": review}  # fmt: skip
+            "dataset_root": "data", "inputs": _hash_inputs(config), "review": review,
+            "licenses": licenses}  # fmt: skip
     write_json(out_dir / "card.json", card)
     lines = [
         "# Doppelgangers-style pair dataset", "",
@@ -83,4 +85,10 @@ def write_card(out_dir: Path, tables: dict[str, pd.DataFrame], config, version: 
         + ", ".join(f"{v:,} {k.replace('_', ' ')}" for k, v in review["total"].items())
         + ".",
     ]
+    lines += ["", f"Licenses (allowed: {', '.join(licenses['allowed'])}):", "",
+              "| license | images |", "|---|---|"]  # fmt: skip
+    lines += [f"| {k} | {v:,} |" for k, v in licenses["images_by_license"].items()]
+    if licenses["refused"]:
+        lines += ["", "Left out by the license rule: " + ", ".join(
+            f"{v:,} ({k})" for k, v in licenses["refused"].items()) + "."]  # fmt: skip
     write_bytes_atomic(out_dir / "README.md", ("\n".join(lines) + "\n").encode())

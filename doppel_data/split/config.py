@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from doppel_data.config import option
+from doppel_data.licenses import DEFAULT_LICENSES, FAMILIES, allowed_families
 
 
 @dataclass(kw_only=True)
@@ -34,6 +35,13 @@ class SplitConfig:
         "scene's balanced pairs; none: no total cap.",
     )
     max_megadepth_pairs: int = option(3000, min=0, help="Pairs per MegaDepth scene at most.")
+    licenses: str = option(
+        DEFAULT_LICENSES,
+        help="License families allowed in the sets, comma-separated (of: "
+        + ", ".join(FAMILIES)
+        + "). An image with no or another license leaves every set, and "
+        "so does one with no author unless public domain or CC0 (docs/publish.md).",
+    )
     seed: int = option(0, help="Seed of every sample.")
     include_suspicious: bool = option(False, help="Keep pairs touching KNN-flagged images.")
     include_unverified: bool = option(False, help="Keep pairs below --min-inliers of mining.")
@@ -43,3 +51,6 @@ class SplitConfig:
         max=64,
         help="Images whose 64-bit dHash differ in at most this many bits are the same photo.",
     )
+
+    def check(self) -> None:
+        allowed_families(self.licenses)

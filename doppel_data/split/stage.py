@@ -13,16 +13,20 @@ import dataclasses
 import hashlib
 import logging
 import os
+from collections import Counter
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
 import pyarrow as pa
+import pyarrow.parquet as pq
 
-from doppel_data import __version__, markers, schemas, stages
+from doppel_data import __version__, licenses, markers, schemas, stages
 from doppel_data.config import fingerprint
 from doppel_data.errors import UsageError
 from doppel_data.landmarks import landmarks_path, read_landmarks
+from doppel_data.licenses import allowed_families
 from doppel_data.parquet_io import write_bytes_atomic, write_table
 from doppel_data.sampling import sample, scene_rng
 from doppel_data.scene import Scene, manifest_path, source_id
@@ -114,7 +118,56 @@ def _rows(
     return out[schemas.MANIFEST.names]
 
 
-def gather(config: SplitConfig, landmarks: dict[str, str]) -> dict[str, list[pd.DataFrame]]:
+class Licensed:
+    """The license rule (``--licenses``): which images may enter a set, scene by scene, and
+    what was left out and why, for the card."""
+
+    def __init__(self, config: SplitConfig) -> None:
+        self.allowed = allowed_families(config.licenses)
+        self.refused: Counter[str] = Counter()  # reason -> images left out
+        self.names: dict[str, str] = {}  # "<root>/<scene>|<image id>" -> license
+        self._out: dict[str, set[str]] = {}
+
+    def keep(self, scene: Scene, pairs: pd.DataFrame, root: str = "scenes") -> pd.DataFrame:
+        """The pairs whose two images (a mirror: its original) may be shared."""
+        out = self._refused(scene, f"{root}/{scene.name}")
+        if not out or pairs.empty:
+            return pairs
+        bad = pairs["image_a"].map(source_id).isin(out) | pairs["image_b"].map(source_id).isin(out)
+        return pairs[~bad]
+
+    def _refused(self, scene: Scene, key: str) -> set[str]:
+        if key not in self._out:
+            names = pq.read_schema(scene.images).names
+            cols = [c for c in ("image_id", "status", "license", "artist") if c in names]
+            table = pq.read_table(scene.images, columns=cols).to_pandas()
+            table = table[table["status"] == "ok"].drop_duplicates("image_id")
+            for c in ("license", "artist"):
+                if c not in table:
+                    table[c] = None
+            refused = licenses.refusals(table.itertuples(index=False), self.allowed)
+            self.refused.update(refused.values())
+            self.names.update(zip(key + "|" + table["image_id"], table["license"].fillna(
+                "license unknown"), strict=True))  # fmt: skip
+            self._out[key] = set(refused)
+        return self._out[key]
+
+    def counts(self, tables: dict[str, pd.DataFrame]) -> dict[str, Any]:
+        """Images of the sets by license, and the images the rule left out by reason."""
+        keys = set()
+        for df in tables.values():
+            for side in ("a", "b"):
+                folder = df[f"path_{side}"].str.split("/", n=2).str[:2].str.join("/")
+                keys |= set(folder + "|" + df[f"image_{side}"].map(source_id))
+        by_license = Counter(self.names.get(k, "license unknown") for k in keys)
+        return {"allowed": sorted(self.allowed),
+                "images_by_license": dict(sorted(by_license.items())),
+                "refused": dict(self.refused.most_common())}  # fmt: skip
+
+
+def gather(
+    config: SplitConfig, landmarks: dict[str, str], licensed: Licensed
+) -> dict[str, list[pd.DataFrame]]:
     """Every set's rows, scene by scene, with the paper's caps and balance."""
     sets: dict[str, list[pd.DataFrame]] = {s: [] for s in SETS}
     scenes = scene_folders(config.scenes, config)
@@ -125,7 +178,7 @@ def gather(config: SplitConfig, landmarks: dict[str, str]) -> dict[str, list[pd.
             raise UsageError(f"scene {scene.name} is not in {config.landmarks}: add it as train "
                              "or test")  # fmt: skip
         rng = scene_rng(config.seed, scene.name)
-        natural = _keep(scene.read_pairs(), config)
+        natural = licensed.keep(scene, _keep(scene.read_pairs(), config))
         if landmarks[scene.name] == "test":
             test = balanced(natural, config.max_test_pairs, rng, strict=True)
             sets["test"].append(_rows(test, scene, "scenes", "test", "test"))
@@ -134,7 +187,7 @@ def gather(config: SplitConfig, landmarks: dict[str, str]) -> dict[str, list[pd.
             train = balanced(natural, config.max_pairs, rng, strict=False)
             sets["train"].append(_rows(train, scene, "scenes", "train", "train"))
         if scene.flip_pairs.is_file():
-            flips = _keep(scene.read_flip_pairs(), config)
+            flips = licensed.keep(scene, _keep(scene.read_flip_pairs(), config))
             flips = sample(flips, min(len(flips), config.max_pairs // 2), rng)
             sources = _flip_sources(flips, natural)
             rows = pd.concat([flips, sources], ignore_index=True)
@@ -148,8 +201,8 @@ def gather(config: SplitConfig, landmarks: dict[str, str]) -> dict[str, list[pd.
                     f"{config.landmarks}: exclude it (megadepth --exclude)"
                 )
             rng = scene_rng(config.seed, "megadepth/" + scene.name)
-            md = balanced(_keep(scene.read_pairs(), config), config.max_megadepth_pairs, rng,
-                          strict=False)  # fmt: skip
+            md = balanced(licensed.keep(scene, _keep(scene.read_pairs(), config), "megadepth"),
+                          config.max_megadepth_pairs, rng, strict=False)  # fmt: skip
             sets["train_megadepth"].append(_rows(md, scene, "megadepth", "train_megadepth",
                                                  "train"))  # fmt: skip
     return sets
@@ -182,9 +235,10 @@ def _flip_sources(flips: pd.DataFrame, natural: pd.DataFrame) -> pd.DataFrame:
 
 def run(config: SplitConfig, out_dir: Path) -> Path:
     """Write the manifests; refuse (exit 2) on leakage. Returns ``out_dir``."""
+    licensed = Licensed(config)  # an unknown --licenses entry is refused before any work
     config = dataclasses.replace(config, landmarks=landmarks_path(config.landmarks))
     landmarks = {r["scene"]: r["split"] for r in read_landmarks(config.landmarks)}
-    sets = gather(config, landmarks)
+    sets = gather(config, landmarks, licensed)
     tables = {
         s: pd.concat(frames, ignore_index=True).sort_values(["scene", "pair_id"])
         if frames else pd.DataFrame(columns=schemas.MANIFEST.names)
@@ -200,7 +254,11 @@ def run(config: SplitConfig, out_dir: Path) -> Path:
         log.info("%s: %s pairs over %d scenes", s, f"{len(df):,}", df["scene"].nunique())
     # the list it read, beside the manifests: scene -> split and paper name, for the report
     write_bytes_atomic(out_dir / LANDMARKS, landmarks_path(config.landmarks).read_bytes())
-    write_card(out_dir, tables, config, __version__)
+    lic = licensed.counts(tables)
+    if lic["refused"]:
+        log.info("left out by --licenses: %s", ", ".join(f"{k} {v:,}" for k, v in
+                                                      lic["refused"].items()))  # fmt: skip
+    write_card(out_dir, tables, config, __version__, lic)
     markers.write(out_dir, "split", settings=fingerprint(config), inputs={})
     return out_dir
 
