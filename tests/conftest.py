@@ -126,9 +126,13 @@ SCENES = {"ta": ("train", 1), "tb": ("train", 2), "te": ("test", 3)}
 
 def _mine_dataset(root: Path) -> None:
     scenes = root / "scenes"
-    for name, (_, seed) in SCENES.items():
+    for name, (split, seed) in SCENES.items():
+        width = W if split == "test" else 640  # flips (training scenes only) need 640 px
         scene = synth.run(
-            synth.SynthConfig(scene=name, seed=seed, views=5, mislabel=1, difficulty=0.0), scenes
+            synth.SynthConfig(
+                scene=name, seed=seed, views=5, mislabel=1, difficulty=0.0, width=width
+            ),
+            scenes,
         )
         mine.run(mine.MineConfig(max_num_features=2048), scene)
     for name in ("ta", "tb"):

@@ -200,9 +200,10 @@ def test_cli_import_folder_mine_and_filter(shared_data: Path, tmp_path: Path) ->
     assert images.loc["North facade/DSC_0410.JPG", "direction"] == "north"
     assert images.loc["Façade sud/DSC_0411.JPG", "direction"] == "south"
     assert images.loc["North facade/broken.jpg", "status"] == "failed"
-    out = subprocess.run(
-        [*run, "mine-pairs", str(tmp_path / "own")], capture_output=True, text=True
-    )
+    # at 640 px and 2048 features (not 1024 and 8192) the two photos still make their pair
+    mine_args = ["--max-image-size", "640", "--max-num-features", "2048"]
+    out = subprocess.run([*run, "mine-pairs", str(tmp_path / "own"), *mine_args],
+                         capture_output=True, text=True)  # fmt: skip
     assert out.returncode == 0, out.stderr
     pairs = pd.read_parquet(tmp_path / "own" / "pairs.parquet")
     assert len(pairs) == 1 and pairs["label"].iloc[0] == 0
