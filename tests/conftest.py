@@ -27,7 +27,7 @@ from tests.mediawiki.wiki import LocalWiki, available
 SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 ONE_WORKER = {"wiki", "wiki_server", "ray_cluster"}  # fixtures that hold a server
 # modules whose module-scoped fixtures are costly: each runs on one worker, built once
-ONE_MODULE = {"test_colmap.py", "test_megadepth.py", "test_report.py"}
+ONE_MODULE = {"test_colmap.py", "test_megadepth.py", "test_paper.py", "test_report.py"}
 # synth photos at 320 px: SIFT 2.7x faster than at the default 640, and still every planted
 # mislabel flagged and every pair verified (the tests' margins hold). Not where flips must
 # verify: a mirrored pair has 15 inliers (the threshold) at 640 px, 10 at 400
