@@ -34,30 +34,28 @@ def cuda_devices(config: MatchesConfig) -> list[str]:
     return [f"cuda:{i}" for i in range(torch.cuda.device_count())]
 
 
-def _task(config: MatchesConfig, todo: pd.DataFrame, store: Path) -> int:
-    from doppel_data.matches.stage import work
-
-    return work(config, todo, store)
+# computes and caches a chunk: (config, rows, cache folder, a built matcher or None) -> count.
+# A module-level function, so that a spawned process or a Ray task can unpickle it.
+Work = Callable[[MatchesConfig, pd.DataFrame, Path, Any], int]
 
 
 def compute(config: MatchesConfig, todo: pd.DataFrame, store: Path,
-            advance: Callable[[int], None], inline: Any) -> None:  # fmt: skip
-    """Compute ``todo`` with the configured executor, advancing the progress bar."""
+            advance: Callable[[int], None], work: Work, inline: Any) -> None:  # fmt: skip
+    """Compute ``todo`` with the configured executor, advancing the progress bar; ``inline``
+    is the matcher this process built (workers elsewhere build their own)."""
     if not len(todo):
         return
     if config.executor == "ray":
-        return _ray(config, todo, store, advance)
+        return _ray(config, todo, store, advance, work)
     devices = cuda_devices(config)
     if len(devices) <= 1:
-        from doppel_data.matches.stage import work
-
         for chunk in chunks(todo, config.batch):
             advance(work(config, chunk, store, inline))
         return
     ctx = mp.get_context("spawn")
     with ProcessPoolExecutor(max_workers=len(devices), mp_context=ctx) as pool:
-        pending = {pool.submit(_task, dataclasses.replace(config, device=devices[i % len(devices)]),
-                               chunk, store)
+        pending = {pool.submit(work, dataclasses.replace(config, device=devices[i % len(devices)]),
+                               chunk, store, None)
                    for i, chunk in enumerate(chunks(todo, config.chunk))}  # fmt: skip
         while pending:
             done, pending = wait(pending, return_when=FIRST_COMPLETED)
@@ -66,7 +64,7 @@ def compute(config: MatchesConfig, todo: pd.DataFrame, store: Path,
 
 
 def _ray(config: MatchesConfig, todo: pd.DataFrame, store: Path,
-         advance: Callable[[int], None]) -> None:  # fmt: skip
+         advance: Callable[[int], None], work: Work) -> None:  # fmt: skip
     from doppel_data.errors import UsageError
 
     try:
@@ -76,8 +74,8 @@ def _ray(config: MatchesConfig, todo: pd.DataFrame, store: Path,
     if not ray.is_initialized():
         ray.init(address=config.address, log_to_driver=False)
     gpus = 1 if config.matcher == "loftr" and config.device == "cuda" else 0
-    task = ray.remote(_task).options(num_cpus=1, num_gpus=gpus)
-    pending = [task.remote(config, chunk, store) for chunk in chunks(todo, config.chunk)]
+    task = ray.remote(work).options(num_cpus=1, num_gpus=gpus)
+    pending = [task.remote(config, chunk, store, None) for chunk in chunks(todo, config.chunk)]
     while pending:
         ready, pending = ray.wait(pending, num_returns=1)
         advance(ray.get(ready[0]))

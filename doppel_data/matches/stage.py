@@ -84,7 +84,7 @@ def run(config: MatchesConfig) -> Path:
     log.info("%s: %s pairs, %s distinct, %s to compute (the rest cached in %s)", config.matcher,
              f"{len(rows):,}", f"{len(unique):,}", f"{len(todo):,}", store)  # fmt: skip
     with progress_bar(f"matching ({config.matcher})", total=len(todo), unit="pairs") as advance:
-        executors.compute(config, todo, store, advance, compute)
+        executors.compute(config, todo, store, advance, work, compute)
     index = rows[["set", "row", "pair_id", "key"]].assign(
         file=[str(cache.path(store, k)) for k in rows["key"]]
     )
