@@ -53,26 +53,36 @@ def _degrees(parts: Any, ref: Any, positive: str, negative: str) -> float:
     return -d if ref == negative else d
 
 
+_BAD = (ValueError, TypeError, ZeroDivisionError, OverflowError)
+
+
+def _checked(read_lat_lon: Any, read_heading: Any) -> CameraPosition:
+    """The position two readers give, or why there is none; a heading out of 0-360 or
+    unreadable is dropped, not the position."""
+    try:
+        lat, lon = read_lat_lon()
+    except _BAD as e:
+        return CameraPosition(reason=f"malformed EXIF GPS: {e}")
+    if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+        return CameraPosition(reason=f"position {lat:.6f}, {lon:.6f} out of range")
+    try:
+        heading = read_heading()
+    except _BAD:
+        heading = None
+    if heading is not None and not 0 <= heading <= 360:
+        heading = None
+    return CameraPosition(lat=lat, lon=lon, heading=heading)
+
+
 def from_gps_ifd(gps: Mapping[int, Any]) -> CameraPosition:
     """The position and heading in a GPS IFD (tag number -> value)."""
     if LAT not in gps or LON not in gps:
         return CameraPosition(reason="no position")
-    try:
-        lat = _degrees(gps[LAT], gps.get(LAT_REF, ""), "N", "S")
-        lon = _degrees(gps[LON], gps.get(LON_REF, ""), "E", "W")
-    except (ValueError, TypeError, ZeroDivisionError, OverflowError) as e:
-        return CameraPosition(reason=f"malformed EXIF GPS: {e}")
-    if not (-90 <= lat <= 90 and -180 <= lon <= 180):
-        return CameraPosition(reason=f"position {lat:.6f}, {lon:.6f} out of range")
-    heading = None
-    if DIR in gps:
-        try:
-            heading = _number(gps[DIR])
-        except (ValueError, TypeError, ZeroDivisionError, OverflowError):
-            heading = None
-        if heading is not None and not 0 <= heading <= 360:
-            heading = None
-    return CameraPosition(lat=lat, lon=lon, heading=heading)
+    return _checked(
+        lambda: (_degrees(gps[LAT], gps.get(LAT_REF, ""), "N", "S"),
+                 _degrees(gps[LON], gps.get(LON_REF, ""), "E", "W")),
+        lambda: _number(gps[DIR]) if DIR in gps else None,
+    )  # fmt: skip
 
 
 def from_image_bytes(data: bytes) -> CameraPosition:
@@ -99,7 +109,7 @@ def gps_exif(lat: float, lon: float, heading: float | None) -> bytes:
 
     def dms(value: float) -> tuple[Any, Any, Any]:
         value = abs(value)
-        d, rest = int(value), (abs(value) - int(value)) * 60
+        d, rest = int(value), (value - int(value)) * 60
         m = int(rest)
         return _rational(d, 1), _rational(m, 1), _rational((rest - m) * 60, 10_000)
 
@@ -134,19 +144,9 @@ def from_mediawiki(metadata: list[dict[str, Any]] | None) -> CameraPosition:
     fields = {m.get("name"): m.get("value") for m in metadata or [] if isinstance(m, dict)}
     if "GPSLatitude" not in fields or "GPSLongitude" not in fields:
         return CameraPosition(reason="no position")
-    try:
-        lat = _mediawiki_number(fields["GPSLatitude"])
-        lon = _mediawiki_number(fields["GPSLongitude"])
-    except (ValueError, TypeError, ZeroDivisionError, OverflowError) as e:
-        return CameraPosition(reason=f"malformed EXIF GPS: {e}")
-    if not (-90 <= lat <= 90 and -180 <= lon <= 180):
-        return CameraPosition(reason=f"position {lat:.6f}, {lon:.6f} out of range")
-    heading = None
-    if "GPSImgDirection" in fields:
-        try:
-            heading = _mediawiki_number(fields["GPSImgDirection"])
-        except (ValueError, TypeError, ZeroDivisionError, OverflowError):
-            heading = None
-        if heading is not None and not 0 <= heading <= 360:
-            heading = None
-    return CameraPosition(lat=lat, lon=lon, heading=heading)
+    return _checked(
+        lambda: (_mediawiki_number(fields["GPSLatitude"]),
+                 _mediawiki_number(fields["GPSLongitude"])),
+        lambda: _mediawiki_number(fields["GPSImgDirection"])
+        if "GPSImgDirection" in fields else None,
+    )  # fmt: skip

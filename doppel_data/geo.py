@@ -26,6 +26,16 @@ SECTORS = ("north", "east", "south", "west")
 ON_CONFLICT = ("skip", "category", "geometry")
 
 
+@dataclass(frozen=True, kw_only=True)
+class GeoRule:
+    """The labeller's thresholds (each a `--geo-*` option of crawl and import-folder)."""
+
+    oblique: float = 15.0  # degrees of dead zone on each side of a sector border
+    min_m: float = 10.0  # closer than this: no label (GPS error is about 5-10 m)
+    max_m: float = 1000.0  # farther than this: no label
+    max_look: float = 60.0  # heading more than this away from the landmark: no label
+
+
 @dataclass(kw_only=True)
 class GeoConfig:
     """Geometry as a second labeller: import-folder, synth and crawl share these options."""
@@ -36,16 +46,16 @@ class GeoConfig:
     )  # fmt: skip
     lon: float | None = option(None, min=-180, max=180, help="The landmark's longitude.")
     geo_oblique: float = option(
-        15.0, min=0, max=45, help="No geometry label within this many degrees of a sector "
-        "border (a corner of the building)."
+        GeoRule.oblique, min=0, max=45, help="No geometry label within this many degrees of a "
+        "sector border (a corner of the building)."
     )  # fmt: skip
     geo_min_m: float = option(
-        10.0, min=0, help="No geometry label closer than this to the landmark (GPS error)."
+        GeoRule.min_m, min=0, help="No geometry label closer than this to the landmark (GPS error)."
     )
-    geo_max_m: float = option(1000.0, min=0, help="No geometry label farther than this.")
+    geo_max_m: float = option(GeoRule.max_m, min=0, help="No geometry label farther than this.")
     geo_max_look: float = option(
-        60.0, min=0, max=180, help="No geometry label when the camera's heading points more "
-        "than this away from the landmark."
+        GeoRule.max_look, min=0, max=180, help="No geometry label when the camera's heading "
+        "points more than this away from the landmark."
     )  # fmt: skip
     on_conflict: str = option(
         "skip", choices=ON_CONFLICT, help="Category and geometry disagree: no label (skip, "
@@ -64,16 +74,6 @@ class GeoConfig:
     def rule(self) -> GeoRule:
         return GeoRule(oblique=self.geo_oblique, min_m=self.geo_min_m, max_m=self.geo_max_m,
                        max_look=self.geo_max_look)  # fmt: skip
-
-
-@dataclass(frozen=True, kw_only=True)
-class GeoRule:
-    """The labeller's thresholds (each a `--geo-*` option of crawl and import-folder)."""
-
-    oblique: float = 15.0  # degrees of dead zone on each side of a sector border
-    min_m: float = 10.0  # closer than this: no label (GPS error is about 5-10 m)
-    max_m: float = 1000.0  # farther than this: no label
-    max_look: float = 60.0  # heading more than this away from the landmark: no label
 
 
 @dataclass(frozen=True, kw_only=True)
