@@ -177,3 +177,10 @@ def file_listing(page_id: int, width: int | None, geometry: bool = False) -> dic
         params.update(prop="imageinfo|revisions", rvprop="content", rvslots="main",
                       iiprop=params["iiprop"] + "|commonmetadata")  # fmt: skip
     return params
+
+
+def page_text(page: dict[str, Any]) -> str:
+    """The wikitext of a page fetched with ``prop=revisions&rvprop=content&rvslots=main``."""
+    revs = page.get("revisions") or [{}]
+    slots = revs[0].get("slots", {})
+    return str(slots.get("main", {}).get("content", "") or revs[0].get("content", ""))

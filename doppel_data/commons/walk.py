@@ -13,7 +13,12 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
-from doppel_data.commons.api import MediaWikiAPI, category_page, subcategory_listing
+from doppel_data.commons.api import (
+    MediaWikiAPI,
+    category_page,
+    page_text,
+    subcategory_listing,
+)
 from doppel_data.commons.location import object_location
 from doppel_data.commons.names import category_title
 from doppel_data.directions import Detection, detect
@@ -72,7 +77,7 @@ class Walker:
                 if (page.get("categoryinfo") or {}).get("size", 0) > 0 and not page.get("invalid"):
                     return page, origin  # members but no description page: still a category
                 raise UsageError(f"{title} does not exist on {self.api.url}; check the spelling")
-            target = soft_redirect_target(_content(page)) if page.get("templates") else None
+            target = soft_redirect_target(page_text(page)) if page.get("templates") else None
             if not target:
                 return page, origin
             origin, title = origin or title, target
@@ -104,12 +109,6 @@ def _n_subcats(page: dict[str, Any]) -> int:
     return int(info.get("subcats", -1)) if info else -1
 
 
-def _content(page: dict[str, Any]) -> str:
-    revs = page.get("revisions") or [{}]
-    slots = revs[0].get("slots", {})
-    return str(slots.get("main", {}).get("content", "") or revs[0].get("content", ""))
-
-
 def walk(
     api: MediaWikiAPI,
     root: str,
@@ -124,7 +123,7 @@ def walk(
     nodes = {page["pageid"]: CategoryNode(
         page_id=page["pageid"], title=page["title"], depth=0, parent_id=None,
         redirect_from=origin, n_files=_n_files(page), n_subcats=_n_subcats(page),
-        position=object_location(_content(page)),
+        position=object_location(page_text(page)),
     )}  # fmt: skip
     edges: list[tuple[int, int]] = []
     queue = deque([nodes[page["pageid"]]])

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from doppel_data import schemas
+from doppel_data.commons.api import page_text
 from doppel_data.commons.location import camera_location
 from doppel_data.crawl.config import CrawlConfig
 from doppel_data.crawl.download import DownloadJob
@@ -104,12 +105,6 @@ def _camera(info: dict[str, Any]) -> dict[str, Any]:
     lat, lon, heading = template
     return {"camera_lat": lat, "camera_lon": lon, "camera_heading": heading,
             "geo_source": "location-template", "geo_reason": None}  # fmt: skip
-
-
-def page_text(page: dict[str, Any]) -> str:
-    revs = page.get("revisions") or [{}]
-    main = revs[0].get("slots", {}).get("main", {})
-    return str(main.get("content") or main.get("*") or revs[0].get("*") or "")
 
 
 def skip_reason(config: CrawlConfig, row: FileRow) -> str | None:
