@@ -145,12 +145,14 @@ class Scene:
         return pd.concat(frames, ignore_index=True) if len(frames) > 1 else frames[0]
 
     def label_sources(self) -> pd.DataFrame:
-        """``label_source``, ``direction`` and ``direction_rule`` by image id (empty for a
-        scene made before geometry labels, whose images.parquet has no label_source)."""
+        """Where each image's label came from, by image id: ``label_source``, ``direction``,
+        ``direction_rule``, ``status``, ``geo_reason``, ``camera_lat`` (empty for a scene
+        made before geometry labels, whose images.parquet has no label_source)."""
         import pandas as pd
         import pyarrow.parquet as pq
 
-        cols = ["image_id", "label_source", "direction", "direction_rule"]
+        cols = ["image_id", "label_source", "direction", "direction_rule", "status",
+                "geo_reason", "camera_lat"]  # fmt: skip
         if not self.images.is_file() or "label_source" not in pq.read_schema(self.images).names:
             return pd.DataFrame(columns=cols).set_index("image_id")
         return pq.read_table(self.images, columns=cols).to_pandas().set_index("image_id")

@@ -19,10 +19,7 @@ def scene_labels(scene: Scene) -> dict[str, Any] | None:
     """Counts by label_source (a conflict a review settled counts as review), the agreement
     of geometry with the categories where both exist (a measured error rate of the category
     labels) and why geometry left photos unlabelled; None for a scene without geometry."""
-    if not scene.images.is_file() or "label_source" not in pq.read_schema(scene.images).names:
-        return None
-    cols = ["image_id", "status", "label_source", "geo_reason", "camera_lat"]
-    images = pq.read_table(scene.images, columns=cols).to_pandas()
+    images = scene.label_sources().reset_index()
     images = images[images["status"] == "ok"].drop_duplicates("image_id")
     if images["camera_lat"].isna().all() and images["geo_reason"].isna().all():
         return None  # geometry was off (no landmark position)
