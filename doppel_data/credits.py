@@ -13,10 +13,9 @@ from collections import defaultdict
 from pathlib import Path
 
 import pandas as pd
-import pyarrow.parquet as pq
 
 from doppel_data.licenses import source_of
-from doppel_data.parquet_io import write_bytes_atomic
+from doppel_data.parquet_io import read_columns, write_bytes_atomic
 from doppel_data.scene import is_flip, parse_manifest_path, source_id
 
 COLUMNS = ("path", "source", "source_url", "title", "author", "license", "license_url", "sha1",
@@ -27,12 +26,7 @@ _WANTED = ("image_id", "title", "description_url", "license", "license_url", "ar
 def _table(path: Path) -> pd.DataFrame:
     if not path.is_file():
         return pd.DataFrame(columns=list(_WANTED)).set_index("image_id")
-    names = pq.read_schema(path).names
-    table = pq.read_table(path, columns=[c for c in _WANTED if c in names]).to_pandas()
-    for c in _WANTED:
-        if c not in table:
-            table[c] = None
-    return table.drop_duplicates("image_id").set_index("image_id")
+    return read_columns(path, list(_WANTED)).drop_duplicates("image_id").set_index("image_id")
 
 
 class Catalog:

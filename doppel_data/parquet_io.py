@@ -93,6 +93,19 @@ def read_table(path: Path) -> pa.Table:
     return pq.read_table(path)
 
 
+def read_columns(path: Path, columns: list[str]) -> pd.DataFrame:
+    """These columns of a parquet file; one the file lacks (written before it existed) is
+    all None."""
+    import pyarrow.parquet as pq
+
+    names = pq.read_schema(path).names
+    frame = pq.read_table(path, columns=[c for c in columns if c in names]).to_pandas()
+    for c in columns:
+        if c not in frame:
+            frame[c] = None
+    return frame[columns]
+
+
 def write_json(path: Path, data: Any) -> Path:
     text = json.dumps(data, indent=2, sort_keys=True, default=str)
     write_bytes_atomic(path, (text + "\n").encode())

@@ -20,14 +20,13 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import pyarrow as pa
-import pyarrow.parquet as pq
 
 from doppel_data import __version__, licenses, markers, schemas, stages
 from doppel_data.config import fingerprint
 from doppel_data.errors import UsageError
 from doppel_data.landmarks import landmarks_path, read_landmarks
 from doppel_data.licenses import allowed_families
-from doppel_data.parquet_io import write_bytes_atomic, write_table
+from doppel_data.parquet_io import read_columns, write_bytes_atomic, write_table
 from doppel_data.sampling import sample, scene_rng
 from doppel_data.scene import Scene, manifest_path, source_id
 from doppel_data.split import leakage
@@ -138,13 +137,8 @@ class Licensed:
 
     def _refused(self, scene: Scene, key: str) -> set[str]:
         if key not in self._out:
-            names = pq.read_schema(scene.images).names
-            cols = [c for c in ("image_id", "status", "license", "artist") if c in names]
-            table = pq.read_table(scene.images, columns=cols).to_pandas()
+            table = read_columns(scene.images, ["image_id", "status", "license", "artist"])
             table = table[table["status"] == "ok"].drop_duplicates("image_id")
-            for c in ("license", "artist"):
-                if c not in table:
-                    table[c] = None
             refused = licenses.refusals(table.itertuples(index=False), self.allowed)
             self.refused.update(refused.values())
             self.names.update(zip(key + "|" + table["image_id"], table["license"].fillna(
