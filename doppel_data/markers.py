@@ -9,12 +9,12 @@ changed (other settings, or an earlier stage that wrote other files).
 
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 from typing import Any
 
 from doppel_data import __version__
+from doppel_data.checksums import sha256_file
 from doppel_data.parquet_io import write_json
 from doppel_data.scene import MARKERS
 
@@ -25,13 +25,7 @@ def marker_path(folder: Path, stage: str) -> Path:
 
 def file_hash(path: Path) -> str | None:
     """sha256 of a file, None when it is absent (an optional input)."""
-    if not path.is_file():
-        return None
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+    return sha256_file(path) if path.is_file() else None
 
 
 def hash_inputs(inputs: dict[str, Path]) -> dict[str, str | None]:

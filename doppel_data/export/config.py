@@ -7,6 +7,8 @@ from pathlib import Path
 
 from doppel_data.config import option
 
+FORMATS = ("doppelgangers", "doppelgangers-plusplus", "hf")
+
 
 @dataclass(kw_only=True)
 class ExportConfig:
@@ -15,13 +17,20 @@ class ExportConfig:
     manifest_dir: Path = option(help="A folder written by `doppel-data split`.", argument=True)
     format: str = option(
         "doppelgangers",
-        choices=("doppelgangers",),
-        help="Export format; only doppelgangers so far.",
+        choices=FORMATS,
+        help="doppelgangers: the official training code's layout; doppelgangers-plusplus: "
+        "the layout Doppelgangers++ reads (ROOT/pairs_metadata, ROOT/doppelgangers/images); "
+        "hf: Hugging Face parquet shards with the images embedded (docs/publish.md).",
     )
-    copy: bool = option(False, help="Copy images (and match files) instead of linking them.")
+    copy: bool = option(
+        False, help="Copy images (and match files) instead of linking them (not for hf)."
+    )
     matches: str | None = option(
         None,
         choices=("loftr", "colmap"),
         help="Also write loftr_matches/<set folder>/<idx>.npy from the match files that "
-        "`doppel-data matches M --matcher ...` computed.",
+        "`doppel-data matches M --matcher ...` computed (doppelgangers formats).",
+    )
+    shard_mb: int = option(
+        500, min=1, help="hf: a parquet shard holds at most about this many MB of images."
     )

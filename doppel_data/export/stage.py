@@ -1,119 +1,144 @@
-"""``doppel-data export --format doppelgangers``: the layout the official training code reads.
+"""``doppel-data export``: a manifest folder in a layout that others read, ready to share.
 
-``pairs_metadata/{train_pairs_noflip,train_pairs_flip,train_pairs_megadepth,test_pairs}.npy``:
-object arrays, rows ``[image_0 (str), image_1 (str), label (int), number_of_SIFT_matches (int)]``
-with paths relative to ``images/{train_set_noflip,train_set_flip,train_megadepth,test_set}/``.
-The flip set is ``train`` plus ``train_flip`` (its config reads it alone, plus MegaDepth).
-Mirrored images live in folders named ``flip_...``, which is how that code knows them.
-``credits.csv`` and ``CREDITS.md`` credit every image file (:mod:`doppel_data.credits`).
-With ``--matches``, ``loftr_matches/{train_set_noflip,train_set_flip,train_set_megadepth,
-test_set}/<idx>.npy`` link the cached match file of row ``idx`` (``doppel-data matches``).
+Every format (:mod:`~doppel_data.export.official`, :mod:`~doppel_data.export.hf`) also
+writes ``credits.csv`` and ``CREDITS.md`` (:mod:`doppel_data.credits`), ``manifest/<set>.parquet``
+(the manifest's rows with ``file_a``/``file_b``, where each image went), ``croissant.json``
+over those, and ``SHA256SUMS`` over every file. The export is written in a temporary folder
+beside ``OUT`` and renamed into place once complete, its marker last: a failed export leaves
+nothing that looks finished, and ``OUT`` only ever holds one format.
 """
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import shutil
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
+import pyarrow as pa
 
-from doppel_data import credits
+from doppel_data import __version__, checksums, credits, croissant, markers, schemas
+from doppel_data.config import fingerprint
 from doppel_data.errors import UsageError
+from doppel_data.export import hf, official
+from doppel_data.export.common import Exported
 from doppel_data.export.config import ExportConfig
 from doppel_data.manifest import SETS, read_manifest
-from doppel_data.parquet_io import read_checked
-from doppel_data.progress import progress_bar
-from doppel_data.scene import is_flip, parse_manifest_path
+from doppel_data.parquet_io import write_table
+from doppel_data.scene import MARKERS
 
 log = logging.getLogger(__name__)
-
-# official file -> (image folder, manifest sets)
-LAYOUT = {
-    "train_pairs_noflip": ("train_set_noflip", ("train",)),
-    "train_pairs_flip": ("train_set_flip", ("train", "train_flip")),
-    "train_pairs_megadepth": ("train_megadepth", ("train_megadepth",)),
-    "test_pairs": ("test_set", ("test",)),
-}
+WRITERS = {"doppelgangers": official.write, "doppelgangers-plusplus": official.write,
+           "hf": hf.write}  # fmt: skip
+MANIFEST = "manifest"
+MANIFEST_SCHEMA = pa.schema([*schemas.MANIFEST, ("file_a", pa.string()), ("file_b", pa.string())])
 
 
-# the official configs read matches from these folders (MegaDepth's differs from its images')
-MATCH_FOLDERS = {
-    "train_pairs_noflip": "train_set_noflip", "train_pairs_flip": "train_set_flip",
-    "train_pairs_megadepth": "train_set_megadepth", "test_pairs": "test_set",
-}  # fmt: skip
+def _settings(config: ExportConfig) -> str:
+    return fingerprint(config, keys=("format", "copy", "matches", "shard_mb"))
 
 
-def _match_files(config: ExportConfig, manifests: dict[str, pd.DataFrame]) -> dict[str, str]:
-    """pair_id -> its cached match file, every pair of the manifest covered."""
-    path = config.manifest_dir / f"matches_{config.matches}.parquet"
-    hint = f"run doppel-data matches {config.manifest_dir} --matcher {config.matches}"
-    index = read_checked(path, None, hint=hint)
-    files = dict(zip(index["pair_id"], index["file"], strict=True))
+def _inputs(config: ExportConfig) -> dict[str, Path]:
+    return {s: config.manifest_dir / f"{s}.parquet" for s in SETS}
+
+
+def _check_target(config: ExportConfig, out_dir: Path) -> bool:
+    """True when ``out_dir`` already holds this very export; refuse a folder that holds
+    another format or files that are not an export."""
+    marker = markers.read(out_dir, "export")
+    if marker is None and not out_dir.exists():
+        return False
+    if not out_dir.is_dir():
+        raise UsageError(f"{out_dir} is a file: choose a folder for the export")
+    if marker is None and not [p for p in out_dir.iterdir() if p.name != MARKERS]:
+        return False  # empty, or only the lock this run holds
+    if marker is None:
+        raise UsageError(f"{out_dir} holds files that are not a doppel-data export: "
+                         "choose an empty or new folder")  # fmt: skip
+    held = marker.get("summary", {}).get("format")
+    if held != config.format:
+        raise UsageError(f"{out_dir} holds a --format {held} export: choose another folder "
+                         f"for --format {config.format}")  # fmt: skip
+    return markers.is_current(out_dir, "export", settings=_settings(config),
+                              inputs=_inputs(config))  # fmt: skip
+
+
+@contextmanager
+def _staging(out_dir: Path) -> Iterator[Path]:
+    """A temporary folder beside ``out_dir``, renamed over it when the block completes."""
+    tmp = out_dir.parent / f".{out_dir.name}.partial-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    old = out_dir.parent / f".{out_dir.name}.old-{os.getpid()}"
+    if out_dir.exists():
+        out_dir.rename(old)
+    tmp.rename(out_dir)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def _check_images(manifests: dict[str, pd.DataFrame]) -> None:
+    """Every image of every set is on disk, before anything is written."""
     for s, df in manifests.items():
-        missing = set(df["pair_id"]) - set(files)
-        if missing:
-            raise UsageError(f"{path}: {len(missing)} pairs of {s} have no matches; {hint}")
-    absent = [f for f in set(files.values()) if not Path(f).is_file()]
-    if absent:
-        raise UsageError(f"{absent[0]}: a match file is gone from the cache; {hint}")
-    return files
+        for side in ("a", "b"):
+            for path in df[f"abs_path_{side}"].unique():
+                if not os.path.isfile(path):
+                    raise UsageError(f"{path}: image of the {s} set is missing; crawl or mine "
+                                     "its scene again, then split")  # fmt: skip
 
 
-def image_name(row_path: str, image_id: str) -> str:
-    """Path inside the set's image folder: <scene>/[flip_]images/<file>."""
-    _, scene, local = parse_manifest_path(row_path)
-    folder = "flip_images" if is_flip(image_id) else "images"
-    return f"{scene}/{folder}/{Path(local).name}"
+def _write_manifests(out: Path, manifests: dict[str, pd.DataFrame], done: Exported) -> None:
+    (out / MANIFEST).mkdir()
+    for s, df in manifests.items():
+        rows = df[list(schemas.MANIFEST.names)].assign(file_a=done.files[s][0],
+                                                       file_b=done.files[s][1])  # fmt: skip
+        table = pa.Table.from_pandas(rows, schema=MANIFEST_SCHEMA, preserve_index=False)
+        write_table(table, out / MANIFEST / f"{s}.parquet")
 
 
-def _place(src: Path, dst: Path, copy: bool) -> None:
-    if dst.exists() or dst.is_symlink():
-        return
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    if copy:
-        shutil.copy2(src, dst)
-    else:
-        os.symlink(src, dst)
+def _croissant(config: ExportConfig, out: Path, done: Exported) -> None:
+    card = json.loads((config.manifest_dir / "card.json").read_text())
+    meta = card.get("publish", {})
+    licenses = {str(r["license"]) for r in done.credited.values() if r["license"]}
+    metadata = croissant.describe(
+        out, {s: f"{MANIFEST}/{s}.parquet" for s in SETS},
+        name=meta.get("name") or config.manifest_dir.resolve().name,
+        description=meta.get("description") or croissant.DESCRIPTION,
+        licenses=licenses, creators=meta.get("creators", []), version=__version__,
+        extra_files=["credits.csv"],
+    )  # fmt: skip
+    croissant.write(out, metadata)
 
 
 def run(config: ExportConfig, out_dir: Path) -> Path:
-    """Write ``out_dir/pairs_metadata`` and ``out_dir/images``; returns ``out_dir``."""
-    if config.format != "doppelgangers":
-        raise UsageError(f"--format {config.format}: only 'doppelgangers' is supported")
+    """Write the export to ``out_dir`` (replacing an older one of the same format)."""
     missing = [s for s in SETS if not (config.manifest_dir / f"{s}.parquet").is_file()]
     if missing:
         raise UsageError(f"{config.manifest_dir}: no {missing[0]}.parquet; run `doppel-data split`")
+    if _check_target(config, out_dir):
+        log.info("%s: already exported with these settings", out_dir)
+        return out_dir
     manifests = {s: read_manifest(config.manifest_dir, s) for s in SETS}  # all checked first
-    match_files = _match_files(config, manifests) if config.matches else None
-    meta = out_dir / "pairs_metadata"
-    meta.mkdir(parents=True, exist_ok=True)
-    catalog = credits.Catalog(config.manifest_dir / "data")
-    credited: dict[str, dict[str, object]] = {}
-    for name, (folder, sets) in LAYOUT.items():
-        frames = [manifests[s] for s in sets]
-        df = pd.concat(frames, ignore_index=True).drop_duplicates("pair_id")
-        rows = np.empty((len(df), 4), dtype=object)
-        with progress_bar(f"exporting {name}", total=len(df)) as advance:
-            for i, r in enumerate(df.itertuples(index=False)):
-                a, b = image_name(r.path_a, r.image_a), image_name(r.path_b, r.image_b)
-                _place(Path(r.abs_path_a), out_dir / "images" / folder / a, config.copy)
-                _place(Path(r.abs_path_b), out_dir / "images" / folder / b, config.copy)
-                for rel, path, image_id in ((a, r.path_a, r.image_a), (b, r.path_b, r.image_b)):
-                    key = f"images/{folder}/{rel}"
-                    if key not in credited:
-                        credited[key] = catalog.row(key, path, image_id)
-                rows[i] = [a, b, int(r.label), int(r.n_inliers)]
-                if match_files is not None:
-                    dst = out_dir / "loftr_matches" / MATCH_FOLDERS[name] / f"{i}.npy"
-                    _place(Path(match_files[r.pair_id]), dst, config.copy)
-                advance(1)
-        np.save(meta / f"{name}.npy", rows, allow_pickle=True)
-        log.info("%s: %s pairs", name, f"{len(df):,}")
-    credits.write(out_dir, list(credited.values()))
-    unknown = sum(1 for r in credited.values() if not r["license"])
+    _check_images(manifests)
+    with _staging(out_dir) as tmp:
+        done = WRITERS[config.format](config, manifests, tmp)
+        _write_manifests(tmp, manifests, done)
+        credits.write(tmp, list(done.credited.values()))
+        _croissant(config, tmp, done)
+        checksums.write(tmp, checksums.files_under(tmp, skip=(checksums.FILE, f"{MARKERS}/")))
+        summary = {"format": config.format, "images": len(done.credited),
+                   "pairs": {s: len(df) for s, df in manifests.items()}}  # fmt: skip
+        markers.write(tmp, "export", settings=_settings(config), inputs=_inputs(config),
+                      summary=summary)  # fmt: skip
+    unknown = sum(1 for r in done.credited.values() if not r["license"])
     log.info("credits.csv: %s image files (%d without a license recorded)",
-             f"{len(credited):,}", unknown)  # fmt: skip
+             f"{len(done.credited):,}", unknown)  # fmt: skip
     return out_dir

@@ -9,7 +9,7 @@ from typing import Any
 
 import pandas as pd
 
-from doppel_data import reviews
+from doppel_data import croissant, reviews
 from doppel_data.parquet_io import write_bytes_atomic, write_json
 from doppel_data.scene import Scene
 
@@ -45,6 +45,13 @@ def review_counts(scenes_dir: Path) -> dict[str, Any]:
     return {"total": total, "per_scene": per_scene}
 
 
+def publish_fields(config, out_dir: Path) -> dict[str, Any]:
+    """What the Croissant and Hugging Face cards say of the dataset (exports read it here)."""
+    creators = [c.strip() for c in config.creator.split(",") if c.strip()]
+    return {"name": config.name or out_dir.resolve().name, "creators": creators,
+            "description": croissant.DESCRIPTION}  # fmt: skip
+
+
 def write_card(out_dir: Path, tables: dict[str, pd.DataFrame], config, version: str,
                licenses: dict[str, Any]) -> None:  # fmt: skip
     counts = {
@@ -59,10 +66,17 @@ def write_card(out_dir: Path, tables: dict[str, pd.DataFrame], config, version: 
         k: str(v) if isinstance(v, Path) else v for k, v in dataclasses.asdict(config).items()
     }
     review = review_counts(config.scenes)
+    publish = publish_fields(config, out_dir)
     card = {"version": version, "counts": counts, "parameters": params, "seed": config.seed,
             "dataset_root": "data", "inputs": _hash_inputs(config), "review": review,
-            "licenses": licenses}  # fmt: skip
+            "licenses": licenses, "publish": publish}  # fmt: skip
     write_json(out_dir / "card.json", card)
+    metadata = croissant.describe(
+        out_dir, {s: f"{s}.parquet" for s in tables}, name=publish["name"],
+        description=publish["description"], licenses=licenses["images_by_license"],
+        creators=publish["creators"], version=version,
+    )  # fmt: skip
+    croissant.write(out_dir, metadata)
     lines = [
         "# Doppelgangers-style pair dataset", "",
         f"Made by doppel-data {version} (`doppel-data split`, seed {config.seed}).", "",
@@ -79,7 +93,8 @@ def write_card(out_dir: Path, tables: dict[str, pd.DataFrame], config, version: 
         "they were made from), `train_megadepth.parquet`, `test.parquet` (natural pairs only,",
         "balanced per scene). Image paths are relative to `data/` in this folder.",
         "Every image keeps its license, author and source URL in its scene's `images.parquet`.",
-        "Read them with `doppel_data.read_manifest(folder, set)`.",
+        "Read them with `doppel_data.read_manifest(folder, set)`; `croissant.json` describes",
+        'them in MLCommons Croissant (`mlcroissant.Dataset(jsonld="croissant.json")`).',
         "",
         "Changed by review (`doppel-data review`): "
         + ", ".join(f"{v:,} {k.replace('_', ' ')}" for k, v in review["total"].items())

@@ -42,6 +42,14 @@ class SplitConfig:
         + "). An image with no or another license leaves every set, and "
         "so does one with no author unless public domain or CC0 (docs/publish.md).",
     )
+    name: str | None = option(
+        None,
+        help="The dataset's name in its Croissant and Hugging Face cards (default: the "
+        "manifest folder's name).",
+    )
+    creator: str = option(
+        "", help="Who made the dataset, comma-separated names, for the cards (docs/publish.md)."
+    )
     seed: int = option(0, help="Seed of every sample.")
     include_suspicious: bool = option(False, help="Keep pairs touching KNN-flagged images.")
     include_unverified: bool = option(False, help="Keep pairs below --min-inliers of mining.")

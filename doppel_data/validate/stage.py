@@ -16,6 +16,7 @@ from doppel_data.errors import DoppelError, UsageError
 from doppel_data.manifest import SETS
 from doppel_data.parquet_io import compatible
 from doppel_data.scene import Scene, parse_manifest_path, source_id
+from doppel_data.validate import export
 from doppel_data.validate.config import ValidateConfig
 
 log = logging.getLogger(__name__)
@@ -207,12 +208,16 @@ def _scene_review_problems(s: str, scene: Scene, rows: pd.DataFrame) -> list[str
 
 def run(config: ValidateConfig) -> Path:
     """Raise (exit 1) listing every problem; returns the folder when it is valid."""
-    if not config.manifest_dir.is_dir():
-        raise UsageError(f"{config.manifest_dir} is not a folder; run `doppel-data split` first")
-    found = problems(config.manifest_dir)
-    if found:
-        raise InvalidManifest(
-            f"{len(found)} problems in {config.manifest_dir}:\n" + "\n".join(found)
-        )
-    log.info("%s is valid", config.manifest_dir)
-    return config.manifest_dir
+    checked = []
+    if config.manifest_dir is not None:
+        checked.append((config.manifest_dir, problems, "run `doppel-data split` first"))
+    if config.export is not None:
+        checked.append((config.export, export.problems, "run `doppel-data export` first"))
+    for folder, find, hint in checked:
+        if not folder.is_dir():
+            raise UsageError(f"{folder} is not a folder; {hint}")
+        found = find(folder)
+        if found:
+            raise InvalidManifest(f"{len(found)} problems in {folder}:\n" + "\n".join(found))
+        log.info("%s is valid", folder)
+    return checked[-1][0]
