@@ -352,3 +352,30 @@ def test_geometry_costs_no_extra_request(wiki: LocalWiki, tmp_path: Path) -> Non
         crawl.run(config(wiki, **extra), tmp_path / str(k))
         counts.append(sum(r["uri"].startswith("/api.php") for r in wiki.requests_seen()))
     assert counts[0] == counts[1] > 0
+
+
+def test_license_rule_judges_the_license_records_commons_gives(
+    wiki: LocalWiki, tmp_path: Path
+) -> None:
+    """Photos planted with every kind of license record: the split's default rule keeps the
+    free ones (an anonymous one only under CC0 or public domain) and names why it refuses
+    the others; the credits read author and link from what the crawl stored."""
+    from doppel_data.credits import Catalog
+    from doppel_data.licenses import DEFAULT_LICENSES, allowed_families, refusals
+
+    scene_dir = crawl.run(config(wiki, category=fixture.LIC_ROOT), tmp_path / "scenes")
+    df = images(scene_dir)
+    assert set(fixture.LICENSE_FILES) <= set(df.index)
+    refused = refusals(df.itertuples(index=False), allowed_families(DEFAULT_LICENSES))
+    for title, (artist, lic, why) in fixture.LICENSE_FILES.items():
+        row = df.loc[title]
+        assert row["status"] == "ok", (title, row["reason"])
+        assert none_if_na(row["license"]) == lic, title
+        plain = artist and artist.replace("<b>", "").replace("</b>", "")
+        assert none_if_na(row["artist"]) == plain, title  # markup removed
+        assert refused.get(row["image_id"]) == why, title
+    row = df.loc["Lic by-sa.jpg"]
+    credit = Catalog(tmp_path).row("x.jpg", f"scenes/{scene_dir.name}/{row['local_path']}",
+                                   row["image_id"])  # fmt: skip
+    assert credit["author"] == "Ann Author" and credit["license"] == "CC BY-SA 4.0"
+    assert credit["source_url"] == row["description_url"] and "File:Lic" in credit["source_url"]

@@ -46,25 +46,31 @@ def _metadata() -> dict[bytes, bytes]:
     return {b"huggingface": json.dumps({"info": {"features": _features()}}).encode()}
 
 
-def _batches(df: pd.DataFrame, folder: str) -> Iterator[tuple[pa.RecordBatch, int]]:
-    """Record batches of ``df`` with the images read in, and the bytes of images in each."""
+def _read(src: str, folder: str) -> bytes:
+    try:
+        return Path(src).read_bytes()
+    except OSError as e:
+        raise UsageError(f"{src}: image missing while packing {folder} ({e.strerror}); "
+                         "crawl or mine its scene again, then split") from None  # fmt: skip
+
+
+def _batches(df: pd.DataFrame, folder: str, limit: int) -> Iterator[tuple[pa.RecordBatch, int]]:
+    """Record batches of ``df`` with the images read in, each with at most ``limit`` bytes
+    of images (unless one row alone has more), and those bytes."""
+    limit = min(limit, BATCH_BYTES)
     rows: list[dict[str, Any]] = []
     size = 0
     columns = df[list(schemas.MANIFEST.names)]
     records = columns.astype(object).where(columns.notna(), None).to_dict("records")
     for record, (pa_, ia, abs_a, pb, ib, abs_b) in zip(records, rows_of(df), strict=True):
-        for key, rel, image_id, src in (("img_a", pa_, ia, abs_a), ("img_b", pb, ib, abs_b)):
-            try:
-                data = Path(src).read_bytes()
-            except OSError as e:
-                raise UsageError(f"{src}: image missing while packing {folder} ({e.strerror}); "
-                                 "crawl or mine its scene again, then split") from None  # fmt: skip
-            record[key] = {"bytes": data, "path": f"{folder}/{image_name(rel, image_id)}"}
-            size += len(data)
-        rows.append(record)
-        if len(rows) >= BATCH_ROWS or size >= BATCH_BYTES:
+        record["img_a"] = {"bytes": _read(abs_a, folder), "path": f"{folder}/{image_name(pa_, ia)}"}
+        record["img_b"] = {"bytes": _read(abs_b, folder), "path": f"{folder}/{image_name(pb, ib)}"}
+        n = len(record["img_a"]["bytes"]) + len(record["img_b"]["bytes"])
+        if rows and (len(rows) >= BATCH_ROWS or size + n > limit):
             yield pa.RecordBatch.from_pylist(rows, schema=SCHEMA), size
             rows, size = [], 0
+        rows.append(record)
+        size += n
     if rows:
         yield pa.RecordBatch.from_pylist(rows, schema=SCHEMA), size
 
@@ -76,7 +82,7 @@ def _write_set(df: pd.DataFrame, name: str, data: Path, limit: int) -> int:
     writer: pq.ParquetWriter | None = None
     in_shard = 0
     with progress_bar(f"packing {name}", total=len(df)) as advance:
-        for batch, size in _batches(df, name):
+        for batch, size in _batches(df, name, limit):
             if writer is None or (in_shard and in_shard + size > limit):
                 if writer is not None:
                     writer.close()

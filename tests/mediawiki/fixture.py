@@ -86,6 +86,22 @@ GEO_FILES: dict[
     "Geo flat nothing.jpg": ([GEO_ROOT], None, "exif", None, None, "no position"),
 }
 
+# A third landmark whose photos carry every kind of license record the rule must judge.
+LIC_ROOT = "License Arch"
+LIC_NORTH = "North facade of License Arch"
+LIC_CATEGORIES = {LIC_ROOT: "A landmark of many licenses.", LIC_NORTH: f"[[Category:{LIC_ROOT}]]"}
+# title -> (artist or None, license or None, why the default rule refuses it or None)
+LICENSE_FILES: dict[str, tuple[str | None, str | None, str | None]] = {
+    "Lic by-sa.jpg": ("<b>Ann</b> Author", "CC BY-SA 4.0", None),
+    "Lic by.jpg": ("Bo Builder", "CC BY 2.0", None),
+    "Lic cc0 anonymous.jpg": (None, "CC0", None),
+    "Lic pd anonymous.jpg": (None, "Public domain", None),
+    "Lic by-sa anonymous.jpg": (None, "CC BY-SA 3.0", "no author recorded (cc by-sa needs one)"),
+    "Lic nc.jpg": ("Cy Commercial", "CC BY-NC 2.0", "license cc by-nc not allowed"),
+    "Lic none.jpg": ("Di Nolicense", None, "no license recorded"),
+    "Lic odd.jpg": ("Ed Odd", "Attribution only", "license 'Attribution only' not known"),
+}
+
 # file title -> (categories, expected direction, expected status); bytes made by _image(seed).
 FILES: dict[str, tuple[list[str], str | None, str]] = {
     "North 1.jpg": ([NORTH], "north", "ok"),
@@ -147,7 +163,7 @@ def build(wiki: LocalWiki, work: Path) -> None:
     wiki.install()
     for title, text in TEMPLATES.items():
         wiki.edit(title, text)
-    for name, text in {**CATEGORIES, **GEO_CATEGORIES}.items():
+    for name, text in {**CATEGORIES, **GEO_CATEGORIES, **LIC_CATEGORIES}.items():
         wiki.edit(f"Category:{name}", text)
     upload = work / "upload"
     upload.mkdir(parents=True)
@@ -161,11 +177,20 @@ def build(wiki: LocalWiki, work: Path) -> None:
         (upload / title).write_bytes(data)
         (upload / f"{title}.txt").write_text(description(cats, n))
     _add_geo(upload)
+    _add_licensed(upload)
     wiki.import_images(upload)
     wiki.run_jobs()
     for path in (wiki.data / "images").rglob("Gone_1.jpg"):
         path.unlink()
     shutil.rmtree(upload)
+
+
+def _add_licensed(upload: Path) -> None:
+    for n, (title, (artist, lic, _)) in enumerate(LICENSE_FILES.items()):
+        fields = [("artist", artist), ("license", lic)]
+        meta = "".join(f"|{k}={v}" for k, v in fields if v is not None)
+        (upload / title).write_bytes(_image(700 + n))
+        (upload / f"{title}.txt").write_text(f"{{{{Meta{meta}}}}}\n[[Category:{LIC_NORTH}]]\n")
 
 
 def _add_geo(upload: Path) -> None:
