@@ -164,6 +164,11 @@ def differences(
             if r[key] is None or abs(r[key] - paper) > tol["ap_points"]:
                 out.append(f"{label}: {key} AP {r[key]} vs paper {paper:g} "
                            f"(more than {tol['ap_points']:g} points apart)")  # fmt: skip
+    for name, b in (report.get("matchers") or {}).items():
+        for key in ("ap_matches", "ap_ratio") if b.get("mean") else ():
+            ours, theirs = b["mean"].get(key), b["paper"].get(key)
+            if theirs is not None and (ours is None or abs(ours - theirs) > tol["ap_points"]):
+                out.append(f"test mean {key} AP of {name} files: {ours} vs paper {theirs:g}")
     test = report["sets"].get("test", {}).get("baselines") or {}
     for key, paper in BASELINES.items():
         ours = (test.get(key) or {}).get("ap_mean")

@@ -159,7 +159,7 @@ def test_loftr_needs_weights_and_reads_both_checkpoint_layouts(
                official)  # fmt: skip
     plain = tmp_path / "kornia.pt"
     torch.save(model.state_dict(), plain)
-    from doppel_data.matches.loftr import weights_digest
+    from doppel_data.matches.torch_common import weights_digest
 
     other = kornia_feature.LoFTR(pretrained=None)  # other random weights: another key
     assert weights_digest(other.state_dict()) != weights_digest(model.state_dict())
@@ -182,3 +182,35 @@ def test_loftr_needs_weights_and_reads_both_checkpoint_layouts(
     proc = cli("matches", manifest, "--matcher", "loftr", "--weights", tmp_path / "bad.ckpt",
                "--cache", tmp_path / "c3")  # fmt: skip
     assert proc.returncode == 2 and "not a torch checkpoint" in proc.stderr
+
+
+def test_report_gives_each_matchers_baselines_beside_the_papers(
+    split_dir: Path, tmp_path: Path
+) -> None:
+    """The COLMAP files' #matches (conf > 0.8 and F-RANSAC) are COLMAP's verified matches or
+    fewer, so their AP is the manifest's SIFT baseline, near enough; SuperGlue and D2-Net
+    appear as the paper's only."""
+    assert (
+        cli("matches", split_dir, "--matcher", "colmap", "--cache", tmp_path / "c").returncode == 0
+    )
+    proc = cli("report", split_dir, "--out", tmp_path / "r")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    import json
+
+    report = json.loads((tmp_path / "r" / "report.json").read_text())
+    colmap = report["matchers"]["colmap"]
+    sift = report["sets"]["test"]["baselines"]["matches"]
+    assert colmap["paper"]["ap_matches"] == 83.4 and colmap["paper"]["ap_ratio"] == 81.2
+    assert set(colmap["per_scene"]) == set(sift["per_scene"])
+    assert abs(colmap["mean"]["ap_matches"] - sift["ap_mean"]) <= 10
+    assert report["matchers"]["superglue"]["mean"] is None
+    assert report["matchers"]["superglue"]["paper"]["ap_matches"] == 79.6
+    assert "loftr" not in report["matchers"]  # no files: not shown as ours
+    text = (tmp_path / "r" / "report.md").read_text()
+    assert "| colmap | " in text and "| superglue (paper only) |" in text
+    from doppel_data.report.matchers import verified
+
+    rng = np.random.default_rng(0)
+    pts = rng.uniform(0, 500, (60, 2))
+    assert verified(pts, pts + 3.0, np.ones(60)) == 60  # a translation: every match fits
+    assert verified(pts, pts + 3.0, np.full(60, 0.5)) == 0  # none confident

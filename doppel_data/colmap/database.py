@@ -152,6 +152,14 @@ class Database:
         n, cols, blob = rows[0]
         return np.frombuffer(blob, np.float32).reshape(n, cols)
 
+    def features(self, name: str) -> tuple[np.ndarray, np.ndarray] | None:
+        """Keypoints (rows x 2, 4 or 6: x, y and COLMAP's affine shape, original pixels) and
+        SIFT descriptors (uint8) of one image; None when it was not extracted."""
+        ids = self.image_ids()
+        if name not in ids:
+            return None
+        return self.keypoints(ids[name]), self.descriptors(name)
+
     def inlier_points(self, name_a: str, name_b: str) -> tuple[np.ndarray, np.ndarray] | None:
         """Verified match coordinates (in original pixels) of two images, or None."""
         found = self._pair_matches("two_view_geometries", name_a, name_b)

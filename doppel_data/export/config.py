@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from doppel_data.config import option
+from doppel_data.matchers import MATCHERS
 
 FORMATS = ("doppelgangers", "doppelgangers-plusplus", "hf")
 
@@ -27,7 +28,7 @@ class ExportConfig:
     )
     matches: str | None = option(
         None,
-        choices=("loftr", "colmap"),
+        choices=tuple(MATCHERS),
         help="Also write loftr_matches/<set folder>/<idx>.npy from the match files that "
         "`doppel-data matches M --matcher ...` computed (doppelgangers formats).",
     )

@@ -10,10 +10,13 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 from PIL import Image
 
 from doppel_data.colmap.database import Database
 from doppel_data.config import digest
+from doppel_data.matches.base import scene_file
+from doppel_data.matches.config import MatchesConfig
 from doppel_data.matches.frame import to_frame
 
 VERIFIED, RAW = 1.0, 0.5
@@ -35,3 +38,26 @@ def match(database: Path, scene_dir: Path, name_a: str, name_b: str) -> dict[str
         (wa, ha), (wb, hb) = ia.size, ib.size
     conf = np.where(verified, VERIFIED, RAW).astype(np.float32)
     return {"kpt0": to_frame(pa, wa, ha), "kpt1": to_frame(pb, wb, hb), "conf": conf}
+
+
+class ColmapMatcher:
+    name = "colmap"
+    batch = 1
+
+    def __init__(self, config: MatchesConfig) -> None:
+        self.manifest_dir = config.manifest_dir
+        self._stamps: dict[Path, str] = {}
+
+    def fingerprint(self, path_a: str) -> str:
+        db = scene_file(self.manifest_dir, path_a)[0] / "colmap" / "database.db"
+        if db not in self._stamps:
+            self._stamps[db] = fingerprint(db)
+        return self._stamps[db]
+
+    def match(self, rows: pd.DataFrame) -> list[dict[str, np.ndarray]]:
+        out = []
+        for a, b in zip(rows["path_a"], rows["path_b"], strict=True):
+            (scene, name_a), (_, name_b) = scene_file(self.manifest_dir, a), scene_file(
+                self.manifest_dir, b)  # fmt: skip
+            out.append(match(scene / "colmap" / "database.db", scene, name_a, name_b))
+        return out

@@ -16,6 +16,7 @@ from typing import Any
 
 import pandas as pd
 
+from doppel_data.matchers import MATCHERS
 from doppel_data.matches.config import MatchesConfig
 
 
@@ -24,8 +25,8 @@ def chunks(todo: pd.DataFrame, size: int) -> list[pd.DataFrame]:
 
 
 def cuda_devices(config: MatchesConfig) -> list[str]:
-    """The CUDA devices LoFTR may use here ([] for the CPU or the COLMAP matcher)."""
-    if config.matcher != "loftr" or config.device == "cpu":
+    """The CUDA devices a torch matcher may use here ([] for the CPU or the COLMAP matcher)."""
+    if not MATCHERS[config.matcher].torch or config.device == "cpu":
         return []
     try:
         import torch
@@ -73,7 +74,7 @@ def _ray(config: MatchesConfig, todo: pd.DataFrame, store: Path,
         raise UsageError("--executor ray: pip install 'doppel-data[ray]'") from None
     if not ray.is_initialized():
         ray.init(address=config.address, log_to_driver=False)
-    gpus = 1 if config.matcher == "loftr" and config.device == "cuda" else 0
+    gpus = 1 if MATCHERS[config.matcher].torch and config.device == "cuda" else 0
     task = ray.remote(work).options(num_cpus=1, num_gpus=gpus)
     pending = [task.remote(config, chunk, store, None) for chunk in chunks(todo, config.chunk)]
     while pending:

@@ -12,6 +12,7 @@ import logging
 import typer
 
 from doppel_data import paper
+from doppel_data.report import matchers
 from doppel_data.report.config import CompareConfig
 from doppel_data.report.stage import load, paper_names
 from doppel_data.report.stats import summarize
@@ -23,7 +24,10 @@ def run(config: CompareConfig) -> None:
     """Print the differences; nothing is written."""
     sets = {k: v for k, v in load(config.manifest_dir).items() if len(v)}
     report = summarize(sets) if sets else {"sets": {}, "totals": _empty()}
-    found = paper.compare(report, paper_names(config.manifest_dir))["differences"]
+    names = paper_names(config.manifest_dir)
+    if "test" in sets:
+        report["matchers"] = matchers.baselines(config.manifest_dir, sets["test"], names)
+    found = paper.compare(report, names)["differences"]
     for line in found:
         typer.echo(line)
     log.info("%d figures differ from the paper's beyond the tolerances %s", len(found),

@@ -20,14 +20,14 @@ from doppel_data.landmarks import read_landmarks
 from doppel_data.manifest import SETS, read_manifest
 from doppel_data.parquet_io import write_bytes_atomic, write_json
 from doppel_data.progress import progress_bar
-from doppel_data.report import labels, plots, sheets
+from doppel_data.report import labels, matchers, plots, sheets
 from doppel_data.report.config import ReportConfig
 from doppel_data.report.stats import summarize
 
 log = logging.getLogger(__name__)
 
 # what the report reads of a manifest (not the ids, hashes and absolute paths of every pair)
-COLUMNS = ["split", "set", "scene", "image_a", "image_b", "path_a", "path_b", "label",
+COLUMNS = ["pair_id", "split", "set", "scene", "image_a", "image_b", "path_a", "path_b", "label",
            "n_raw_matches", "n_inliers", "n_kp_a", "n_kp_b", "source", "flipped"]  # fmt: skip
 
 
@@ -54,13 +54,18 @@ def paper_names(manifest_dir: Path) -> dict[str, str]:
     return {r["scene"]: r["paper_name"] for r in rows if r.get("paper_name")}
 
 
+_NO_TEST = pd.DataFrame(columns=["pair_id", "scene", "label"])
+
+
 def run(config: ReportConfig, out_dir: Path) -> Path:
     """Compute, plot and write the report; returns ``index.html``."""
     sets = {k: v for k, v in load(config.manifest_dir).items() if len(v)}
     if not sets:
         raise UsageError(f"{config.manifest_dir}: every set is empty; nothing to report")
     report = summarize(sets)
-    report["paper"] = paper.compare(report, paper_names(config.manifest_dir))
+    names = paper_names(config.manifest_dir)
+    report["matchers"] = matchers.baselines(config.manifest_dir, sets.get("test", _NO_TEST), names)
+    report["paper"] = paper.compare(report, names)
     figures: dict[str, dict[str, str | None]] = {}
     data_root = config.manifest_dir / "data"
     with progress_bar("plotting", total=len(sets)) as advance:
@@ -137,6 +142,8 @@ def tables(report: dict) -> list[Table]:
                           for r in cmp["totals"]])]  # fmt: skip
     out.append(("Scenes beside the paper's (verified matches per pair; AP of the SIFT "
                 "baselines)", SCENE_HEAD, [_scene_cells(r) for r in cmp["scenes"]]))  # fmt: skip
+    if report.get("matchers"):
+        out.append(_matchers_table(report["matchers"]))
     if report.get("labels"):
         out.append(_labels_table(report["labels"]))
     for name, s in report["sets"].items():
@@ -155,6 +162,24 @@ def tables(report: dict) -> list[Table]:
             out.append((f"Baselines on {name} ({b['matches']['scenes_scored']} scenes with both "
                         "labels; near 100 means easy negatives)", head, rows))  # fmt: skip
     return out
+
+
+def _matchers_table(per_matcher: dict[str, Any]) -> Table:
+    head = ["matcher", "#matches AP", "paper #matches AP", "%matches AP", "paper %matches AP",
+            "#matches ROC AUC", "%matches ROC AUC", "scenes"]  # fmt: skip
+    rows = []
+    for name, b in per_matcher.items():
+        mean, p = b["mean"] or {}, b["paper"]
+        rows.append([name if b["mean"] else f"{name} (paper only)", _cell(mean.get("ap_matches")),
+                     _cell(p["ap_matches"]), _cell(mean.get("ap_ratio")), _cell(p["ap_ratio"]),
+                     _cell(mean.get("roc_auc_matches")), _cell(mean.get("roc_auc_ratio")),
+                     _fmt(len(b["per_scene"]))])  # fmt: skip
+    return (
+        "Baselines by matcher on the test set (mean over scenes; confidence > 0.8, "
+        "F-matrix RANSAC 3 px)",
+        head,
+        rows,
+    )
 
 
 def _labels_table(per_scene: dict[str, dict[str, Any]]) -> Table:
