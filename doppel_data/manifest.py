@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pandas as pd
@@ -34,3 +35,18 @@ def read_manifest(
         for side in ("a", "b"):  # checked above: relative, no "..", no empty part
             df[f"abs_path_{side}"] = root + "/" + df[f"path_{side}"].astype(str)
     return df
+
+
+def require_images(manifest_dir: str | Path, sets: dict[str, pd.DataFrame]) -> None:
+    """Refuse (one line, exit 2) a manifest one of whose images is gone from disk, naming the
+    file and its scene: checked before a stage that reads images starts its work."""
+    root = Path(manifest_dir) / "data"
+    for name, df in sets.items():
+        for side in ("a", "b"):
+            for path in df[f"path_{side}"].unique():
+                if not os.path.isfile(root / path):
+                    _, scene, _ = parse_manifest_path(path)
+                    raise UsageError(
+                        f"{root / path}: missing, an image of scene {scene} in the {name} "
+                        "set; crawl or mine the scene again, then split"
+                    )

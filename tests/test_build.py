@@ -34,6 +34,24 @@ def markers(out: Path) -> dict[str, float]:
     }
 
 
+def test_a_build_that_fails_everywhere_says_why(tmp_path: Path) -> None:
+    """No server reachable: the last lines count the failures by stage and by reason, and
+    the exit code is the failure's (3), not split's complaint about no scenes."""
+    rows = [(f"s{i}", f"Category:Place {i}", "train") for i in range(12)]
+    lm = landmarks(tmp_path / "lm.csv", rows)
+    (tmp_path / "b.toml").write_text('[crawl]\napi_url = "http://no-such-host.invalid/w/api.php"'
+                                     '\ncontact = "tests@example.org"\n')  # fmt: skip
+    proc = subprocess.run([sys.executable, "-m", "doppel_data.cli", "build", str(lm), "--config",
+                           str(tmp_path / "b.toml"), "--out", str(tmp_path / "out")],
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert proc.returncode == 3, proc.stderr[-3000:]
+    tail = proc.stderr[proc.stderr.index("12/12 scenes failed") :]
+    assert "12/12 scenes failed (12 at source):" in tail
+    assert "12x no-such-host.invalid: the host name does not resolve" in tail
+    assert "... and 2 more scenes" in tail and "pairs.parquet" not in tail
+    assert "Traceback" not in proc.stderr
+
+
 @pytest.mark.slow
 def test_local_build_resumes_and_reports_failures(tmp_path: Path, shared_data: Path) -> None:
     lm = landmarks(tmp_path / "lm.csv", [
@@ -45,8 +63,9 @@ def test_local_build_resumes_and_reports_failures(tmp_path: Path, shared_data: P
     cmd = [sys.executable, "-m", "doppel_data.cli", "build", str(lm), "--config",
            str(tmp_path / "b.toml"), "--out", str(tmp_path / "out"), "--workers", "2"]  # fmt: skip
     first = subprocess.run(cmd, capture_output=True, text=True)
-    assert first.returncode == 1, first.stderr
-    assert "1/5 scenes failed" in first.stderr and "broken: source failed" in first.stderr
+    assert first.returncode == 2, first.stderr  # the failure's own exit code (a bad folder)
+    assert "1/5 scenes failed (1 at source)" in first.stderr
+    assert "broken: source failed" in first.stderr
     assert "Traceback" not in first.stderr
     out = tmp_path / "out"
     summary = json.loads((out / "build.json").read_text())
@@ -57,7 +76,7 @@ def test_local_build_resumes_and_reports_failures(tmp_path: Path, shared_data: P
     assert len(pd.read_parquet(out / "manifest" / "test.parquet")) > 0
     before = markers(out)
     again = subprocess.run(cmd, capture_output=True, text=True)
-    assert again.returncode == 1
+    assert again.returncode == 2
     assert markers(out) == before  # nothing redone
     assert "split, validate and report are up to date" in again.stderr
     (tmp_path / "b.toml").write_text(TOML.replace("max_pairs = 6", "max_pairs = 4"))

@@ -48,13 +48,25 @@ def test_other_settings_extract_again_into_a_database_of_their_own(
     assert Database(scene.database).keypoint_counts() == before
 
 
-def test_flip_under_other_settings_is_refused_naming_the_flag(mined: Path, tmp_path: Path) -> None:
-    scene = tmp_path / "c"
-    shutil.copytree(mined, scene)
+def test_flip_follows_the_databases_settings_and_refuses_an_explicit_other(
+    mined: Path, tmp_path: Path
+) -> None:
+    """Mined with --max-num-features 2048: flip without flags takes it from the database's
+    stamp and makes the very pairs a flip with the flag repeated makes."""
+    plain, repeated = tmp_path / "plain" / "c", tmp_path / "repeated" / "c"
+    shutil.copytree(mined, plain)
+    shutil.copytree(mined, repeated)
+    a = pd.read_parquet(flip.run(flip.FlipConfig(max_pairs=2), plain))
+    b = pd.read_parquet(flip.run(flip.FlipConfig(max_pairs=2, max_num_features=2048,
+                                                 min_inliers=15), repeated))  # fmt: skip
+    assert len(a) > 0
+    cols = ["image_a", "image_b", "flipped", "label", "verified"]
+    pd.testing.assert_frame_equal(a[cols], b[cols])
+    assert (abs(a["n_inliers"] - b["n_inliers"]) <= 2).all()  # RANSAC: seeded, a tolerance
     with pytest.raises(UsageError, match="--max-num-features 2048 \\(database\\) vs 8192"):
-        flip.run(flip.FlipConfig(max_pairs=2), scene)
+        flip.run(flip.FlipConfig(max_pairs=2, max_num_features=8192), plain)
     with pytest.raises(UsageError, match="--min-inliers 15 \\(database\\) vs 30"):
-        flip.run(flip.FlipConfig(max_pairs=2, max_num_features=2048, min_inliers=30), scene)
+        flip.run(flip.FlipConfig(max_pairs=2, min_inliers=30), plain)
 
 
 def test_reader_inlier_points_follow_pair_order(mined: Path) -> None:

@@ -214,3 +214,22 @@ def test_report_gives_each_matchers_baselines_beside_the_papers(
     pts = rng.uniform(0, 500, (60, 2))
     assert verified(pts, pts + 3.0, np.ones(60)) == 60  # a translation: every match fits
     assert verified(pts, pts + 3.0, np.full(60, 0.5)) == 0  # none confident
+
+
+def test_a_missing_image_is_one_line_in_every_stage_that_reads_them(
+    split_dir: Path, tmp_path: Path
+) -> None:
+    scene = (split_dir / "data" / "scenes" / "te").resolve()
+    for f in (scene / "images").iterdir():
+        f.unlink()
+    runs = {
+        "matches": cli("matches", split_dir, "--matcher", "colmap", "--cache", tmp_path / "c"),
+        "report": cli("report", split_dir, "--out", tmp_path / "r"),
+        "export": cli("export", split_dir, "--out", tmp_path / "e"),
+        "review": cli("review", split_dir / "data" / "scenes"),
+    }
+    for name, proc in runs.items():
+        assert proc.returncode == 2, (name, proc.stderr[-1500:])
+        assert "missing, an image of scene te" in proc.stderr, (name, proc.stderr[-1500:])
+        assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert not list(tmp_path.glob("c/*/*.npy")) and not (tmp_path / "e").exists()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -214,3 +215,53 @@ def test_cli_import_folder_mine_and_filter(shared_data: Path, tmp_path: Path) ->
         [*run, "mine-pairs", str(tmp_path / "nowhere")], capture_output=True, text=True
     )
     assert out.returncode == 2 and "Traceback" not in out.stderr
+
+
+def test_pairs_mined_elsewhere_are_adopted_and_split(mined_scene: Path, tmp_path: Path) -> None:
+    """A scene with only images.parquet, its images and a hand-written pairs.parquet (as from
+    hloc): adopt checks and filters it, split takes it, and a later edit of either file is
+    caught."""
+    import subprocess
+    import sys
+
+    from doppel_data import schemas
+    from doppel_data.parquet_io import write_frame
+
+    cli = [sys.executable, "-m", "doppel_data.cli"]
+    scene = tmp_path / "scenes" / "ext"
+    scene.mkdir(parents=True)
+    shutil.copytree(mined_scene / "images", scene / "images")
+    shutil.copy(mined_scene / "images.parquet", scene / "images.parquet")
+    mined = pd.read_parquet(mined_scene / "pairs.parquet")
+    by_hand = mined.assign(scene="ext", config="hloc")[list(schemas.PAIRS.names)]
+    write_frame(by_hand, schemas.PAIRS, scene / "pairs.parquet")
+    lm = tmp_path / "lm.csv"
+    lm.write_text("scene,category,split\next,synth:1,train\n")
+    split = [*cli, "split", "--scenes", str(tmp_path / "scenes"), "--landmarks", str(lm)]
+    refused = subprocess.run(
+        [*split, "--out", str(tmp_path / "m0")], capture_output=True, text=True
+    )
+    assert refused.returncode == 2 and "mine-pairs did not finish" in refused.stderr
+    proc = subprocess.run([*cli, "adopt", str(scene), "--source", "hloc sp+lg"],
+                          capture_output=True, text=True)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert (scene / "suspicious.parquet").is_file()
+    assert (
+        json.loads((scene / ".doppel" / "adopt.json").read_text())["summary"]["source"]
+        == "hloc sp+lg"
+    )
+    proc = subprocess.run([*split, "--out", str(tmp_path / "m")], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    train = pd.read_parquet(tmp_path / "m" / "train.parquet")
+    assert len(train) > 0 and set(train["scene"]) == {"ext"}
+    # a later edit of the pairs is caught, as for a mined scene
+    edited = by_hand.assign(n_inliers=by_hand["n_inliers"] + 1)
+    write_frame(edited, schemas.PAIRS, scene / "pairs.parquet")
+    proc = subprocess.run([*split, "--out", str(tmp_path / "m2")], capture_output=True, text=True)
+    assert proc.returncode == 2 and "adopt is older than the files it read" in proc.stderr
+    # a label its directions do not give: one line, exit 2
+    flipped = by_hand.assign(label=(1 - by_hand["label"]).astype("int8"))
+    write_frame(flipped, schemas.PAIRS, scene / "pairs.parquet")
+    proc = subprocess.run([*cli, "adopt", str(scene)], capture_output=True, text=True)
+    assert proc.returncode == 2 and "have a label their directions do not give" in proc.stderr
+    assert "Traceback" not in proc.stderr

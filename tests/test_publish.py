@@ -188,7 +188,7 @@ def test_export_refuses_bad_targets_and_leaves_nothing_half_written(
     gone.unlink()
     for fmt in ("doppelgangers", "hf"):
         proc = cli("export", dataset / "manifest", "--format", fmt, "--out", tmp_path / fmt)
-        assert proc.returncode == 2 and "is missing" in proc.stderr, proc.stderr
+        assert proc.returncode == 2 and "missing, an image of scene" in proc.stderr, proc.stderr
         assert "Traceback" not in proc.stderr
         assert not (tmp_path / fmt).exists() or not any((tmp_path / fmt).iterdir())
         assert not list(tmp_path.glob(f".{fmt}.partial-*"))

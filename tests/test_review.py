@@ -37,11 +37,28 @@ def planted(scene: Path) -> set[str]:
 
 
 def start(scenes: Path) -> tuple[subprocess.Popen, str]:
+    """The server and the URL it printed (with its token)."""
     server = subprocess.Popen([*CLI, "review", str(scenes)], stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, text=True)  # fmt: skip
     address = server.stdout.readline().strip()
-    assert address.startswith("http://127.0.0.1:"), server.stderr.read()
+    assert address.startswith("http://127.0.0.1:") and "?token=" in address, server.stderr.read()
     return server, address
+
+
+def client(address: str) -> tuple[requests.Session, str]:
+    """A session holding the cookie the token URL gives, and the server's base URL."""
+    session = requests.Session()
+    assert session.get(address, timeout=10).status_code == 200
+    return session, address.split("?")[0]
+
+
+def strict_json(text: str) -> object:
+    """JSON as a browser parses it: NaN and Infinity are errors."""
+
+    def refuse(name: str) -> object:
+        raise ValueError(f"{name} is not JSON")
+
+    return json.loads(text, parse_constant=refuse)
 
 
 def decisions(scene: Path) -> pd.DataFrame:
@@ -87,8 +104,14 @@ def test_keyboard_review_fixes_the_planted_images_and_survives_a_kill(
             page = layout(browser, PAIR_BUTTONS)  # the queue moved on to the pairs
             assert set(PAIR_BUTTONS + NAV_BUTTONS) <= set(page["buttons"])
             assert any("/pair?" in src for src, _ in page["images"])
-            browser.press("x")  # drop the hardest negative
+            browser.get(address)  # reloaded after image decisions: the pairs come next
+            page = layout(browser, PAIR_BUTTONS)
+            assert page["counter"].startswith("2 decided / ")
+            browser.press("x")  # drop the hardest negative (a decision with no direction)
             browser.wait(lambda: len(decisions(scene)) == 3)
+            browser.get(address.split("?")[0])  # reloaded: the cookie lets it in, strict JSON
+            page = layout(browser, PAIR_BUTTONS)
+            assert page["counter"].startswith("3 decided / ")
     finally:
         server.send_signal(signal.SIGKILL)  # mid-queue, no chance to clean up
         server.wait(10)
@@ -103,7 +126,8 @@ def test_keyboard_review_fixes_the_planted_images_and_survives_a_kill(
     # a new server resumes: the three decisions are there
     server, address = start(scenes)
     try:
-        listing = requests.get(address + "api/items", timeout=10).json()
+        session, base = client(address)
+        listing = strict_json(session.get(base + "api/items", timeout=10).text)
         assert len(listing["decisions"]) == 3
     finally:
         server.terminate()
@@ -184,11 +208,12 @@ def test_csv_export_import_undo_and_bad_input(scenes: Path, tmp_path: Path) -> N
     try:
         out = subprocess.run([*CLI, "review", str(scenes)], capture_output=True, text=True)
         assert out.returncode == 2 and "another review runs there" in out.stderr
+        session, base = client(address)
         body = {"scene": "arch", "kind": "image", "image_id": wrong[1]}
-        answer = requests.post(address + "api/undo", json=body, timeout=10).json()
+        answer = session.post(base + "api/undo", json=body, timeout=10).json()
         assert f"image|arch|{wrong[1]}" not in answer["decisions"]
-        answer = requests.post(address + "api/decide", json={**body, "decision": "sideways"},
-                               timeout=10)  # fmt: skip
+        answer = session.post(base + "api/decide", json={**body, "decision": "sideways"},
+                              timeout=10)  # fmt: skip
         assert answer.status_code == 400 and "sideways" in answer.json()["error"]
     finally:
         server.terminate()
@@ -201,3 +226,60 @@ def test_a_scene_without_the_filter_votes_names_the_command(scenes: Path) -> Non
     out = subprocess.run([*CLI, "review", str(scenes)], capture_output=True, text=True)
     assert out.returncode == 2 and "doppel-data mine-pairs" in out.stderr
     assert "Traceback" not in out.stderr
+
+
+def test_the_page_lets_in_only_its_user(scenes: Path) -> None:
+    """As Jupyter's server: a token (URL, then cookie), a Host check, JSON-only POSTs from
+    the page's own origin. Each refused request is 403 and changes nothing."""
+    scene = scenes / "arch"
+    wrong = sorted(planted(scene))
+    server, address = start(scenes)
+    try:
+        base = address.split("?")[0]
+        token = address.split("token=")[1]
+        host = base.removeprefix("http://").rstrip("/")
+        decide = {"scene": "arch", "kind": "image", "image_id": wrong[0], "decision": "keep"}
+        assert requests.get(base, timeout=10).status_code == 403
+        assert requests.get(base + "api/items", timeout=10).status_code == 403
+        assert requests.get(base + "api/items?token=wrong", timeout=10).status_code == 403
+        rebinding = requests.get(address, headers={"Host": f"evil.example:{host.split(':')[1]}"},
+                                 timeout=10)  # fmt: skip
+        assert rebinding.status_code == 403
+        session, _ = client(address)
+        cookie = session.cookies.get("doppel_review_token")
+        assert cookie == token
+        set_cookie = requests.get(address, timeout=10).headers["Set-Cookie"]
+        assert "HttpOnly" in set_cookie and "SameSite=Strict" in set_cookie
+        refused = [
+            requests.post(base + "api/decide", json=decide, timeout=10),  # no token
+            session.post(base + "api/decide", data=json.dumps(decide),
+                         headers={"Content-Type": "text/plain"}, timeout=10),  # a form's body
+            session.post(base + "api/decide", json=decide,
+                         headers={"Origin": "http://evil.example"}, timeout=10),
+            session.post(base + "api/decide", json=decide,
+                         headers={"Host": "evil.example"}, timeout=10),
+        ]  # fmt: skip
+        assert [r.status_code for r in refused] == [403] * 4
+        assert not (scene / "review.parquet").exists()
+        ok = session.post(base + "api/decide", json=decide,
+                          headers={"Origin": f"http://{host}"}, timeout=10)  # fmt: skip
+        assert ok.status_code == 200, ok.text
+        # a decision without a direction: the listing stays strict JSON
+        listing = strict_json(session.get(base + "api/items", timeout=10).text)
+        assert listing["decisions"][f"image|arch|{wrong[0]}"] == {"decision": "keep",
+                                                                  "direction": None}  # fmt: skip
+        assert session.get(f"http://localhost:{host.split(':')[1]}/api/items?token={token}",
+                           timeout=10).status_code == 200  # fmt: skip
+    finally:
+        server.terminate()
+        server.wait(10)
+
+
+def test_strict_json_has_no_nan() -> None:
+    import numpy as np
+
+    from doppel_data.review.server import strict
+
+    value = {"a": float("nan"), "b": [np.float64("inf"), np.int64(3)], "c": "x", "d": None}
+    assert strict(value) == {"a": None, "b": [None, 3], "c": "x", "d": None}
+    json.dumps(strict(value), allow_nan=False)

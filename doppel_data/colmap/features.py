@@ -3,19 +3,21 @@
 A database is keyed by its settings (:func:`use_database`): the stage that owns it (mine-pairs
 for a scene, megadepth for its scenes) moves a database filled under other settings aside to
 ``colmap/database-<fingerprint>.db`` and starts (or takes back) the one of its own settings;
-a stage that adds to another's database (flip) refuses, naming the flag that differs. So a
+a stage that adds to another's database (flip) takes the settings it was filled with
+(:func:`stamped`) and refuses an explicit flag that differs, naming it. So a
 flip pair and a natural pair of one scene are always verified under the same rules.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import logging
 import os
 import tempfile
 from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -40,6 +42,24 @@ def _differences(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
             name = flag_name(key) if key in (*options.DATABASE_FIELDS, "min_inliers") else key
             out.append(f"{name} {old.get(key)} (database) vs {new.get(key)} (this run)")
     return out
+
+
+C = TypeVar("C", bound=ColmapConfig)
+
+
+def stamped(config: C, db: Path) -> C:
+    """``config`` with each COLMAP setting left unset (None) taken from the database's stamp
+    (or the defaults, for a database not filled yet): a stage that adds to a database follows
+    the settings that filled it unless a flag says otherwise."""
+    stamp = Database(db).stamp() or {}
+    defaults: dict[str, Any] = {f.name: f.default for f in dataclasses.fields(ColmapConfig)}
+    recorded = {**stamp.get("settings", {}), "min_inliers": stamp.get("min_inliers")}
+    filled: dict[str, Any] = {}
+    for name in (*options.DATABASE_FIELDS, "min_inliers"):
+        if getattr(config, name) is None:
+            value = recorded.get(name)
+            filled[name] = defaults[name] if value is None else value
+    return dataclasses.replace(config, **filled) if filled else config
 
 
 def archived(db: Path, fingerprint: str) -> Path:

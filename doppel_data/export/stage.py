@@ -27,7 +27,7 @@ from doppel_data.errors import UsageError
 from doppel_data.export import hf, official
 from doppel_data.export.common import Exported
 from doppel_data.export.config import ExportConfig
-from doppel_data.manifest import SETS, read_manifest
+from doppel_data.manifest import SETS, read_manifest, require_images
 from doppel_data.parquet_io import write_table
 from doppel_data.scene import MARKERS
 
@@ -85,16 +85,6 @@ def _staging(out_dir: Path) -> Iterator[Path]:
     shutil.rmtree(old, ignore_errors=True)
 
 
-def _check_images(manifests: dict[str, pd.DataFrame]) -> None:
-    """Every image of every set is on disk, before anything is written."""
-    for s, df in manifests.items():
-        for side in ("a", "b"):
-            for path in df[f"abs_path_{side}"].unique():
-                if not os.path.isfile(path):
-                    raise UsageError(f"{path}: image of the {s} set is missing; crawl or mine "
-                                     "its scene again, then split")  # fmt: skip
-
-
 def _write_manifests(out: Path, manifests: dict[str, pd.DataFrame], done: Exported) -> None:
     (out / MANIFEST).mkdir()
     for s, df in manifests.items():
@@ -127,7 +117,7 @@ def run(config: ExportConfig, out_dir: Path) -> Path:
         log.info("%s: already exported with these settings", out_dir)
         return out_dir
     manifests = {s: read_manifest(config.manifest_dir, s) for s in SETS}  # all checked first
-    _check_images(manifests)
+    require_images(config.manifest_dir, manifests)  # before anything is written
     with _staging(out_dir) as tmp:
         done = WRITERS[config.format](config, manifests, tmp)
         _write_manifests(tmp, manifests, done)

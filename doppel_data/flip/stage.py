@@ -2,9 +2,9 @@
 
 For each sampled verified positive pair, one side (drawn with the seed and recorded) is
 mirrored into ``flip/images/`` (:mod:`doppel_data.colmap.mirror`), the new pair is matched in
-the scene's own database, under the settings it was mined with (a run with others is
-refused), and written to ``flip/pairs.parquet`` with ``source = "flip"``, ``flipped`` and
-``label = 0``.
+the scene's own database, under the settings it was mined with (taken from the database's
+stamp; an explicit flag that differs is refused), and written to ``flip/pairs.parquet`` with
+``source = "flip"``, ``flipped`` and ``label = 0``.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import pandas as pd
 import pyarrow as pa
 
 from doppel_data import schemas, stages
-from doppel_data.colmap.features import use_database
+from doppel_data.colmap.features import stamped, use_database
 from doppel_data.colmap.mirror import match_id_pairs, mirror_pairs, with_counts
 from doppel_data.flip.config import FlipConfig
 from doppel_data.parquet_io import write_table
@@ -30,6 +30,7 @@ def run(config: FlipConfig, scene: Scene | Path) -> Path:
     """Mirror and match one mined scene; returns ``flip/pairs.parquet``."""
     scene = Scene.of(scene)
     stages.require("mine-pairs", scene)
+    config = stamped(config, scene.database)
     use_database(config, scene.database, owner=False)
     pairs = scene.read_pairs()
     rng = scene_rng(config.seed, scene.name)
@@ -37,6 +38,7 @@ def run(config: FlipConfig, scene: Scene | Path) -> Path:
     pos = sample(usable, config.max_pairs, rng)
     neg, path_of, n_mirrored = mirror_pairs(scene, pos, scene.read_images(), rng)
     match_id_pairs(config, scene, neg, path_of)
+    assert config.min_inliers is not None  # filled by stamped()
     out = flip_pairs(scene.name, neg, scene.database, path_of, config.min_inliers)
     write_table(pa.Table.from_pandas(out, schema=schemas.FLIP_PAIRS, preserve_index=False),
                 scene.flip_pairs)  # fmt: skip

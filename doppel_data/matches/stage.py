@@ -19,7 +19,7 @@ import pyarrow as pa
 
 from doppel_data import matchers
 from doppel_data.errors import UsageError
-from doppel_data.manifest import SETS, read_manifest
+from doppel_data.manifest import SETS, read_manifest, require_images
 from doppel_data.matches import cache, executors
 from doppel_data.matches.base import Matcher
 from doppel_data.matches.config import MatchesConfig
@@ -68,6 +68,7 @@ def work(config: MatchesConfig, todo: pd.DataFrame, store: Path,
 def run(config: MatchesConfig) -> Path:
     """Compute what the cache lacks, write the index; returns the index file."""
     rows = manifest_rows(config.manifest_dir)
+    require_images(config.manifest_dir, dict(tuple(rows.groupby("set"))))  # before a model loads
     store = cache_dir(config)
     matcher: Matcher = matchers.build(config)
     rows["key"] = [cache.key(a, b, matcher.fingerprint(pa_)) for a, b, pa_ in

@@ -29,3 +29,13 @@ class MineConfig(ColmapConfig, FilterConfig):
         300, min=0, help="Match all pairs up to this many images; retrieval above."
     )
     k: int = option(50, min=1, help="Retrieval: candidate partners per image.")
+
+
+@dataclass(kw_only=True)
+class AdoptConfig(FilterConfig):
+    """Pairs matched elsewhere, taken in as if mined here."""
+
+    source: str = option(
+        "external",
+        help="Where the pairs came from (say 'hloc superpoint+lightglue'), kept in the marker.",
+    )

@@ -32,7 +32,36 @@ log = logging.getLogger(__name__)
 
 
 class BuildFailed(DoppelError):
-    exit_code = 1
+    """Scenes failed: the exit code is their most common failure's (3: a server unreachable)."""
+
+    def __init__(self, message: str, exit_code: int = 1) -> None:
+        super().__init__(message)
+        self.exit_code = exit_code
+
+
+LISTED = 10  # failed scenes named one by one in the message; build.json has them all
+
+
+def failure_summary(failed: dict[str, dict[str, Any]], total: int, where: Path) -> BuildFailed:
+    """How many scenes failed at which stage, the most common reasons with their counts (a
+    scene's own name taken out, so that one cause counts once), then the first scenes."""
+    stages_ = Counter(r["stage"] for r in failed.values())
+    reasons = Counter(str(r.get("error")).replace(s, "<scene>") for s, r in failed.items())
+    codes = Counter(int(r.get("exit_code", 1)) for r in failed.values())
+    lines = [
+        f"{len(failed)}/{total} scenes failed ("
+        + ", ".join(f"{n} at {stage}" for stage, n in stages_.most_common())
+        + "):"
+    ]
+    lines += [f"  {n}x {reason}" for reason, n in reasons.most_common(5)]
+    if len(reasons) > 5:
+        lines.append(f"  ... and {len(reasons) - 5} other reasons")
+    named = sorted(failed.items())[:LISTED]
+    lines += [f"{s}: {r['stage']} failed: {r.get('error')}" for s, r in named]
+    if len(failed) > LISTED:
+        lines.append(f"... and {len(failed) - LISTED} more scenes")
+    lines.append(f"every scene's result: {where}")
+    return BuildFailed("\n".join(lines), codes.most_common(1)[0][0])
 
 
 def settings_from(config: BuildConfig) -> dict[str, dict]:
@@ -116,11 +145,17 @@ def run(config: BuildConfig, out_dir: Path) -> Path:
     write_json(
         out_dir / "build.json", {"scenes": summary, "failed": sorted(failed), "permits": permits}
     )
-    index = finish(config, settings, rows, out_dir)
-    if failed:
-        lines = [f"{s}: {r['stage']} failed: {r.get('error')}" for s, r in sorted(failed.items())]
-        head = f"{len(failed)}/{len(rows)} scenes failed (see {out_dir / 'build.json'}):"
-        raise BuildFailed("\n".join([head, *lines]))
+    summary_error = failure_summary(failed, len(rows), out_dir / "build.json") if failed else None
+    if summary_error is not None and len(failed) == len(rows):
+        raise summary_error  # nothing to split: say why every scene failed
+    try:
+        index = finish(config, settings, rows, out_dir)
+    except DoppelError as e:
+        if summary_error is None:
+            raise
+        raise BuildFailed(f"{summary_error}\nthen: {e}", summary_error.exit_code) from None
+    if summary_error is not None:
+        raise summary_error
     return index
 
 

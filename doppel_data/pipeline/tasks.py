@@ -30,6 +30,10 @@ SECTIONS = {
 }  # fmt: skip
 COLMAP_FIELDS = tuple(f.name for f in dataclasses.fields(ColmapConfig))
 COLMAP_USERS = ("mine", "flip", "megadepth")
+# what mine-pairs fills a database with when [colmap] is silent: a build's flip says so too
+# (flip alone would read the database's stamp, and its marker then keys other settings)
+COLMAP_DEFAULTS = {f.name: f.default for f in dataclasses.fields(ColmapConfig)
+                   if f.name != "device"}  # fmt: skip
 
 
 def section_fields(section: str) -> set[str]:
@@ -54,6 +58,8 @@ def colmap_settings(settings: dict[str, dict]) -> dict[str, Any]:
 
 def stage_options(section: str, settings: dict[str, dict]) -> dict[str, Any]:
     opts = dict(settings.get(section, {}))
+    if section == "flip":
+        opts.update(COLMAP_DEFAULTS)
     if section in COLMAP_USERS:
         opts.update(colmap_settings(settings))
     return opts
@@ -104,9 +110,9 @@ def run_unit(row: dict, unit: str, settings: dict[str, dict], scenes_dir: Path,
         else:
             stages.call(name, config, scene)
     except DoppelError as e:
-        return {**result, "status": "failed", "error": str(e)}
+        return {**result, "status": "failed", "error": str(e), "exit_code": e.exit_code}
     except Exception as e:  # a scene's bug must not stop the others; it is reported in full
         log.exception("%s: %s failed unexpectedly", row["scene"], unit)
         return {**result, "status": "failed", "error": f"{type(e).__name__}: {e}",
-                "traceback": traceback.format_exc()}  # fmt: skip
+                "exit_code": 1, "traceback": traceback.format_exc()}  # fmt: skip
     return {**result, "status": "ok", "seconds": round(time.perf_counter() - t, 2)}

@@ -17,7 +17,7 @@ import pandas as pd
 from doppel_data import markers, paper
 from doppel_data.errors import UsageError
 from doppel_data.landmarks import read_landmarks
-from doppel_data.manifest import SETS, read_manifest
+from doppel_data.manifest import SETS, read_manifest, require_images
 from doppel_data.parquet_io import write_bytes_atomic, write_json
 from doppel_data.progress import progress_bar
 from doppel_data.report import labels, matchers, plots, sheets
@@ -62,6 +62,7 @@ def run(config: ReportConfig, out_dir: Path) -> Path:
     sets = {k: v for k, v in load(config.manifest_dir).items() if len(v)}
     if not sets:
         raise UsageError(f"{config.manifest_dir}: every set is empty; nothing to report")
+    require_images(config.manifest_dir, sets)
     report = summarize(sets)
     names = paper_names(config.manifest_dir)
     report["matchers"] = matchers.baselines(config.manifest_dir, sets.get("test", _NO_TEST), names)

@@ -115,3 +115,16 @@ def _pair_items(name: str, d: SceneData, decided: pd.DataFrame, n: int) -> list[
 
 def _dir(value: Any) -> str | None:
     return value if isinstance(value, str) else None
+
+
+def require_images(data: dict[str, SceneData], queue: list[dict[str, Any]]) -> None:
+    """Refuse (one line, exit 2) a queue that shows an image gone from disk, naming it."""
+    for it in queue:
+        d = data[it["scene"]]
+        ids = [it.get("image_id"), it.get("image_a"), it.get("image_b"),
+               *(n["image_id"] for n in it.get("neighbours", []))]  # fmt: skip
+        for image_id in (i for i in ids if i is not None and i in d.images.index):
+            path = d.scene.root / d.images.loc[image_id, "local_path"]
+            if not path.is_file():
+                raise UsageError(f"{path}: missing, an image of scene {it['scene']} that the "
+                                 "review shows; crawl or mine the scene again")  # fmt: skip

@@ -13,7 +13,13 @@ class ReviewConfig:
     """Where the scenes are, and how the page is served or decisions moved."""
 
     scenes: Path = option(help="Folder of mined scene folders.", argument=True)
-    port: int = option(0, min=0, max=65535, help="Port on 127.0.0.1 (0: a free one).", key=False)
+    port: int = option(0, min=0, max=65535, help="Port to serve on (0: a free one).", key=False)
+    host: str = option(
+        "127.0.0.1",
+        key=False,
+        help="Address to bind. Only this machine reaches the default; another address (say "
+        "0.0.0.0) lets other machines in with the token URL, and prints a warning.",
+    )
     pairs: int = option(
         10, min=0, help="Doubtful pairs a scene: this many hardest negatives and weakest positives."
     )

@@ -50,11 +50,16 @@ def run(config: ReviewConfig) -> Path | None:
 
 def serve(data: dict[str, catalog.SceneData], config: ReviewConfig) -> None:
     """Until Ctrl-C (the way to stop it: every decision is on disk already)."""
-    httpd = server.serve(server.Review(data, config.pairs), config.port)
+    catalog.require_images(data, catalog.items(data, config.pairs))
+    review = server.Review(data, config.pairs)
+    if config.host != "127.0.0.1":
+        log.warning("--host %s: the page is reachable from other machines; anyone who has "
+                    "its URL (with the token) can change the labels", config.host)  # fmt: skip
+    httpd = server.serve(review, config.port, config.host)
     queue = catalog.items(data, config.pairs)
     log.info("%d items to review in %d scenes; Ctrl-C stops (decisions are saved as they are "
              "taken)", len(queue), len(data))  # fmt: skip
-    typer.echo(server.address(httpd))  # the line a script (or a person) opens
+    typer.echo(server.address(httpd, review))  # the line a script (or a person) opens
     try:
         httpd.serve_forever()
     except KeyboardInterrupt:

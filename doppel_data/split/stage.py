@@ -78,7 +78,12 @@ def scene_folders(root: Path, config: SplitConfig, made_by: str = "mine-pairs") 
         if not scene.pairs.is_file():
             continue
         try:
-            stages.require(made_by, scene)
+            adopted = (
+                made_by == "mine-pairs"
+                and markers.read(scene.root, made_by) is None
+                and markers.read(scene.root, "adopt") is not None
+            )
+            stages.require("adopt" if adopted else made_by, scene)
             if scene.flip_pairs.is_file():
                 stages.require("flip", scene)
         except UsageError as e:
