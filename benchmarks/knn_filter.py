@@ -1,11 +1,17 @@
 """KNN mislabel filter on a generated graph: seconds and peak memory.
 
 python benchmarks/knn_filter.py [--images 10000] [--pairs 1000000] [--reference]
+python benchmarks/knn_filter.py --command [--images 100000] [--pairs 10000000]
 
 Pairs join random images (no locality: each image shares a matched neighbour with about
 N * (1 - exp(-d^2 / N)) others, the worst case for the sparse product). With --reference the
 verdicts are compared with brute-force cosine neighbours over the dense rows (scikit-learn,
 the filter's method before the sparse product): quadratic, so keep --images small.
+
+With --command it times the whole ``doppel-data filter SCENE`` as its own process (start-up,
+reading, the product, the votes, writing) on a scene folder holding only images.parquet and
+pairs.parquet: two facades, 85% of pairs within a facade, 200 planted mislabels. Prints the
+seconds and peak RSS of the command and of each part (from a profile of one more run).
 """
 
 from __future__ import annotations
@@ -25,12 +31,88 @@ from doppel_data.mine import knn
 from doppel_data.mine.config import FilterConfig
 
 
+def scene_folder(root: Path, n: int, n_pairs: int) -> tuple[Path, set[str]]:
+    """images.parquet and pairs.parquet of a two-facade scene; the planted image ids."""
+    from doppel_data import schemas
+    from doppel_data.parquet_io import write_frame
+
+    rng = np.random.default_rng(0)
+    truth = np.where(np.arange(n) < n // 2, "north", "south")
+    ids = np.array([f"commons:{i}" for i in range(n)], dtype=object)
+    labels = truth.copy()
+    planted = rng.choice(n, 200, replace=False)
+    labels[planted] = np.where(labels[planted] == "north", "south", "north")
+    a = rng.integers(0, n, n_pairs)
+    within = rng.random(n_pairs) < 0.85  # 85% of pairs within a facade
+    half = n // 2
+    b_same = (a // half) * half + rng.integers(0, half, n_pairs)
+    b = np.where(within, b_same, (a + half) % n)
+    keep = a != b
+    a, b = a[keep], b[keep]
+    same = truth[a] == truth[b]
+    inliers = np.where(same, rng.integers(50, 300, a.size), rng.integers(15, 40, a.size))
+    scene = root / "big"
+    scene.mkdir(parents=True)
+    images = pd.DataFrame({name: None for name in schemas.IMAGES.names}, index=range(n))
+    local = [f"images/{i}.jpg" for i in range(n)]
+    images = images.assign(scene="big", image_id=ids, local_path=local, direction=labels,
+                           status="ok", categories=[[] for _ in range(n)])  # fmt: skip
+    write_frame(images, schemas.IMAGES, scene / "images.parquet")
+    la, lb = labels[a], labels[b]
+    pairs = pd.DataFrame({
+        "scene": "big", "image_a": ids[a], "image_b": ids[b], "n_kp_a": 4000, "n_kp_b": 4000,
+        "n_raw_matches": inliers + 10, "n_inliers": inliers, "config": "UNCALIBRATED",
+        "verified": True, "direction_a": la, "direction_b": lb,
+        "label": (la == lb).astype("int8"),
+    })  # fmt: skip
+    write_frame(pairs, schemas.PAIRS, scene / "pairs.parquet")
+    return scene, {str(ids[i]) for i in planted}
+
+
+def command(args: argparse.Namespace) -> None:
+    import os
+    import subprocess
+    import tempfile
+
+    with tempfile.TemporaryDirectory(dir=Path(__file__).parent) as tmp:
+        t = time.perf_counter()
+        scene, planted = scene_folder(Path(tmp), args.images, args.pairs)
+        print(f"made {args.images:,} images, {args.pairs:,} pairs in "
+              f"{time.perf_counter() - t:.0f} s", flush=True)  # fmt: skip
+        cmd = [sys.executable, "-m", "doppel_data.cli", "filter", str(scene)]
+        t = time.perf_counter()
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        _, status, usage = os.wait4(proc.pid, 0)
+        seconds = time.perf_counter() - t
+        assert status == 0, "filter failed"
+        votes = pd.read_parquet(scene / "suspicious.parquet")
+        flagged = set(votes.loc[votes["flagged"], "image_id"])
+        print(f"doppel-data filter (whole command): {seconds:.1f} s, peak RSS "
+              f"{usage.ru_maxrss / 1024:.0f} MiB; planted {len(planted)}, flagged {len(flagged)},"
+              f" of them planted {len(flagged & planted)}", flush=True)  # fmt: skip
+        if args.profile:
+            prof = Path(tmp) / "filter.prof"
+            subprocess.run([sys.executable, "-m", "cProfile", "-o", str(prof), "-m",
+                            "doppel_data.cli", "filter", str(scene)], check=True,
+                           capture_output=True)  # fmt: skip
+            import pstats
+
+            pstats.Stats(str(prof)).sort_stats("cumulative").print_stats(25)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--images", type=int, default=10_000)
-    parser.add_argument("--pairs", type=int, default=1_000_000)
+    parser.add_argument("--images", type=int, default=None)
+    parser.add_argument("--pairs", type=int, default=None)
     parser.add_argument("--reference", action="store_true")
+    parser.add_argument("--command", action="store_true")
+    parser.add_argument("--profile", action="store_true", help="--command: profile one more run")
     args = parser.parse_args()
+    if args.command:
+        args.images, args.pairs = args.images or 100_000, args.pairs or 10_000_000
+        command(args)
+        return
+    args.images, args.pairs = args.images or 10_000, args.pairs or 1_000_000
     rng = np.random.default_rng(0)
     n = args.images
     truth = np.array(["north", "south"])[rng.integers(0, 2, n)]

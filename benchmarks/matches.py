@@ -131,17 +131,48 @@ def timed(args: list[str]) -> float:
     return time.perf_counter() - t
 
 
-def side_by_side(name: str, ours: list[str], bare: list[str], n: int) -> None:
-    """Bare, ours, bare, ours: the machine's drift falls on both sides."""
+def side_by_side(name: str, ours: list[str], bare: list[str], n: int, root: Path) -> None:
+    """Bare, ours, bare, ours: the machine's drift falls on both sides. Each of our runs has
+    a cache of its own, empty, so that it computes every pair."""
     times: dict[str, list[float]] = {"bare": [], "ours": []}
     for side, cmd in (("bare", bare), ("ours", ours), ("bare", bare), ("ours", ours)):
         if side == "ours":
-            cmd = [*cmd, "--cache", f"{cmd[3]}.cache{len(times['ours'])}"]
+            cache = root / f"cache-{name.split()[0]}-{len(times['ours'])}"
+            cmd = [*cmd, "--cache", str(cache)]
         times[side].append(timed(cmd))
     b, o = min(times["bare"]), min(times["ours"])
     print(f"{name}: doppel-data matches {o:.1f} s ({n / o:.2f} pairs/s), bare kornia loop "
           f"{b:.1f} s ({n / b:.2f} pairs/s): {o / b:.3f}x (best of 2 each, {n} pairs, "
-          "model load included)", flush=True)  # fmt: skip
+          "model load included; runs: bare " + ", ".join(f"{x:.1f}" for x in times["bare"])
+          + " s, ours " + ", ".join(f"{x:.1f}" for x in times["ours"]) + " s)",
+          flush=True)  # fmt: skip
+
+
+def lightglue(cli: list[str], m: Path, root: Path, args: argparse.Namespace) -> None:
+    t = time.perf_counter()
+    subprocess.run([*cli, str(m), "--matcher", "colmap", "--cache", str(root / "c")],
+                   check=True, capture_output=True)  # fmt: skip
+    n = pair_list(m, root / "lg_pairs.txt")
+    print(f"colmap: {n / (time.perf_counter() - t):.1f} pairs/s (whole command)")
+    side_by_side(
+        "lightglue (sift)",
+        [*cli, str(m), "--matcher", "lightglue", "--weights", str(root / "lightglue.pt"),
+         "--device", args.device],
+        [sys.executable, str(root / "lightglue.py"), str(root / "lg_pairs.txt"),
+         str(root / "lightglue.pt"), args.device], n, root,
+    )  # fmt: skip
+
+
+def loftr(cli: list[str], root: Path, args: argparse.Namespace) -> None:
+    m = dataset(root, args.pairs)
+    n = pair_list(m, root / "loftr_pairs.txt")
+    side_by_side(
+        f"loftr (--batch {args.batch})",
+        [*cli, str(m), "--matcher", "loftr", "--weights", str(root / "loftr.pt"),
+         "--device", args.device, "--batch", str(args.batch)],
+        [sys.executable, str(root / "loftr.py"), str(root / "loftr_pairs.txt"),
+         str(root / "loftr.pt"), str(args.batch), args.device], n, root,
+    )  # fmt: skip
 
 
 def main() -> None:
@@ -150,6 +181,7 @@ def main() -> None:
     parser.add_argument("--lightglue-pairs", type=int, default=8)
     parser.add_argument("--batch", type=int, default=1)
     parser.add_argument("--device", default="cpu")
+    parser.add_argument("--only", choices=("lightglue", "loftr"), help="one side-by-side only")
     args = parser.parse_args()
     import kornia.feature
     import torch
@@ -163,28 +195,10 @@ def main() -> None:
         torch.save(lg.state_dict(), root / "lightglue.pt")
         (root / "loftr.py").write_text(BARE_LOFTR)
         (root / "lightglue.py").write_text(BARE_LIGHTGLUE)
-        m = dataset(root, args.lightglue_pairs)
-        t = time.perf_counter()
-        subprocess.run([*cli, str(m), "--matcher", "colmap", "--cache", str(root / "c")],
-                       check=True, capture_output=True)  # fmt: skip
-        n = pair_list(m, root / "lg_pairs.txt")
-        print(f"colmap: {n / (time.perf_counter() - t):.1f} pairs/s (whole command)")
-        side_by_side(
-            "lightglue (sift)",
-            [*cli, str(m), "--matcher", "lightglue", "--weights", str(root / "lightglue.pt"),
-             "--device", args.device],
-            [sys.executable, str(root / "lightglue.py"), str(root / "lg_pairs.txt"),
-             str(root / "lightglue.pt"), args.device], n,
-        )  # fmt: skip
-        m = dataset(root, args.pairs)
-        n = pair_list(m, root / "loftr_pairs.txt")
-        side_by_side(
-            f"loftr (--batch {args.batch})",
-            [*cli, str(m), "--matcher", "loftr", "--weights", str(root / "loftr.pt"),
-             "--device", args.device, "--batch", str(args.batch)],
-            [sys.executable, str(root / "loftr.py"), str(root / "loftr_pairs.txt"),
-             str(root / "loftr.pt"), str(args.batch), args.device], n,
-        )  # fmt: skip
+        if args.only != "loftr":
+            lightglue(cli, dataset(root, args.lightglue_pairs), root, args)
+        if args.only != "lightglue":
+            loftr(cli, root, args)
 
 
 if __name__ == "__main__":
