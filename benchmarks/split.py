@@ -68,6 +68,7 @@ def make_scene(root: Path, name: str, n_pairs: int, rng: np.random.Generator) ->
     images = pd.DataFrame({k: None for k in schemas.IMAGES.names}, index=range(n_img))
     images["image_id"], images["sha1"], images["status"] = ids, sha1, "ok"
     images["local_path"] = [f"images/{s}.jpg" for s in sha1]
+    images["license"], images["artist"] = "CC BY-SA 4.0", "A. Photographer"  # the rule keeps
     write_table(pa.Table.from_pandas(images, schema=schemas.IMAGES, preserve_index=False),
                 scene / "images.parquet")  # fmt: skip
     stages.complete("mine-pairs", MineConfig(), Scene(scene))  # as if mined here
@@ -78,6 +79,7 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--pairs", type=int, default=1_000_000)
     parser.add_argument("--scenes", type=int, default=222)
+    parser.add_argument("--profile", action="store_true", help="then profile one more run")
     args = parser.parse_args()
     rng = np.random.default_rng(0)
     with tempfile.TemporaryDirectory() as tmp:
@@ -99,6 +101,13 @@ def main() -> None:
         seconds = time.perf_counter() - t
         peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
         sizes = {s: len(pd.read_parquet(out / f"{s}.parquet")) for s in split.SETS}
+        if args.profile:
+            import pstats
+
+            prof = Path(tmp) / "split.prof"
+            subprocess.run([sys.executable, "-m", "cProfile", "-o", str(prof), *cmd[1:-1],
+                            str(out) + "2"], check=True, stdout=subprocess.DEVNULL)  # fmt: skip
+            pstats.Stats(str(prof)).sort_stats("cumulative").print_stats(40)
     print(f"{args.pairs:,} candidate pairs over {args.scenes} scenes: split in {seconds:.1f} s "
           f"(the CLI, in a child process), peak RSS {peak:,.0f} MiB; rows {sizes}")  # fmt: skip
 

@@ -132,10 +132,18 @@ def compatible(have: pa.DataType, want: pa.DataType) -> bool:
 
 
 def read_checked(
-    path: Path, schema: pa.Schema | None = None, *, hint: str, columns: list[str] | None = None
+    path: Path,
+    schema: pa.Schema | None = None,
+    *,
+    hint: str,
+    columns: list[str] | None = None,
+    arrow: bool = False,
+    dictionary: list[str] | None = None,
 ) -> Any:
     """A parquet file as a DataFrame, refused in one line (naming the file and what writes
-    it: ``hint``) when it is missing, truncated, not parquet, or lacks ``schema``'s columns."""
+    it: ``hint``) when it is missing, truncated, not parquet, or lacks ``schema``'s columns.
+    With ``arrow`` the arrow table itself, ``dictionary`` columns dictionary-encoded (ten
+    million ids read as codes into their distinct values, not as ten million strings)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -144,7 +152,7 @@ def read_checked(
     if not path.is_file():
         raise UsageError(f"{path}: no such file; {hint}")
     try:
-        table = pq.read_table(path, columns=columns)
+        table = pq.read_table(path, columns=columns, read_dictionary=dictionary)
     except (pa.ArrowException, OSError, ValueError) as e:
         raise UsageError(f"{path}: not a readable parquet file ({e}); {hint}") from None
     for f in schema or []:
@@ -155,4 +163,4 @@ def read_checked(
         have = table.schema.field(f.name).type
         if not compatible(have, f.type):
             raise UsageError(f"{path}: column {f.name} holds {have}, not {f.type}; {hint}")
-    return table.to_pandas()
+    return table if arrow else table.to_pandas()

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import logging
 import os
+from typing import Any, TypeAlias
 
 import numpy as np
 import pandas as pd
@@ -88,20 +89,44 @@ def _threads() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
-def _positions(column: pd.Series, image_ids: list[str]) -> np.ndarray:
-    """Each value's index in ``image_ids`` (-1 when absent): arrow hashes 10M ids in a second."""
-    found = pc.index_in(pa.array(column, pa.string()), value_set=pa.array(image_ids, pa.string()))
-    return found.fill_null(-1).to_numpy(zero_copy_only=False).astype(np.int64)
+Pairs: TypeAlias = Any  # a DataFrame (mine-pairs) or an arrow table (the filter)
+
+
+def _column(pairs: Pairs, name: str) -> pa.ChunkedArray:
+    if isinstance(pairs, pa.Table):
+        return pairs.column(name)
+    return pa.chunked_array([pa.array(pairs[name])])
+
+
+def _positions(column: pa.ChunkedArray, image_ids: list[str]) -> np.ndarray:
+    """Each value's index in ``image_ids`` (-1 when absent). A dictionary column is looked up
+    once per distinct id and its codes taken: ten million ids in well under a second."""
+    values = pa.array(image_ids, pa.string())
+    out = []
+    for chunk in column.chunks:
+        if pa.types.is_dictionary(chunk.type):
+            where = pc.index_in(chunk.dictionary.cast(pa.string()), value_set=values)
+            found = pc.take(where, chunk.indices)
+        else:
+            found = pc.index_in(chunk.cast(pa.string()), value_set=values)
+        out.append(found.fill_null(-1).to_numpy(zero_copy_only=False).astype(np.int64))
+    return np.concatenate(out) if out else np.zeros(0, np.int64)
+
+
+def _numbers(pairs: Pairs, name: str, dtype: type) -> np.ndarray:
+    column = _column(pairs, name)
+    return column.to_numpy().astype(dtype) if column.num_chunks else np.zeros(0, dtype)
 
 
 def knn_votes(
-    image_ids: list[str], directions: list[str], pairs: pd.DataFrame, config: FilterConfig
+    image_ids: list[str], directions: list[str], pairs: Pairs, config: FilterConfig
 ) -> pd.DataFrame:
     """One row per image: its neighbours' labels, the share that agree, and the verdict."""
     n = len(image_ids)
-    a, b = _positions(pairs["image_a"], image_ids), _positions(pairs["image_b"], image_ids)
-    ok = (a >= 0) & (b >= 0) & pairs["verified"].to_numpy(bool)
-    a, b, w = a[ok], b[ok], pairs["n_inliers"].to_numpy(float)[ok]
+    a = _positions(_column(pairs, "image_a"), image_ids)
+    b = _positions(_column(pairs, "image_b"), image_ids)
+    ok = (a >= 0) & (b >= 0) & _numbers(pairs, "verified", bool)
+    a, b, w = a[ok], b[ok], _numbers(pairs, "n_inliers", float)[ok]
     adj = sp.coo_matrix((np.r_[w, w], (np.r_[a, b], np.r_[b, a])), shape=(n, n)).tocsr()
     labels = np.asarray(directions, dtype=object)
     idx, keep = _neighbours(adj, n, config.knn_k)
@@ -121,7 +146,7 @@ def knn_votes(
     )
 
 
-def write_suspicious(config: FilterConfig, scene: Scene, pairs: pd.DataFrame) -> pd.DataFrame:
+def write_suspicious(config: FilterConfig, scene: Scene, pairs: Pairs) -> pd.DataFrame:
     """Judge every labelled image of the scene on its mined pairs; write the votes."""
     review = reviews.read(scene)
     images = reviews.apply_images(scene.read_images(), review)
@@ -137,8 +162,9 @@ def write_suspicious(config: FilterConfig, scene: Scene, pairs: pd.DataFrame) ->
     votes["kept_by_geometry"] = sure
     table = pa.Table.from_pylist(votes.to_dict("records"), schema=schemas.SUSPICIOUS)
     write_table(table, scene.suspicious)
-    bad = set(votes.loc[votes["flagged"], "image_id"])
-    touching = int((pairs["image_a"].isin(bad) | pairs["image_b"].isin(bad)).sum())
+    bad = sorted(votes.loc[votes["flagged"], "image_id"])
+    hit = [_positions(_column(pairs, f"image_{side}"), bad) >= 0 for side in "ab"]
+    touching = int((hit[0] | hit[1]).sum()) if len(bad) else 0
     log.info("flagged %d/%d images; %s/%s pairs suspicious",
              len(bad), len(votes), f"{touching:,}", f"{len(pairs):,}")  # fmt: skip
     return votes
