@@ -10,7 +10,8 @@ the filter's method before the sparse product): quadratic, so keep --images smal
 
 With --command it times the whole ``doppel-data filter SCENE`` as its own process (start-up,
 reading, the product, the votes, writing) on a scene folder holding only images.parquet and
-pairs.parquet: two facades, 85% of pairs within a facade, 200 planted mislabels. Prints the
+pairs.parquet: two facades, 85% of pairs within a facade, 200 planted mislabels; a photo
+matches photos taken near it along its facade (--random: anywhere on it). Prints the
 seconds and peak RSS of the command and of each part (from a profile of one more run).
 """
 
@@ -31,8 +32,10 @@ from doppel_data.mine import knn
 from doppel_data.mine.config import FilterConfig
 
 
-def scene_folder(root: Path, n: int, n_pairs: int) -> tuple[Path, set[str]]:
-    """images.parquet and pairs.parquet of a two-facade scene; the planted image ids."""
+def scene_folder(root: Path, n: int, n_pairs: int, local: bool = True) -> tuple[Path, set[str]]:
+    """images.parquet and pairs.parquet of a two-facade scene; the planted image ids.
+    ``local``: a photo matches photos taken near it; otherwise any photo of the facade (at
+    100,000 photos the neighbours then share almost no partner and the votes are noise)."""
     from doppel_data import schemas
     from doppel_data.parquet_io import write_frame
 
@@ -42,11 +45,17 @@ def scene_folder(root: Path, n: int, n_pairs: int) -> tuple[Path, set[str]]:
     labels = truth.copy()
     planted = rng.choice(n, 200, replace=False)
     labels[planted] = np.where(labels[planted] == "north", "south", "north")
+    # photos along each facade in order: a photo matches those taken near it (a step of
+    # about 1% of the facade), on its own facade 85% of the time, else the other one's
     a = rng.integers(0, n, n_pairs)
-    within = rng.random(n_pairs) < 0.85  # 85% of pairs within a facade
+    within = rng.random(n_pairs) < 0.85
     half = n // 2
-    b_same = (a // half) * half + rng.integers(0, half, n_pairs)
-    b = np.where(within, b_same, (a + half) % n)
+    if local:
+        step = np.rint(rng.normal(0, max(half // 100, 2), n_pairs)).astype(np.int64)
+    else:
+        step = rng.integers(0, half, n_pairs)
+    start = np.where(within, a // half, 1 - a // half) * half
+    b = start + (a % half + step) % half
     keep = a != b
     a, b = a[keep], b[keep]
     same = truth[a] == truth[b]
@@ -76,7 +85,7 @@ def command(args: argparse.Namespace) -> None:
 
     with tempfile.TemporaryDirectory(dir=Path(__file__).parent) as tmp:
         t = time.perf_counter()
-        scene, planted = scene_folder(Path(tmp), args.images, args.pairs)
+        scene, planted = scene_folder(Path(tmp), args.images, args.pairs, not args.random)
         print(f"made {args.images:,} images, {args.pairs:,} pairs in "
               f"{time.perf_counter() - t:.0f} s", flush=True)  # fmt: skip
         cmd = [sys.executable, "-m", "doppel_data.cli", "filter", str(scene)]
@@ -107,6 +116,8 @@ def main() -> None:
     parser.add_argument("--reference", action="store_true")
     parser.add_argument("--command", action="store_true")
     parser.add_argument("--profile", action="store_true", help="--command: profile one more run")
+    parser.add_argument("--random", action="store_true",
+                        help="--command: partners anywhere on the facade")  # fmt: skip
     args = parser.parse_args()
     if args.command:
         args.images, args.pairs = args.images or 100_000, args.pairs or 10_000_000

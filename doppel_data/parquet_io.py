@@ -138,12 +138,11 @@ def read_checked(
     hint: str,
     columns: list[str] | None = None,
     arrow: bool = False,
-    dictionary: list[str] | None = None,
 ) -> Any:
     """A parquet file as a DataFrame, refused in one line (naming the file and what writes
     it: ``hint``) when it is missing, truncated, not parquet, or lacks ``schema``'s columns.
-    With ``arrow`` the arrow table itself, ``dictionary`` columns dictionary-encoded (ten
-    million ids read as codes into their distinct values, not as ten million strings)."""
+    With ``arrow`` the arrow table itself (ten million ids as arrow strings, not as ten
+    million Python objects)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -152,7 +151,7 @@ def read_checked(
     if not path.is_file():
         raise UsageError(f"{path}: no such file; {hint}")
     try:
-        table = pq.read_table(path, columns=columns, read_dictionary=dictionary)
+        table = pq.read_table(path, columns=columns)
     except (pa.ArrowException, OSError, ValueError) as e:
         raise UsageError(f"{path}: not a readable parquet file ({e}); {hint}") from None
     for f in schema or []:

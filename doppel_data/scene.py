@@ -193,14 +193,14 @@ class Scene:
         return pairs
 
     def read_pair_graph(self) -> Any:
-        """What the KNN filter reads of ``pairs.parquet``, as an arrow table: the two image
-        ids (dictionary-encoded), the verified matches and the verdict."""
+        """What the KNN filter reads of ``pairs.parquet``, as an arrow table (no pandas
+        strings): the two image ids, the verified matches and the verdict."""
         from doppel_data.parquet_io import read_checked
         from doppel_data.schemas import PAIRS
 
         cols = ["image_a", "image_b", "n_inliers", "verified"]
         return read_checked(self.pairs, PAIRS, hint=f"run doppel-data mine-pairs {self.root}",
-                            columns=cols, arrow=True, dictionary=cols[:2])  # fmt: skip
+                            columns=cols, arrow=True)  # fmt: skip
 
     def read_flip_pairs(self) -> pd.DataFrame:
         return self.read_pairs(self.flip_pairs)

@@ -63,13 +63,15 @@ def _batches(df: pd.DataFrame, folder: str, limit: int) -> Iterator[tuple[pa.Rec
     columns = df[list(schemas.MANIFEST.names)]
     records = columns.astype(object).where(columns.notna(), None).to_dict("records")
     for record, (pa_, ia, abs_a, pb, ib, abs_b) in zip(records, rows_of(df), strict=True):
-        record["img_a"] = {"bytes": _read(abs_a, folder), "path": f"{folder}/{image_name(pa_, ia)}"}
-        record["img_b"] = {"bytes": _read(abs_b, folder), "path": f"{folder}/{image_name(pb, ib)}"}
-        n = len(record["img_a"]["bytes"]) + len(record["img_b"]["bytes"])
+        # a new dict: ``records`` must not keep every image of the set alive until the end
+        data_a, data_b = _read(abs_a, folder), _read(abs_b, folder)
+        row = {**record, "img_a": {"bytes": data_a, "path": f"{folder}/{image_name(pa_, ia)}"},
+               "img_b": {"bytes": data_b, "path": f"{folder}/{image_name(pb, ib)}"}}  # fmt: skip
+        n = len(data_a) + len(data_b)
         if rows and (len(rows) >= BATCH_ROWS or size + n > limit):
             yield pa.RecordBatch.from_pylist(rows, schema=SCHEMA), size
             rows, size = [], 0
-        rows.append(record)
+        rows.append(row)
         size += n
     if rows:
         yield pa.RecordBatch.from_pylist(rows, schema=SCHEMA), size

@@ -17,7 +17,7 @@ def run(config: FilterConfig, scene: Scene | Path) -> Path:
     if not scene.pairs.exists():
         raise UsageError(f"{scene.pairs} is missing: run `doppel-data mine-pairs {scene.root}` "
                          "first")  # fmt: skip
-    pairs = scene.read_pair_graph()  # four columns, ids dictionary-encoded: 10M pairs fit
+    pairs = scene.read_pair_graph()  # four columns, as arrow: no 10M Python strings
     votes = write_suspicious(config, scene, pairs)
     stages.complete("filter", config, scene, {"flagged": int(votes["flagged"].sum())})
     return scene.suspicious

@@ -99,18 +99,11 @@ def _column(pairs: Pairs, name: str) -> pa.ChunkedArray:
 
 
 def _positions(column: pa.ChunkedArray, image_ids: list[str]) -> np.ndarray:
-    """Each value's index in ``image_ids`` (-1 when absent). A dictionary column is looked up
-    once per distinct id and its codes taken: ten million ids in well under a second."""
-    values = pa.array(image_ids, pa.string())
-    out = []
-    for chunk in column.chunks:
-        if pa.types.is_dictionary(chunk.type):
-            where = pc.index_in(chunk.dictionary.cast(pa.string()), value_set=values)
-            found = pc.take(where, chunk.indices)
-        else:
-            found = pc.index_in(chunk.cast(pa.string()), value_set=values)
-        out.append(found.fill_null(-1).to_numpy(zero_copy_only=False).astype(np.int64))
-    return np.concatenate(out) if out else np.zeros(0, np.int64)
+    """Each value's index in ``image_ids`` (-1 when absent): arrow hashes ten million ids of
+    an arrow column in about a second (a dictionary-encoded read, or a pandas column of
+    Python strings, costs more than that)."""
+    found = pc.index_in(column.cast(pa.string()), value_set=pa.array(image_ids, pa.string()))
+    return found.fill_null(-1).to_numpy().astype(np.int64)
 
 
 def _numbers(pairs: Pairs, name: str, dtype: type) -> np.ndarray:
@@ -118,15 +111,25 @@ def _numbers(pairs: Pairs, name: str, dtype: type) -> np.ndarray:
     return column.to_numpy().astype(dtype) if column.num_chunks else np.zeros(0, dtype)
 
 
-def knn_votes(
-    image_ids: list[str], directions: list[str], pairs: Pairs, config: FilterConfig
-) -> pd.DataFrame:
-    """One row per image: its neighbours' labels, the share that agree, and the verdict."""
-    n = len(image_ids)
+def edges(image_ids: list[str], pairs: Pairs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Both images' positions in ``image_ids`` of every pair (-1: not a judged image), and
+    its weight: its verified matches, 0 for a pair that did not verify."""
     a = _positions(_column(pairs, "image_a"), image_ids)
     b = _positions(_column(pairs, "image_b"), image_ids)
-    ok = (a >= 0) & (b >= 0) & _numbers(pairs, "verified", bool)
-    a, b, w = a[ok], b[ok], _numbers(pairs, "n_inliers", float)[ok]
+    w = np.where(_numbers(pairs, "verified", bool), _numbers(pairs, "n_inliers", float), 0.0)
+    return a, b, w
+
+
+def knn_votes(
+    image_ids: list[str], directions: list[str], pairs: Pairs, config: FilterConfig,
+    graph: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+) -> pd.DataFrame:  # fmt: skip
+    """One row per image: its neighbours' labels, the share that agree, and the verdict
+    (``graph``: :func:`edges` of ``pairs``, when the caller has them already)."""
+    n = len(image_ids)
+    a, b, w = graph if graph is not None else edges(image_ids, pairs)
+    ok = (a >= 0) & (b >= 0) & (w > 0)
+    a, b, w = a[ok], b[ok], w[ok]
     adj = sp.coo_matrix((np.r_[w, w], (np.r_[a, b], np.r_[b, a])), shape=(n, n)).tocsr()
     labels = np.asarray(directions, dtype=object)
     idx, keep = _neighbours(adj, n, config.knn_k)
@@ -138,12 +141,21 @@ def knn_votes(
         {
             "image_id": image_ids,
             "direction": directions,
-            "neighbour_directions": [list(labels[idx[i][keep[i]]]) for i in range(n)],
-            "neighbours": [list(ids[idx[i][keep[i]]]) for i in range(n)],
+            "neighbour_directions": _lists(labels, idx, keep),
+            "neighbours": _lists(ids, idx, keep),
             "agreement": agreement,
             "flagged": (votes >= config.min_neighbours) & (agreement < config.min_agreement),
         }
     )
+
+
+def _lists(values: np.ndarray, idx: np.ndarray, keep: np.ndarray) -> np.ndarray:
+    """Row i: ``values`` of its voting neighbours, in order (arrays, made in one pass)."""
+    offsets = np.r_[0, np.cumsum(keep.sum(axis=1))]
+    flat = values[idx[keep]] if keep.size else values[:0]
+    out = np.empty(len(keep), dtype=object)
+    out[:] = np.split(np.asarray(flat, dtype=object), offsets[1:-1]) if len(keep) else []
+    return out
 
 
 def write_suspicious(config: FilterConfig, scene: Scene, pairs: Pairs) -> pd.DataFrame:
@@ -152,7 +164,9 @@ def write_suspicious(config: FilterConfig, scene: Scene, pairs: Pairs) -> pd.Dat
     images = reviews.apply_images(scene.read_images(), review)
     images = images[(images["status"] == "ok") & images["direction"].notna()]
     images = images.drop_duplicates("local_path")
-    votes = knn_votes(images["image_id"].tolist(), images["direction"].tolist(), pairs, config)
+    ids = images["image_id"].tolist()
+    graph = edges(ids, pairs)
+    votes = knn_votes(ids, images["direction"].tolist(), pairs, config, graph)
     votes.loc[votes["image_id"].isin(review.kept), "flagged"] = False  # a person looked
     sure = votes["flagged"] & votes["image_id"].isin(scene.confirmed())
     if sure.any():  # category and geometry agree: out-voted by look-alikes, not wrong
@@ -160,11 +174,11 @@ def write_suspicious(config: FilterConfig, scene: Scene, pairs: Pairs) -> pd.Dat
                  int(sure.sum()))  # fmt: skip
         votes.loc[sure, "flagged"] = False
     votes["kept_by_geometry"] = sure
-    table = pa.Table.from_pylist(votes.to_dict("records"), schema=schemas.SUSPICIOUS)
+    table = pa.Table.from_pandas(votes, schema=schemas.SUSPICIOUS, preserve_index=False)
     write_table(table, scene.suspicious)
-    bad = sorted(votes.loc[votes["flagged"], "image_id"])
-    hit = [_positions(_column(pairs, f"image_{side}"), bad) >= 0 for side in "ab"]
-    touching = int((hit[0] | hit[1]).sum()) if len(bad) else 0
+    flagged = np.append(votes["flagged"].to_numpy(bool), False)  # position -1: not judged
+    touching = int((flagged[graph[0]] | flagged[graph[1]]).sum())
+    bad = int(flagged.sum())
     log.info("flagged %d/%d images; %s/%s pairs suspicious",
-             len(bad), len(votes), f"{touching:,}", f"{len(pairs):,}")  # fmt: skip
+             bad, len(votes), f"{touching:,}", f"{len(pairs):,}")  # fmt: skip
     return votes
