@@ -46,9 +46,13 @@ def _neighbours(adj: sp.csr_matrix, n: int, knn_k: int) -> tuple[np.ndarray, np.
     from sparse_dot_topn import sp_matmul_topn  # compiled; only when needed
 
     # adj is symmetric: scaling its rows gives the unit rows, scaling its columns their transpose
-    norms = np.sqrt(np.asarray(adj.multiply(adj).sum(axis=1)).ravel())
+    counts = np.diff(adj.indptr)
+    nonempty = counts > 0
+    squares = np.zeros(n)  # each row's sum of squares, without a copy of A
+    squares[nonempty] = np.add.reduceat(adj.data**2, adj.indptr[:-1][nonempty])
+    norms = np.sqrt(squares)
     inverse = 1 / np.where(norms > 0, norms, 1)
-    rows = np.repeat(np.arange(n), np.diff(adj.indptr))
+    rows = np.repeat(np.arange(n), counts)
     unit = sp.csr_matrix((adj.data * inverse[rows], adj.indices, adj.indptr), shape=adj.shape)
     unit_t = sp.csr_matrix((adj.data * inverse[adj.indices], adj.indices, adj.indptr), adj.shape)
     fetch = min(knn_k + 1 + TIE_SLACK, n)
