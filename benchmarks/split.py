@@ -108,6 +108,7 @@ def main() -> None:
             subprocess.run([sys.executable, "-m", "cProfile", "-o", str(prof), *cmd[1:-1],
                             str(out) + "2"], check=True, stdout=subprocess.DEVNULL)  # fmt: skip
             pstats.Stats(str(prof)).sort_stats("cumulative").print_stats(40)
+            pstats.Stats(str(prof)).sort_stats("tottime").print_stats(25)
     print(f"{args.pairs:,} candidate pairs over {args.scenes} scenes: split in {seconds:.1f} s "
           f"(the CLI, in a child process), peak RSS {peak:,.0f} MiB; rows {sizes}")  # fmt: skip
 

@@ -132,16 +132,20 @@ class Scene:
 
         return read_checked(path, schema, hint=f"{hint} {self.root}", columns=columns)
 
-    def read_images(self, *, with_flips: bool = False) -> pd.DataFrame:
-        """``images.parquet`` (and, with ``with_flips``, the mirrors' rows)."""
+    def read_images(
+        self, *, with_flips: bool = False, columns: list[str] | None = None
+    ) -> pd.DataFrame:
+        """``images.parquet`` (and, with ``with_flips``, the mirrors' rows); ``columns``: only
+        those (of what every reader relies on)."""
         import pandas as pd
 
         from doppel_data.schemas import IMAGES_READ
 
         frames = [self._read(self.images, IMAGES_READ, "make the scene again: crawl, "
-                             "import-folder or synth into")]  # fmt: skip
+                             "import-folder or synth into", columns=columns)]  # fmt: skip
         if with_flips and self.flip_images.is_file():
-            frames.append(self._read(self.flip_images, IMAGES_READ, "run doppel-data flip"))
+            frames.append(self._read(self.flip_images, IMAGES_READ, "run doppel-data flip",
+                                     columns=columns))  # fmt: skip
         return pd.concat(frames, ignore_index=True) if len(frames) > 1 else frames[0]
 
     def label_sources(self) -> pd.DataFrame:

@@ -41,6 +41,8 @@ LANDMARKS = "landmarks.csv"
 
 
 def _keep(pairs: pd.DataFrame, config: SplitConfig) -> pd.DataFrame:
+    # columns no set holds go first: each filter and sample below copies every column
+    pairs = pairs.drop(columns=["config", "direction_a", "direction_b"], errors="ignore")
     ok = pairs["label"].notna()
     if not config.include_unverified:
         ok &= pairs["verified"]
@@ -96,7 +98,8 @@ def scene_folders(root: Path, config: SplitConfig, made_by: str = "mine-pairs") 
 
 
 def _images(scene: Scene) -> pd.DataFrame:
-    images = scene.read_images(with_flips=True).drop_duplicates("image_id")
+    images = scene.read_images(with_flips=True, columns=["image_id", "local_path", "sha1"])
+    images = images.drop_duplicates("image_id")
     return images[["image_id", "local_path", "sha1"]].set_index("image_id")
 
 
@@ -118,7 +121,8 @@ def _rows(
         out["flipped"] = None
     out["set"], out["split"] = set_name, split
     key = out["scene"] + "|" + out["image_a"] + "|" + out["image_b"] + "|" + out["source"]
-    out["pair_id"] = key.map(lambda k: hashlib.sha1(k.encode()).hexdigest()[:16])
+    # tolist: pandas 3's arrow-backed strings iterate element by element otherwise
+    out["pair_id"] = [hashlib.sha1(k.encode()).hexdigest()[:16] for k in key.tolist()]
     return out[schemas.MANIFEST.names]
 
 
@@ -153,11 +157,13 @@ class Licensed:
 
     def counts(self, tables: dict[str, pd.DataFrame]) -> dict[str, Any]:
         """Images of the sets by license, and the images the rule left out by reason."""
-        keys = set()
-        for df in tables.values():
-            for side in ("a", "b"):
-                folder = df[f"path_{side}"].str.split("/", n=2).str[:2].str.join("/")
-                keys |= set(folder + "|" + df[f"image_{side}"].map(source_id))
+        keys: set[str] = set()
+        for set_name, df in tables.items():
+            root = "megadepth" if set_name == "train_megadepth" else "scenes"
+            for side in ("a", "b"):  # distinct (scene, image) first: a few per pair
+                seen = df[["scene", f"image_{side}"]].drop_duplicates()
+                pairs = zip(seen["scene"].tolist(), seen[f"image_{side}"].tolist(), strict=True)
+                keys.update(f"{root}/{scene}|{source_id(image)}" for scene, image in pairs)
         by_license = Counter(self.names.get(k, "license unknown") for k in keys)
         return {"allowed": sorted(self.allowed),
                 "images_by_license": dict(sorted(by_license.items())),
