@@ -102,10 +102,12 @@ STAGES: tuple[Stage, ...] = (
            "Write train and test manifests from mined scenes, refusing leakage.",
            target_help="Manifest folder to write."),
     _stage("validate", "dataset", "validate.stage", "validate.config:ValidateConfig",
-           "Check a manifest folder's schema and invariants; exit 1 on any problem.",
+           "Check a manifest folder's invariants, or an export's sums and credits; exit 1 "
+           "on any problem.",
            writes_folder=False),
     _stage("export", "dataset", "export.stage", "export.config:ExportConfig",
-           "Export a manifest folder in the official Doppelgangers layout.",
+           "Export a manifest folder for others: Doppelgangers, Doppelgangers++ or Hugging "
+           "Face layout, with credits, Croissant and SHA256SUMS.",
            target_help="Export folder to write."),
     _stage("matches", "dataset", "matches.stage", "matches.config:MatchesConfig",
            "A match file (LoFTR or COLMAP) for every pair of a manifest, cached by content.",
