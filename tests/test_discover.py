@@ -13,7 +13,8 @@ from tests.mediawiki.wiki import LocalWiki
 
 
 def test_discover_by_search_and_by_seed(wiki: LocalWiki, tmp_path: Path) -> None:
-    found = {"search.csv": [fixture.GEO_ROOT, fixture.ROOT], "seed.csv": [fixture.ROOT]}
+    found = {"search.csv": [fixture.GEO_ROOT, fixture.LIC_ROOT, fixture.ROOT],
+             "seed.csv": [fixture.ROOT]}  # fmt: skip
     for kw, name in (({}, "search.csv"), ({"seed": [f"{fixture.ROOT} (old name)"]}, "seed.csv")):
         out = discover.run(discover.DiscoverConfig(api_url=wiki.api_url, **kw), tmp_path / name)
         rows = {r["category"]: r for r in csv.DictReader(out.open())}
@@ -21,6 +22,8 @@ def test_discover_by_search_and_by_seed(wiki: LocalWiki, tmp_path: Path) -> None
         if name == "search.csv":  # the second landmark of the test wiki: two sides
             geo = rows[f"Category:{fixture.GEO_ROOT}"]
             assert geo["directions"] == "north;south" and geo["has_opposite"] == "True"
+            one_side = rows[f"Category:{fixture.LIC_ROOT}"]  # the licenses' landmark: north only
+            assert one_side["directions"] == "north" and one_side["has_opposite"] == "False"
         row = rows[f"Category:{fixture.ROOT}"]
         assert row["directions"] == "east;north;south;west" and row["has_opposite"] == "True"
         assert row["labelled_subcategories"] == "4"
