@@ -69,10 +69,12 @@ def balanced(
     return pd.concat(take, ignore_index=True)
 
 
-def scene_folders(root: Path, config: SplitConfig, made_by: str = "mine-pairs") -> list[Scene]:
-    """The scenes with pairs whose stages finished on the files now there (see
-    :func:`doppel_data.stages.require`); an unfinished one is refused, or left out with
-    ``--skip-unfinished``."""
+def scene_folders(
+    root: Path, config: SplitConfig, made_by: tuple[str, ...] = ("mine-pairs", "adopt")
+) -> list[Scene]:
+    """The scenes with pairs whose stages (one of ``made_by``) finished on the files now
+    there (see :func:`doppel_data.stages.require`); an unfinished one is refused, or left
+    out with ``--skip-unfinished``."""
     if not root.is_dir():
         raise UsageError(f"{root} is not a folder of scene folders")
     out = []
@@ -80,12 +82,9 @@ def scene_folders(root: Path, config: SplitConfig, made_by: str = "mine-pairs") 
         if not scene.pairs.is_file():
             continue
         try:
-            adopted = (
-                made_by == "mine-pairs"
-                and markers.read(scene.root, made_by) is None
-                and markers.read(scene.root, "adopt") is not None
-            )
-            stages.require("adopt" if adopted else made_by, scene)
+            # the first of the stages that make pairs whose marker is here (or the first)
+            made = next((m for m in made_by if markers.read(scene.root, m)), made_by[0])
+            stages.require(made, scene)
             if scene.flip_pairs.is_file():
                 stages.require("flip", scene)
         except UsageError as e:
@@ -199,7 +198,7 @@ def gather(
             sets["train_flip"].append(_rows(rows, scene, "scenes", "train_flip", "train"))
     sets["test"] = cap_test(sets["test"], config)
     if config.megadepth is not None:
-        for scene in scene_folders(config.megadepth, config, "megadepth"):
+        for scene in scene_folders(config.megadepth, config, ("megadepth",)):
             if landmarks.get(scene.name) == "test":
                 raise UsageError(
                     f"MegaDepth scene {scene.name} is a test landmark in "
