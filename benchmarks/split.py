@@ -1,6 +1,6 @@
 """split on generated input: 1,000,000 candidate pairs over 222 scenes (16 of them test).
 
-    python benchmarks/split.py [--pairs 1000000] [--scenes 222]
+    python benchmarks/split.py [--pairs 1000000] [--scenes 222] [--flips] [--profile]
 
 Scene folders get pairs.parquet, flip/pairs.parquet and images.parquet, and the dHash cache is
 filled beforehand (there are no image files), so the figure is the split's own work: reading,
@@ -25,13 +25,16 @@ import pyarrow as pa
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from doppel_data import schemas, stages
+from doppel_data.flip.config import FlipConfig
 from doppel_data.mine.config import MineConfig
 from doppel_data.parquet_io import write_table
-from doppel_data.scene import Scene
+from doppel_data.scene import FLIP_SUFFIX, Scene
 from doppel_data.split import stage as split
 
 
-def make_scene(root: Path, name: str, n_pairs: int, rng: np.random.Generator) -> list[str]:
+def make_scene(
+    root: Path, name: str, n_pairs: int, rng: np.random.Generator, flips: bool
+) -> list[str]:
     n_img = max(10, int(np.sqrt(n_pairs * 4)))
     ids = np.array([f"{name}:{k}" for k in range(n_img)], dtype=object)
     sha1 = np.array([hashlib.sha1(f"{name}:{k}".encode()).hexdigest() for k in range(n_img)])
@@ -72,7 +75,27 @@ def make_scene(root: Path, name: str, n_pairs: int, rng: np.random.Generator) ->
     write_table(pa.Table.from_pandas(images, schema=schemas.IMAGES, preserve_index=False),
                 scene / "images.parquet")  # fmt: skip
     stages.complete("mine-pairs", MineConfig(), Scene(scene))  # as if mined here
+    if flips:
+        write_flips(Scene(scene), pairs, images, rng)
     return list(sha1)
+
+
+def write_flips(scene: Scene, pairs: pd.DataFrame, images: pd.DataFrame,
+                rng: np.random.Generator) -> None:  # fmt: skip
+    """As flip writes them: a mirror of image_b for a sample of the positives."""
+    pos = pairs[pairs["label"] == 1]
+    flips = pos.sample(min(len(pos), 2000), random_state=int(rng.integers(2**31))).copy()
+    flips["image_b"] = flips["image_b"] + FLIP_SUFFIX
+    flips["label"], flips["source"], flips["flipped"] = 0, "flip", "b"
+    flips["label"] = flips["label"].astype("Int8")
+    mirrored = images.copy()
+    mirrored["image_id"] = mirrored["image_id"] + FLIP_SUFFIX
+    mirrored["local_path"] = "flip/" + mirrored["local_path"]
+    write_table(pa.Table.from_pandas(mirrored, schema=schemas.IMAGES, preserve_index=False),
+                scene.flip_images)  # fmt: skip
+    write_table(pa.Table.from_pandas(flips[schemas.FLIP_PAIRS.names], schema=schemas.FLIP_PAIRS,
+                                     preserve_index=False), scene.flip_pairs)  # fmt: skip
+    stages.complete("flip", FlipConfig(), scene)
 
 
 def main() -> None:
@@ -80,20 +103,33 @@ def main() -> None:
     parser.add_argument("--pairs", type=int, default=1_000_000)
     parser.add_argument("--scenes", type=int, default=222)
     parser.add_argument("--profile", action="store_true", help="then profile one more run")
+    parser.add_argument(
+        "--flips", action="store_true", help="training scenes get mirrored pairs too (flip's files)"
+    )
+    parser.add_argument("--keep", type=Path, help="write the input here and keep it (no run)")
     args = parser.parse_args()
     rng = np.random.default_rng(0)
     with tempfile.TemporaryDirectory() as tmp:
+        if args.keep:
+            tmp = str(args.keep)
         root = Path(tmp) / "scenes"
         names = [f"scene_{k:03d}" for k in range(args.scenes)]
         sha1s = []
-        for name in names:
-            sha1s += make_scene(root, name, args.pairs // args.scenes, rng)
+        for k, name in enumerate(names):
+            sha1s += make_scene(root, name, args.pairs // args.scenes, rng,
+                                flips=args.flips and k >= 16)  # fmt: skip
         hashes = rng.integers(0, 2**63, len(sha1s), dtype=np.int64).astype(np.uint64)
         write_table(pa.table({"sha1": sha1s, "dhash": hashes}), root / "phash.parquet")
         lm = Path(tmp) / "landmarks.csv"
         lm.write_text("scene,category,split\n" + "".join(
             f"{n},x,{'test' if k < 16 else 'train'}\n" for k, n in enumerate(names)))  # fmt: skip
         out = Path(tmp) / "manifest"
+        if args.keep:
+            print(
+                f"input in {tmp}; split it with: doppel-data split --scenes {root} "
+                f"--landmarks {lm} --phash-threshold 2 --out {out}"
+            )
+            return
         cmd = [sys.executable, "-m", "doppel_data.cli", "split", "--scenes", str(root),
                "--landmarks", str(lm), "--phash-threshold", "2", "--out", str(out)]  # fmt: skip
         t = time.perf_counter()

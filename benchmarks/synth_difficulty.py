@@ -24,13 +24,13 @@ from doppel_data.report.stats import baseline
 from doppel_data.sampling import scene_rng
 from doppel_data.scene import Scene
 from doppel_data.sources import synth
-from doppel_data.split.config import SplitConfig
-from doppel_data.split.stage import _keep, balanced
+from doppel_data.split import rows
 
 
 def test_pairs(scene: Scene) -> pd.DataFrame:
-    pairs = _keep(scene.read_pairs(), SplitConfig(scenes=scene.root.parent))
-    return balanced(pairs, None, scene_rng(0, scene.name), strict=True)
+    pairs = rows.candidates(scene, scene.pairs, unverified=False, flagged=scene.flagged(),
+                            refused=set())  # fmt: skip
+    return rows.balanced(pairs, None, scene_rng(0, scene.name), strict=True).to_pandas()
 
 
 def measure(difficulty: float, n_scenes: int, views: int, root: Path) -> dict:

@@ -137,10 +137,12 @@ def read_checked(
     *,
     hint: str,
     columns: list[str] | None = None,
+    optional: tuple[str, ...] = (),
     arrow: bool = False,
 ) -> Any:
     """A parquet file as a DataFrame, refused in one line (naming the file and what writes
     it: ``hint``) when it is missing, truncated, not parquet, or lacks ``schema``'s columns.
+    ``optional``: more columns, read where the file has them (written before they existed).
     With ``arrow`` the arrow table itself (ten million ids as arrow strings, not as ten
     million Python objects)."""
     import pyarrow as pa
@@ -150,16 +152,23 @@ def read_checked(
 
     if not path.is_file():
         raise UsageError(f"{path}: no such file; {hint}")
+    wanted = columns
     try:
-        table = pq.read_table(path, columns=columns)
+        with pq.ParquetFile(path) as file:  # one open for the schema and the columns
+            if columns is not None:  # only columns the file has: a missing one is named below
+                names = file.schema_arrow.names
+                columns = [c for c in columns + list(optional) if c in names]
+            table = file.read(columns=columns)
     except (pa.ArrowException, OSError, ValueError) as e:
         raise UsageError(f"{path}: not a readable parquet file ({e}); {hint}") from None
     for f in schema or []:
-        if columns is not None and f.name not in columns:
+        if wanted is not None and f.name not in wanted:
             continue
         if f.name not in table.schema.names:
             raise UsageError(f"{path}: no column {f.name}; {hint}")
         have = table.schema.field(f.name).type
         if not compatible(have, f.type):
             raise UsageError(f"{path}: column {f.name} holds {have}, not {f.type}; {hint}")
+    if wanted is not None and (absent := [c for c in wanted if c not in table.schema.names]):
+        raise UsageError(f"{path}: no column {absent[0]}; {hint}")
     return table if arrow else table.to_pandas()

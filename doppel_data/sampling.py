@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import zlib
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
+
+if TYPE_CHECKING:
+    import pyarrow as pa
 
 PAIR_KEY = ["image_a", "image_b"]
 
@@ -23,3 +27,16 @@ def sample(
     if n >= len(df):
         return df
     return df.iloc[np.sort(rng.choice(len(df), n, replace=False))].reset_index(drop=True)
+
+
+def sample_table(
+    table: pa.Table, n: int, rng: np.random.Generator, by: list[str] = PAIR_KEY
+) -> pa.Table:
+    """:func:`sample` of an arrow table: the same rows for the same input and generator
+    (split's hundreds of scenes, without a pandas frame each)."""
+    import pyarrow.compute as pc
+
+    order = pc.sort_indices(table, sort_keys=[(c, "ascending") for c in by])
+    if n < len(table):
+        order = order.take(np.sort(rng.choice(len(table), n, replace=False)))
+    return table.take(order)

@@ -10,7 +10,10 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from PIL import Image
 
 import doppel_data
@@ -221,3 +224,29 @@ def test_license_rule(image_id: str, lic: str | None, artist: str | None, why: s
 
     row = namedtuple("row", "image_id license artist")(image_id, lic, artist)
     assert refusals([row], allowed_families(DEFAULT_LICENSES)).get(image_id) == why
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    ids=st.lists(st.tuples(st.integers(0, 30), st.integers(0, 30)), max_size=60, unique=True),
+    n=st.integers(0, 70),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_split_samples_the_same_pairs_whatever_order_the_file_holds(
+    ids: list[tuple[int, int]], n: int, seed: int
+) -> None:
+    """A pairs file written in another order (re-mined, merged by another tool) gives the same
+    sample, and split's arrow sample equals the pandas one flip and megadepth use."""
+    from doppel_data.sampling import sample, sample_table
+
+    frame = pd.DataFrame({"image_a": [f"s:{a}" for a, _ in ids],
+                          "image_b": [f"s:{b}" for _, b in ids], "n": range(len(ids))})  # fmt: skip
+    shuffled = frame.sample(frac=1, random_state=seed % 1000)
+    want = sample(frame, n, np.random.default_rng(seed))
+    for df in (frame, shuffled):
+        got = sample_table(pa.Table.from_pandas(df, preserve_index=False), n,
+                           np.random.default_rng(seed)).to_pandas()  # fmt: skip
+        assert (
+            got[["image_a", "image_b"]].values.tolist()
+            == want[["image_a", "image_b"]].values.tolist()
+        )

@@ -7,7 +7,8 @@ import hashlib
 from pathlib import Path
 from typing import Any
 
-import pandas as pd
+import pyarrow as pa
+import pyarrow.compute as pc
 
 from doppel_data import croissant, reviews
 from doppel_data.parquet_io import write_bytes_atomic, write_json
@@ -52,16 +53,18 @@ def publish_fields(config, out_dir: Path) -> dict[str, Any]:
             "description": croissant.DESCRIPTION}  # fmt: skip
 
 
-def write_card(out_dir: Path, tables: dict[str, pd.DataFrame], config, version: str,
+def _counts(table: pa.Table) -> dict[str, Any]:
+    per_scene = pc.value_counts(table["scene"]).to_pylist()
+    return {"pairs": len(table), "positives": pc.sum(pc.equal(table["label"], 1)).as_py() or 0,
+            "negatives": pc.sum(pc.equal(table["label"], 0)).as_py() or 0,
+            "scenes": len(per_scene),
+            "per_scene": {r["values"]: r["counts"] for r in sorted(
+                per_scene, key=lambda r: r["values"])}}  # fmt: skip
+
+
+def write_card(out_dir: Path, tables: dict[str, pa.Table], config, version: str,
                licenses: dict[str, Any]) -> None:  # fmt: skip
-    counts = {
-        s: {
-            "pairs": len(df), "positives": int((df["label"] == 1).sum()),
-            "negatives": int((df["label"] == 0).sum()), "scenes": int(df["scene"].nunique()),
-            "per_scene": {str(k): int(v) for k, v in df.groupby("scene").size().items()},
-        }
-        for s, df in tables.items()
-    }  # fmt: skip
+    counts = {s: _counts(table) for s, table in tables.items()}
     params = {
         k: str(v) if isinstance(v, Path) else v for k, v in dataclasses.asdict(config).items()
     }

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pyarrow as pa
+import pyarrow.compute as pc
 
 from doppel_data.errors import UsageError
 from doppel_data.parquet_io import write_table
@@ -25,10 +26,11 @@ log = logging.getLogger(__name__)
 TRAIN_SETS = ("train", "train_flip", "train_megadepth")
 
 
-def check(tables: dict[str, pd.DataFrame], config, roots: dict[str, Path | None]) -> None:
+def check(tables: dict[str, pa.Table], config, roots: dict[str, Path | None]) -> None:
     test = tables["test"]
-    train = pd.concat([tables[s] for s in TRAIN_SETS], ignore_index=True)
-    both = sorted(set(test["scene"]) & set(train["scene"]))
+    train = pa.concat_tables([tables[s] for s in TRAIN_SETS])
+    both = sorted(set(pc.unique(test["scene"]).to_pylist())
+                  & set(pc.unique(train["scene"]).to_pylist()))  # fmt: skip
     if both:
         raise UsageError(f"test scene {both[0]} also appears in a training set")
     test_img, train_img = _images(test), _images(train)
@@ -55,10 +57,15 @@ def check(tables: dict[str, pd.DataFrame], config, roots: dict[str, Path | None]
              f"{len(test_img):,}", f"{len(train_img):,}", config.phash_threshold)  # fmt: skip
 
 
-def _images(pairs: pd.DataFrame) -> pd.DataFrame:
-    a = pairs[["sha1_a", "path_a"]].set_axis(["sha1", "path"], axis=1)
-    b = pairs[["sha1_b", "path_b"]].set_axis(["sha1", "path"], axis=1)
-    return pd.concat([a, b], ignore_index=True).drop_duplicates("sha1").reset_index(drop=True)
+def _images(pairs: pa.Table) -> pd.DataFrame:
+    """Each distinct photo of the pairs (by sha1) with the first path it has there."""
+    sha1 = pa.chunked_array(pairs["sha1_a"].chunks + pairs["sha1_b"].chunks, pa.string())
+    path = pa.chunked_array(pairs["path_a"].chunks + pairs["path_b"].chunks, pa.string())
+    codes = pc.dictionary_encode(sha1).combine_chunks()
+    _, first = np.unique(codes.indices.to_numpy(zero_copy_only=False), return_index=True)
+    first = np.sort(first)
+    return pd.DataFrame({"sha1": sha1.take(first).to_pylist(),
+                         "path": path.take(first).to_pylist()})  # fmt: skip
 
 
 def phashes(images: pd.DataFrame, roots: dict[str, Path | None]) -> dict[str, np.uint64]:
@@ -73,7 +80,7 @@ def phashes(images: pd.DataFrame, roots: dict[str, Path | None]) -> dict[str, np
         except (pa.ArrowException, OSError, ValueError):
             df = pd.DataFrame({"sha1": [], "dhash": []})  # a cache: rebuilt when unreadable
         cache = dict(zip(df["sha1"], df["dhash"].astype(np.uint64), strict=True))
-    todo = images[~images["sha1"].isin(cache)].drop_duplicates("sha1")
+    todo = images[[s not in cache for s in images["sha1"]]].drop_duplicates("sha1")
     with progress_bar("hashing images", total=len(todo)) as advance:
         for sha1, path in zip(todo["sha1"], todo["path"], strict=True):
             root, scene, local = parse_manifest_path(path)

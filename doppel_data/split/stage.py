@@ -10,26 +10,27 @@ still resolves.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import logging
 import os
 from collections import Counter
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
-import numpy as np
-import pandas as pd
 import pyarrow as pa
+import pyarrow.compute as pc
 
 from doppel_data import __version__, licenses, markers, schemas, stages
 from doppel_data.config import fingerprint
 from doppel_data.errors import UsageError
 from doppel_data.landmarks import landmarks_path, read_landmarks
 from doppel_data.licenses import allowed_families
-from doppel_data.parquet_io import read_columns, write_bytes_atomic, write_table
-from doppel_data.sampling import sample, scene_rng
-from doppel_data.scene import Scene, manifest_path, source_id
-from doppel_data.split import leakage
+from doppel_data.parquet_io import write_bytes_atomic, write_table
+from doppel_data.progress import progress_bar
+from doppel_data.sampling import sample_table, scene_rng
+from doppel_data.scene import Scene
+from doppel_data.split import leakage, rows
 from doppel_data.split.card import write_card
 from doppel_data.split.config import SplitConfig
 
@@ -38,35 +39,6 @@ log = logging.getLogger(__name__)
 SETS = ("train", "train_flip", "train_megadepth", "test")
 ROOT = "data"
 LANDMARKS = "landmarks.csv"
-
-
-def _keep(pairs: pd.DataFrame, config: SplitConfig) -> pd.DataFrame:
-    # columns no set holds go first: each filter and sample below copies every column
-    pairs = pairs.drop(columns=["config", "direction_a", "direction_b"], errors="ignore")
-    ok = pairs["label"].notna()
-    if not config.include_unverified:
-        ok &= pairs["verified"]
-    if not config.include_suspicious:
-        ok &= ~pairs["suspicious"]
-    return pairs[ok]
-
-
-def balanced(
-    pairs: pd.DataFrame, cap: int | None, rng: np.random.Generator, strict: bool
-) -> pd.DataFrame:
-    """Half positives, half negatives up to ``cap``; ``strict`` drops the excess of the larger
-    side (test), otherwise the larger side fills what the smaller can't (training)."""
-    pos = pairs[pairs["label"] == 1]
-    neg = pairs[pairs["label"] == 0]
-    cap = cap if cap is not None else len(pairs)
-    if strict:
-        n_pos = n_neg = min(len(pos), len(neg), cap // 2)
-    else:
-        n_neg = min(len(neg), cap // 2)
-        n_pos = min(len(pos), cap - n_neg)
-        n_neg = min(len(neg), cap - n_pos)
-    take = [sample(pos, n_pos, rng), sample(neg, n_neg, rng)]
-    return pd.concat(take, ignore_index=True)
 
 
 def scene_folders(
@@ -96,35 +68,6 @@ def scene_folders(
     return out
 
 
-def _images(scene: Scene) -> pd.DataFrame:
-    images = scene.read_images(with_flips=True, columns=["image_id", "local_path", "sha1"])
-    images = images.drop_duplicates("image_id")
-    return images[["image_id", "local_path", "sha1"]].set_index("image_id")
-
-
-def _rows(
-    pairs: pd.DataFrame, scene: Scene, prefix: str, set_name: str, split: str
-) -> pd.DataFrame:
-    images = _images(scene)
-    out = pairs.copy()
-    for side in ("a", "b"):
-        ids = out[f"image_{side}"]
-        missing = ~ids.isin(images.index)
-        if missing.any():
-            raise UsageError(f"{scene.root}: image {ids[missing].iloc[0]} of a pair is not in "
-                             "images.parquet; mine the scene again")  # fmt: skip
-        out[f"path_{side}"] = manifest_path(prefix, scene.name, ids.map(images["local_path"]))
-        out[f"sha1_{side}"] = ids.map(images["sha1"])
-    out["source"] = out["source"].fillna("natural") if "source" in out else "natural"
-    if "flipped" not in out:
-        out["flipped"] = None
-    out["set"], out["split"] = set_name, split
-    key = out["scene"] + "|" + out["image_a"] + "|" + out["image_b"] + "|" + out["source"]
-    # tolist: pandas 3's arrow-backed strings iterate element by element otherwise
-    out["pair_id"] = [hashlib.sha1(k.encode()).hexdigest()[:16] for k in key.tolist()]
-    return out[schemas.MANIFEST.names]
-
-
 class Licensed:
     """The license rule (``--licenses``): which images may enter a set, scene by scene, and
     what was left out and why, for the card."""
@@ -133,86 +76,115 @@ class Licensed:
         self.allowed = allowed_families(config.licenses)
         self.refused: Counter[str] = Counter()  # reason -> images left out
         self.names: dict[str, str] = {}  # "<root>/<scene>|<image id>" -> license
-        self._out: dict[str, set[str]] = {}
 
-    def keep(self, scene: Scene, pairs: pd.DataFrame, root: str = "scenes") -> pd.DataFrame:
-        """The pairs whose two images (a mirror: its original) may be shared."""
-        out = self._refused(scene, f"{root}/{scene.name}")
-        if not out or pairs.empty:
-            return pairs
-        bad = pairs["image_a"].map(source_id).isin(out) | pairs["image_b"].map(source_id).isin(out)
-        return pairs[~bad]
+    def refusals(self, scene: Scene, images: pa.Table, root: str = "scenes") -> set[str]:
+        """The ids of the scene's images (:func:`rows.read_images`) that may not be shared."""
+        ok = pc.and_(pc.invert(images["mirror"]), pc.equal(images["status"], "ok"))
+        names = [c for c in ("image_id", "license", "artist") if c in images.column_names]
+        # the first row of an id counts, as everywhere else
+        table = {r["image_id"]: SimpleNamespace(**r) for r in
+                 reversed(images.filter(ok).select(names).to_pylist())}  # fmt: skip
+        refused = licenses.refusals(table.values(), self.allowed)
+        self.refused.update(refused.values())
+        key = f"{root}/{scene.name}|"
+        self.names.update((key + i, getattr(r, "license", None) or "license unknown")
+                          for i, r in table.items())  # fmt: skip
+        return set(refused)
 
-    def _refused(self, scene: Scene, key: str) -> set[str]:
-        if key not in self._out:
-            table = read_columns(scene.images, ["image_id", "status", "license", "artist"])
-            table = table[table["status"] == "ok"].drop_duplicates("image_id")
-            refused = licenses.refusals(table.itertuples(index=False), self.allowed)
-            self.refused.update(refused.values())
-            self.names.update(zip(key + "|" + table["image_id"], table["license"].fillna(
-                "license unknown"), strict=True))  # fmt: skip
-            self._out[key] = set(refused)
-        return self._out[key]
-
-    def counts(self, tables: dict[str, pd.DataFrame]) -> dict[str, Any]:
+    def counts(self, tables: dict[str, pa.Table]) -> dict[str, Any]:
         """Images of the sets by license, and the images the rule left out by reason."""
         keys: set[str] = set()
-        for set_name, df in tables.items():
+        for set_name, table in tables.items():
             root = "megadepth" if set_name == "train_megadepth" else "scenes"
-            for side in ("a", "b"):  # distinct (scene, image) first: a few per pair
-                seen = df[["scene", f"image_{side}"]].drop_duplicates()
-                pairs = zip(seen["scene"].tolist(), seen[f"image_{side}"].tolist(), strict=True)
-                keys.update(f"{root}/{scene}|{source_id(image)}" for scene, image in pairs)
+            for side in ("a", "b"):
+                ids = rows.source_ids(table[f"image_{side}"])
+                key = pc.binary_join_element_wise(f"{root}/", table["scene"], "|", ids, "")
+                keys.update(pc.unique(key).to_pylist())
         by_license = Counter(self.names.get(k, "license unknown") for k in keys)
         return {"allowed": sorted(self.allowed),
                 "images_by_license": dict(sorted(by_license.items())),
                 "refused": dict(self.refused.most_common())}  # fmt: skip
 
 
+def _candidates(
+    scene: Scene, path: Path, config: SplitConfig, left_out: tuple[set[str], set[str]]
+) -> pa.Table:
+    flagged, refused = left_out
+    return rows.candidates(scene, path, unverified=config.include_unverified, flagged=flagged,
+                           refused=refused)  # fmt: skip
+
+
 def gather(
     config: SplitConfig, landmarks: dict[str, str], licensed: Licensed
-) -> dict[str, list[pd.DataFrame]]:
+) -> dict[str, list[pa.Table]]:
     """Every set's rows, scene by scene, with the paper's caps and balance."""
-    sets: dict[str, list[pd.DataFrame]] = {s: [] for s in SETS}
+    sets: dict[str, list[pa.Table]] = {s: [] for s in SETS}
     scenes = scene_folders(config.scenes, config)
     if not scenes:
         raise UsageError(f"--scenes {config.scenes}: no scene folder with pairs.parquet")
-    for scene in scenes:
-        if scene.name not in landmarks:
-            raise UsageError(f"scene {scene.name} is not in {config.landmarks}: add it as train "
-                             "or test")  # fmt: skip
-        rng = scene_rng(config.seed, scene.name)
-        natural = licensed.keep(scene, _keep(scene.read_pairs(), config))
-        if landmarks[scene.name] == "test":
-            test = balanced(natural, config.max_test_pairs, rng, strict=True)
-            sets["test"].append(_rows(test, scene, "scenes", "test", "test"))
-            continue
-        if (natural["label"] == 0).any():
-            train = balanced(natural, config.max_pairs, rng, strict=False)
-            sets["train"].append(_rows(train, scene, "scenes", "train", "train"))
-        if scene.flip_pairs.is_file():
-            flips = licensed.keep(scene, _keep(scene.read_flip_pairs(), config))
-            flips = sample(flips, min(len(flips), config.max_pairs // 2), rng)
-            sources = _flip_sources(flips, natural)
-            rows = pd.concat([flips, sources], ignore_index=True)
-            sets["train_flip"].append(_rows(rows, scene, "scenes", "train_flip", "train"))
+    with progress_bar("reading scenes", total=len(scenes), unit="scenes") as advance:
+        for scene in scenes:
+            if scene.name not in landmarks:
+                raise UsageError(f"scene {scene.name} is not in {config.landmarks}: add it as "
+                                 "train or test")  # fmt: skip
+            for set_name, table in _scene_sets(scene, config, landmarks[scene.name], licensed):
+                sets[set_name].append(table)
+            advance(1)
     sets["test"] = cap_test(sets["test"], config)
     if config.megadepth is not None:
-        for scene in scene_folders(config.megadepth, config, ("megadepth",)):
-            if landmarks.get(scene.name) == "test":
-                raise UsageError(
-                    f"MegaDepth scene {scene.name} is a test landmark in "
-                    f"{config.landmarks}: exclude it (megadepth --exclude)"
-                )
-            rng = scene_rng(config.seed, "megadepth/" + scene.name)
-            md = balanced(licensed.keep(scene, _keep(scene.read_pairs(), config), "megadepth"),
-                          config.max_megadepth_pairs, rng, strict=False)  # fmt: skip
-            sets["train_megadepth"].append(_rows(md, scene, "megadepth", "train_megadepth",
-                                                 "train"))  # fmt: skip
+        sets["train_megadepth"] = _megadepth(config, landmarks, licensed)
     return sets
 
 
-def cap_test(frames: list[pd.DataFrame], config: SplitConfig) -> list[pd.DataFrame]:
+def _scene_sets(
+    scene: Scene, config: SplitConfig, split: str, licensed: Licensed
+) -> list[tuple[str, pa.Table]]:
+    """A Commons (or synth, folder) scene's rows: (set, rows) for each set it enters."""
+    rng = scene_rng(config.seed, scene.name)
+    images = rows.read_images(scene)
+    flagged = set() if config.include_suspicious else scene.flagged()
+    left_out = (flagged, licensed.refusals(scene, images))
+    natural = _candidates(scene, scene.pairs, config, left_out)
+    where = (scene, "scenes")
+    if split == "test":
+        test = rows.balanced(natural, config.max_test_pairs, rng, strict=True)
+        return [("test", rows.manifest_rows(test, images, where, "test", "test"))]
+    out = []
+    if rows.has_negatives(natural):
+        train = rows.balanced(natural, config.max_pairs, rng, strict=False)
+        out.append(("train", rows.manifest_rows(train, images, where, "train", "train")))
+    if scene.flip_pairs.is_file():
+        flips = _candidates(scene, scene.flip_pairs, config, left_out)
+        flips = sample_table(flips, min(len(flips), config.max_pairs // 2), rng)
+        both = pa.concat_tables([flips, rows.flip_sources(flips, natural)],
+                                promote_options="permissive")  # fmt: skip
+        out.append(("train_flip", rows.manifest_rows(both, images, where, "train_flip", "train")))
+    return out
+
+
+def _megadepth(
+    config: SplitConfig, landmarks: dict[str, str], licensed: Licensed
+) -> list[pa.Table]:
+    assert config.megadepth is not None
+    out = []
+    for scene in scene_folders(config.megadepth, config, ("megadepth",)):
+        if landmarks.get(scene.name) == "test":
+            raise UsageError(
+                f"MegaDepth scene {scene.name} is a test landmark in "
+                f"{config.landmarks}: exclude it (megadepth --exclude)"
+            )
+        rng = scene_rng(config.seed, "megadepth/" + scene.name)
+        images = rows.read_images(scene)
+        flagged = set() if config.include_suspicious else scene.flagged()
+        left_out = (flagged, licensed.refusals(scene, images, "megadepth"))
+        natural = _candidates(scene, scene.pairs, config, left_out)
+        md = rows.balanced(natural, config.max_megadepth_pairs, rng, strict=False)
+        out.append(rows.manifest_rows(md, images, (scene, "megadepth"), "train_megadepth",
+                                      "train"))  # fmt: skip
+    return out
+
+
+def cap_test(frames: list[pa.Table], config: SplitConfig) -> list[pa.Table]:
     """At most ``--test-pairs`` test pairs: every scene keeps the same share of its balanced
     pairs (an even number, half of each label), so balance per scene holds."""
     total = sum(len(f) for f in frames)
@@ -221,20 +193,25 @@ def cap_test(frames: list[pd.DataFrame], config: SplitConfig) -> list[pd.DataFra
     share = config.test_pairs / total
     out = []
     for frame in (f for f in frames if len(f)):
-        scene = frame["scene"].iloc[0]
+        scene = frame["scene"][0].as_py()
         keep = int(len(frame) * share) // 2 * 2
         rng = scene_rng(config.seed, "test-cap/" + scene)
-        out.append(balanced(frame, keep, rng, strict=True))
+        out.append(rows.in_order(rows.balanced(frame, keep, rng, strict=True)))
     log.info("test: kept %s/%s pairs (--test-pairs %s)", f"{sum(len(f) for f in out):,}",
              f"{total:,}", f"{config.test_pairs:,}")  # fmt: skip
     return out
 
 
-def _flip_sources(flips: pd.DataFrame, natural: pd.DataFrame) -> pd.DataFrame:
-    """The positive each mirrored pair was made from."""
-    a, b = flips["image_a"].map(source_id), flips["image_b"].map(source_id)
-    keys = pd.DataFrame({"image_a": a, "image_b": b}).drop_duplicates()
-    return natural.merge(keys, on=["image_a", "image_b"])
+def _table(frames: list[pa.Table]) -> pa.Table:
+    """A set's rows in one table, by scene and pair id (the order does not depend on the
+    order scenes were read in). Each frame is one scene's, already in order."""
+    if not frames:
+        return schemas.MANIFEST.empty_table()
+    frames = sorted((f for f in frames if len(f)), key=lambda f: f["scene"][0].as_py())
+    scenes = [pc.unique(f["scene"]).to_pylist() for f in frames]
+    if all(len(s) == 1 for s in scenes) and len({s[0] for s in scenes}) == len(scenes):
+        return pa.concat_tables(frames) if frames else schemas.MANIFEST.empty_table()
+    return rows.in_order(pa.concat_tables(frames).combine_chunks())
 
 
 def run(config: SplitConfig, out_dir: Path) -> Path:
@@ -242,20 +219,15 @@ def run(config: SplitConfig, out_dir: Path) -> Path:
     licensed = Licensed(config)  # an unknown --licenses entry is refused before any work
     config = dataclasses.replace(config, landmarks=landmarks_path(config.landmarks))
     landmarks = {r["scene"]: r["split"] for r in read_landmarks(config.landmarks)}
-    sets = gather(config, landmarks, licensed)
-    tables = {
-        s: pd.concat(frames, ignore_index=True).sort_values(["scene", "pair_id"])
-        if frames else pd.DataFrame(columns=schemas.MANIFEST.names)
-        for s, frames in sets.items()
-    }  # fmt: skip
+    tables = {s: _table(frames) for s, frames in gather(config, landmarks, licensed).items()}
     leakage.check(tables, config, {"scenes": config.scenes, "megadepth": config.megadepth})
     out_dir.mkdir(parents=True, exist_ok=True)
     _link_roots(config, out_dir)
-    for s, df in tables.items():
-        table = pa.Table.from_pandas(df.reset_index(drop=True), schema=schemas.MANIFEST,
-                                     preserve_index=False)  # fmt: skip
-        write_table(table, out_dir / f"{s}.parquet")
-        log.info("%s: %s pairs over %d scenes", s, f"{len(df):,}", df["scene"].nunique())
+    with ThreadPoolExecutor(len(tables)) as pool:  # arrow writes without the GIL
+        list(pool.map(lambda s: write_table(tables[s], out_dir / f"{s}.parquet"), tables))
+    for s, table in tables.items():
+        log.info("%s: %s pairs over %d scenes", s, f"{len(table):,}",
+                 len(pc.unique(table["scene"])))  # fmt: skip
     # the list it read, beside the manifests: scene -> split and paper name, for the report
     write_bytes_atomic(out_dir / LANDMARKS, landmarks_path(config.landmarks).read_bytes())
     lic = licensed.counts(tables)
