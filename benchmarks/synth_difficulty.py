@@ -30,7 +30,9 @@ from doppel_data.split import rows
 def test_pairs(scene: Scene) -> pd.DataFrame:
     pairs = rows.candidates(scene, scene.pairs, unverified=False, flagged=scene.flagged(),
                             refused=set())  # fmt: skip
-    return rows.balanced(pairs, None, scene_rng(0, scene.name), strict=True).to_pandas()
+    return rows.balanced(
+        pairs, None, scene_rng(0, scene.name), strict=True, presorted=True
+    ).to_pandas()
 
 
 def measure(difficulty: float, n_scenes: int, views: int, root: Path) -> dict:

@@ -7,6 +7,7 @@ own label: synth ``CC0``, import-folder ``own photo``, MegaDepth ``MegaDepth (se
 
 from __future__ import annotations
 
+import functools
 import re
 from collections.abc import Iterable
 from typing import Any
@@ -30,6 +31,7 @@ NO_AUTHOR_OK = {"public domain", "cc0"}
 LOCAL = {"folder", "synth", "megadepth"}  # their own label; the importer is the author
 
 
+@functools.lru_cache(maxsize=4096)  # a few names, each on thousands of images
 def license_family(name: object) -> str | None:
     """``CC BY-SA 4.0`` -> ``cc by-sa``; ``Public domain``, ``PD-self`` -> ``public domain``;
     None for a name of no known family."""

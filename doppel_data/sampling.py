@@ -30,13 +30,20 @@ def sample(
 
 
 def sample_table(
-    table: pa.Table, n: int, rng: np.random.Generator, by: list[str] = PAIR_KEY
+    table: pa.Table, n: int, rng: np.random.Generator, *, presorted: bool = False
 ) -> pa.Table:
     """:func:`sample` of an arrow table: the same rows for the same input and generator
-    (split's hundreds of scenes, without a pandas frame each)."""
+    (split's hundreds of scenes, without a pandas frame each). ``presorted``: the table is
+    in :data:`PAIR_KEY` order already."""
+    import pyarrow as pa
     import pyarrow.compute as pc
 
-    order = pc.sort_indices(table, sort_keys=[(c, "ascending") for c in by])
+    if presorted:
+        order = pa.array(np.arange(len(table)))
+    else:
+        order = pc.sort_indices(table, sort_keys=[(c, "ascending") for c in PAIR_KEY])
     if n < len(table):
         order = order.take(np.sort(rng.choice(len(table), n, replace=False)))
+    elif presorted:
+        return table
     return table.take(order)

@@ -179,9 +179,11 @@ class Scene:
 
         if not self.suspicious.is_file():
             return set()
-        votes = self._read(self.suspicious, SUSPICIOUS, "run doppel-data filter",
-                           columns=["image_id", "flagged"])  # fmt: skip
-        return set(votes.loc[votes["flagged"], "image_id"])
+        from doppel_data.parquet_io import read_checked
+
+        votes = read_checked(self.suspicious, SUSPICIOUS, columns=["image_id", "flagged"],
+                             hint=f"run doppel-data filter {self.root}", arrow=True)  # fmt: skip
+        return set(votes.filter(votes["flagged"])["image_id"].to_pylist())
 
     def read_pairs(self, path: Path | None = None) -> pd.DataFrame:
         """A pairs file with ``suspicious`` joined from the filter's own file: pairs touching a

@@ -250,3 +250,6 @@ def test_split_samples_the_same_pairs_whatever_order_the_file_holds(
             got[["image_a", "image_b"]].values.tolist()
             == want[["image_a", "image_b"]].values.tolist()
         )
+    ordered = pa.Table.from_pandas(frame.sort_values(["image_a", "image_b"]), preserve_index=False)
+    got = sample_table(ordered, n, np.random.default_rng(seed), presorted=True).to_pandas()
+    assert got["n"].tolist() == want["n"].tolist()

@@ -59,11 +59,14 @@ def check(tables: dict[str, pa.Table], config, roots: dict[str, Path | None]) ->
 
 def _images(pairs: pa.Table) -> pd.DataFrame:
     """Each distinct photo of the pairs (by sha1) with the first path it has there."""
-    sha1 = pa.chunked_array(pairs["sha1_a"].chunks + pairs["sha1_b"].chunks, pa.string())
+    sha1 = pa.concat_arrays(pairs["sha1_a"].chunks + pairs["sha1_b"].chunks)
     path = pa.chunked_array(pairs["path_a"].chunks + pairs["path_b"].chunks, pa.string())
-    codes = pc.dictionary_encode(sha1).combine_chunks()
-    _, first = np.unique(codes.indices.to_numpy(zero_copy_only=False), return_index=True)
-    first = np.sort(first)
+    # codes are numbered in order of first appearance: a row is a first one when its code
+    # exceeds every code before it
+    codes = pc.dictionary_encode(sha1, null_encoding="encode").indices
+    index = codes.to_numpy(zero_copy_only=False).astype(np.int64)
+    before = np.maximum.accumulate(np.concatenate([[-1], index[:-1]]))
+    first = np.flatnonzero(index > before)
     return pd.DataFrame({"sha1": sha1.take(first).to_pylist(),
                          "path": path.take(first).to_pylist()})  # fmt: skip
 

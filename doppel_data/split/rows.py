@@ -17,7 +17,7 @@ import pyarrow.compute as pc
 from doppel_data import schemas
 from doppel_data.errors import UsageError
 from doppel_data.parquet_io import read_checked
-from doppel_data.sampling import sample_table
+from doppel_data.sampling import PAIR_KEY, sample_table
 from doppel_data.scene import FLIP_SUFFIX, Scene, flip_id
 
 # what a set keeps of a pairs file (the rest: the manifest's own columns, and the images')
@@ -31,7 +31,8 @@ def _plain(table: pa.Table) -> pa.Table:
     string kernels below see one type."""
     fields = [pa.field(f.name, pa.string()) if pa.types.is_large_string(f.type)
               or pa.types.is_dictionary(f.type) else f for f in table.schema]  # fmt: skip
-    return table.cast(pa.schema(fields))
+    schema = pa.schema(fields)
+    return table if schema.equals(table.schema) else table.cast(schema)
 
 
 def _is_in(values: pa.ChunkedArray, ids: set[str]) -> pa.ChunkedArray:
@@ -43,7 +44,7 @@ def candidates(
 ) -> pa.Table:
     """The pairs of a pairs file a set may take: labelled, verified (unless ``unverified``),
     touching no image of ``flagged`` (the KNN filter's) nor of ``refused`` (by its license);
-    a mirror counts as its original."""
+    a mirror counts as its original. In :data:`PAIR_KEY` order, as samples draw them."""
     hint = f"run doppel-data {'flip' if path == scene.flip_pairs else 'mine-pairs'} {scene.root}"
     table = read_checked(path, schemas.PAIRS, hint=hint, columns=PAIR_COLUMNS,
                          optional=("source", "flipped"), arrow=True)  # fmt: skip
@@ -56,12 +57,16 @@ def candidates(
         bad |= {flip_id(i) for i in bad}
         touch = pc.or_(_is_in(table["image_a"], bad), _is_in(table["image_b"], bad))
         ok = pc.and_(ok, pc.invert(touch))
-    return table.filter(ok)
+    table = table.filter(ok)
+    return table.take(pc.sort_indices(table, [(c, "ascending") for c in PAIR_KEY]))
 
 
-def balanced(table: pa.Table, cap: int | None, rng: np.random.Generator, strict: bool) -> pa.Table:
+def balanced(
+    table: pa.Table, cap: int | None, rng: np.random.Generator, strict: bool, presorted: bool
+) -> pa.Table:
     """Half positives, half negatives up to ``cap``; ``strict`` drops the excess of the larger
-    side (test), otherwise the larger side fills what the smaller can't (training)."""
+    side (test), otherwise the larger side fills what the smaller can't (training).
+    ``presorted``: ``table`` is in :data:`PAIR_KEY` order already (:func:`candidates`)."""
     pos = table.filter(pc.equal(table["label"], 1))
     neg = table.filter(pc.equal(table["label"], 0))
     cap = cap if cap is not None else len(table)
@@ -71,7 +76,8 @@ def balanced(table: pa.Table, cap: int | None, rng: np.random.Generator, strict:
         n_neg = min(len(neg), cap // 2)
         n_pos = min(len(pos), cap - n_neg)
         n_neg = min(len(neg), cap - n_pos)
-    return pa.concat_tables([sample_table(pos, n_pos, rng), sample_table(neg, n_neg, rng)])
+    take = [sample_table(t, n, rng, presorted=presorted) for t, n in ((pos, n_pos), (neg, n_neg))]
+    return pa.concat_tables(take)
 
 
 def has_negatives(table: pa.Table) -> bool:
@@ -148,5 +154,6 @@ def in_order(rows: pa.Table) -> pa.Table:
 
 def pair_ids(*columns: pa.ChunkedArray) -> pa.Array:
     """sha1 of ``scene|image_a|image_b|source``, 16 hex digits: stable across runs."""
-    keys = pc.binary_join_element_wise(*columns, "|").to_pylist()
-    return pa.array([hashlib.sha1(k.encode()).hexdigest()[:16] for k in keys], pa.string())
+    keys = pc.binary_join_element_wise(*columns, "|").cast(pa.binary()).to_pylist()
+    sha1 = hashlib.sha1
+    return pa.array([sha1(k).hexdigest()[:16] for k in keys], pa.string())

@@ -147,15 +147,15 @@ def _scene_sets(
     natural = _candidates(scene, scene.pairs, config, left_out)
     where = (scene, "scenes")
     if split == "test":
-        test = rows.balanced(natural, config.max_test_pairs, rng, strict=True)
+        test = rows.balanced(natural, config.max_test_pairs, rng, strict=True, presorted=True)
         return [("test", rows.manifest_rows(test, images, where, "test", "test"))]
     out = []
     if rows.has_negatives(natural):
-        train = rows.balanced(natural, config.max_pairs, rng, strict=False)
+        train = rows.balanced(natural, config.max_pairs, rng, strict=False, presorted=True)
         out.append(("train", rows.manifest_rows(train, images, where, "train", "train")))
     if scene.flip_pairs.is_file():
         flips = _candidates(scene, scene.flip_pairs, config, left_out)
-        flips = sample_table(flips, min(len(flips), config.max_pairs // 2), rng)
+        flips = sample_table(flips, min(len(flips), config.max_pairs // 2), rng, presorted=True)
         both = pa.concat_tables([flips, rows.flip_sources(flips, natural)],
                                 promote_options="permissive")  # fmt: skip
         out.append(("train_flip", rows.manifest_rows(both, images, where, "train_flip", "train")))
@@ -178,7 +178,7 @@ def _megadepth(
         flagged = set() if config.include_suspicious else scene.flagged()
         left_out = (flagged, licensed.refusals(scene, images, "megadepth"))
         natural = _candidates(scene, scene.pairs, config, left_out)
-        md = rows.balanced(natural, config.max_megadepth_pairs, rng, strict=False)
+        md = rows.balanced(natural, config.max_megadepth_pairs, rng, strict=False, presorted=True)
         out.append(rows.manifest_rows(md, images, (scene, "megadepth"), "train_megadepth",
                                       "train"))  # fmt: skip
     return out
@@ -196,7 +196,7 @@ def cap_test(frames: list[pa.Table], config: SplitConfig) -> list[pa.Table]:
         scene = frame["scene"][0].as_py()
         keep = int(len(frame) * share) // 2 * 2
         rng = scene_rng(config.seed, "test-cap/" + scene)
-        out.append(rows.in_order(rows.balanced(frame, keep, rng, strict=True)))
+        out.append(rows.in_order(rows.balanced(frame, keep, rng, strict=True, presorted=False)))
     log.info("test: kept %s/%s pairs (--test-pairs %s)", f"{sum(len(f) for f in out):,}",
              f"{total:,}", f"{config.test_pairs:,}")  # fmt: skip
     return out
