@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import os
+import threading
 from collections import Counter
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -37,6 +38,7 @@ from doppel_data.split.config import SplitConfig
 log = logging.getLogger(__name__)
 
 SETS = ("train", "train_flip", "train_megadepth", "test")
+WORKERS = min(4, os.cpu_count() or 1)  # threads reading scenes
 ROOT = "data"
 LANDMARKS = "landmarks.csv"
 
@@ -76,6 +78,7 @@ class Licensed:
         self.allowed = allowed_families(config.licenses)
         self.refused: Counter[str] = Counter()  # reason -> images left out
         self.names: dict[str, str] = {}  # "<root>/<scene>|<image id>" -> license
+        self._lock = threading.Lock()  # scenes are read in threads
 
     def refusals(self, scene: Scene, images: pa.Table, root: str = "scenes") -> set[str]:
         """The ids of the scene's images (:func:`rows.read_images`) that may not be shared."""
@@ -85,10 +88,12 @@ class Licensed:
         table = {r["image_id"]: SimpleNamespace(**r) for r in
                  reversed(images.filter(ok).select(names).to_pylist())}  # fmt: skip
         refused = licenses.refusals(table.values(), self.allowed)
-        self.refused.update(refused.values())
         key = f"{root}/{scene.name}|"
-        self.names.update((key + i, getattr(r, "license", None) or "license unknown")
-                          for i, r in table.items())  # fmt: skip
+        names = {key + i: getattr(r, "license", None) or "license unknown"
+                 for i, r in table.items()}  # fmt: skip
+        with self._lock:
+            self.refused.update(refused.values())
+            self.names.update(names)
         return set(refused)
 
     def counts(self, tables: dict[str, pa.Table]) -> dict[str, Any]:
@@ -101,9 +106,10 @@ class Licensed:
                 key = pc.binary_join_element_wise(f"{root}/", table["scene"], "|", ids, "")
                 keys.update(pc.unique(key).to_pylist())
         by_license = Counter(self.names.get(k, "license unknown") for k in keys)
+        refused = sorted(self.refused.items(), key=lambda kv: (-kv[1], kv[0]))  # stable
         return {"allowed": sorted(self.allowed),
                 "images_by_license": dict(sorted(by_license.items())),
-                "refused": dict(self.refused.most_common())}  # fmt: skip
+                "refused": dict(refused)}  # fmt: skip
 
 
 def _candidates(
@@ -122,12 +128,20 @@ def gather(
     scenes = scene_folders(config.scenes, config)
     if not scenes:
         raise UsageError(f"--scenes {config.scenes}: no scene folder with pairs.parquet")
-    with progress_bar("reading scenes", total=len(scenes), unit="scenes") as advance:
-        for scene in scenes:
-            if scene.name not in landmarks:
-                raise UsageError(f"scene {scene.name} is not in {config.landmarks}: add it as "
-                                 "train or test")  # fmt: skip
-            for set_name, table in _scene_sets(scene, config, landmarks[scene.name], licensed):
+    unknown = [s.name for s in scenes if s.name not in landmarks]
+    if unknown:
+        raise UsageError(f"scene {unknown[0]} is not in {config.landmarks}: add it as train or "
+                         "test")  # fmt: skip
+
+    def one(scene: Scene) -> list[tuple[str, pa.Table]]:
+        return _scene_sets(scene, config, landmarks[scene.name], licensed)
+
+    # scenes in threads: reading parquet and arrow's kernels run without the GIL; results
+    # come back in scene order, each scene drawn from its own generator
+    with (progress_bar("reading scenes", total=len(scenes), unit="scenes") as advance,
+          ThreadPoolExecutor(WORKERS) as pool):  # fmt: skip
+        for out in pool.map(one, scenes):
+            for set_name, table in out:
                 sets[set_name].append(table)
             advance(1)
     sets["test"] = cap_test(sets["test"], config)
