@@ -83,10 +83,10 @@ class Licensed:
     def refusals(self, scene: Scene, images: pa.Table, root: str = "scenes") -> set[str]:
         """The ids of the scene's images (:func:`rows.read_images`) that may not be shared."""
         ok = pc.and_(pc.invert(images["mirror"]), pc.equal(images["status"], "ok"))
-        names = [c for c in ("image_id", "license", "artist") if c in images.column_names]
+        cols = [c for c in ("image_id", "license", "artist") if c in images.column_names]
         # the first row of an id counts, as everywhere else
         table = {r["image_id"]: SimpleNamespace(**r) for r in
-                 reversed(images.filter(ok).select(names).to_pylist())}  # fmt: skip
+                 reversed(images.filter(ok).select(cols).to_pylist())}  # fmt: skip
         refused = licenses.refusals(table.values(), self.allowed)
         key = f"{root}/{scene.name}|"
         names = {key + i: getattr(r, "license", None) or "license unknown"
