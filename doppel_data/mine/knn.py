@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import logging
 import os
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any, TypeAlias
 
 import numpy as np
@@ -102,11 +103,11 @@ def _column(pairs: Pairs, name: str) -> pa.ChunkedArray:
     return pa.chunked_array([pa.array(pairs[name])])
 
 
-def _positions(column: pa.ChunkedArray, image_ids: list[str]) -> np.ndarray:
+def _positions(column: pa.ChunkedArray, image_ids: pa.Array) -> np.ndarray:
     """Each value's index in ``image_ids`` (-1 when absent): arrow hashes ten million ids of
     an arrow column in about a second (a dictionary-encoded read, or a pandas column of
     Python strings, costs more than that)."""
-    found = pc.index_in(column.cast(pa.string()), value_set=pa.array(image_ids, pa.string()))
+    found = pc.index_in(column.cast(pa.string()), value_set=image_ids)
     return found.fill_null(-1).to_numpy().astype(np.int64)
 
 
@@ -118,8 +119,10 @@ def _numbers(pairs: Pairs, name: str, dtype: type) -> np.ndarray:
 def edges(image_ids: list[str], pairs: Pairs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Both images' positions in ``image_ids`` of every pair (-1: not a judged image), and
     its weight: its verified matches, 0 for a pair that did not verify."""
-    a = _positions(_column(pairs, "image_a"), image_ids)
-    b = _positions(_column(pairs, "image_b"), image_ids)
+    values = pa.array(image_ids, pa.string())
+    with ThreadPoolExecutor(2) as pool:  # arrow hashes without the GIL: both sides at once
+        a, b = pool.map(lambda side: _positions(_column(pairs, side), values),
+                        ("image_a", "image_b"))  # fmt: skip
     w = np.where(_numbers(pairs, "verified", bool), _numbers(pairs, "n_inliers", float), 0.0)
     return a, b, w
 
