@@ -201,10 +201,16 @@ def _rewrite(path: Path, edit) -> None:
     pq.write_table(table.cast(pa.schema(fields)), path)
 
 
-@pytest.mark.parametrize("case", ["missing column", "string labels", "truncated", "empty"])
+@pytest.mark.parametrize(
+    "case", ["missing column", "string labels", "truncated", "empty", "unknown image"]
+)
 def test_split_on_broken_pairs_parquet(dataset: Path, case: str) -> None:
     pairs = dataset / "scenes" / "te" / "pairs.parquet"  # te has no flip (whose marker it feeds)
-    if case == "missing column":
+    where = str(Path("scenes") / "te" / "pairs.parquet")
+    if case == "unknown image":  # every pair: whichever split samples names it
+        _rewrite(pairs, lambda df: df.assign(image_a="synth:te:ghost"))
+        where = "image synth:te:ghost of a pair is not in images.parquet"
+    elif case == "missing column":
         _rewrite(pairs, lambda df: df.drop(columns="label"))
     elif case == "string labels":
         _rewrite(pairs, lambda df: df.assign(label=df["label"].astype(str)))
@@ -215,7 +221,7 @@ def test_split_on_broken_pairs_parquet(dataset: Path, case: str) -> None:
     before = snapshot(dataset)
     proc = cli("split", "--scenes", "scenes", "--landmarks", "landmarks.csv", "--out", "m2",
                cwd=dataset)  # fmt: skip
-    refused(proc, 2, str(Path("scenes") / "te" / "pairs.parquet"))
+    refused(proc, 2, where)
     unchanged_outside(before, snapshot(dataset), "m2")
 
 
