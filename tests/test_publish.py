@@ -203,4 +203,4 @@ def test_hf_packing_stops_on_an_image_gone_midway(split_dataset: Path, tmp_path:
     df = read_manifest(split_dataset / "manifest", "test")
     df.loc[df.index[-1], "abs_path_b"] = str(tmp_path / "vanished.jpg")
     with pytest.raises(UsageError, match=r"vanished\.jpg: image missing while packing test"):
-        list(hf._batches(df, "test", 1 << 20))
+        list(hf._batches(df, "test", 1 << 20, (list(df["path_a"]), list(df["path_b"]))))

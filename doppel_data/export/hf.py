@@ -54,19 +54,23 @@ def _read(src: str, folder: str) -> bytes:
                          "crawl or mine its scene again, then split") from None  # fmt: skip
 
 
-def _batches(df: pd.DataFrame, folder: str, limit: int) -> Iterator[tuple[pa.RecordBatch, int]]:
+def _batches(
+    df: pd.DataFrame, folder: str, limit: int, paths: tuple[list[str], list[str]]
+) -> Iterator[tuple[pa.RecordBatch, int]]:
     """Record batches of ``df`` with the images read in, each with at most ``limit`` bytes
-    of images (unless one row alone has more), and those bytes."""
+    of images (unless one row alone has more), and those bytes; ``paths``: each row's two
+    Image paths, as credited."""
     limit = min(limit, BATCH_BYTES)
     rows: list[dict[str, Any]] = []
     size = 0
     columns = df[list(schemas.MANIFEST.names)]
     records = columns.astype(object).where(columns.notna(), None).to_dict("records")
-    for record, (pa_, ia, abs_a, pb, ib, abs_b) in zip(records, rows_of(df), strict=True):
+    sources = ((abs_a, abs_b) for _, _, abs_a, _, _, abs_b in rows_of(df))
+    for record, (abs_a, abs_b), path_a, path_b in zip(records, sources, *paths, strict=True):
         # a new dict: ``records`` must not keep every image of the set alive until the end
         data_a, data_b = _read(abs_a, folder), _read(abs_b, folder)
-        row = {**record, "img_a": {"bytes": data_a, "path": f"{folder}/{image_name(pa_, ia)}"},
-               "img_b": {"bytes": data_b, "path": f"{folder}/{image_name(pb, ib)}"}}  # fmt: skip
+        row = {**record, "img_a": {"bytes": data_a, "path": path_a},
+               "img_b": {"bytes": data_b, "path": path_b}}  # fmt: skip
         n = len(data_a) + len(data_b)
         if rows and (len(rows) >= BATCH_ROWS or size + n > limit):
             yield pa.RecordBatch.from_pylist(rows, schema=SCHEMA), size
@@ -77,14 +81,16 @@ def _batches(df: pd.DataFrame, folder: str, limit: int) -> Iterator[tuple[pa.Rec
         yield pa.RecordBatch.from_pylist(rows, schema=SCHEMA), size
 
 
-def _write_set(df: pd.DataFrame, name: str, data: Path, limit: int) -> int:
+def _write_set(
+    df: pd.DataFrame, name: str, data: Path, limit: int, paths: tuple[list[str], list[str]]
+) -> int:
     """The shards of one set; returns how many."""
     schema = SCHEMA.with_metadata(_metadata())
     shards: list[Path] = []
     writer: pq.ParquetWriter | None = None
     in_shard = 0
     with progress_bar(f"packing {name}", total=len(df)) as advance:
-        for batch, size in _batches(df, name, limit):
+        for batch, size in _batches(df, name, limit, paths):
             if writer is None or (in_shard and in_shard + size > limit):
                 if writer is not None:
                     writer.close()
@@ -117,7 +123,7 @@ def write(config: ExportConfig, manifests: dict[str, pd.DataFrame], out: Path) -
                 done.credit(catalog, path, rel, image_id)
         done.files[name] = files
         if len(df):
-            shards[name] = _write_set(df, name, data, config.shard_mb << 20)
+            shards[name] = _write_set(df, name, data, config.shard_mb << 20, files)
             log.info("%s: %s pairs in %d shards", name, f"{len(df):,}", shards[name])
     write_card(out, manifests, shards, done)
     return done
