@@ -9,6 +9,7 @@ SuperGlue and D2-Net are the paper's only: we run neither).
 
 from __future__ import annotations
 
+import functools
 import logging
 from pathlib import Path
 from typing import Any
@@ -19,6 +20,7 @@ import pandas as pd
 from doppel_data import paper
 from doppel_data.matchers import MATCHERS
 from doppel_data.progress import progress_bar
+from doppel_data.report.stats import scene_metrics
 
 log = logging.getLogger(__name__)
 
@@ -67,19 +69,17 @@ def _scores(test: pd.DataFrame, files: dict[str, str], matcher: str) -> pd.DataF
     return test.assign(n_matches=n, pct_matches=pct)
 
 
-def _metrics(df: pd.DataFrame) -> dict[str, Any]:
-    from sklearn.metrics import average_precision_score, roc_auc_score
+def _column(df: pd.DataFrame, col: str) -> np.ndarray:
+    return df[col].to_numpy(float)
 
+
+def _metrics(df: pd.DataFrame) -> dict[str, Any]:
     per_scene: dict[str, dict[str, float | None]] = {}
-    for scene, g in df.groupby("scene", sort=True):
-        y = g["label"].to_numpy(int)
-        cells: dict[str, float | None] = {}
-        for key, col in (("matches", "n_matches"), ("ratio", "pct_matches")):
-            two = len(np.unique(y)) == 2
-            s = g[col].to_numpy(float)
-            cells[f"ap_{key}"] = round(100 * average_precision_score(y, s), 2) if two else None
-            cells[f"roc_auc_{key}"] = round(100 * roc_auc_score(y, s), 2) if two else None
-        per_scene[str(scene)] = cells
+    for key, col in (("matches", "n_matches"), ("ratio", "pct_matches")):
+        for scene, m in scene_metrics(df, functools.partial(_column, col=col)).items():
+            cells = per_scene.setdefault(scene, {})
+            cells[f"ap_{key}"] = round(m[0], 2) if m else None
+            cells[f"roc_auc_{key}"] = round(m[1], 2) if m else None
     means = {}
     for key in ("ap_matches", "ap_ratio", "roc_auc_matches", "roc_auc_ratio"):
         values = [float(v) for c in per_scene.values() if (v := c[key]) is not None]

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import functools
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -41,6 +43,29 @@ def table(df: pd.DataFrame) -> dict:
     }
 
 
+def scene_metrics(
+    df: pd.DataFrame, score: Callable[[pd.DataFrame], np.ndarray]
+) -> dict[str, tuple[float, float] | None]:
+    """AP and ROC AUC (in %) of ``score`` in each scene, by scene name; None where a scene
+    has one label only: the scores are undefined there. (The report's baselines and each
+    matcher's share it.)"""
+    from sklearn.metrics import average_precision_score, roc_auc_score
+
+    out: dict[str, tuple[float, float] | None] = {}
+    for scene, g in df.groupby("scene", sort=True):
+        y = g["label"].to_numpy(int)
+        if len(np.unique(y)) < 2:
+            out[str(scene)] = None
+            continue
+        s = score(g)
+        out[str(scene)] = (100 * average_precision_score(y, s), 100 * roc_auc_score(y, s))
+    return out
+
+
+def _score(df: pd.DataFrame, name: str) -> np.ndarray:
+    return scores(df)[name]
+
+
 def baseline(df: pd.DataFrame) -> dict:
     """AP and ROC AUC (in %) of both baselines, per scene and averaged over scenes; None where
     a scene (or the whole set) has one label only: the scores are undefined there."""
@@ -48,17 +73,10 @@ def baseline(df: pd.DataFrame) -> dict:
 
     out = {}
     for name in BASELINES:
-        per_scene: dict[str, dict[str, float | None]] = {}
-        for scene, g in df.groupby("scene", sort=True):
-            y = g["label"].to_numpy(int)
-            if len(np.unique(y)) < 2:
-                per_scene[str(scene)] = {"ap": None, "roc_auc": None}
-                continue
-            s = scores(g)[name]
-            per_scene[str(scene)] = {
-                "ap": _num(100 * average_precision_score(y, s)),
-                "roc_auc": _num(100 * roc_auc_score(y, s)),
-            }
+        per_scene: dict[str, dict[str, float | None]] = {
+            scene: {"ap": _num(m[0]), "roc_auc": _num(m[1])} if m else {"ap": None, "roc_auc": None}
+            for scene, m in scene_metrics(df, functools.partial(_score, name=name)).items()
+        }
         defined = [v for v in per_scene.values() if v["ap"] is not None]
         y = df["label"].to_numpy(int)
         pooled = len(np.unique(y)) == 2
