@@ -26,7 +26,12 @@ def sample(
     df = df.sort_values(by).reset_index(drop=True)
     if n >= len(df):
         return df
-    return df.iloc[np.sort(rng.choice(len(df), n, replace=False))].reset_index(drop=True)
+    return df.iloc[_draw(len(df), n, rng)].reset_index(drop=True)
+
+
+def _draw(size: int, n: int, rng: np.random.Generator) -> np.ndarray:
+    """``n`` of ``size`` sorted rows, in order: both samples draw alike."""
+    return np.sort(rng.choice(size, n, replace=False))
 
 
 def sample_table(
@@ -43,7 +48,7 @@ def sample_table(
     else:
         order = pc.sort_indices(table, sort_keys=[(c, "ascending") for c in PAIR_KEY])
     if n < len(table):
-        order = order.take(np.sort(rng.choice(len(table), n, replace=False)))
+        order = order.take(_draw(len(table), n, rng))
     elif presorted:
         return table
     return table.take(order)

@@ -30,6 +30,7 @@ if TYPE_CHECKING:
     import pandas as pd
 
 FLIP_SUFFIX = ":flip"
+IMAGES_HINT = "make the scene again: crawl, import-folder or synth into"  # + the scene folder
 MANIFEST_ROOTS = ("scenes", "megadepth")  # the folders under a manifest's data/
 MARKERS = ".doppel"
 
@@ -127,26 +128,20 @@ class Scene:
         return value
 
     # --- readers ---------------------------------------------------------------------------
-    def _read(self, path: Path, schema: Any, hint: str, columns: list[str] | None = None) -> Any:
+    def _read(
+        self, path: Path, schema: Any, hint: str, columns: list[str] | None = None,
+        arrow: bool = False,
+    ) -> Any:  # fmt: skip
         from doppel_data.parquet_io import read_checked
 
-        return read_checked(path, schema, hint=f"{hint} {self.root}", columns=columns)
+        return read_checked(path, schema, hint=f"{hint} {self.root}", columns=columns,
+                            arrow=arrow)  # fmt: skip
 
-    def read_images(
-        self, *, with_flips: bool = False, columns: list[str] | None = None
-    ) -> pd.DataFrame:
-        """``images.parquet`` (and, with ``with_flips``, the mirrors' rows); ``columns``: only
-        those (of what every reader relies on)."""
-        import pandas as pd
-
+    def read_images(self) -> pd.DataFrame:
+        """``images.parquet``."""
         from doppel_data.schemas import IMAGES_READ
 
-        frames = [self._read(self.images, IMAGES_READ, "make the scene again: crawl, "
-                             "import-folder or synth into", columns=columns)]  # fmt: skip
-        if with_flips and self.flip_images.is_file():
-            frames.append(self._read(self.flip_images, IMAGES_READ, "run doppel-data flip",
-                                     columns=columns))  # fmt: skip
-        return pd.concat(frames, ignore_index=True) if len(frames) > 1 else frames[0]
+        return self._read(self.images, IMAGES_READ, IMAGES_HINT)
 
     def label_sources(self) -> pd.DataFrame:
         """Where each image's label came from, by image id: ``label_source``, ``direction``,
@@ -179,10 +174,8 @@ class Scene:
 
         if not self.suspicious.is_file():
             return set()
-        from doppel_data.parquet_io import read_checked
-
-        votes = read_checked(self.suspicious, SUSPICIOUS, columns=["image_id", "flagged"],
-                             hint=f"run doppel-data filter {self.root}", arrow=True)  # fmt: skip
+        votes = self._read(self.suspicious, SUSPICIOUS, "run doppel-data filter",
+                           columns=["image_id", "flagged"], arrow=True)  # fmt: skip
         return set(votes.filter(votes["flagged"])["image_id"].to_pylist())
 
     def read_pairs(self, path: Path | None = None) -> pd.DataFrame:
@@ -201,12 +194,11 @@ class Scene:
     def read_pair_graph(self) -> Any:
         """What the KNN filter reads of ``pairs.parquet``, as an arrow table (no pandas
         strings): the two image ids, the verified matches and the verdict."""
-        from doppel_data.parquet_io import read_checked
         from doppel_data.schemas import PAIRS
 
         cols = ["image_a", "image_b", "n_inliers", "verified"]
-        return read_checked(self.pairs, PAIRS, hint=f"run doppel-data mine-pairs {self.root}",
-                            columns=cols, arrow=True)  # fmt: skip
+        return self._read(self.pairs, PAIRS, "run doppel-data mine-pairs", columns=cols,
+                          arrow=True)  # fmt: skip
 
     def read_flip_pairs(self) -> pd.DataFrame:
         return self.read_pairs(self.flip_pairs)

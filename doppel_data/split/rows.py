@@ -18,7 +18,7 @@ from doppel_data import schemas
 from doppel_data.errors import UsageError
 from doppel_data.parquet_io import read_checked
 from doppel_data.sampling import PAIR_KEY, sample_table
-from doppel_data.scene import FLIP_SUFFIX, Scene, flip_id
+from doppel_data.scene import FLIP_SUFFIX, IMAGES_HINT, Scene, flip_id
 
 # what a set keeps of a pairs file (the rest: the manifest's own columns, and the images')
 PAIR_COLUMNS = ["scene", "image_a", "image_b", "label", "verified", "n_raw_matches",
@@ -103,7 +103,7 @@ def flip_sources(flips: pa.Table, natural: pa.Table) -> pa.Table:
 def read_images(scene: Scene) -> pa.Table:
     """Where each image of a pair lies and its sha1, mirrors after the originals (``mirror``),
     with the originals' status, license and artist for the license rule."""
-    hint = f"make the scene again: crawl, import-folder or synth into {scene.root}"
+    hint = f"{IMAGES_HINT} {scene.root}"
     tables = [read_checked(scene.images, schemas.IMAGES_READ, hint=hint,
                            columns=[*IMAGE_COLUMNS, "status"], optional=("license", "artist"),
                            arrow=True)]  # fmt: skip

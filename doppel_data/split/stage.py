@@ -112,6 +112,17 @@ class Licensed:
                 "refused": dict(refused)}  # fmt: skip
 
 
+def _natural(
+    scene: Scene, config: SplitConfig, licensed: Licensed, root: str
+) -> tuple[pa.Table, pa.Table, tuple[set[str], set[str]]]:
+    """A scene's images (:func:`rows.read_images`), the natural pairs a set may take, and
+    the images they must not touch (flagged by the KNN filter, refused by their license)."""
+    images = rows.read_images(scene)
+    flagged = set() if config.include_suspicious else scene.flagged()
+    left_out = (flagged, licensed.refusals(scene, images, root))
+    return images, _candidates(scene, scene.pairs, config, left_out), left_out
+
+
 def _candidates(
     scene: Scene, path: Path, config: SplitConfig, left_out: tuple[set[str], set[str]]
 ) -> pa.Table:
@@ -155,10 +166,7 @@ def _scene_sets(
 ) -> list[tuple[str, pa.Table]]:
     """A Commons (or synth, folder) scene's rows: (set, rows) for each set it enters."""
     rng = scene_rng(config.seed, scene.name)
-    images = rows.read_images(scene)
-    flagged = set() if config.include_suspicious else scene.flagged()
-    left_out = (flagged, licensed.refusals(scene, images))
-    natural = _candidates(scene, scene.pairs, config, left_out)
+    images, natural, left_out = _natural(scene, config, licensed, "scenes")
     where = (scene, "scenes")
     if split == "test":
         test = rows.balanced(natural, config.max_test_pairs, rng, strict=True, presorted=True)
@@ -188,10 +196,7 @@ def _megadepth(
                 f"{config.landmarks}: exclude it (megadepth --exclude)"
             )
         rng = scene_rng(config.seed, "megadepth/" + scene.name)
-        images = rows.read_images(scene)
-        flagged = set() if config.include_suspicious else scene.flagged()
-        left_out = (flagged, licensed.refusals(scene, images, "megadepth"))
-        natural = _candidates(scene, scene.pairs, config, left_out)
+        images, natural, _ = _natural(scene, config, licensed, "megadepth")
         md = rows.balanced(natural, config.max_megadepth_pairs, rng, strict=False, presorted=True)
         out.append(rows.manifest_rows(md, images, (scene, "megadepth"), "train_megadepth",
                                       "train"))  # fmt: skip
