@@ -47,8 +47,9 @@ def cuda_available() -> tuple[bool, str]:
     return True, ""
 
 
-def measure(device: str, scene: Path, names: list[str], features_max: int, db: Path
-            ) -> tuple[float, float]:  # fmt: skip
+def measure(
+    device: str, scene: Path, names: list[str], features_max: int, db: Path
+) -> tuple[float, float]:
     config = ColmapConfig(device=device, max_num_features=features_max)
     t = time.perf_counter()
     features.extract_missing(config, db, scene, names)
@@ -91,8 +92,10 @@ def main() -> None:
             db = Path(tmp) / f"{device}.db"
             rates[device] = measure(device, scene, names, args.features, db)
             kp = np.mean(list(Database(db).keypoint_counts().values()))
-            print(f"{device}: extraction {rates[device][0]:.2f} images/s, matching "
-                  f"{rates[device][1]:.1f} pairs/s ({kp:,.0f} keypoints an image)")  # fmt: skip
+            print(
+                f"{device}: extraction {rates[device][0]:.2f} images/s, matching "
+                f"{rates[device][1]:.1f} pairs/s ({kp:,.0f} keypoints an image)"
+            )
         if ok:
             (ce, cm), (ge, gm) = rates["cpu"], rates["cuda"]
             print(f"cuda / cpu: extraction x{ge / ce:.1f}, matching x{gm / cm:.1f}")

@@ -52,11 +52,17 @@ def make(root: Path, n_pairs: int, n_images: int, side: int) -> Path:
         rows = []
         for k in range(per):
             (folder / "images" / f"{k:05d}.jpg").write_bytes(photo(rng, side))
-            rows.append({"image_id": f"commons:{s * per + k}", "title": f"File:S{s} {k}.jpg",
-                         "description_url": f"https://commons.wikimedia.org/wiki/File:S{s}_{k}.jpg",
-                         "license": "CC BY-SA 4.0", "artist": f"Photographer {k}",
-                         "license_url": "https://creativecommons.org/licenses/by-sa/4.0",
-                         "sha1": f"{s:04d}{k:036d}"})  # fmt: skip
+            rows.append(
+                {
+                    "image_id": f"commons:{s * per + k}",
+                    "title": f"File:S{s} {k}.jpg",
+                    "description_url": f"https://commons.wikimedia.org/wiki/File:S{s}_{k}.jpg",
+                    "license": "CC BY-SA 4.0",
+                    "artist": f"Photographer {k}",
+                    "license_url": "https://creativecommons.org/licenses/by-sa/4.0",
+                    "sha1": f"{s:04d}{k:036d}",
+                }
+            )
         pd.DataFrame(rows).to_parquet(folder / "images.parquet")
     manifest = root / "manifest"
     (manifest / "data").mkdir(parents=True)
@@ -65,19 +71,35 @@ def make(root: Path, n_pairs: int, n_images: int, side: int) -> Path:
         n = int(n_pairs * share)
         sc = rng.integers(0, n_scenes, n)
         a, b = rng.integers(0, per, n), rng.integers(0, per, n)
-        df = pd.DataFrame({
-            "pair_id": [f"{set_name}{i:08d}" for i in range(n)], "split": "train", "set": set_name,
-            "scene": [f"s{x:02d}" for x in sc],
-            "image_a": [f"commons:{x * per + y}" for x, y in zip(sc, a, strict=True)],
-            "image_b": [f"commons:{x * per + y}" for x, y in zip(sc, b, strict=True)],
-            "path_a": [f"scenes/s{x:02d}/images/{y:05d}.jpg" for x, y in zip(sc, a, strict=True)],
-            "path_b": [f"scenes/s{x:02d}/images/{y:05d}.jpg" for x, y in zip(sc, b, strict=True)],
-            "sha1_a": "0" * 40, "sha1_b": "0" * 40, "label": rng.integers(0, 2, n).astype("int8"),
-            "n_raw_matches": 100, "n_inliers": 50, "n_kp_a": 4000, "n_kp_b": 4000,
-            "source": "natural", "flipped": None,
-        })  # fmt: skip
-        write_table(pa.Table.from_pandas(df, schema=schemas.MANIFEST, preserve_index=False),
-                    manifest / f"{set_name}.parquet")  # fmt: skip
+        df = pd.DataFrame(
+            {
+                "pair_id": [f"{set_name}{i:08d}" for i in range(n)],
+                "split": "train",
+                "set": set_name,
+                "scene": [f"s{x:02d}" for x in sc],
+                "image_a": [f"commons:{x * per + y}" for x, y in zip(sc, a, strict=True)],
+                "image_b": [f"commons:{x * per + y}" for x, y in zip(sc, b, strict=True)],
+                "path_a": [
+                    f"scenes/s{x:02d}/images/{y:05d}.jpg" for x, y in zip(sc, a, strict=True)
+                ],
+                "path_b": [
+                    f"scenes/s{x:02d}/images/{y:05d}.jpg" for x, y in zip(sc, b, strict=True)
+                ],
+                "sha1_a": "0" * 40,
+                "sha1_b": "0" * 40,
+                "label": rng.integers(0, 2, n).astype("int8"),
+                "n_raw_matches": 100,
+                "n_inliers": 50,
+                "n_kp_a": 4000,
+                "n_kp_b": 4000,
+                "source": "natural",
+                "flipped": None,
+            }
+        )
+        write_table(
+            pa.Table.from_pandas(df, schema=schemas.MANIFEST, preserve_index=False),
+            manifest / f"{set_name}.parquet",
+        )
     (manifest / "card.json").write_text(json.dumps({"publish": {"name": "bench"}}))
     return manifest
 
@@ -109,8 +131,10 @@ def main() -> None:
         size = sum(p.stat().st_size for p in shards) / 1e9
         dg_s, dg_mb = timed(*cmd, "--format", "doppelgangers", "--out", f"{tmp}/dg")
     print(f"{args.pairs:,} pairs, {args.images:,} photos of {args.side} px")
-    print(f"export --format hf:            {hf_s:7.1f} s, peak RSS {hf_mb:6.0f} MB, "
-          f"{len(shards)} shards, {size:.2f} GB ({size * 1e3 / hf_s:.0f} MB/s)")  # fmt: skip
+    print(
+        f"export --format hf:            {hf_s:7.1f} s, peak RSS {hf_mb:6.0f} MB, "
+        f"{len(shards)} shards, {size:.2f} GB ({size * 1e3 / hf_s:.0f} MB/s)"
+    )
     print(f"export --format doppelgangers: {dg_s:7.1f} s, peak RSS {dg_mb:6.0f} MB (links)")
     print(f"hf / doppelgangers: {hf_s / dg_s:.1f}x the time")
 

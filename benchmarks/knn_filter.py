@@ -64,16 +64,32 @@ def scene_folder(root: Path, n: int, n_pairs: int, local: bool = True) -> tuple[
     scene.mkdir(parents=True)
     images = pd.DataFrame({name: None for name in schemas.IMAGES.names}, index=range(n))
     local = [f"images/{i}.jpg" for i in range(n)]
-    images = images.assign(scene="big", image_id=ids, local_path=local, direction=labels,
-                           status="ok", categories=[[] for _ in range(n)])  # fmt: skip
+    images = images.assign(
+        scene="big",
+        image_id=ids,
+        local_path=local,
+        direction=labels,
+        status="ok",
+        categories=[[] for _ in range(n)],
+    )
     write_frame(images, schemas.IMAGES, scene / "images.parquet")
     la, lb = labels[a], labels[b]
-    pairs = pd.DataFrame({
-        "scene": "big", "image_a": ids[a], "image_b": ids[b], "n_kp_a": 4000, "n_kp_b": 4000,
-        "n_raw_matches": inliers + 10, "n_inliers": inliers, "config": "UNCALIBRATED",
-        "verified": True, "direction_a": la, "direction_b": lb,
-        "label": (la == lb).astype("int8"),
-    })  # fmt: skip
+    pairs = pd.DataFrame(
+        {
+            "scene": "big",
+            "image_a": ids[a],
+            "image_b": ids[b],
+            "n_kp_a": 4000,
+            "n_kp_b": 4000,
+            "n_raw_matches": inliers + 10,
+            "n_inliers": inliers,
+            "config": "UNCALIBRATED",
+            "verified": True,
+            "direction_a": la,
+            "direction_b": lb,
+            "label": (la == lb).astype("int8"),
+        }
+    )
     write_frame(pairs, schemas.PAIRS, scene / "pairs.parquet")
     return scene, {str(ids[i]) for i in planted}
 
@@ -86,8 +102,10 @@ def command(args: argparse.Namespace) -> None:
     with tempfile.TemporaryDirectory(dir=Path(__file__).parent) as tmp:
         t = time.perf_counter()
         scene, planted = scene_folder(Path(tmp), args.images, args.pairs, not args.random)
-        print(f"made {args.images:,} images, {args.pairs:,} pairs in "
-              f"{time.perf_counter() - t:.0f} s", flush=True)  # fmt: skip
+        print(
+            f"made {args.images:,} images, {args.pairs:,} pairs in {time.perf_counter() - t:.0f} s",
+            flush=True,
+        )
         cmd = [sys.executable, "-m", "doppel_data.cli", "filter", str(scene)]
         t = time.perf_counter()
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -96,14 +114,29 @@ def command(args: argparse.Namespace) -> None:
         assert status == 0, "filter failed"
         votes = pd.read_parquet(scene / "suspicious.parquet")
         flagged = set(votes.loc[votes["flagged"], "image_id"])
-        print(f"doppel-data filter (whole command): {seconds:.1f} s, peak RSS "
-              f"{usage.ru_maxrss / 1024:.0f} MiB; planted {len(planted)}, flagged {len(flagged)},"
-              f" of them planted {len(flagged & planted)}", flush=True)  # fmt: skip
+        print(
+            f"doppel-data filter (whole command): {seconds:.1f} s, peak RSS "
+            f"{usage.ru_maxrss / 1024:.0f} MiB; planted {len(planted)}, flagged {len(flagged)},"
+            f" of them planted {len(flagged & planted)}",
+            flush=True,
+        )
         if args.profile:
             prof = Path(tmp) / "filter.prof"
-            subprocess.run([sys.executable, "-m", "cProfile", "-o", str(prof), "-m",
-                            "doppel_data.cli", "filter", str(scene)], check=True,
-                           capture_output=True)  # fmt: skip
+            subprocess.run(
+                [
+                    sys.executable,
+                    "-m",
+                    "cProfile",
+                    "-o",
+                    str(prof),
+                    "-m",
+                    "doppel_data.cli",
+                    "filter",
+                    str(scene),
+                ],
+                check=True,
+                capture_output=True,
+            )
             import pstats
 
             pstats.Stats(str(prof)).sort_stats("cumulative").print_stats(25)
@@ -116,8 +149,9 @@ def main() -> None:
     parser.add_argument("--reference", action="store_true")
     parser.add_argument("--command", action="store_true")
     parser.add_argument("--profile", action="store_true", help="--command: profile one more run")
-    parser.add_argument("--random", action="store_true",
-                        help="--command: partners anywhere on the facade")  # fmt: skip
+    parser.add_argument(
+        "--random", action="store_true", help="--command: partners anywhere on the facade"
+    )
     args = parser.parse_args()
     if args.command:
         args.images, args.pairs = args.images or 100_000, args.pairs or 10_000_000
@@ -131,8 +165,9 @@ def main() -> None:
     same = truth[a] == truth[b]
     inliers = np.where(same, rng.integers(50, 300, a.size), rng.integers(15, 40, a.size))
     ids = np.array([f"i{x}" for x in range(n)])
-    pairs = pd.DataFrame({"image_a": ids[a], "image_b": ids[b], "n_inliers": inliers,
-                          "verified": True})  # fmt: skip
+    pairs = pd.DataFrame(
+        {"image_a": ids[a], "image_b": ids[b], "n_inliers": inliers, "verified": True}
+    )
     labels = truth.copy()
     planted = rng.choice(n, n // 100, replace=False)
     labels[planted] = np.where(labels[planted] == "north", "south", "north")
@@ -142,19 +177,24 @@ def main() -> None:
     seconds = time.perf_counter() - t
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     found = set(np.flatnonzero(votes["flagged"]))
-    print(f"{n:,} images, {args.pairs:,} pairs: {seconds:.1f} s, peak RSS {peak / 1024:.0f} MiB "
-          f"({(peak - before) / 1024:.0f} MiB over the input); planted {len(planted)}, "
-          f"flagged {len(found)}, of them planted {len(found & set(planted))}")  # fmt: skip
+    print(
+        f"{n:,} images, {args.pairs:,} pairs: {seconds:.1f} s, peak RSS {peak / 1024:.0f} MiB "
+        f"({(peak - before) / 1024:.0f} MiB over the input); planted {len(planted)}, "
+        f"flagged {len(found)}, of them planted {len(found & set(planted))}"
+    )
     if args.reference:
         t = time.perf_counter()
         old = reference_flags(ids, labels, pairs, FilterConfig())
         same = (old == votes["flagged"].to_numpy()).all()
-        print(f"brute-force cosine: {time.perf_counter() - t:.1f} s; same verdicts: {same} "
-              f"({int(old.sum())} flagged)")  # fmt: skip
+        print(
+            f"brute-force cosine: {time.perf_counter() - t:.1f} s; same verdicts: {same} "
+            f"({int(old.sum())} flagged)"
+        )
 
 
-def reference_flags(ids: np.ndarray, labels: np.ndarray, pairs: pd.DataFrame,
-                    config: FilterConfig) -> np.ndarray:  # fmt: skip
+def reference_flags(
+    ids: np.ndarray, labels: np.ndarray, pairs: pd.DataFrame, config: FilterConfig
+) -> np.ndarray:
     """The verdicts by exhaustive cosine neighbours of the adjacency rows."""
     import scipy.sparse as sp
     from sklearn.neighbors import NearestNeighbors

@@ -141,26 +141,49 @@ def side_by_side(name: str, ours: list[str], bare: list[str], n: int, root: Path
             cmd = [*cmd, "--cache", str(cache)]
         times[side].append(timed(cmd))
     b, o = min(times["bare"]), min(times["ours"])
-    print(f"{name}: doppel-data matches {o:.1f} s ({n / o:.2f} pairs/s), bare kornia loop "
-          f"{b:.1f} s ({n / b:.2f} pairs/s): {o / b:.3f}x (best of 2 each, {n} pairs, "
-          "model load included; runs: bare " + ", ".join(f"{x:.1f}" for x in times["bare"])
-          + " s, ours " + ", ".join(f"{x:.1f}" for x in times["ours"]) + " s)",
-          flush=True)  # fmt: skip
+    print(
+        f"{name}: doppel-data matches {o:.1f} s ({n / o:.2f} pairs/s), bare kornia loop "
+        f"{b:.1f} s ({n / b:.2f} pairs/s): {o / b:.3f}x (best of 2 each, {n} pairs, "
+        "model load included; runs: bare "
+        + ", ".join(f"{x:.1f}" for x in times["bare"])
+        + " s, ours "
+        + ", ".join(f"{x:.1f}" for x in times["ours"])
+        + " s)",
+        flush=True,
+    )
 
 
 def lightglue(cli: list[str], m: Path, root: Path, args: argparse.Namespace) -> None:
     t = time.perf_counter()
-    subprocess.run([*cli, str(m), "--matcher", "colmap", "--cache", str(root / "c")],
-                   check=True, capture_output=True)  # fmt: skip
+    subprocess.run(
+        [*cli, str(m), "--matcher", "colmap", "--cache", str(root / "c")],
+        check=True,
+        capture_output=True,
+    )
     n = pair_list(m, root / "lg_pairs.txt")
     print(f"colmap: {n / (time.perf_counter() - t):.1f} pairs/s (whole command)")
     side_by_side(
         "lightglue (sift)",
-        [*cli, str(m), "--matcher", "lightglue", "--weights", str(root / "lightglue.pt"),
-         "--device", args.device],
-        [sys.executable, str(root / "lightglue.py"), str(root / "lg_pairs.txt"),
-         str(root / "lightglue.pt"), args.device], n, root,
-    )  # fmt: skip
+        [
+            *cli,
+            str(m),
+            "--matcher",
+            "lightglue",
+            "--weights",
+            str(root / "lightglue.pt"),
+            "--device",
+            args.device,
+        ],
+        [
+            sys.executable,
+            str(root / "lightglue.py"),
+            str(root / "lg_pairs.txt"),
+            str(root / "lightglue.pt"),
+            args.device,
+        ],
+        n,
+        root,
+    )
 
 
 def loftr(cli: list[str], root: Path, args: argparse.Namespace) -> None:
@@ -168,11 +191,29 @@ def loftr(cli: list[str], root: Path, args: argparse.Namespace) -> None:
     n = pair_list(m, root / "loftr_pairs.txt")
     side_by_side(
         f"loftr (--batch {args.batch})",
-        [*cli, str(m), "--matcher", "loftr", "--weights", str(root / "loftr.pt"),
-         "--device", args.device, "--batch", str(args.batch)],
-        [sys.executable, str(root / "loftr.py"), str(root / "loftr_pairs.txt"),
-         str(root / "loftr.pt"), str(args.batch), args.device], n, root,
-    )  # fmt: skip
+        [
+            *cli,
+            str(m),
+            "--matcher",
+            "loftr",
+            "--weights",
+            str(root / "loftr.pt"),
+            "--device",
+            args.device,
+            "--batch",
+            str(args.batch),
+        ],
+        [
+            sys.executable,
+            str(root / "loftr.py"),
+            str(root / "loftr_pairs.txt"),
+            str(root / "loftr.pt"),
+            str(args.batch),
+            args.device,
+        ],
+        n,
+        root,
+    )
 
 
 def main() -> None:

@@ -29,9 +29,12 @@ def main(scene_dir: Path) -> None:
     db.unlink(missing_ok=True)
     colmap.quiet()
     pycolmap.extract_features(
-        db, scene_dir, image_names=names, camera_mode=pycolmap.CameraMode.PER_IMAGE,
+        db,
+        scene_dir,
+        image_names=names,
+        camera_mode=pycolmap.CameraMode.PER_IMAGE,
         extraction_options=colmap.extraction_options(colmap.ColmapConfig()),
-    )  # fmt: skip
+    )
     with tempfile.NamedTemporaryFile("w", suffix=".txt") as f:
         f.write("".join(f"{a} {b}\n" for a, b in itertools.combinations(names, 2)))
         f.flush()
@@ -39,8 +42,12 @@ def main(scene_dir: Path) -> None:
         pairing.match_list_path = f.name
         matching = pycolmap.FeatureMatchingOptions()
         matching.max_num_matches = 8192 * 4
-        pycolmap.match_image_pairs(db, matching_options=matching, pairing_options=pairing,
-                                   verification_options=colmap.verification_options())  # fmt: skip
+        pycolmap.match_image_pairs(
+            db,
+            matching_options=matching,
+            pairing_options=pairing,
+            verification_options=colmap.verification_options(),
+        )
 
 
 if __name__ == "__main__":

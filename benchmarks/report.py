@@ -36,26 +36,44 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         manifest = Path(tmp) / "manifest"
         label = rng.integers(0, 2, n)
-        df = pd.DataFrame({
-            "pair_id": [f"{k:016x}" for k in range(n)], "split": "train", "set": "train",
-            "scene": np.array([f"scene_{k:03d}" for k in range(222)])[rng.integers(0, 222, n)],
-            "image_a": rng.integers(0, 76_000, n).astype(str),
-            "image_b": rng.integers(0, 76_000, n).astype(str),
-            "path_a": "scenes/x/images/a.jpg", "path_b": "scenes/x/images/b.jpg",
-            "sha1_a": "0" * 40, "sha1_b": "1" * 40, "label": label.astype(np.int8),
-            "n_raw_matches": rng.integers(1, 800, n),
-            "n_inliers": rng.integers(0, 400, n) + 100 * label,
-            "n_kp_a": rng.integers(500, 8192, n), "n_kp_b": rng.integers(500, 8192, n),
-            "source": "natural", "flipped": None,
-        })  # fmt: skip
+        df = pd.DataFrame(
+            {
+                "pair_id": [f"{k:016x}" for k in range(n)],
+                "split": "train",
+                "set": "train",
+                "scene": np.array([f"scene_{k:03d}" for k in range(222)])[rng.integers(0, 222, n)],
+                "image_a": rng.integers(0, 76_000, n).astype(str),
+                "image_b": rng.integers(0, 76_000, n).astype(str),
+                "path_a": "scenes/x/images/a.jpg",
+                "path_b": "scenes/x/images/b.jpg",
+                "sha1_a": "0" * 40,
+                "sha1_b": "1" * 40,
+                "label": label.astype(np.int8),
+                "n_raw_matches": rng.integers(1, 800, n),
+                "n_inliers": rng.integers(0, 400, n) + 100 * label,
+                "n_kp_a": rng.integers(500, 8192, n),
+                "n_kp_b": rng.integers(500, 8192, n),
+                "source": "natural",
+                "flipped": None,
+            }
+        )
         for s in ("train", "train_flip", "train_megadepth", "test"):
             part = df if s == "train" else df.iloc[:0]
-            write_table(pa.Table.from_pandas(part, schema=schemas.MANIFEST, preserve_index=False),
-                        manifest / f"{s}.parquet")  # fmt: skip
+            write_table(
+                pa.Table.from_pandas(part, schema=schemas.MANIFEST, preserve_index=False),
+                manifest / f"{s}.parquet",
+            )
         markers.write(manifest, "split", settings="benchmark", inputs={})  # as if split wrote it
         del df
-        cmd = [sys.executable, "-m", "doppel_data.cli", "report", str(manifest), "--out",
-               str(Path(tmp) / "report")]  # fmt: skip
+        cmd = [
+            sys.executable,
+            "-m",
+            "doppel_data.cli",
+            "report",
+            str(manifest),
+            "--out",
+            str(Path(tmp) / "report"),
+        ]
         t = time.perf_counter()
         subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
         seconds = time.perf_counter() - t

@@ -106,20 +106,25 @@ def variants(scene: Path, exhaustive: pd.DataFrame, args: argparse.Namespace) ->
     row = {n: i for i, n in enumerate(names)}
     path = dict(zip(images["image_id"], images["local_path"], strict=True))
     v = exhaustive[exhaustive["verified"]]
-    want = {tuple(sorted((row[path[a]], row[path[b]])))
-            for a, b in zip(v["image_a"], v["image_b"], strict=True)}  # fmt: skip
+    want = {
+        tuple(sorted((row[path[a]], row[path[b]])))
+        for a, b in zip(v["image_a"], v["image_b"], strict=True)
+    }
     db = Database(scene / "colmap" / "database.db")
     for seed in range(args.seeds):
         rng = np.random.default_rng(seed)
         centres = retrieval.visual_words(db, names, rng)
-        plain = np.stack([retrieval.vlad(d, centres, unit_residuals=False)
-                          for d in db.iter_descriptors(names)])  # fmt: skip
+        plain = np.stack(
+            [retrieval.vlad(d, centres, unit_residuals=False) for d in db.iter_descriptors(names)]
+        )
         full = np.stack([retrieval.vlad(d, centres) for d in db.iter_descriptors(names)])
         shares = []
         for label, x, dims, whiten in (
-            ("residuals not normalised", plain, 0, False), ("float16", full, 0, False),
-            ("PCA 128", full, 128, False), ("PCA-whitened 128", full, 128, True),
-        ):  # fmt: skip
+            ("residuals not normalised", plain, 0, False),
+            ("float16", full, 0, False),
+            ("PCA 128", full, 128, False),
+            ("PCA-whitened 128", full, 128, True),
+        ):
             x = x.astype(np.float16).astype(np.float32)
             if dims:
                 centred = x - x.mean(axis=0)

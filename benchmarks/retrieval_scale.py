@@ -94,8 +94,10 @@ def main() -> None:
         t = time.perf_counter()
         names = make(scene / "colmap" / "database.db", args.images, args.features)
         size = (scene / "colmap" / "database.db").stat().st_size / 2**30
-        print(f"database: {args.images:,} images x {args.features:,} descriptors, {size:.1f} GiB, "
-              f"written in {time.perf_counter() - t:.0f} s")  # fmt: skip
+        print(
+            f"database: {args.images:,} images x {args.features:,} descriptors, {size:.1f} GiB, "
+            f"written in {time.perf_counter() - t:.0f} s"
+        )
         (scene / "names.json").write_text(json.dumps(names))
         child = [sys.executable, __file__, "--candidates", str(scene), "--k", str(args.k)]
         out = subprocess.run(child, capture_output=True, text=True, check=True)
@@ -105,8 +107,10 @@ def main() -> None:
         b = np.array([int(x[7:13]) for x in found[:, 1]])
         same = int((a // PLACE == b // PLACE).sum())
         want = args.images // PLACE * PLACE * (PLACE - 1) // 2
-        print(f"retrieval + candidates file (k={args.k}): {result['seconds']:.0f} s, peak RSS "
-              f"{result['peak_mib']:,.0f} MiB; {len(found):,} candidate pairs")  # fmt: skip
+        print(
+            f"retrieval + candidates file (k={args.k}): {result['seconds']:.0f} s, peak RSS "
+            f"{result['peak_mib']:,.0f} MiB; {len(found):,} candidate pairs"
+        )
         print(f"recovers {same:,}/{want:,} = {same / want:.3f} of the same-place pairs")
 
 

@@ -38,25 +38,59 @@ def make(scene: Path, n: int) -> None:
     for i in range(n):
         pixels = rng.integers(0, 255, (600 // 8, 800 // 8, 3), dtype=np.uint8)
         Image.fromarray(pixels).resize((800, 600)).save(scene / "images" / f"{i}.jpg")
-    images = pd.DataFrame({"image_id": ids, "local_path": [f"images/{i}.jpg" for i in range(n)],
-                           "sha1": None, "direction": dirs, "status": "ok"})  # fmt: skip
-    write_table(pa.Table.from_pandas(images, schemas.IMAGES_READ, preserve_index=False),
-                scene / "images.parquet")  # fmt: skip
+    images = pd.DataFrame(
+        {
+            "image_id": ids,
+            "local_path": [f"images/{i}.jpg" for i in range(n)],
+            "sha1": None,
+            "direction": dirs,
+            "status": "ok",
+        }
+    )
+    write_table(
+        pa.Table.from_pandas(images, schemas.IMAGES_READ, preserve_index=False),
+        scene / "images.parquet",
+    )
     nbrs = [[ids[(i + k) % n] for k in range(1, 6)] for i in range(n)]
-    rows = [{"scene": scene.name, "image_a": min(ids[i], b), "image_b": max(ids[i], b),
-             "n_kp_a": 900, "n_kp_b": 900, "n_raw_matches": 100, "n_inliers": 50,
-             "config": "CALIBRATED", "verified": True, "direction_a": None, "direction_b": None,
-             "label": None} for i in range(n) for b in nbrs[i]]  # fmt: skip
+    rows = [
+        {
+            "scene": scene.name,
+            "image_a": min(ids[i], b),
+            "image_b": max(ids[i], b),
+            "n_kp_a": 900,
+            "n_kp_b": 900,
+            "n_raw_matches": 100,
+            "n_inliers": 50,
+            "config": "CALIBRATED",
+            "verified": True,
+            "direction_a": None,
+            "direction_b": None,
+            "label": None,
+        }
+        for i in range(n)
+        for b in nbrs[i]
+    ]
     pairs = pd.DataFrame(rows).drop_duplicates(["image_a", "image_b"])
-    write_table(pa.Table.from_pandas(pairs, schemas.PAIRS, preserve_index=False),
-                scene / "pairs.parquet")  # fmt: skip
-    votes = pd.DataFrame({"image_id": ids, "direction": dirs, "neighbours": nbrs,
-                          "neighbour_directions": [[str(dirs[(i + k) % n]) for k in range(1, 6)]
-                                                   for i in range(n)],
-                          "agreement": 0.0, "flagged": True,
-                          "kept_by_geometry": False})  # fmt: skip
-    write_table(pa.Table.from_pandas(votes, schemas.SUSPICIOUS, preserve_index=False),
-                scene / "suspicious.parquet")  # fmt: skip
+    write_table(
+        pa.Table.from_pandas(pairs, schemas.PAIRS, preserve_index=False), scene / "pairs.parquet"
+    )
+    votes = pd.DataFrame(
+        {
+            "image_id": ids,
+            "direction": dirs,
+            "neighbours": nbrs,
+            "neighbour_directions": [
+                [str(dirs[(i + k) % n]) for k in range(1, 6)] for i in range(n)
+            ],
+            "agreement": 0.0,
+            "flagged": True,
+            "kept_by_geometry": False,
+        }
+    )
+    write_table(
+        pa.Table.from_pandas(votes, schemas.SUSPICIOUS, preserve_index=False),
+        scene / "suspicious.parquet",
+    )
 
 
 def main() -> None:
@@ -67,16 +101,21 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         scenes = Path(tmp) / "scenes"
         make(scenes / "big", args.images)
-        server = subprocess.Popen([sys.executable, "-m", "doppel_data.cli", "review",
-                                   str(scenes)], stdout=subprocess.PIPE, text=True)  # fmt: skip
+        server = subprocess.Popen(
+            [sys.executable, "-m", "doppel_data.cli", "review", str(scenes)],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
         try:
             address = server.stdout.readline().strip()
             t = time.perf_counter()
             n = len(requests.get(address + "api/items", timeout=60).json()["items"])
             listing = time.perf_counter() - t
-            loaded = ("return document.images.length == 6 && Array.from(document.images)"
-                      ".every(i => i.complete && i.naturalWidth > 0) && "
-                      "document.getElementById('where').textContent.split(' ')[0];")  # fmt: skip
+            loaded = (
+                "return document.images.length == 6 && Array.from(document.images)"
+                ".every(i => i.complete && i.naturalWidth > 0) && "
+                "document.getElementById('where').textContent.split(' ')[0];"
+            )
             with chromium(Path(tmp) / "profile") as browser:
                 t = time.perf_counter()
                 browser.get(address)
@@ -90,9 +129,11 @@ def main() -> None:
         finally:
             server.terminate()
             server.wait(10)
-    print(f"{n:,} items: listing {listing:.2f} s, page ready {first:.2f} s, "
-          f"{per_step * 1000:.0f} ms a step (key press to 6 thumbnails shown), "
-          f"{args.steps} steps")  # fmt: skip
+    print(
+        f"{n:,} items: listing {listing:.2f} s, page ready {first:.2f} s, "
+        f"{per_step * 1000:.0f} ms a step (key press to 6 thumbnails shown), "
+        f"{args.steps} steps"
+    )
 
 
 if __name__ == "__main__":

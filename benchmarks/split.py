@@ -42,12 +42,20 @@ def make_scene(
     a = rng.integers(0, n_img, n_pairs)
     b = (a + rng.integers(1, n_img, n_pairs)) % n_img
     lo, hi = np.minimum(a, b), np.maximum(a, b)
-    pairs = pd.DataFrame({
-        "scene": name, "image_a": ids[lo], "image_b": ids[hi],
-        "n_kp_a": 4000, "n_kp_b": 4000, "n_raw_matches": rng.integers(1, 500, n_pairs),
-        "n_inliers": rng.integers(0, 400, n_pairs), "config": "UNCALIBRATED",
-        "direction_a": dirs[lo], "direction_b": dirs[hi],
-    }).drop_duplicates(["image_a", "image_b"])  # fmt: skip
+    pairs = pd.DataFrame(
+        {
+            "scene": name,
+            "image_a": ids[lo],
+            "image_b": ids[hi],
+            "n_kp_a": 4000,
+            "n_kp_b": 4000,
+            "n_raw_matches": rng.integers(1, 500, n_pairs),
+            "n_inliers": rng.integers(0, 400, n_pairs),
+            "config": "UNCALIBRATED",
+            "direction_a": dirs[lo],
+            "direction_b": dirs[hi],
+        }
+    ).drop_duplicates(["image_a", "image_b"])
     pairs["verified"] = pairs["n_inliers"] >= 15
     pairs["label"] = (pairs["direction_a"] == pairs["direction_b"]).astype("Int8")
     scene = root / name
@@ -64,24 +72,33 @@ def make_scene(
             "kept_by_geometry": False,
         }
     )
-    write_table(pa.Table.from_pandas(votes, schema=schemas.SUSPICIOUS, preserve_index=False),
-                scene / "suspicious.parquet")  # fmt: skip
-    write_table(pa.Table.from_pandas(pairs[schemas.PAIRS.names], schema=schemas.PAIRS,
-                                     preserve_index=False), scene / "pairs.parquet")  # fmt: skip
+    write_table(
+        pa.Table.from_pandas(votes, schema=schemas.SUSPICIOUS, preserve_index=False),
+        scene / "suspicious.parquet",
+    )
+    write_table(
+        pa.Table.from_pandas(
+            pairs[schemas.PAIRS.names], schema=schemas.PAIRS, preserve_index=False
+        ),
+        scene / "pairs.parquet",
+    )
     images = pd.DataFrame({k: None for k in schemas.IMAGES.names}, index=range(n_img))
     images["image_id"], images["sha1"], images["status"] = ids, sha1, "ok"
     images["local_path"] = [f"images/{s}.jpg" for s in sha1]
     images["license"], images["artist"] = "CC BY-SA 4.0", "A. Photographer"  # the rule keeps
-    write_table(pa.Table.from_pandas(images, schema=schemas.IMAGES, preserve_index=False),
-                scene / "images.parquet")  # fmt: skip
+    write_table(
+        pa.Table.from_pandas(images, schema=schemas.IMAGES, preserve_index=False),
+        scene / "images.parquet",
+    )
     stages.complete("mine-pairs", MineConfig(), Scene(scene))  # as if mined here
     if flips:
         write_flips(Scene(scene), pairs, images, rng)
     return list(sha1)
 
 
-def write_flips(scene: Scene, pairs: pd.DataFrame, images: pd.DataFrame,
-                rng: np.random.Generator) -> None:  # fmt: skip
+def write_flips(
+    scene: Scene, pairs: pd.DataFrame, images: pd.DataFrame, rng: np.random.Generator
+) -> None:
     """As flip writes them: a mirror of image_b for a sample of the positives."""
     pos = pairs[pairs["label"] == 1]
     flips = pos.sample(min(len(pos), 2000), random_state=int(rng.integers(2**31))).copy()
@@ -91,10 +108,16 @@ def write_flips(scene: Scene, pairs: pd.DataFrame, images: pd.DataFrame,
     mirrored = images.copy()
     mirrored["image_id"] = mirrored["image_id"] + FLIP_SUFFIX
     mirrored["local_path"] = "flip/" + mirrored["local_path"]
-    write_table(pa.Table.from_pandas(mirrored, schema=schemas.IMAGES, preserve_index=False),
-                scene.flip_images)  # fmt: skip
-    write_table(pa.Table.from_pandas(flips[schemas.FLIP_PAIRS.names], schema=schemas.FLIP_PAIRS,
-                                     preserve_index=False), scene.flip_pairs)  # fmt: skip
+    write_table(
+        pa.Table.from_pandas(mirrored, schema=schemas.IMAGES, preserve_index=False),
+        scene.flip_images,
+    )
+    write_table(
+        pa.Table.from_pandas(
+            flips[schemas.FLIP_PAIRS.names], schema=schemas.FLIP_PAIRS, preserve_index=False
+        ),
+        scene.flip_pairs,
+    )
     stages.complete("flip", FlipConfig(), scene)
 
 
@@ -116,13 +139,16 @@ def main() -> None:
         names = [f"scene_{k:03d}" for k in range(args.scenes)]
         sha1s = []
         for k, name in enumerate(names):
-            sha1s += make_scene(root, name, args.pairs // args.scenes, rng,
-                                flips=args.flips and k >= 16)  # fmt: skip
+            sha1s += make_scene(
+                root, name, args.pairs // args.scenes, rng, flips=args.flips and k >= 16
+            )
         hashes = rng.integers(0, 2**63, len(sha1s), dtype=np.int64).astype(np.uint64)
         write_table(pa.table({"sha1": sha1s, "dhash": hashes}), root / "phash.parquet")
         lm = Path(tmp) / "landmarks.csv"
-        lm.write_text("scene,category,split\n" + "".join(
-            f"{n},x,{'test' if k < 16 else 'train'}\n" for k, n in enumerate(names)))  # fmt: skip
+        lm.write_text(
+            "scene,category,split\n"
+            + "".join(f"{n},x,{'test' if k < 16 else 'train'}\n" for k, n in enumerate(names))
+        )
         out = Path(tmp) / "manifest"
         if args.keep:
             print(
@@ -130,8 +156,20 @@ def main() -> None:
                 f"--landmarks {lm} --phash-threshold 2 --out {out}"
             )
             return
-        cmd = [sys.executable, "-m", "doppel_data.cli", "split", "--scenes", str(root),
-               "--landmarks", str(lm), "--phash-threshold", "2", "--out", str(out)]  # fmt: skip
+        cmd = [
+            sys.executable,
+            "-m",
+            "doppel_data.cli",
+            "split",
+            "--scenes",
+            str(root),
+            "--landmarks",
+            str(lm),
+            "--phash-threshold",
+            "2",
+            "--out",
+            str(out),
+        ]
         t = time.perf_counter()
         subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
         seconds = time.perf_counter() - t
@@ -141,12 +179,17 @@ def main() -> None:
             import pstats
 
             prof = Path(tmp) / "split.prof"
-            subprocess.run([sys.executable, "-m", "cProfile", "-o", str(prof), *cmd[1:-1],
-                            str(out) + "2"], check=True, stdout=subprocess.DEVNULL)  # fmt: skip
+            subprocess.run(
+                [sys.executable, "-m", "cProfile", "-o", str(prof), *cmd[1:-1], str(out) + "2"],
+                check=True,
+                stdout=subprocess.DEVNULL,
+            )
             pstats.Stats(str(prof)).sort_stats("cumulative").print_stats(40)
             pstats.Stats(str(prof)).sort_stats("tottime").print_stats(25)
-    print(f"{args.pairs:,} candidate pairs over {args.scenes} scenes: split in {seconds:.1f} s "
-          f"(the CLI, in a child process), peak RSS {peak:,.0f} MiB; rows {sizes}")  # fmt: skip
+    print(
+        f"{args.pairs:,} candidate pairs over {args.scenes} scenes: split in {seconds:.1f} s "
+        f"(the CLI, in a child process), peak RSS {peak:,.0f} MiB; rows {sizes}"
+    )
 
 
 if __name__ == "__main__":

@@ -28,8 +28,9 @@ from doppel_data.split import rows
 
 
 def test_pairs(scene: Scene) -> pd.DataFrame:
-    pairs = rows.candidates(scene, scene.pairs, unverified=False, flagged=scene.flagged(),
-                            refused=set())  # fmt: skip
+    pairs = rows.candidates(
+        scene, scene.pairs, unverified=False, flagged=scene.flagged(), refused=set()
+    )
     return rows.balanced(
         pairs, None, scene_rng(0, scene.name), strict=True, presorted=True
     ).to_pandas()
@@ -38,19 +39,25 @@ def test_pairs(scene: Scene) -> pd.DataFrame:
 def measure(difficulty: float, n_scenes: int, views: int, root: Path) -> dict:
     frames, t = [], time.perf_counter()
     for seed in range(n_scenes):
-        config = synth.SynthConfig(scene=f"d{difficulty:g}_{seed}", seed=100 + seed,
-                                   views=views, difficulty=difficulty)  # fmt: skip
+        config = synth.SynthConfig(
+            scene=f"d{difficulty:g}_{seed}", seed=100 + seed, views=views, difficulty=difficulty
+        )
         scene = Scene(synth.run(config, root))
         mine.run(mine.MineConfig(max_num_features=2048), scene)
         frames.append(test_pairs(scene))
     df = pd.concat(frames, ignore_index=True)
     b = baseline(df)
     neg, pos = df[df["label"] == 0]["n_inliers"], df[df["label"] == 1]["n_inliers"]
-    return {"difficulty": difficulty, "pairs": len(df), "ap_matches": b["matches"]["ap_mean"],
-            "ap_ratio": b["ratio"]["ap_mean"], "scored": b["matches"]["scenes_scored"],
-            "neg_median": float(np.median(neg)) if len(neg) else None,
-            "pos_median": float(np.median(pos)) if len(pos) else None,
-            "seconds": round(time.perf_counter() - t, 1)}  # fmt: skip
+    return {
+        "difficulty": difficulty,
+        "pairs": len(df),
+        "ap_matches": b["matches"]["ap_mean"],
+        "ap_ratio": b["ratio"]["ap_mean"],
+        "scored": b["matches"]["scenes_scored"],
+        "neg_median": float(np.median(neg)) if len(neg) else None,
+        "pos_median": float(np.median(pos)) if len(pos) else None,
+        "seconds": round(time.perf_counter() - t, 1),
+    }
 
 
 def main() -> None:
@@ -62,10 +69,13 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for d in args.difficulty:
             r = measure(d, args.scenes, args.views, Path(tmp))
-            print(f"difficulty {r['difficulty']:.2f}: #matches AP {r['ap_matches']}, %matches "
-                  f"AP {r['ap_ratio']} over {r['scored']} scenes, {r['pairs']} test pairs; "
-                  f"median verified matches: negatives {r['neg_median']}, positives "
-                  f"{r['pos_median']} ({r['seconds']} s)", flush=True)  # fmt: skip
+            print(
+                f"difficulty {r['difficulty']:.2f}: #matches AP {r['ap_matches']}, %matches "
+                f"AP {r['ap_ratio']} over {r['scored']} scenes, {r['pairs']} test pairs; "
+                f"median verified matches: negatives {r['neg_median']}, positives "
+                f"{r['pos_median']} ({r['seconds']} s)",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

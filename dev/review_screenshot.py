@@ -30,14 +30,19 @@ def main() -> None:
         scenes = Path(tmp) / "scenes"
         cfg = synth.SynthConfig(scene="arch", seed=1, views=6, mislabel=2, difficulty=0.0)
         mine.run(mine.MineConfig(), synth.run(cfg, scenes))
-        server = subprocess.Popen([sys.executable, "-m", "doppel_data.cli", "review",
-                                   str(scenes)], stdout=subprocess.PIPE, text=True)  # fmt: skip
+        server = subprocess.Popen(
+            [sys.executable, "-m", "doppel_data.cli", "review", str(scenes)],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
         try:
             address = server.stdout.readline().strip()
             with chromium(Path(tmp) / "profile") as browser:
                 browser.get(address)
-                loaded = ("return document.images.length > 1 && Array.from(document.images)"
-                          ".every(i => i.complete && i.naturalWidth > 0);")  # fmt: skip
+                loaded = (
+                    "return document.images.length > 1 && Array.from(document.images)"
+                    ".every(i => i.complete && i.naturalWidth > 0);"
+                )
                 browser.wait(lambda: browser.run(loaded))
                 shot = browser.screenshot(args.out.resolve())
         finally:

@@ -76,8 +76,14 @@ def _params(config_cls: type) -> list[inspect.Parameter]:
         else:
             decls = [meta["flag"]] if meta.get("flag") else []
             info = typer.Option(*decls, help=meta["help"], envvar=meta.get("envvar"))
-        params.append(inspect.Parameter(f.name, inspect.Parameter.KEYWORD_ONLY, default=default,
-                                        annotation=Annotated[hints[f.name], info]))  # fmt: skip
+        params.append(
+            inspect.Parameter(
+                f.name,
+                inspect.Parameter.KEYWORD_ONLY,
+                default=default,
+                annotation=Annotated[hints[f.name], info],
+            )
+        )
     return params
 
 
@@ -87,15 +93,30 @@ def stage_command(stage: stages.Stage) -> None:
     params = _params(config_cls)
     target = _target(stage)
     for pname, (ptype, info) in target.items():
-        params.append(inspect.Parameter(pname, inspect.Parameter.KEYWORD_ONLY,
-                                        annotation=Annotated[ptype, info]))  # fmt: skip
+        params.append(
+            inspect.Parameter(
+                pname, inspect.Parameter.KEYWORD_ONLY, annotation=Annotated[ptype, info]
+            )
+        )
     if stage.kind != "dataset" or (stage.writes_folder and stage.target_help):
         wait = typer.Option("--wait", help="If another process writes the folder, wait for it.")
-        params.append(inspect.Parameter("wait", inspect.Parameter.KEYWORD_ONLY, default=False,
-                                        annotation=Annotated[bool, wait]))  # fmt: skip
+        params.append(
+            inspect.Parameter(
+                "wait",
+                inspect.Parameter.KEYWORD_ONLY,
+                default=False,
+                annotation=Annotated[bool, wait],
+            )
+        )
     verbose = typer.Option("--verbose", "-v", help="Debug logging.")
-    params.append(inspect.Parameter("verbose", inspect.Parameter.KEYWORD_ONLY, default=False,
-                                    annotation=Annotated[bool, verbose]))  # fmt: skip
+    params.append(
+        inspect.Parameter(
+            "verbose",
+            inspect.Parameter.KEYWORD_ONLY,
+            default=False,
+            annotation=Annotated[bool, verbose],
+        )
+    )
     config_names = {f.name for f in dataclasses.fields(config_cls)}
 
     def command(**kwargs: Any) -> None:

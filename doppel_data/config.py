@@ -32,8 +32,16 @@ def option(
 ) -> Any:
     """A config field with its help text; ``argument`` makes it positional on the CLI.
     ``min``, ``max`` and ``choices`` bound its value (checked by :func:`check`)."""
-    meta = {"help": help, "argument": argument, "envvar": envvar, "flag": flag, "key": key,
-            "min": min, "max": max, "choices": choices}  # fmt: skip
+    meta = {
+        "help": help,
+        "argument": argument,
+        "envvar": envvar,
+        "flag": flag,
+        "key": key,
+        "min": min,
+        "max": max,
+        "choices": choices,
+    }
     if isinstance(default, list | dict | set):
         value = default
         return field(default_factory=lambda: type(value)(value), metadata=meta)

@@ -18,8 +18,17 @@ from doppel_data.licenses import source_of
 from doppel_data.parquet_io import read_columns, write_bytes_atomic
 from doppel_data.scene import is_flip, parse_manifest_path, source_id
 
-COLUMNS = ("path", "source", "source_url", "title", "author", "license", "license_url", "sha1",
-           "derived")  # fmt: skip
+COLUMNS = (
+    "path",
+    "source",
+    "source_url",
+    "title",
+    "author",
+    "license",
+    "license_url",
+    "sha1",
+    "derived",
+)
 _WANTED = ("image_id", "title", "description_url", "license", "license_url", "artist", "sha1")
 
 
@@ -40,8 +49,9 @@ class Catalog:
         key = (root, scene)
         if key not in self._scenes:
             folder = self.data_root / root / scene
-            self._scenes[key] = pd.concat([_table(folder / "images.parquet"),
-                                           _table(folder / "flip" / "images.parquet")])  # fmt: skip
+            self._scenes[key] = pd.concat(
+                [_table(folder / "images.parquet"), _table(folder / "flip" / "images.parquet")]
+            )
         return self._scenes[key]
 
     def row(self, export_path: str, manifest_path: str, image_id: str) -> dict[str, object]:
@@ -58,11 +68,17 @@ class Catalog:
                     return r.get(name)
             return None
 
-        return {"path": export_path, "source": source_of(image_id),
-                "source_url": field("description_url"), "title": field("title"),
-                "author": field("artist"), "license": field("license"),
-                "license_url": field("license_url"), "sha1": field("sha1"),
-                "derived": is_flip(image_id)}  # fmt: skip
+        return {
+            "path": export_path,
+            "source": source_of(image_id),
+            "source_url": field("description_url"),
+            "title": field("title"),
+            "author": field("artist"),
+            "license": field("license"),
+            "license_url": field("license_url"),
+            "sha1": field("sha1"),
+            "derived": is_flip(image_id),
+        }
 
 
 def write(out_dir: Path, rows: list[dict[str, object]]) -> None:

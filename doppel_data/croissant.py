@@ -24,21 +24,43 @@ CONFORMS_TO = "http://mlcommons.org/croissant/1.0"
 
 # the @context every Croissant 1.0 file carries (from the specification)
 CONTEXT: dict[str, Any] = {
-    "@language": "en", "@vocab": "https://schema.org/", "citeAs": "cr:citeAs",
-    "column": "cr:column", "conformsTo": "dct:conformsTo", "cr": "http://mlcommons.org/croissant/",
-    "rai": "http://mlcommons.org/croissant/RAI/", "data": {"@id": "cr:data", "@type": "@json"},
-    "dataType": {"@id": "cr:dataType", "@type": "@vocab"}, "dct": "http://purl.org/dc/terms/",
-    "examples": {"@id": "cr:examples", "@type": "@json"}, "extract": "cr:extract",
-    "field": "cr:field", "fileProperty": "cr:fileProperty", "fileObject": "cr:fileObject",
-    "fileSet": "cr:fileSet", "format": "cr:format", "includes": "cr:includes",
-    "isLiveDataset": "cr:isLiveDataset", "jsonPath": "cr:jsonPath", "key": "cr:key",
-    "md5": "cr:md5", "parentField": "cr:parentField", "path": "cr:path",
-    "recordSet": "cr:recordSet", "references": "cr:references", "regex": "cr:regex",
-    "repeated": "cr:repeated", "replace": "cr:replace", "sc": "https://schema.org/",
-    "separator": "cr:separator", "source": "cr:source", "subField": "cr:subField",
-    "transform": "cr:transform", "samplingRate": "cr:samplingRate",
+    "@language": "en",
+    "@vocab": "https://schema.org/",
+    "citeAs": "cr:citeAs",
+    "column": "cr:column",
+    "conformsTo": "dct:conformsTo",
+    "cr": "http://mlcommons.org/croissant/",
+    "rai": "http://mlcommons.org/croissant/RAI/",
+    "data": {"@id": "cr:data", "@type": "@json"},
+    "dataType": {"@id": "cr:dataType", "@type": "@vocab"},
+    "dct": "http://purl.org/dc/terms/",
+    "examples": {"@id": "cr:examples", "@type": "@json"},
+    "extract": "cr:extract",
+    "field": "cr:field",
+    "fileProperty": "cr:fileProperty",
+    "fileObject": "cr:fileObject",
+    "fileSet": "cr:fileSet",
+    "format": "cr:format",
+    "includes": "cr:includes",
+    "isLiveDataset": "cr:isLiveDataset",
+    "jsonPath": "cr:jsonPath",
+    "key": "cr:key",
+    "md5": "cr:md5",
+    "parentField": "cr:parentField",
+    "path": "cr:path",
+    "recordSet": "cr:recordSet",
+    "references": "cr:references",
+    "regex": "cr:regex",
+    "repeated": "cr:repeated",
+    "replace": "cr:replace",
+    "sc": "https://schema.org/",
+    "separator": "cr:separator",
+    "source": "cr:source",
+    "subField": "cr:subField",
+    "transform": "cr:transform",
+    "samplingRate": "cr:samplingRate",
     "equivalentProperty": "cr:equivalentProperty",
-}  # fmt: skip
+}
 
 CITATION = (
     "@inproceedings{cai2023doppelgangers, title={Doppelgangers: Learning to Disambiguate "
@@ -89,14 +111,24 @@ def _data_type(t: pa.DataType) -> str:
 
 def _record_set(name: str, file_id: str, schema: pa.Schema) -> dict[str, Any]:
     fields = [
-        {"@type": "cr:Field", "@id": f"{name}/{f.name}", "name": f.name,
-         "description": COLUMNS.get(f.name, f.name), "dataType": _data_type(f.type),
-         "source": {"fileObject": {"@id": file_id}, "extract": {"column": f.name}}}
-        for f in schema if not pa.types.is_nested(f.type) and not pa.types.is_binary(f.type)
-    ]  # fmt: skip
-    return {"@type": "cr:RecordSet", "@id": name, "name": name,
-            "description": f"The pairs of the {name} set, one record per pair.",
-            "field": fields}  # fmt: skip
+        {
+            "@type": "cr:Field",
+            "@id": f"{name}/{f.name}",
+            "name": f.name,
+            "description": COLUMNS.get(f.name, f.name),
+            "dataType": _data_type(f.type),
+            "source": {"fileObject": {"@id": file_id}, "extract": {"column": f.name}},
+        }
+        for f in schema
+        if not pa.types.is_nested(f.type) and not pa.types.is_binary(f.type)
+    ]
+    return {
+        "@type": "cr:RecordSet",
+        "@id": name,
+        "name": name,
+        "description": f"The pairs of the {name} set, one record per pair.",
+        "field": fields,
+    }
 
 
 def describe(
@@ -114,20 +146,33 @@ def describe(
     distribution, record_sets = [], []
     for rel in [*sets.values(), *extra_files]:
         fmt = "application/x-parquet" if rel.endswith(".parquet") else "text/csv"
-        distribution.append({"@type": "cr:FileObject", "@id": rel, "name": rel,
-                             "contentUrl": rel, "encodingFormat": fmt,
-                             "sha256": sha256_file(folder / rel)})  # fmt: skip
+        distribution.append(
+            {
+                "@type": "cr:FileObject",
+                "@id": rel,
+                "name": rel,
+                "contentUrl": rel,
+                "encodingFormat": fmt,
+                "sha256": sha256_file(folder / rel),
+            }
+        )
     for set_name, rel in sets.items():
         record_sets.append(_record_set(set_name, rel, pq.read_schema(folder / rel)))
     return {
-        "@context": CONTEXT, "@type": "sc:Dataset", "conformsTo": CONFORMS_TO,
-        "name": name, "description": description, "version": version,
+        "@context": CONTEXT,
+        "@type": "sc:Dataset",
+        "conformsTo": CONFORMS_TO,
+        "name": name,
+        "description": description,
+        "version": version,
         "datePublished": datetime.date.today().isoformat(),
-        "license": sorted(set(licenses)) or ["unknown"], "citeAs": CITATION,
+        "license": sorted(set(licenses)) or ["unknown"],
+        "citeAs": CITATION,
         "url": "https://doppelgangers-3d.github.io/",
         "creator": [{"@type": "sc:Person", "name": c} for c in creators],
-        "distribution": distribution, "recordSet": record_sets,
-    }  # fmt: skip
+        "distribution": distribution,
+        "recordSet": record_sets,
+    }
 
 
 def write(folder: Path, metadata: dict[str, Any]) -> Path:

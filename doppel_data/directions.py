@@ -16,16 +16,34 @@ EN, FR, DE, ES, IT = "en", "fr", "de", "es", "it"
 
 #: Canonical labels. Compounds join their parts with a hyphen.
 LABELS = (
-    "north", "south", "east", "west",
-    "north-east", "north-west", "south-east", "south-west",
-    "front", "back", "left", "right",
-    "front-left", "front-right", "back-left", "back-right",
-)  # fmt: skip
+    "north",
+    "south",
+    "east",
+    "west",
+    "north-east",
+    "north-west",
+    "south-east",
+    "south-west",
+    "front",
+    "back",
+    "left",
+    "right",
+    "front-left",
+    "front-right",
+    "back-left",
+    "back-right",
+)
 
 _OPPOSITE_PART = {
-    "north": "south", "south": "north", "east": "west", "west": "east",
-    "front": "back", "back": "front", "left": "right", "right": "left",
-}  # fmt: skip
+    "north": "south",
+    "south": "north",
+    "east": "west",
+    "west": "east",
+    "front": "back",
+    "back": "front",
+    "left": "right",
+    "right": "left",
+}
 
 
 def opposite(label: str) -> str:
@@ -149,17 +167,35 @@ _DE_COMPOUND = re.compile(
     r"|hinter|links|rechts)(fassade|fassaden|seite|seiten|ansicht|ansichten|front|portal)$"
 )
 _DE_PREFIX = {
-    "nordost": "north-east", "nordwest": "north-west", "sudost": "south-east",
-    "suedost": "south-east", "sudwest": "south-west", "suedwest": "south-west",
-    "nord": "north", "sud": "south", "sued": "south", "ost": "east", "west": "west",
-    "vorder": "front", "ruck": "back", "rueck": "back", "hinter": "back",
-    "links": "left", "rechts": "right",
-}  # fmt: skip
+    "nordost": "north-east",
+    "nordwest": "north-west",
+    "sudost": "south-east",
+    "suedost": "south-east",
+    "sudwest": "south-west",
+    "suedwest": "south-west",
+    "nord": "north",
+    "sud": "south",
+    "sued": "south",
+    "ost": "east",
+    "west": "west",
+    "vorder": "front",
+    "ruck": "back",
+    "rueck": "back",
+    "hinter": "back",
+    "links": "left",
+    "rechts": "right",
+}
 
 _COMPOUNDS = {
-    ("north", "east"), ("north", "west"), ("south", "east"), ("south", "west"),
-    ("front", "left"), ("front", "right"), ("back", "left"), ("back", "right"),
-}  # fmt: skip
+    ("north", "east"),
+    ("north", "west"),
+    ("south", "east"),
+    ("south", "west"),
+    ("front", "left"),
+    ("front", "right"),
+    ("back", "left"),
+    ("back", "right"),
+}
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -79,10 +79,12 @@ def from_gps_ifd(gps: Mapping[int, Any]) -> CameraPosition:
     if LAT not in gps or LON not in gps:
         return CameraPosition(reason="no position")
     return _checked(
-        lambda: (_degrees(gps[LAT], gps.get(LAT_REF, ""), "N", "S"),
-                 _degrees(gps[LON], gps.get(LON_REF, ""), "E", "W")),
+        lambda: (
+            _degrees(gps[LAT], gps.get(LAT_REF, ""), "N", "S"),
+            _degrees(gps[LON], gps.get(LON_REF, ""), "E", "W"),
+        ),
         lambda: _number(gps[DIR]) if DIR in gps else None,
-    )  # fmt: skip
+    )
 
 
 def from_image_bytes(data: bytes) -> CameraPosition:
@@ -115,8 +117,14 @@ def gps_exif(lat: float, lon: float, heading: float | None) -> bytes:
 
     block = Image.Exif()
     gps = block.get_ifd(GPS_IFD)
-    gps.update({LAT_REF: "N" if lat >= 0 else "S", LAT: dms(lat),
-                LON_REF: "E" if lon >= 0 else "W", LON: dms(lon)})  # fmt: skip
+    gps.update(
+        {
+            LAT_REF: "N" if lat >= 0 else "S",
+            LAT: dms(lat),
+            LON_REF: "E" if lon >= 0 else "W",
+            LON: dms(lon),
+        }
+    )
     if heading is not None:
         gps.update({DIR_REF: "T", DIR: _rational(heading % 360.0, 100)})
     return bytes(block.tobytes())
@@ -125,9 +133,13 @@ def gps_exif(lat: float, lon: float, heading: float | None) -> bytes:
 def camera_columns(position: CameraPosition) -> dict[str, Any]:
     """The images.parquet columns of a position read from EXIF."""
     found = position.lat is not None
-    return {"camera_lat": position.lat, "camera_lon": position.lon,
-            "camera_heading": position.heading, "geo_source": "exif" if found else None,
-            "geo_reason": None if found else position.reason}  # fmt: skip
+    return {
+        "camera_lat": position.lat,
+        "camera_lon": position.lon,
+        "camera_heading": position.heading,
+        "geo_source": "exif" if found else None,
+        "geo_reason": None if found else position.reason,
+    }
 
 
 def _mediawiki_number(value: Any) -> float:
@@ -145,8 +157,11 @@ def from_mediawiki(metadata: list[dict[str, Any]] | None) -> CameraPosition:
     if "GPSLatitude" not in fields or "GPSLongitude" not in fields:
         return CameraPosition(reason="no position")
     return _checked(
-        lambda: (_mediawiki_number(fields["GPSLatitude"]),
-                 _mediawiki_number(fields["GPSLongitude"])),
-        lambda: _mediawiki_number(fields["GPSImgDirection"])
-        if "GPSImgDirection" in fields else None,
-    )  # fmt: skip
+        lambda: (
+            _mediawiki_number(fields["GPSLatitude"]),
+            _mediawiki_number(fields["GPSLongitude"]),
+        ),
+        lambda: (
+            _mediawiki_number(fields["GPSImgDirection"]) if "GPSImgDirection" in fields else None
+        ),
+    )

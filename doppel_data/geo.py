@@ -41,39 +41,56 @@ class GeoConfig:
     """Geometry as a second labeller: import-folder, synth and crawl share these options."""
 
     lat: float | None = option(
-        None, min=-90, max=90, help="The landmark's latitude (degrees); with --lon, photos are "
-        "also labelled by where they were taken (docs/labels.md)."
-    )  # fmt: skip
+        None,
+        min=-90,
+        max=90,
+        help="The landmark's latitude (degrees); with --lon, photos are "
+        "also labelled by where they were taken (docs/labels.md).",
+    )
     lon: float | None = option(None, min=-180, max=180, help="The landmark's longitude.")
     geo_oblique: float = option(
-        GeoRule.oblique, min=0, max=45, help="No geometry label within this many degrees of a "
-        "sector border (a corner of the building)."
-    )  # fmt: skip
+        GeoRule.oblique,
+        min=0,
+        max=45,
+        help="No geometry label within this many degrees of a "
+        "sector border (a corner of the building).",
+    )
     geo_min_m: float = option(
         GeoRule.min_m, min=0, help="No geometry label closer than this to the landmark (GPS error)."
     )
     geo_max_m: float = option(GeoRule.max_m, min=0, help="No geometry label farther than this.")
     geo_max_look: float = option(
-        GeoRule.max_look, min=0, max=180, help="No geometry label when the camera's heading "
-        "points more than this away from the landmark."
-    )  # fmt: skip
+        GeoRule.max_look,
+        min=0,
+        max=180,
+        help="No geometry label when the camera's heading "
+        "points more than this away from the landmark.",
+    )
     on_conflict: str = option(
-        "skip", choices=ON_CONFLICT, help="Category and geometry disagree: no label (skip, "
-        "until a review settles it), or trust the category or the geometry."
-    )  # fmt: skip
+        "skip",
+        choices=ON_CONFLICT,
+        help="Category and geometry disagree: no label (skip, "
+        "until a review settles it), or trust the category or the geometry.",
+    )
 
     def check(self) -> None:
         if (self.lat is None) != (self.lon is None):
             given = "--lat" if self.lat is not None else "--lon"
-            raise UsageError(f"{given} without {'--lon' if given == '--lat' else '--lat'}: "
-                             "give the landmark's position as both")  # fmt: skip
+            raise UsageError(
+                f"{given} without {'--lon' if given == '--lat' else '--lat'}: "
+                "give the landmark's position as both"
+            )
 
     def landmark(self) -> tuple[float, float] | None:
         return None if self.lat is None or self.lon is None else (self.lat, self.lon)
 
     def rule(self) -> GeoRule:
-        return GeoRule(oblique=self.geo_oblique, min_m=self.geo_min_m, max_m=self.geo_max_m,
-                       max_look=self.geo_max_look)  # fmt: skip
+        return GeoRule(
+            oblique=self.geo_oblique,
+            min_m=self.geo_min_m,
+            max_m=self.geo_max_m,
+            max_look=self.geo_max_look,
+        )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -114,8 +131,9 @@ def destination(lat: float, lon: float, bearing: float, metres: float) -> tuple[
     p1, l1, b = math.radians(lat), math.radians(lon), math.radians(bearing)
     d = metres / EARTH_RADIUS_M
     p2 = math.asin(math.sin(p1) * math.cos(d) + math.cos(p1) * math.sin(d) * math.cos(b))
-    l2 = l1 + math.atan2(math.sin(b) * math.sin(d) * math.cos(p1),
-                         math.cos(d) - math.sin(p1) * math.sin(p2))  # fmt: skip
+    l2 = l1 + math.atan2(
+        math.sin(b) * math.sin(d) * math.cos(p1), math.cos(d) - math.sin(p1) * math.sin(p2)
+    )
     return math.degrees(p2), (math.degrees(l2) + 540.0) % 360.0 - 180.0
 
 
@@ -194,8 +212,12 @@ def label_rows(rows: list[dict[str, Any]], config: GeoConfig) -> Counter[str]:
         category = row.get("direction") or None
         geometry = None
         if landmark is not None and row.get("status") != "failed":
-            g = label(landmark, (row.get("camera_lat"), row.get("camera_lon")),
-                      row.get("camera_heading"), config.rule())  # fmt: skip
+            g = label(
+                landmark,
+                (row.get("camera_lat"), row.get("camera_lon")),
+                row.get("camera_heading"),
+                config.rule(),
+            )
             row["geo_direction"], row["geo_reason"] = g.direction, g.reason
             if g.direction and not compass:
                 row["geo_reason"] = "the scene's category labels are not compass sides"
@@ -203,13 +225,16 @@ def label_rows(rows: list[dict[str, Any]], config: GeoConfig) -> Counter[str]:
             if g.direction is None:
                 counts[f"unlabelled: {row['geo_reason']}"] += 1
             if geometry and not category:
-                row["direction_rule"] = (f"geometry: bearing {g.bearing:.0f} deg at "
-                                         f"{g.distance_m:.0f} m")  # fmt: skip
+                row["direction_rule"] = (
+                    f"geometry: bearing {g.bearing:.0f} deg at {g.distance_m:.0f} m"
+                )
         direction, source = combine(category, geometry, config.on_conflict)
         if source == "conflict":
-            row["direction_rule"] = (f"conflict: category {category} ({row.get('direction_rule')})"
-                                     f", geometry {geometry}; --on-conflict "
-                                     f"{config.on_conflict}")  # fmt: skip
+            row["direction_rule"] = (
+                f"conflict: category {category} ({row.get('direction_rule')})"
+                f", geometry {geometry}; --on-conflict "
+                f"{config.on_conflict}"
+            )
         row["direction"], row["label_source"] = direction, source
         counts[source or "unlabelled"] += 1
     return counts

@@ -34,9 +34,17 @@ from doppel_data.errors import RemoteError, UsageError
 log = logging.getLogger(__name__)
 
 WIKIMEDIA_DOMAINS = (
-    "wikimedia.org", "wikipedia.org", "wikidata.org", "wiktionary.org", "wikibooks.org",
-    "wikiquote.org", "wikisource.org", "wikivoyage.org", "wikinews.org", "mediawiki.org",
-)  # fmt: skip
+    "wikimedia.org",
+    "wikipedia.org",
+    "wikidata.org",
+    "wiktionary.org",
+    "wikibooks.org",
+    "wikiquote.org",
+    "wikisource.org",
+    "wikivoyage.org",
+    "wikinews.org",
+    "mediawiki.org",
+)
 MAX_REDIRECTS = 5
 
 
@@ -228,9 +236,15 @@ class PoliteClient:
     def get(self, url: str, params: dict[str, Any] | None = None) -> requests.Response:
         return self.request("GET", url, params=params)
 
-    def request(self, method: str, url: str, *, params: dict[str, Any] | None = None,
-                data: Any = None,
-                headers: dict[str, Any] | None = None) -> requests.Response:  # fmt: skip
+    def request(
+        self,
+        method: str,
+        url: str,
+        *,
+        params: dict[str, Any] | None = None,
+        data: Any = None,
+        headers: dict[str, Any] | None = None,
+    ) -> requests.Response:
         """A request with retries; returns the last response (maybe 4xx), body fully read.
         Retry-After on 429, 503 and database lag (maxlag) pauses every request to the host."""
         last = "no attempt"
@@ -262,21 +276,33 @@ class PoliteClient:
             "the server may be down or rate-limiting, try again later"
         )
 
-    def _following(self, method: str, url: str, params: dict[str, Any] | None, data: Any,
-                   headers: dict[str, Any] | None) -> requests.Response:  # fmt: skip
+    def _following(
+        self,
+        method: str,
+        url: str,
+        params: dict[str, Any] | None,
+        data: Any,
+        headers: dict[str, Any] | None,
+    ) -> requests.Response:
         for _ in range(MAX_REDIRECTS + 1):
             try:
                 self.requests_sent += 1
                 resp = self._session.request(
-                    method, url, params=params, data=data, headers=headers,
-                    timeout=self.politeness.timeout_s, allow_redirects=False,
-                )  # fmt: skip
+                    method,
+                    url,
+                    params=params,
+                    data=data,
+                    headers=headers,
+                    timeout=self.politeness.timeout_s,
+                    allow_redirects=False,
+                )
                 _ = resp.content  # read the body inside the retry loop: truncation raises here
             except (requests.ConnectionError, requests.Timeout) as e:
                 if unresolvable(e):  # a name that does not resolve won't after a backoff
                     host = urlsplit(url).hostname
-                    raise RemoteError(f"{host}: the host name does not resolve; check the "
-                                      "URL or the network") from None  # fmt: skip
+                    raise RemoteError(
+                        f"{host}: the host name does not resolve; check the URL or the network"
+                    ) from None
                 raise TransientError(f"{type(e).__name__}: {e}") from e
             except requests.exceptions.ChunkedEncodingError as e:
                 raise TransientError(f"truncated body: {e}") from e
@@ -307,8 +333,11 @@ def unresolvable(error: BaseException) -> bool:
         seen.add(id(e))
         if isinstance(e, socket.gaierror) or type(e).__name__ == "NameResolutionError":
             return True
-        todo += [x for x in (e.__cause__, e.__context__, getattr(e, "reason", None),
-                             *e.args) if isinstance(x, BaseException)]  # fmt: skip
+        todo += [
+            x
+            for x in (e.__cause__, e.__context__, getattr(e, "reason", None), *e.args)
+            if isinstance(x, BaseException)
+        ]
     return False
 
 

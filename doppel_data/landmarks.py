@@ -40,11 +40,15 @@ def read_lists(
     first = {r["scene"]: r["list"] for r in rows}
     for row in read_landmarks(flip_path):
         if row["split"] != "train":
-            raise UsageError(f"{flip_path}: scene {row['scene']} is {row['split']}; the "
-                             "flip-only list holds training scenes only")  # fmt: skip
+            raise UsageError(
+                f"{flip_path}: scene {row['scene']} is {row['split']}; the "
+                "flip-only list holds training scenes only"
+            )
         if row["scene"] in first:
-            raise UsageError(f"{flip_path}: scene {row['scene']} is also in {first[row['scene']]}"
-                             "; one row per scene")  # fmt: skip
+            raise UsageError(
+                f"{flip_path}: scene {row['scene']} is also in {first[row['scene']]}"
+                "; one row per scene"
+            )
         rows.append({**row, "list": str(flip_path)})
     return rows
 
@@ -85,8 +89,10 @@ def read_landmarks(path: Path | None) -> list[dict[str, str]]:
             raise UsageError(f"{path}:{line}: need scene, category and split (train or test)")
         scene_name(row["scene"], where=f"{path}:{line}: scene")
         if row["scene"] in seen:
-            raise UsageError(f"{path}:{line}: scene {row['scene']} is listed twice (also on "
-                             f"line {seen[row['scene']]}); one row per scene")  # fmt: skip
+            raise UsageError(
+                f"{path}:{line}: scene {row['scene']} is listed twice (also on "
+                f"line {seen[row['scene']]}); one row per scene"
+            )
         seen[row["scene"]] = line
         _check_position(row, f"{path}:{line}")
         out.append(row)
@@ -103,8 +109,10 @@ def _check_position(row: dict[str, str], where: str) -> None:
     except ValueError:
         ok = False
     if not ok:
-        raise UsageError(f"{where}: lat {lat!r}, lon {lon!r}: give both, in degrees "
-                         "(-90..90, -180..180), or neither")  # fmt: skip
+        raise UsageError(
+            f"{where}: lat {lat!r}, lon {lon!r}: give both, in degrees "
+            "(-90..90, -180..180), or neither"
+        )
 
 
 def position(row: dict[str, str]) -> dict[str, float]:

@@ -24,8 +24,19 @@ def source_of(image_id: str) -> str:
 
 # what --licenses accepts: license families, each matched by the short names Commons (and our
 # local sources) give; the default allows the free licenses Commons hosts and the local labels
-FAMILIES = ("public domain", "cc0", "cc by", "cc by-sa", "cc by-nc", "cc by-nd", "cc by-nc-sa",
-            "cc by-nc-nd", "gfdl", "own photo", "megadepth")  # fmt: skip
+FAMILIES = (
+    "public domain",
+    "cc0",
+    "cc by",
+    "cc by-sa",
+    "cc by-nc",
+    "cc by-nd",
+    "cc by-nc-sa",
+    "cc by-nc-nd",
+    "gfdl",
+    "own photo",
+    "megadepth",
+)
 DEFAULT_LICENSES = "public domain,cc0,cc by,cc by-sa,own photo,megadepth"
 NO_AUTHOR_OK = {"public domain", "cc0"}
 LOCAL = {"folder", "synth", "megadepth"}  # their own label; the importer is the author
@@ -43,10 +54,16 @@ def license_family(name: object) -> str | None:
     if text.startswith(("cc0", "cc-zero", "cc zero")):
         return "cc0"
     if text.startswith(("cc by", "cc-by", "creative commons attribution")):
-        for long, short in (("creative commons attribution", "cc by"), ("share alike", "sa"),
-                            ("sharealike", "sa"), ("noncommercial", "nc"),
-                            ("non commercial", "nc"), ("noderivatives", "nd"),
-                            ("no derivatives", "nd"), ("noderivs", "nd")):  # fmt: skip
+        for long, short in (
+            ("creative commons attribution", "cc by"),
+            ("share alike", "sa"),
+            ("sharealike", "sa"),
+            ("noncommercial", "nc"),
+            ("non commercial", "nc"),
+            ("noderivatives", "nd"),
+            ("no derivatives", "nd"),
+            ("noderivs", "nd"),
+        ):
             text = text.replace(long, short)
         parts = text.replace("-", " ").split()[2:]
         terms = [p for p in parts if p in ("sa", "nc", "nd")]
@@ -69,8 +86,9 @@ def allowed_families(value: str) -> set[str]:
     for entry in (e.strip() for e in value.split(",") if e.strip()):
         family = license_family(entry) or (entry.lower() if entry.lower() in FAMILIES else None)
         if family is None:
-            raise UsageError(f"--licenses {entry!r}: not a license family; use some of "
-                             f"{', '.join(FAMILIES)}")  # fmt: skip
+            raise UsageError(
+                f"--licenses {entry!r}: not a license family; use some of {', '.join(FAMILIES)}"
+            )
         out.add(family)
     return out
 

@@ -39,8 +39,10 @@ def holder(folder: Path) -> str:
     except (OSError, ValueError):
         info = {}
     since = time.strftime("%H:%M:%S", time.localtime(info["since"])) if "since" in info else "?"
-    return (f"{info.get('stage', 'a stage')} (pid {info.get('pid', '?')} on "
-            f"{info.get('host', '?')}, since {since})")  # fmt: skip
+    return (
+        f"{info.get('stage', 'a stage')} (pid {info.get('pid', '?')} on "
+        f"{info.get('host', '?')}, since {since})"
+    )
 
 
 @contextlib.contextmanager
@@ -51,8 +53,12 @@ def hold(folder: Path, stage: str, *, wait: bool = False) -> Iterator[None]:
     made = [d for d in (folder, path.parent) if not d.exists()]
     fd = _acquire(path, folder, wait)
     try:
-        info = {"pid": os.getpid(), "host": socket.gethostname(), "stage": stage,
-                "since": time.time()}  # fmt: skip
+        info = {
+            "pid": os.getpid(),
+            "host": socket.gethostname(),
+            "stage": stage,
+            "since": time.time(),
+        }
         os.pwrite(fd, json.dumps(info).encode(), 0)
         yield
     finally:
@@ -77,8 +83,10 @@ def _acquire(path: Path, folder: Path, wait: bool) -> int:
         except BlockingIOError:
             os.close(fd)
             if not wait:
-                raise Locked(f"{folder} is being written by {holder(folder)}; wait for it "
-                             "to end, or pass --wait") from None  # fmt: skip
+                raise Locked(
+                    f"{folder} is being written by {holder(folder)}; wait for it "
+                    "to end, or pass --wait"
+                ) from None
             time.sleep(POLL_S)
             continue
         try:

@@ -24,8 +24,9 @@ def read_manifest(
     if set not in SETS:
         raise UsageError(f"set must be one of {SETS}, not {set!r}")
     folder = Path(manifest_dir)
-    df = read_checked(folder / f"{set}.parquet", MANIFEST, hint=f"run doppel-data split {folder}",
-                      columns=columns)  # fmt: skip
+    df = read_checked(
+        folder / f"{set}.parquet", MANIFEST, hint=f"run doppel-data split {folder}", columns=columns
+    )
     for side in ("a", "b"):
         if f"path_{side}" in df:
             for path in df[f"path_{side}"].unique():

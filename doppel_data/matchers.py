@@ -21,15 +21,30 @@ class Entry:
     help: str
 
 
-MATCHERS: dict[str, Entry] = {e.name: e for e in (
-    Entry(name="loftr", target="doppel_data.matches.loftr:LoFTRMatcher", torch=True,
-          help="LoFTR, the paper's matcher (kornia; --weights: its outdoor checkpoint)"),
-    Entry(name="lightglue", target="doppel_data.matches.lightglue:LightGlueMatcher", torch=True,
-          help="LightGlue (kornia) on the scene database's SIFT features (--features sift) "
-               "or on DISK features (--features disk); --weights: its checkpoint"),
-    Entry(name="colmap", target="doppel_data.matches.colmap:ColmapMatcher", torch=False,
-          help="the scene's own COLMAP SIFT matches, verified ones confident; no weights"),
-)}  # fmt: skip
+MATCHERS: dict[str, Entry] = {
+    e.name: e
+    for e in (
+        Entry(
+            name="loftr",
+            target="doppel_data.matches.loftr:LoFTRMatcher",
+            torch=True,
+            help="LoFTR, the paper's matcher (kornia; --weights: its outdoor checkpoint)",
+        ),
+        Entry(
+            name="lightglue",
+            target="doppel_data.matches.lightglue:LightGlueMatcher",
+            torch=True,
+            help="LightGlue (kornia) on the scene database's SIFT features (--features sift) "
+            "or on DISK features (--features disk); --weights: its checkpoint",
+        ),
+        Entry(
+            name="colmap",
+            target="doppel_data.matches.colmap:ColmapMatcher",
+            torch=False,
+            help="the scene's own COLMAP SIFT matches, verified ones confident; no weights",
+        ),
+    )
+}
 
 
 def build(config: Any) -> Any:

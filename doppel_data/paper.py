@@ -16,11 +16,19 @@ from typing import Any
 
 # main paper, dataset statistics (Sec. 4) and baselines (Table 1, SIFT+RANSAC on the test set)
 TOTALS = {
-    "images": 76_000, "scenes": 222, "pairs": 1_000_000, "negatives": 178_000,
-    "test_scenes": 16, "test_pairs": 4_660, "train_scenes": 42, "train_pairs": 73_000,
-    "train_flip_pairs": 92_000, "train_flip_scenes": 164, "train_megadepth_pairs": 57_000,
+    "images": 76_000,
+    "scenes": 222,
+    "pairs": 1_000_000,
+    "negatives": 178_000,
+    "test_scenes": 16,
+    "test_pairs": 4_660,
+    "train_scenes": 42,
+    "train_pairs": 73_000,
+    "train_flip_pairs": 92_000,
+    "train_flip_scenes": 164,
+    "train_megadepth_pairs": 57_000,
     "train_megadepth_scenes": 72,
-}  # fmt: skip
+}
 BASELINES = {"matches": {"ap": 83.4, "roc_auc": 80.2}, "ratio": {"ap": 81.2, "roc_auc": 77.1}}
 MAX_PAIRS_PER_TRAIN_SCENE = 3_000
 
@@ -59,9 +67,15 @@ def scene_rows(report: dict[str, Any], names: dict[str, str]) -> list[dict[str, 
     for p in scenes():
         ours = by_paper.get(p["paper_name"])
         set_name = "test" if p["split"] == "test" else "train"
-        row = {"paper_name": p["paper_name"], "split": p["split"], "scene": ours,
-               "paper_mean": p["mean_matches"], "paper_p95": p["p95_matches"],
-               "paper_ap_matches": p["ap_sift_n"], "paper_ap_ratio": p["ap_sift_pct"]}  # fmt: skip
+        row = {
+            "paper_name": p["paper_name"],
+            "split": p["split"],
+            "scene": ours,
+            "paper_mean": p["mean_matches"],
+            "paper_p95": p["p95_matches"],
+            "paper_ap_matches": p["ap_sift_n"],
+            "paper_ap_ratio": p["ap_sift_pct"],
+        }
         table = _scene_table(sets, set_name, ours)
         status = "ok" if table else "missing"
         if not table and set_name == "train" and _scene_table(sets, "train_flip", ours):
@@ -76,8 +90,15 @@ def scene_rows(report: dict[str, Any], names: dict[str, str]) -> list[dict[str, 
                 mapped.add(scene)
                 figures = _ours(sets, set_name, scene, table)
                 split = "test" if set_name == "test" else "train"
-                out.append({"paper_name": None, "split": split, "scene": scene,
-                            "status": "not in paper", **figures})  # fmt: skip
+                out.append(
+                    {
+                        "paper_name": None,
+                        "split": split,
+                        "scene": scene,
+                        "status": "not in paper",
+                        **figures,
+                    }
+                )
     return out
 
 
@@ -91,10 +112,17 @@ def _ours(
     if not table:
         return {"mean": None, "p95": None, "ap_matches": None, "ap_ratio": None, "pairs": 0}
     base = sets[set_name].get("baselines") or {}
-    ap = {k: (base.get(k, {}).get("per_scene", {}).get(scene) or {}).get("ap")
-          for k in ("matches", "ratio")}  # fmt: skip
-    return {"mean": table["mean_matches"], "p95": table["p95_matches"], "pairs": table["pairs"],
-            "ap_matches": ap["matches"], "ap_ratio": ap["ratio"]}  # fmt: skip
+    ap = {
+        k: (base.get(k, {}).get("per_scene", {}).get(scene) or {}).get("ap")
+        for k in ("matches", "ratio")
+    }
+    return {
+        "mean": table["mean_matches"],
+        "p95": table["p95_matches"],
+        "pairs": table["pairs"],
+        "ap_matches": ap["matches"],
+        "ap_ratio": ap["ratio"],
+    }
 
 
 def totals_rows(report: dict[str, Any]) -> list[dict[str, Any]]:
@@ -109,23 +137,35 @@ def totals_rows(report: dict[str, Any]) -> list[dict[str, Any]]:
 
     flip_scenes = set(sets.get("train_flip", {}).get("scenes", {}))
     ours = {
-        "images": t["images"], "scenes": len(set(flip_scenes) | set(
-            sets.get("train", {}).get("scenes", {})) | set(sets.get("test", {}).get("scenes", {}))),
-        "pairs": t["pairs"], "negatives": t["negatives"], "test_scenes": n_scenes("test"),
-        "test_pairs": pairs("test"), "train_scenes": n_scenes("train"),
-        "train_pairs": pairs("train"), "train_flip_pairs": pairs("train_flip"),
+        "images": t["images"],
+        "scenes": len(
+            set(flip_scenes)
+            | set(sets.get("train", {}).get("scenes", {}))
+            | set(sets.get("test", {}).get("scenes", {}))
+        ),
+        "pairs": t["pairs"],
+        "negatives": t["negatives"],
+        "test_scenes": n_scenes("test"),
+        "test_pairs": pairs("test"),
+        "train_scenes": n_scenes("train"),
+        "train_pairs": pairs("train"),
+        "train_flip_pairs": pairs("train_flip"),
         "train_flip_scenes": n_scenes("train_flip"),
         "train_megadepth_pairs": pairs("train_megadepth"),
         "train_megadepth_scenes": n_scenes("train_megadepth"),
-    }  # fmt: skip
+    }
     return [{"figure": k, "ours": ours[k], "paper": v} for k, v in TOTALS.items()]
 
 
 def compare(report: dict[str, Any], names: dict[str, str]) -> dict[str, Any]:
     """The comparison report.json carries: scene rows, totals rows, and every difference."""
     rows, totals = scene_rows(report, names), totals_rows(report)
-    return {"scenes": rows, "totals": totals, "tolerances": TOLERANCES,
-            "differences": differences(rows, totals, report)}  # fmt: skip
+    return {
+        "scenes": rows,
+        "totals": totals,
+        "tolerances": TOLERANCES,
+        "differences": differences(rows, totals, report),
+    }
 
 
 def differences(
@@ -140,8 +180,10 @@ def differences(
             if abs(ours - paper) > tol["scene_count"]:
                 out.append(f"{name}: {ours:,} vs paper {paper:,}")
         elif abs(ours - paper) > tol["pairs_share"] * paper:
-            out.append(f"{name}: {ours:,} vs paper about {paper:,} "
-                       f"(more than {tol['pairs_share']:.0%} apart)")  # fmt: skip
+            out.append(
+                f"{name}: {ours:,} vs paper about {paper:,} "
+                f"(more than {tol['pairs_share']:.0%} apart)"
+            )
     for r in rows:
         label = f"{r['split']} scene {r['paper_name'] or r['scene']}"
         if r["status"] == "missing":
@@ -155,15 +197,19 @@ def differences(
             continue
         for key in ("mean", "p95"):
             if not _ratio_ok(r[key], r[f"paper_{key}"], tol["matches_factor"]):
-                out.append(f"{label}: {key} matches {r[key]} vs paper {r[f'paper_{key}']:g} "
-                           f"(more than x{tol['matches_factor']:g} apart)")  # fmt: skip
+                out.append(
+                    f"{label}: {key} matches {r[key]} vs paper {r[f'paper_{key}']:g} "
+                    f"(more than x{tol['matches_factor']:g} apart)"
+                )
         for key in ("ap_matches", "ap_ratio"):
             paper = r.get(f"paper_{key}")
             if paper is None:
                 continue
             if r[key] is None or abs(r[key] - paper) > tol["ap_points"]:
-                out.append(f"{label}: {key} AP {r[key]} vs paper {paper:g} "
-                           f"(more than {tol['ap_points']:g} points apart)")  # fmt: skip
+                out.append(
+                    f"{label}: {key} AP {r[key]} vs paper {paper:g} "
+                    f"(more than {tol['ap_points']:g} points apart)"
+                )
     for name, b in (report.get("matchers") or {}).items():
         for key in ("ap_matches", "ap_ratio") if b.get("mean") else ():
             ours, theirs = b["mean"].get(key), b["paper"].get(key)

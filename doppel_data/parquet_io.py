@@ -68,8 +68,7 @@ def write_table(table: pa.Table, path: Path) -> Path:
     return path
 
 
-def write_frame(frame: pd.DataFrame, schema: pa.Schema, path: Path, *,
-                rows: int = 250_000) -> Path:  # fmt: skip
+def write_frame(frame: pd.DataFrame, schema: pa.Schema, path: Path, *, rows: int = 250_000) -> Path:
     """Write a DataFrame atomically in row groups of ``rows``, converting one group at a time:
     a table of millions of pairs is never held twice (pandas and arrow)."""
     import pyarrow as pa
@@ -115,9 +114,13 @@ def write_json(path: Path, data: Any) -> Path:
 def _family(t: pa.DataType) -> str:
     import pyarrow as pa
 
-    for name, test in (("integer", pa.types.is_integer), ("float", pa.types.is_floating),
-                       ("bool", pa.types.is_boolean), ("list", pa.types.is_list),
-                       ("null", pa.types.is_null)):  # fmt: skip
+    for name, test in (
+        ("integer", pa.types.is_integer),
+        ("float", pa.types.is_floating),
+        ("bool", pa.types.is_boolean),
+        ("list", pa.types.is_list),
+        ("null", pa.types.is_null),
+    ):
         if test(t):
             return name
     if pa.types.is_string(t) or pa.types.is_large_string(t) or pa.types.is_dictionary(t):

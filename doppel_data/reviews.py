@@ -70,10 +70,14 @@ class Reviews:
     correct_pairs: set[tuple[str, str]] = field(default_factory=set)
 
     def counts(self) -> dict[str, int]:
-        return {"moved_images": len(self.moved), "kept_images": len(self.kept),
-                "dropped_images": len(self.dropped_images),
-                "dropped_pairs": len(self.dropped_pairs), "relabelled_pairs": len(self.wrong_pairs),
-                "confirmed_pairs": len(self.correct_pairs)}  # fmt: skip
+        return {
+            "moved_images": len(self.moved),
+            "kept_images": len(self.kept),
+            "dropped_images": len(self.dropped_images),
+            "dropped_pairs": len(self.dropped_pairs),
+            "relabelled_pairs": len(self.wrong_pairs),
+            "confirmed_pairs": len(self.correct_pairs),
+        }
 
 
 def read(scene: Scene) -> Reviews:
@@ -88,8 +92,11 @@ def read(scene: Scene) -> Reviews:
             elif r.decision == "drop":
                 out.dropped_images.add(r.image_id)
         elif r.kind == "pair":
-            sets = {"drop": out.dropped_pairs, "wrong": out.wrong_pairs,
-                    "correct": out.correct_pairs}  # fmt: skip
+            sets = {
+                "drop": out.dropped_pairs,
+                "wrong": out.wrong_pairs,
+                "correct": out.correct_pairs,
+            }
             sets[r.decision].add((r.image_a, r.image_b))
     return out
 

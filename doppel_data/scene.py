@@ -129,13 +129,16 @@ class Scene:
 
     # --- readers ---------------------------------------------------------------------------
     def _read(
-        self, path: Path, schema: Any, hint: str, columns: list[str] | None = None,
+        self,
+        path: Path,
+        schema: Any,
+        hint: str,
+        columns: list[str] | None = None,
         arrow: bool = False,
-    ) -> Any:  # fmt: skip
+    ) -> Any:
         from doppel_data.parquet_io import read_checked
 
-        return read_checked(path, schema, hint=f"{hint} {self.root}", columns=columns,
-                            arrow=arrow)  # fmt: skip
+        return read_checked(path, schema, hint=f"{hint} {self.root}", columns=columns, arrow=arrow)
 
     def read_images(self) -> pd.DataFrame:
         """``images.parquet``."""
@@ -150,8 +153,15 @@ class Scene:
         import pandas as pd
         import pyarrow.parquet as pq
 
-        cols = ["image_id", "label_source", "direction", "direction_rule", "status",
-                "geo_reason", "camera_lat"]  # fmt: skip
+        cols = [
+            "image_id",
+            "label_source",
+            "direction",
+            "direction_rule",
+            "status",
+            "geo_reason",
+            "camera_lat",
+        ]
         if not self.images.is_file() or "label_source" not in pq.read_schema(self.images).names:
             return pd.DataFrame(columns=cols).set_index("image_id")
         return pq.read_table(self.images, columns=cols).to_pandas().set_index("image_id")
@@ -174,8 +184,13 @@ class Scene:
 
         if not self.suspicious.is_file():
             return set()
-        votes = self._read(self.suspicious, SUSPICIOUS, "run doppel-data filter",
-                           columns=["image_id", "flagged"], arrow=True)  # fmt: skip
+        votes = self._read(
+            self.suspicious,
+            SUSPICIOUS,
+            "run doppel-data filter",
+            columns=["image_id", "flagged"],
+            arrow=True,
+        )
         return set(votes.filter(votes["flagged"])["image_id"].to_pylist())
 
     def read_pairs(self, path: Path | None = None) -> pd.DataFrame:
@@ -197,8 +212,7 @@ class Scene:
         from doppel_data.schemas import PAIRS
 
         cols = ["image_a", "image_b", "n_inliers", "verified"]
-        return self._read(self.pairs, PAIRS, "run doppel-data mine-pairs", columns=cols,
-                          arrow=True)  # fmt: skip
+        return self._read(self.pairs, PAIRS, "run doppel-data mine-pairs", columns=cols, arrow=True)
 
     def read_flip_pairs(self) -> pd.DataFrame:
         return self.read_pairs(self.flip_pairs)

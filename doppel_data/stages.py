@@ -60,78 +60,177 @@ def _load(path: str) -> Any:
 
 
 def _stage(name: str, kind: Kind, module: str, config: str, help: str, **kw: Any) -> Stage:
-    return Stage(name=name, kind=kind, config=f"doppel_data.{config}",
-                 runner=f"doppel_data.{module}:run", help=help, **kw)  # fmt: skip
+    return Stage(
+        name=name,
+        kind=kind,
+        config=f"doppel_data.{config}",
+        runner=f"doppel_data.{module}:run",
+        help=help,
+        **kw,
+    )
 
 
 SCENE_FOLDER = "A scene folder with images.parquet."
 STAGES: tuple[Stage, ...] = (
-    _stage("crawl", "source", "crawl.stage", "crawl.config:CrawlConfig",
-           "Walk a Commons category tree, label images by direction and download them.",
-           outputs=("images_dir", "images", "categories", "state_dir"),
-           target_help="Dataset folder; scenes go in OUT/<scene>."),
-    _stage("import-folder", "source", "sources.import_folder",
-           "sources.config:ImportConfig",
-           "Make a scene from a folder tree ROOT/<direction>/**/*.jpg.",
-           outputs=("images_dir", "images"),
-           target_help="Dataset folder; scenes go in OUT/<scene>."),
-    _stage("synth", "source", "sources.synth", "sources.config:SynthConfig",
-           "Render a synthetic doppelganger scene with known labels.",
-           outputs=("images_dir", "images"),
-           target_help="Dataset folder; scenes go in OUT/<scene>."),
-    _stage("mine-pairs", "scene", "mine.stage", "mine.config:MineConfig",
-           "Match a scene's images with COLMAP, label pairs, flag mislabeled images.",
-           inputs=("images", "review"), outputs=("database", "pairs", "suspicious"),
-           target_help=SCENE_FOLDER),
-    _stage("filter", "scene", "mine.filter", "mine.config:FilterConfig",
-           "Run the KNN mislabel filter again on a mined scene.",
-           inputs=("images", "pairs", "review"), outputs=("suspicious",),
-           target_help=SCENE_FOLDER),
-    _stage("adopt", "scene", "mine.adopt", "mine.config:AdoptConfig",
-           "Take in pairs matched elsewhere (images.parquet, pairs.parquet) for split.",
-           inputs=("images", "pairs", "review"), outputs=("suspicious",),
-           target_help=SCENE_FOLDER),
-    _stage("flip", "scene", "flip.stage", "flip.config:FlipConfig",
-           "Mirror one side of sampled positive pairs into training negatives.",
-           inputs=("images", "pairs", "suspicious"), outputs=("flip_images", "flip_pairs"),
-           target_help="Mined scene folders."),
-    _stage("megadepth", "dataset", "megadepth.stage", "megadepth.config:MegaDepthConfig",
-           "MegaDepth positives by co-visibility overlap and their mirrored negatives.",
-           target_help="Folder for MegaDepth scene pairs."),
-    _stage("split", "dataset", "split.stage", "split.config:SplitConfig",
-           "Write train and test manifests from mined scenes, refusing leakage.",
-           target_help="Manifest folder to write."),
-    _stage("validate", "dataset", "validate.stage", "validate.config:ValidateConfig",
-           "Check a manifest folder's invariants, or an export's sums and credits; exit 1 "
-           "on any problem.",
-           writes_folder=False),
-    _stage("export", "dataset", "export.stage", "export.config:ExportConfig",
-           "Export a manifest folder for others: Doppelgangers, Doppelgangers++ or Hugging "
-           "Face layout, with credits, Croissant and SHA256SUMS.",
-           target_help="Export folder to write."),
-    _stage("matches", "dataset", "matches.stage", "matches.config:MatchesConfig",
-           "A match file (LoFTR or COLMAP) for every pair of a manifest, cached by content.",
-           writes_folder=False),
-    _stage("report", "dataset", "report.stage", "report.config:ReportConfig",
-           "Tables, baselines, plots and sheets of pairs of a manifest folder.",
-           target_help="Report folder to write."),
-    _stage("review", "dataset", "review.stage", "review.config:ReviewConfig",
-           "Serve a local page to confirm or fix flagged images and doubtful pairs.",
-           writes_folder=False),
-    _stage("compare-paper", "dataset", "report.compare", "report.config:CompareConfig",
-           "One line per figure of a manifest further from the paper's than its tolerance.",
-           writes_folder=False),
-    _stage("build", "dataset", "pipeline.stage", "pipeline.config:BuildConfig",
-           "Crawl or make, mine, flip every scene of a landmark list, then split and report.",
-           target_help="Build folder (scenes, manifest, report)."),
-    _stage("discover", "dataset", "discover.stage", "discover.config:DiscoverConfig",
-           "Find landmark categories with direction subcategories (seeds and search).",
-           target_help="CSV of candidate landmarks to write.", writes_folder=False),
-    Stage(name="check-landmarks", kind="dataset", config="doppel_data.discover.config:CheckConfig",
-          runner="doppel_data.discover.stage:check",
-          help="Say for each row of a landmark list whether its category exists and has sides.",
-          writes_folder=False),
-)  # fmt: skip
+    _stage(
+        "crawl",
+        "source",
+        "crawl.stage",
+        "crawl.config:CrawlConfig",
+        "Walk a Commons category tree, label images by direction and download them.",
+        outputs=("images_dir", "images", "categories", "state_dir"),
+        target_help="Dataset folder; scenes go in OUT/<scene>.",
+    ),
+    _stage(
+        "import-folder",
+        "source",
+        "sources.import_folder",
+        "sources.config:ImportConfig",
+        "Make a scene from a folder tree ROOT/<direction>/**/*.jpg.",
+        outputs=("images_dir", "images"),
+        target_help="Dataset folder; scenes go in OUT/<scene>.",
+    ),
+    _stage(
+        "synth",
+        "source",
+        "sources.synth",
+        "sources.config:SynthConfig",
+        "Render a synthetic doppelganger scene with known labels.",
+        outputs=("images_dir", "images"),
+        target_help="Dataset folder; scenes go in OUT/<scene>.",
+    ),
+    _stage(
+        "mine-pairs",
+        "scene",
+        "mine.stage",
+        "mine.config:MineConfig",
+        "Match a scene's images with COLMAP, label pairs, flag mislabeled images.",
+        inputs=("images", "review"),
+        outputs=("database", "pairs", "suspicious"),
+        target_help=SCENE_FOLDER,
+    ),
+    _stage(
+        "filter",
+        "scene",
+        "mine.filter",
+        "mine.config:FilterConfig",
+        "Run the KNN mislabel filter again on a mined scene.",
+        inputs=("images", "pairs", "review"),
+        outputs=("suspicious",),
+        target_help=SCENE_FOLDER,
+    ),
+    _stage(
+        "adopt",
+        "scene",
+        "mine.adopt",
+        "mine.config:AdoptConfig",
+        "Take in pairs matched elsewhere (images.parquet, pairs.parquet) for split.",
+        inputs=("images", "pairs", "review"),
+        outputs=("suspicious",),
+        target_help=SCENE_FOLDER,
+    ),
+    _stage(
+        "flip",
+        "scene",
+        "flip.stage",
+        "flip.config:FlipConfig",
+        "Mirror one side of sampled positive pairs into training negatives.",
+        inputs=("images", "pairs", "suspicious"),
+        outputs=("flip_images", "flip_pairs"),
+        target_help="Mined scene folders.",
+    ),
+    _stage(
+        "megadepth",
+        "dataset",
+        "megadepth.stage",
+        "megadepth.config:MegaDepthConfig",
+        "MegaDepth positives by co-visibility overlap and their mirrored negatives.",
+        target_help="Folder for MegaDepth scene pairs.",
+    ),
+    _stage(
+        "split",
+        "dataset",
+        "split.stage",
+        "split.config:SplitConfig",
+        "Write train and test manifests from mined scenes, refusing leakage.",
+        target_help="Manifest folder to write.",
+    ),
+    _stage(
+        "validate",
+        "dataset",
+        "validate.stage",
+        "validate.config:ValidateConfig",
+        "Check a manifest folder's invariants, or an export's sums and credits; exit 1 "
+        "on any problem.",
+        writes_folder=False,
+    ),
+    _stage(
+        "export",
+        "dataset",
+        "export.stage",
+        "export.config:ExportConfig",
+        "Export a manifest folder for others: Doppelgangers, Doppelgangers++ or Hugging "
+        "Face layout, with credits, Croissant and SHA256SUMS.",
+        target_help="Export folder to write.",
+    ),
+    _stage(
+        "matches",
+        "dataset",
+        "matches.stage",
+        "matches.config:MatchesConfig",
+        "A match file (LoFTR or COLMAP) for every pair of a manifest, cached by content.",
+        writes_folder=False,
+    ),
+    _stage(
+        "report",
+        "dataset",
+        "report.stage",
+        "report.config:ReportConfig",
+        "Tables, baselines, plots and sheets of pairs of a manifest folder.",
+        target_help="Report folder to write.",
+    ),
+    _stage(
+        "review",
+        "dataset",
+        "review.stage",
+        "review.config:ReviewConfig",
+        "Serve a local page to confirm or fix flagged images and doubtful pairs.",
+        writes_folder=False,
+    ),
+    _stage(
+        "compare-paper",
+        "dataset",
+        "report.compare",
+        "report.config:CompareConfig",
+        "One line per figure of a manifest further from the paper's than its tolerance.",
+        writes_folder=False,
+    ),
+    _stage(
+        "build",
+        "dataset",
+        "pipeline.stage",
+        "pipeline.config:BuildConfig",
+        "Crawl or make, mine, flip every scene of a landmark list, then split and report.",
+        target_help="Build folder (scenes, manifest, report).",
+    ),
+    _stage(
+        "discover",
+        "dataset",
+        "discover.stage",
+        "discover.config:DiscoverConfig",
+        "Find landmark categories with direction subcategories (seeds and search).",
+        target_help="CSV of candidate landmarks to write.",
+        writes_folder=False,
+    ),
+    Stage(
+        name="check-landmarks",
+        kind="dataset",
+        config="doppel_data.discover.config:CheckConfig",
+        runner="doppel_data.discover.stage:check",
+        help="Say for each row of a landmark list whether its category exists and has sides.",
+        writes_folder=False,
+    ),
+)
 REGISTRY: dict[str, Stage] = {s.name: s for s in STAGES}
 
 
@@ -153,14 +252,20 @@ def inputs_of(name: str, scene: Scene) -> dict[str, Path]:
 
 def complete(name: str, config: Any, scene: Scene, summary: dict[str, Any] | None = None) -> Path:
     """The stage's done marker, written last: its settings and the inputs it read."""
-    return markers.write(scene.root, name, settings=fingerprint(config),
-                         inputs=inputs_of(name, scene), summary=summary)  # fmt: skip
+    return markers.write(
+        scene.root,
+        name,
+        settings=fingerprint(config),
+        inputs=inputs_of(name, scene),
+        summary=summary,
+    )
 
 
 def up_to_date(name: str, config: Any, scene: Scene) -> bool:
     """Done with these settings on the very input files it would read now."""
-    return markers.is_current(scene.root, name, settings=fingerprint(config),
-                              inputs=inputs_of(name, scene))  # fmt: skip
+    return markers.is_current(
+        scene.root, name, settings=fingerprint(config), inputs=inputs_of(name, scene)
+    )
 
 
 def source_folder(config: Any, out_dir: Path) -> Path:

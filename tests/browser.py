@@ -15,9 +15,15 @@ from typing import Any
 import pytest
 import requests
 
-CHROME_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-               "--disable-component-update", "--no-first-run",
-               "--window-size=1280,900"]  # fmt: skip
+CHROME_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--no-first-run",
+    "--window-size=1280,900",
+]
 
 
 def free_port() -> int:
@@ -34,8 +40,9 @@ class Browser:
         requests.post(f"{self.url}/url", json={"url": address}, timeout=60)
 
     def run(self, script: str, *args: Any) -> Any:
-        answer = requests.post(f"{self.url}/execute/sync",
-                               json={"script": script, "args": list(args)}, timeout=60)  # fmt: skip
+        answer = requests.post(
+            f"{self.url}/execute/sync", json={"script": script, "args": list(args)}, timeout=60
+        )
         return answer.json()["value"]
 
     def press(self, key: str) -> None:
@@ -67,8 +74,9 @@ def chromium(profile: Path) -> Iterator[Browser]:
     if not (shutil.which("chromium") and shutil.which("chromedriver")):
         pytest.skip("Debian packages chromium and chromium-driver are not installed")
     port = free_port()
-    driver = subprocess.Popen(["chromedriver", f"--port={port}"], stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL)  # fmt: skip
+    driver = subprocess.Popen(
+        ["chromedriver", f"--port={port}"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     base = f"http://127.0.0.1:{port}"
     try:
         for _ in range(100):
@@ -77,9 +85,17 @@ def chromium(profile: Path) -> Iterator[Browser]:
                 break
             except requests.ConnectionError:
                 time.sleep(0.1)
-        caps = {"capabilities": {"alwaysMatch": {"browserName": "chrome", "goog:chromeOptions": {
-            "binary": shutil.which("chromium"),
-            "args": [*CHROME_ARGS, f"--user-data-dir={profile}"]}}}}  # fmt: skip
+        caps = {
+            "capabilities": {
+                "alwaysMatch": {
+                    "browserName": "chrome",
+                    "goog:chromeOptions": {
+                        "binary": shutil.which("chromium"),
+                        "args": [*CHROME_ARGS, f"--user-data-dir={profile}"],
+                    },
+                }
+            }
+        }
         session = requests.post(f"{base}/session", json=caps, timeout=60).json()["value"]
         url = f"{base}/session/{session['sessionId']}"
         try:

@@ -153,9 +153,23 @@ def synth_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def _split(root: Path, dataset: Path) -> None:
     shutil.copytree(dataset, root, symlinks=True, dirs_exist_ok=True)
     (root / ".built").unlink()
-    proc = subprocess.run([sys.executable, "-m", "doppel_data.cli", "split", "--scenes", "scenes",
-                           "--landmarks", "landmarks.csv", "--out", "manifest"], cwd=root,
-                          capture_output=True, text=True)  # fmt: skip
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "doppel_data.cli",
+            "split",
+            "--scenes",
+            "scenes",
+            "--landmarks",
+            "landmarks.csv",
+            "--out",
+            "manifest",
+        ],
+        cwd=root,
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 0, proc.stderr
 
 

@@ -14,8 +14,21 @@ from doppel_data.errors import UsageError
 
 PACKAGE = Path(__file__).resolve().parents[1] / "doppel_data"
 # packages that hold stages; everything else in doppel_data is a library
-STAGE_PACKAGES = {"crawl", "sources", "mine", "flip", "megadepth", "split", "validate", "export",
-                  "report", "pipeline", "discover", "matches", "review"}  # fmt: skip
+STAGE_PACKAGES = {
+    "crawl",
+    "sources",
+    "mine",
+    "flip",
+    "megadepth",
+    "split",
+    "validate",
+    "export",
+    "report",
+    "pipeline",
+    "discover",
+    "matches",
+    "review",
+}
 
 
 def _imports(path: Path) -> set[str]:

@@ -39,11 +39,26 @@ def test_a_build_that_fails_everywhere_says_why(tmp_path: Path) -> None:
     the exit code is the failure's (3), not split's complaint about no scenes."""
     rows = [(f"s{i}", f"Category:Place {i}", "train") for i in range(12)]
     lm = landmarks(tmp_path / "lm.csv", rows)
-    (tmp_path / "b.toml").write_text('[crawl]\napi_url = "http://no-such-host.invalid/w/api.php"'
-                                     '\ncontact = "tests@example.org"\n')  # fmt: skip
-    proc = subprocess.run([sys.executable, "-m", "doppel_data.cli", "build", str(lm), "--config",
-                           str(tmp_path / "b.toml"), "--out", str(tmp_path / "out")],
-                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    (tmp_path / "b.toml").write_text(
+        '[crawl]\napi_url = "http://no-such-host.invalid/w/api.php"'
+        '\ncontact = "tests@example.org"\n'
+    )
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "doppel_data.cli",
+            "build",
+            str(lm),
+            "--config",
+            str(tmp_path / "b.toml"),
+            "--out",
+            str(tmp_path / "out"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 3, proc.stderr[-3000:]
     tail = proc.stderr[proc.stderr.index("12/12 scenes failed") :]
     assert "12/12 scenes failed (12 at source):" in tail
@@ -54,14 +69,30 @@ def test_a_build_that_fails_everywhere_says_why(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_local_build_resumes_and_reports_failures(tmp_path: Path, shared_data: Path) -> None:
-    lm = landmarks(tmp_path / "lm.csv", [
-        ("sa", "synth:1", "train"), ("sb", "synth:2", "train"), ("sc", "synth:3", "test"),
-        ("photos", f"folder:{shared_data / 'lightglue'}", "train"),
-        ("broken", f"folder:{tmp_path / 'nowhere'}", "train"),
-    ])  # fmt: skip
+    lm = landmarks(
+        tmp_path / "lm.csv",
+        [
+            ("sa", "synth:1", "train"),
+            ("sb", "synth:2", "train"),
+            ("sc", "synth:3", "test"),
+            ("photos", f"folder:{shared_data / 'lightglue'}", "train"),
+            ("broken", f"folder:{tmp_path / 'nowhere'}", "train"),
+        ],
+    )
     (tmp_path / "b.toml").write_text(TOML)
-    cmd = [sys.executable, "-m", "doppel_data.cli", "build", str(lm), "--config",
-           str(tmp_path / "b.toml"), "--out", str(tmp_path / "out"), "--workers", "2"]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "doppel_data.cli",
+        "build",
+        str(lm),
+        "--config",
+        str(tmp_path / "b.toml"),
+        "--out",
+        str(tmp_path / "out"),
+        "--workers",
+        "2",
+    ]
     first = subprocess.run(cmd, capture_output=True, text=True)
     assert first.returncode == 2, first.stderr  # the failure's own exit code (a bad folder)
     assert "1/5 scenes failed (1 at source)" in first.stderr
@@ -83,8 +114,11 @@ def test_local_build_resumes_and_reports_failures(tmp_path: Path, shared_data: P
     subprocess.run(cmd, capture_output=True, text=True)
     after = markers(out)
     changed = {k for k in after if after[k] != before.get(k)}
-    assert changed == {"scenes/sa/.doppel/flip.json", "scenes/sb/.doppel/flip.json",
-                       "scenes/photos/.doppel/flip.json"}  # fmt: skip
+    assert changed == {
+        "scenes/sa/.doppel/flip.json",
+        "scenes/sb/.doppel/flip.json",
+        "scenes/photos/.doppel/flip.json",
+    }
 
 
 ray = pytest.importorskip("ray", reason="Ray is an optional extra (pip install doppel-data[ray])")
@@ -92,8 +126,12 @@ ray = pytest.importorskip("ray", reason="Ray is an optional extra (pip install d
 
 @pytest.fixture(scope="module")
 def ray_cluster():
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
-             runtime_env={"env_vars": {"DOPPEL_DATA_SLEEP_SCALE": "0.1"}})  # fmt: skip
+    ray.init(
+        num_cpus=2,
+        include_dashboard=False,
+        log_to_driver=False,
+        runtime_env={"env_vars": {"DOPPEL_DATA_SLEEP_SCALE": "0.1"}},
+    )
     yield
     ray.shutdown()
 
@@ -136,17 +174,26 @@ def test_ray_build_writes_the_same_files_as_local(ray_cluster, tmp_path: Path) -
 def test_ray_crawls_keep_politeness_cluster_wide(
     ray_cluster, wiki: LocalWiki, tmp_path: Path
 ) -> None:
-    lm = landmarks(tmp_path / "lm.csv", [
-        ("north", fixture.NORTH, "train"), ("south", fixture.SOUTH, "train"),
-        ("east", fixture.EAST, "test"),
-    ])  # fmt: skip
+    lm = landmarks(
+        tmp_path / "lm.csv",
+        [
+            ("north", fixture.NORTH, "train"),
+            ("south", fixture.SOUTH, "train"),
+            ("east", fixture.EAST, "test"),
+        ],
+    )
     (tmp_path / "b.toml").write_text("[crawl]\nwidth = 250\n[mine]\nmax_num_features = 512\n")
-    wiki.set_rules([{"match": "#^/api\\.php#", "do": "status", "status": 429, "retry_after": "10",
-                     "times": 1}])  # fmt: skip
+    wiki.set_rules(
+        [{"match": "#^/api\\.php#", "do": "status", "status": 429, "retry_after": "10", "times": 1}]
+    )
     cfg = build.BuildConfig(
-        landmarks=lm, config=tmp_path / "b.toml", executor="ray", api_url=wiki.api_url,
-        contact="tests@example.org", mine_cpus=1,
-    )  # fmt: skip
+        landmarks=lm,
+        config=tmp_path / "b.toml",
+        executor="ray",
+        api_url=wiki.api_url,
+        contact="tests@example.org",
+        mine_cpus=1,
+    )
     # east has one image (mining needs two); the crawled photos make no pairs to report
     with pytest.raises(DoppelError):
         build.run(cfg, tmp_path / "out")
@@ -180,8 +227,12 @@ def _peaks(gate) -> dict[tuple[str, str], int]:
             with lock:
                 held[kind, host] -= 1
 
-    threads = [threading.Thread(target=work, args=(k, h)) for k in ("api", "download")
-               for h in ("a.example", "b.example") for _ in range(8)]  # fmt: skip
+    threads = [
+        threading.Thread(target=work, args=(k, h))
+        for k in ("api", "download")
+        for h in ("a.example", "b.example")
+        for _ in range(8)
+    ]
     for t in threads:
         t.start()
     for t in threads:

@@ -57,8 +57,9 @@ def test_flip_follows_the_databases_settings_and_refuses_an_explicit_other(
     shutil.copytree(mined, plain)
     shutil.copytree(mined, repeated)
     a = pd.read_parquet(flip.run(flip.FlipConfig(max_pairs=2), plain))
-    b = pd.read_parquet(flip.run(flip.FlipConfig(max_pairs=2, max_num_features=2048,
-                                                 min_inliers=15), repeated))  # fmt: skip
+    b = pd.read_parquet(
+        flip.run(flip.FlipConfig(max_pairs=2, max_num_features=2048, min_inliers=15), repeated)
+    )
     assert len(a) > 0
     cols = ["image_a", "image_b", "flipped", "label", "verified"]
     pd.testing.assert_frame_equal(a[cols], b[cols])

@@ -42,9 +42,13 @@ def none_if_na(value: object) -> object:
 def cli(*args: str, env: dict | None = None, **kw) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "doppel_data.cli", *args]
     return subprocess.Popen(
-        cmd, env={**os.environ, **(env or {})}, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-        text=True, **kw,
-    )  # fmt: skip
+        cmd,
+        env={**os.environ, **(env or {})},
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        **kw,
+    )
 
 
 def image_gets(wiki: LocalWiki) -> Counter:
@@ -121,16 +125,31 @@ def test_user_agent_and_maxlag_on_every_request(wiki: LocalWiki, tmp_path: Path)
 def test_retry_after_is_honoured_for_429_503_and_maxlag(wiki: LocalWiki, tmp_path: Path) -> None:
     wiki.set_rules(
         [
-            {"match": "#^/api\\.php#", "do": "status", "status": 429, "retry_after": "10",
-             "times": 1},
-            {"match": "#^/images/#", "do": "status", "status": 503, "retry_after": "5",
-             "times": 1},
+            {
+                "match": "#^/api\\.php#",
+                "do": "status",
+                "status": 429,
+                "retry_after": "10",
+                "times": 1,
+            },
+            {"match": "#^/images/#", "do": "status", "status": 503, "retry_after": "5", "times": 1},
         ]
-    )  # fmt: skip
+    )
     wiki.set_lag(30, 1)
     env = {"DOPPEL_DATA_SLEEP_SCALE": "0.1"}
-    proc = cli("crawl", fixture.ROOT, "--out", str(tmp_path), "--api-url", wiki.api_url,
-               "--contact", CONTACT, "--width", "250", env=env)  # fmt: skip
+    proc = cli(
+        "crawl",
+        fixture.ROOT,
+        "--out",
+        str(tmp_path),
+        "--api-url",
+        wiki.api_url,
+        "--contact",
+        CONTACT,
+        "--width",
+        "250",
+        env=env,
+    )
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 0, err
     seen = wiki.requests_seen()
@@ -149,9 +168,21 @@ def test_retry_after_is_honoured_for_429_503_and_maxlag(wiki: LocalWiki, tmp_pat
 
 def test_lagged_server_after_all_retries_is_a_clear_error(wiki: LocalWiki, tmp_path: Path) -> None:
     wiki.set_lag(30, 100)
-    proc = cli("crawl", fixture.ROOT, "--out", str(tmp_path), "--api-url", wiki.api_url,
-               "--contact", CONTACT, "--width", "250", "--retries", "2",
-               env={"DOPPEL_DATA_SLEEP_SCALE": "0.01"})  # fmt: skip
+    proc = cli(
+        "crawl",
+        fixture.ROOT,
+        "--out",
+        str(tmp_path),
+        "--api-url",
+        wiki.api_url,
+        "--contact",
+        CONTACT,
+        "--width",
+        "250",
+        "--retries",
+        "2",
+        env={"DOPPEL_DATA_SLEEP_SCALE": "0.01"},
+    )
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 3
     assert "maxlag" in err and "Traceback" not in err
@@ -188,10 +219,13 @@ def test_redirects_only_to_hosts_the_api_named(wiki: LocalWiki, tmp_path: Path) 
         [
             {"match": "#/East_1\\.jpg#", "do": "redirect", "location": f"{other}/images/x.jpg"},
             {"match": "#/South_2\\.png#", "do": "redirect", "location": south},
-            {"match": "#/West_1\\.jpg#", "do": "redirect",
-             "location": wiki.server.replace("http:", "https:") + "/images/x.jpg"},
+            {
+                "match": "#/West_1\\.jpg#",
+                "do": "redirect",
+                "location": wiki.server.replace("http:", "https:") + "/images/x.jpg",
+            },
         ]
-    )  # fmt: skip
+    )
     df = images(crawl.run(config(wiki, original=True), tmp_path))
     assert df.loc["East 1.jpg", "status"] == "failed"
     assert "unknown host" in df.loc["East 1.jpg", "reason"]
@@ -223,8 +257,18 @@ def test_all_images_and_direction_overrides(wiki: LocalWiki, tmp_path: Path) -> 
 
 
 def test_dry_run_prints_the_tree_and_downloads_nothing(wiki: LocalWiki, tmp_path: Path) -> None:
-    proc = cli("crawl", fixture.ROOT, "--out", str(tmp_path), "--api-url", wiki.api_url,
-               "--dry-run", "--width", "250", env={"COLUMNS": "200"})  # fmt: skip
+    proc = cli(
+        "crawl",
+        fixture.ROOT,
+        "--out",
+        str(tmp_path),
+        "--api-url",
+        wiki.api_url,
+        "--dry-run",
+        "--width",
+        "250",
+        env={"COLUMNS": "200"},
+    )
     out, err = proc.communicate(timeout=60)
     assert proc.returncode == 0, err
     assert "North facade of Test Arch: 10 files, north (en: direction+noun 'north facade')" in out
@@ -305,18 +349,21 @@ def test_bot_password_login_through_mwclient(wiki: LocalWiki, tmp_path: Path) ->
 
     password = "doppeltestbotpassword0123456789a"
     try:
-        wiki.php("createBotPassword.php", "--appid", "crawler", "--grants", "basic", "Admin",
-                 password)  # fmt: skip
+        wiki.php(
+            "createBotPassword.php", "--appid", "crawler", "--grants", "basic", "Admin", password
+        )
     except RuntimeError as e:  # the session's wiki already has it (a rerun)
         assert "exists" in str(e)
-    api = connect(wiki.api_url, Politeness(contact=CONTACT), user="Admin@crawler",
-                  password=password)  # fmt: skip
+    api = connect(
+        wiki.api_url, Politeness(contact=CONTACT), user="Admin@crawler", password=password
+    )
     who = api.call({"action": "query", "meta": "userinfo"})["query"]["userinfo"]
     assert who["name"] == "Admin" and not who.get("anon")
     assert all(CONTACT in r["ua"] for r in wiki.requests_seen())
     with pytest.raises(UsageError, match="login as Admin@crawler refused"):
-        connect(wiki.api_url, Politeness(contact=CONTACT), user="Admin@crawler",
-                password="wrong" * 7)  # fmt: skip
+        connect(
+            wiki.api_url, Politeness(contact=CONTACT), user="Admin@crawler", password="wrong" * 7
+        )
     # a crawl logged in gets the same files
     df = images(crawl.run(config(wiki, bot_user="Admin@crawler", bot_password=password), tmp_path))
     assert (df["status"] == "ok").sum() > 0
@@ -375,7 +422,8 @@ def test_license_rule_judges_the_license_records_commons_gives(
         assert none_if_na(row["artist"]) == plain, title  # markup removed
         assert refused.get(row["image_id"]) == why, title
     row = df.loc["Lic by-sa.jpg"]
-    credit = Catalog(tmp_path).row("x.jpg", f"scenes/{scene_dir.name}/{row['local_path']}",
-                                   row["image_id"])  # fmt: skip
+    credit = Catalog(tmp_path).row(
+        "x.jpg", f"scenes/{scene_dir.name}/{row['local_path']}", row["image_id"]
+    )
     assert credit["author"] == "Ann Author" and credit["license"] == "CC BY-SA 4.0"
     assert credit["source_url"] == row["description_url"] and "File:Lic" in credit["source_url"]

@@ -96,8 +96,12 @@ def test_split_refuses_leakage(mined: Path, tmp_path: Path) -> None:
     ).to_parquet(scenes / "ta" / "images.parquet")
     # as if mined and flipped on these files: the markers name the files they read
     for stage in ("mine-pairs", "flip"):
-        markers.write(scenes / "ta", stage, settings="test",
-                      inputs=stages.inputs_of(stage, Scene(scenes / "ta")))  # fmt: skip
+        markers.write(
+            scenes / "ta",
+            stage,
+            settings="test",
+            inputs=stages.inputs_of(stage, Scene(scenes / "ta")),
+        )
     config = split.SplitConfig(scenes=scenes, landmarks=mined / "landmarks.csv")
     with pytest.raises(UsageError, match="look like the same photo"):
         split.run(config, tmp_path / "m")
@@ -106,16 +110,41 @@ def test_split_refuses_leakage(mined: Path, tmp_path: Path) -> None:
         (mined / "landmarks.csv").read_text().replace("tb,synth:2,train", "tb,synth:2,test")
     )
     proc = subprocess.run(
-        [sys.executable, "-m", "doppel_data.cli", "split", "--scenes", str(mined / "scenes"),
-         "--landmarks", str(lm), "--out", str(tmp_path / "n"), "--phash-threshold", "0"],
-        capture_output=True, text=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "doppel_data.cli",
+            "split",
+            "--scenes",
+            str(mined / "scenes"),
+            "--landmarks",
+            str(lm),
+            "--out",
+            str(tmp_path / "n"),
+            "--phash-threshold",
+            "0",
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 0, proc.stderr  # tb is now a test scene: no training use of it
     lm.write_text("scene,category,split\nta,x,train\n")
     proc = subprocess.run(
-        [sys.executable, "-m", "doppel_data.cli", "split", "--scenes", str(mined / "scenes"),
-         "--landmarks", str(lm), "--out", str(tmp_path / "o")], capture_output=True, text=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "doppel_data.cli",
+            "split",
+            "--scenes",
+            str(mined / "scenes"),
+            "--landmarks",
+            str(lm),
+            "--out",
+            str(tmp_path / "o"),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 2 and "not in" in proc.stderr and "Traceback" not in proc.stderr
 
 
@@ -185,14 +214,22 @@ def test_licenses_decide_which_images_may_enter_a_set(mined: Path, tmp_path: Pat
     ids = list(dict.fromkeys([*used["image_a"], *used["image_b"]]))
     nc, none, anonymous, pd_anonymous = ids[:4]
     images = pd.read_parquet(scenes / "ta" / "images.parquet")
-    plant = {nc: ("CC BY-NC 2.0", "Someone"), none: (None, "Someone"),
-             anonymous: ("CC BY-SA 4.0", None), pd_anonymous: ("Public domain", None)}  # fmt: skip
+    plant = {
+        nc: ("CC BY-NC 2.0", "Someone"),
+        none: (None, "Someone"),
+        anonymous: ("CC BY-SA 4.0", None),
+        pd_anonymous: ("Public domain", None),
+    }
     for image_id, (lic, who) in plant.items():
         images.loc[images["image_id"] == image_id, ["license", "artist"]] = (lic, who)
     images.to_parquet(scenes / "ta" / "images.parquet")
     for stage in ("mine-pairs", "flip"):
-        markers.write(scenes / "ta", stage, settings="test",
-                      inputs=stages.inputs_of(stage, Scene(scenes / "ta")))  # fmt: skip
+        markers.write(
+            scenes / "ta",
+            stage,
+            settings="test",
+            inputs=stages.inputs_of(stage, Scene(scenes / "ta")),
+        )
     config = split.SplitConfig(scenes=scenes, landmarks=mined / "landmarks.csv")
     m = split.run(config, tmp_path / "m")
     rows = pd.concat(pd.read_parquet(m / f"{s}.parquet") for s in split.SETS)
@@ -209,14 +246,19 @@ def test_licenses_decide_which_images_may_enter_a_set(mined: Path, tmp_path: Pat
 
 @pytest.mark.parametrize(
     ("image_id", "lic", "artist", "why"),
-    [("commons:1", "CC BY-SA 4.0", "A", None), ("commons:2", "CC BY-SA 4.0", None,
-      "no author recorded (cc by-sa needs one)"), ("commons:3", "Public domain", None, None),
-     ("commons:4", "CC0", "", None), ("commons:5", "CC BY-NC 2.0", "A",
-      "license cc by-nc not allowed"), ("commons:6", None, "A", "no license recorded"),
-     ("commons:7", "Attribution only", "A", "license 'Attribution only' not known"),
-     ("folder:x.jpg", "own photo", None, None), ("synth:s:1", "CC0", None, None),
-     ("megadepth:0001:x.jpg", "MegaDepth (see its terms)", None, None)],
-)  # fmt: skip
+    [
+        ("commons:1", "CC BY-SA 4.0", "A", None),
+        ("commons:2", "CC BY-SA 4.0", None, "no author recorded (cc by-sa needs one)"),
+        ("commons:3", "Public domain", None, None),
+        ("commons:4", "CC0", "", None),
+        ("commons:5", "CC BY-NC 2.0", "A", "license cc by-nc not allowed"),
+        ("commons:6", None, "A", "no license recorded"),
+        ("commons:7", "Attribution only", "A", "license 'Attribution only' not known"),
+        ("folder:x.jpg", "own photo", None, None),
+        ("synth:s:1", "CC0", None, None),
+        ("megadepth:0001:x.jpg", "MegaDepth (see its terms)", None, None),
+    ],
+)
 def test_license_rule(image_id: str, lic: str | None, artist: str | None, why: str | None) -> None:
     from collections import namedtuple
 
@@ -239,13 +281,19 @@ def test_split_samples_the_same_pairs_whatever_order_the_file_holds(
     sample, and split's arrow sample equals the pandas one flip and megadepth use."""
     from doppel_data.sampling import sample, sample_table
 
-    frame = pd.DataFrame({"image_a": [f"s:{a}" for a, _ in ids],
-                          "image_b": [f"s:{b}" for _, b in ids], "n": range(len(ids))})  # fmt: skip
+    frame = pd.DataFrame(
+        {
+            "image_a": [f"s:{a}" for a, _ in ids],
+            "image_b": [f"s:{b}" for _, b in ids],
+            "n": range(len(ids)),
+        }
+    )
     shuffled = frame.sample(frac=1, random_state=seed % 1000)
     want = sample(frame, n, np.random.default_rng(seed))
     for df in (frame, shuffled):
-        got = sample_table(pa.Table.from_pandas(df, preserve_index=False), n,
-                           np.random.default_rng(seed)).to_pandas()  # fmt: skip
+        got = sample_table(
+            pa.Table.from_pandas(df, preserve_index=False), n, np.random.default_rng(seed)
+        ).to_pandas()
         assert (
             got[["image_a", "image_b"]].values.tolist()
             == want[["image_a", "image_b"]].values.tolist()

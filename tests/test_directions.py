@@ -82,28 +82,88 @@ def test_opposites() -> None:
 
 
 # --- properties -------------------------------------------------------------------------
-EN = {"north": "north", "south": "south", "east": "east", "west": "west",
-      "northeast": "north-east", "south-west": "south-west", "front": "front", "rear": "back",
-      "left": "left", "right": "right"}  # fmt: skip
+EN = {
+    "north": "north",
+    "south": "south",
+    "east": "east",
+    "west": "west",
+    "northeast": "north-east",
+    "south-west": "south-west",
+    "front": "front",
+    "rear": "back",
+    "left": "left",
+    "right": "right",
+}
 EN_NOUNS = ["facade", "façade", "side", "face", "elevation", "view"]
 ROMANCE = {
-    "fr": (["façade", "côté", "vue", "élévation"], {"nord": "north", "sud": "south",
-           "est": "east", "ouest": "west", "nord-est": "north-east", "sud-ouest": "south-west"}),
-    "es": (["fachada", "lado", "vista"], {"norte": "north", "sur": "south", "oeste": "west",
-           "noroeste": "north-west", "sureste": "south-east"}),
-    "it": (["facciata", "lato", "prospetto"], {"nord": "north", "sud": "south", "est": "east",
-           "ovest": "west", "nord-ovest": "north-west"}),
-}  # fmt: skip
-DE = {"Nord": "north", "Süd": "south", "Ost": "east", "West": "west", "Nordost": "north-east",
-      "Südwest": "south-west", "Rück": "back", "Vorder": "front"}  # fmt: skip
+    "fr": (
+        ["façade", "côté", "vue", "élévation"],
+        {
+            "nord": "north",
+            "sud": "south",
+            "est": "east",
+            "ouest": "west",
+            "nord-est": "north-east",
+            "sud-ouest": "south-west",
+        },
+    ),
+    "es": (
+        ["fachada", "lado", "vista"],
+        {
+            "norte": "north",
+            "sur": "south",
+            "oeste": "west",
+            "noroeste": "north-west",
+            "sureste": "south-east",
+        },
+    ),
+    "it": (
+        ["facciata", "lato", "prospetto"],
+        {
+            "nord": "north",
+            "sud": "south",
+            "est": "east",
+            "ovest": "west",
+            "nord-ovest": "north-west",
+        },
+    ),
+}
+DE = {
+    "Nord": "north",
+    "Süd": "south",
+    "Ost": "east",
+    "West": "west",
+    "Nordost": "north-east",
+    "Südwest": "south-west",
+    "Rück": "back",
+    "Vorder": "front",
+}
 DE_NOUNS = ["fassade", "seite", "ansicht"]
 
 # landmark-like words that are not direction words, nouns or place guards
 landmark = st.lists(
-    st.sampled_from(["Notre-Dame", "de", "Paris", "Berliner", "Dom", "St.", "Vitus", "(1889)",
-                     "Cathedral", "Castle", "Palace", "Kraków", "Łódź", "Arc", "Triomphe"]),
-    min_size=0, max_size=4,
-).map(" ".join)  # fmt: skip
+    st.sampled_from(
+        [
+            "Notre-Dame",
+            "de",
+            "Paris",
+            "Berliner",
+            "Dom",
+            "St.",
+            "Vitus",
+            "(1889)",
+            "Cathedral",
+            "Castle",
+            "Palace",
+            "Kraków",
+            "Łódź",
+            "Arc",
+            "Triomphe",
+        ]
+    ),
+    min_size=0,
+    max_size=4,
+).map(" ".join)
 case = st.sampled_from([str, str.lower, str.upper, str.title])
 
 
@@ -113,8 +173,11 @@ def test_english_direction_before_noun(word: str, noun: str, where: str, c) -> N
 
 
 @given(
-    lang=st.sampled_from(sorted(ROMANCE)), data=st.data(), where=landmark, c=case,
-)  # fmt: skip
+    lang=st.sampled_from(sorted(ROMANCE)),
+    data=st.data(),
+    where=landmark,
+    c=case,
+)
 def test_romance_noun_before_direction(lang: str, data, where: str, c) -> None:
     nouns, words = ROMANCE[lang]
     noun, word = data.draw(st.sampled_from(nouns)), data.draw(st.sampled_from(sorted(words)))

@@ -13,8 +13,10 @@ from tests.mediawiki.wiki import LocalWiki
 
 
 def test_discover_by_search_and_by_seed(wiki: LocalWiki, tmp_path: Path) -> None:
-    found = {"search.csv": [fixture.GEO_ROOT, fixture.LIC_ROOT, fixture.ROOT],
-             "seed.csv": [fixture.ROOT]}  # fmt: skip
+    found = {
+        "search.csv": [fixture.GEO_ROOT, fixture.LIC_ROOT, fixture.ROOT],
+        "seed.csv": [fixture.ROOT],
+    }
     for kw, name in (({}, "search.csv"), ({"seed": [f"{fixture.ROOT} (old name)"]}, "seed.csv")):
         out = discover.run(discover.DiscoverConfig(api_url=wiki.api_url, **kw), tmp_path / name)
         rows = {r["category"]: r for r in csv.DictReader(out.open())}

@@ -59,12 +59,19 @@ def test_side_is_the_sector_of_the_bearing_outside_the_dead_zone(
 
 @pytest.mark.parametrize(
     ("bearing", "metres", "heading", "direction", "reason"),
-    [(0, 200, 180, "north", None), (90, 200, None, "east", None), (180, 200, 0, "south", None),
-     (270, 200, 100, "west", None), (45, 200, None, None, "oblique"),
-     (0, 5000, None, None, "too far"), (0, 3, None, None, "too close"),
-     (0, 200, 0, None, "looks away"), (0, 200, 250, None, "looks away"),
-     (0, 200, 400, None, "heading 400 outside 0-360")],
-)  # fmt: skip
+    [
+        (0, 200, 180, "north", None),
+        (90, 200, None, "east", None),
+        (180, 200, 0, "south", None),
+        (270, 200, 100, "west", None),
+        (45, 200, None, None, "oblique"),
+        (0, 5000, None, None, "too far"),
+        (0, 3, None, None, "too close"),
+        (0, 200, 0, None, "looks away"),
+        (0, 200, 250, None, "looks away"),
+        (0, 200, 400, None, "heading 400 outside 0-360"),
+    ],
+)
 def test_rule_cases(
     bearing: float, metres: float, heading: float | None, direction: str | None, reason: str | None
 ) -> None:
@@ -93,11 +100,16 @@ def jpeg_with_gps(gps: dict) -> bytes:
 
 def test_exif_gps_as_a_phone_writes_it() -> None:
     lat, lon = -33.85678, 151.21530  # south and east of zero: the references matter
-    data = jpeg_with_gps({
-        piexif.GPSIFD.GPSLatitudeRef: b"S", piexif.GPSIFD.GPSLatitude: _dms(lat),
-        piexif.GPSIFD.GPSLongitudeRef: b"E", piexif.GPSIFD.GPSLongitude: _dms(lon),
-        piexif.GPSIFD.GPSImgDirectionRef: b"T", piexif.GPSIFD.GPSImgDirection: (2705, 10),
-    })  # fmt: skip
+    data = jpeg_with_gps(
+        {
+            piexif.GPSIFD.GPSLatitudeRef: b"S",
+            piexif.GPSIFD.GPSLatitude: _dms(lat),
+            piexif.GPSIFD.GPSLongitudeRef: b"E",
+            piexif.GPSIFD.GPSLongitude: _dms(lon),
+            piexif.GPSIFD.GPSImgDirectionRef: b"T",
+            piexif.GPSIFD.GPSImgDirection: (2705, 10),
+        }
+    )
     got = exif.from_image_bytes(data)
     assert got.lat == pytest.approx(lat, abs=1e-6) and got.lon == pytest.approx(lon, abs=1e-6)
     assert got.heading == pytest.approx(270.5) and got.reason is None
@@ -105,27 +117,51 @@ def test_exif_gps_as_a_phone_writes_it() -> None:
 
 @pytest.mark.parametrize(
     ("gps", "says"),
-    [({piexif.GPSIFD.GPSLatitudeRef: b"X", piexif.GPSIFD.GPSLatitude: ((1, 1), (0, 1), (0, 1)),
-       piexif.GPSIFD.GPSLongitudeRef: b"E", piexif.GPSIFD.GPSLongitude: ((1, 1), (0, 1), (0, 1))},
-      "neither N nor S"),
-     ({piexif.GPSIFD.GPSLatitudeRef: b"N", piexif.GPSIFD.GPSLatitude: ((1, 0), (0, 1), (0, 1)),
-       piexif.GPSIFD.GPSLongitudeRef: b"E", piexif.GPSIFD.GPSLongitude: ((1, 1), (0, 1), (0, 1))},
-      "malformed"),
-     ({piexif.GPSIFD.GPSLatitudeRef: b"N", piexif.GPSIFD.GPSLatitude: ((95, 1), (0, 1), (0, 1)),
-       piexif.GPSIFD.GPSLongitudeRef: b"E", piexif.GPSIFD.GPSLongitude: ((1, 1), (0, 1), (0, 1))},
-      "out of range"),
-     ({}, "no position")],
-)  # fmt: skip
+    [
+        (
+            {
+                piexif.GPSIFD.GPSLatitudeRef: b"X",
+                piexif.GPSIFD.GPSLatitude: ((1, 1), (0, 1), (0, 1)),
+                piexif.GPSIFD.GPSLongitudeRef: b"E",
+                piexif.GPSIFD.GPSLongitude: ((1, 1), (0, 1), (0, 1)),
+            },
+            "neither N nor S",
+        ),
+        (
+            {
+                piexif.GPSIFD.GPSLatitudeRef: b"N",
+                piexif.GPSIFD.GPSLatitude: ((1, 0), (0, 1), (0, 1)),
+                piexif.GPSIFD.GPSLongitudeRef: b"E",
+                piexif.GPSIFD.GPSLongitude: ((1, 1), (0, 1), (0, 1)),
+            },
+            "malformed",
+        ),
+        (
+            {
+                piexif.GPSIFD.GPSLatitudeRef: b"N",
+                piexif.GPSIFD.GPSLatitude: ((95, 1), (0, 1), (0, 1)),
+                piexif.GPSIFD.GPSLongitudeRef: b"E",
+                piexif.GPSIFD.GPSLongitude: ((1, 1), (0, 1), (0, 1)),
+            },
+            "out of range",
+        ),
+        ({}, "no position"),
+    ],
+)
 def test_malformed_exif_gives_a_reason(gps: dict, says: str) -> None:
     got = exif.from_image_bytes(jpeg_with_gps(gps))
     assert got.lat is None and got.reason is not None and says in got.reason
 
 
 def test_heading_out_of_range_is_dropped_not_the_position() -> None:
-    data = jpeg_with_gps({
-        piexif.GPSIFD.GPSLatitudeRef: b"N", piexif.GPSIFD.GPSLatitude: _dms(10.0),
-        piexif.GPSIFD.GPSLongitudeRef: b"W", piexif.GPSIFD.GPSLongitude: _dms(20.0),
-        piexif.GPSIFD.GPSImgDirection: (7200, 10),
-    })  # fmt: skip
+    data = jpeg_with_gps(
+        {
+            piexif.GPSIFD.GPSLatitudeRef: b"N",
+            piexif.GPSIFD.GPSLatitude: _dms(10.0),
+            piexif.GPSIFD.GPSLongitudeRef: b"W",
+            piexif.GPSIFD.GPSLongitude: _dms(20.0),
+            piexif.GPSIFD.GPSImgDirection: (7200, 10),
+        }
+    )
     got = exif.from_image_bytes(data)
     assert got.lon == pytest.approx(-20.0, abs=1e-6) and got.heading is None

@@ -30,12 +30,24 @@ from doppel_data import markers
 ENV = {**os.environ, "DOPPEL_DATA_SLEEP_SCALE": "0.01", "COLUMNS": "200"}
 
 
-def cli(*args: object, cwd: Path | None = None, timeout: float = 300, umask: int | None = None,
-        **popen: object) -> subprocess.CompletedProcess:  # fmt: skip
+def cli(
+    *args: object,
+    cwd: Path | None = None,
+    timeout: float = 300,
+    umask: int | None = None,
+    **popen: object,
+) -> subprocess.CompletedProcess:
     pre = (lambda: os.umask(umask)) if umask is not None else None
-    return subprocess.run([sys.executable, "-m", "doppel_data.cli", *map(str, args)],
-                          capture_output=True, text=True, cwd=cwd, env=ENV, timeout=timeout,
-                          preexec_fn=pre, **popen)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-m", "doppel_data.cli", *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        env=ENV,
+        timeout=timeout,
+        preexec_fn=pre,
+        **popen,
+    )
 
 
 def refused(proc: subprocess.CompletedProcess, code: int, *names: str) -> str:
@@ -93,9 +105,14 @@ def box(tmp_path: Path) -> Path:
 # --- paths that would leave --out ----------------------------------------------------------
 @pytest.mark.parametrize(
     ("scene", "says"),
-    [("../../esc", "'../../esc'"), ("/abs-scene", "'/abs-scene'"), ("", "empty"),
-     ("..", "'..'"), (".hidden", "'.hidden'")],
-)  # fmt: skip
+    [
+        ("../../esc", "'../../esc'"),
+        ("/abs-scene", "'/abs-scene'"),
+        ("", "empty"),
+        ("..", "'..'"),
+        (".hidden", "'.hidden'"),
+    ],
+)
 def test_import_scene_name_cannot_leave_out(box: Path, scene: str, says: str) -> None:
     before = snapshot(box)
     proc = cli("import-folder", "photos", "--scene", scene, "--out", "A/B/out", cwd=box)
@@ -113,16 +130,19 @@ def test_build_refuses_a_scene_name_with_dots(box: Path) -> None:
 
 
 def test_build_refuses_a_scene_listed_twice(box: Path) -> None:
-    (box / "lm.csv").write_text("scene,category,split\na,synth:1,train\nb,synth:2,test\n"
-                                "a,synth:3,test\n")  # fmt: skip
+    (box / "lm.csv").write_text(
+        "scene,category,split\na,synth:1,train\nb,synth:2,test\na,synth:3,test\n"
+    )
     refused(cli("build", "lm.csv", "--out", "out", cwd=box), 2, "lm.csv:4", "line 2", "a")
 
 
 @pytest.mark.parametrize(
     ("text", "says"),
-    [(b"scene,category,split\na,synth:1,train,extra\n", "more fields"),
-     (b"scene,category,split\n\xe9t\xe9,synth:1,train\n", "not UTF-8")],
-)  # fmt: skip
+    [
+        (b"scene,category,split\na,synth:1,train,extra\n", "more fields"),
+        (b"scene,category,split\n\xe9t\xe9,synth:1,train\n", "not UTF-8"),
+    ],
+)
 def test_landmarks_csv_malformed(box: Path, text: bytes, says: str) -> None:
     (box / "lm.csv").write_bytes(text)
     refused(cli("build", "lm.csv", "--out", "out", cwd=box), 2, "lm.csv", says)
@@ -139,8 +159,18 @@ def test_import_links_fifos_and_caps(box: Path) -> None:
     (north / "inside.jpg").symlink_to(north / "n1.jpg")
     (box / "photos" / "south" / "big.jpg").write_bytes(b"\xff" * 2_000_001)
     before = snapshot(box)
-    proc = cli("import-folder", "photos", "--scene", "s", "--max-mb", 2, "--out", "out",
-               cwd=box, timeout=60)  # fmt: skip
+    proc = cli(
+        "import-folder",
+        "photos",
+        "--scene",
+        "s",
+        "--max-mb",
+        2,
+        "--out",
+        "out",
+        cwd=box,
+        timeout=60,
+    )
     assert proc.returncode == 0, proc.stderr
     unchanged_outside(before, snapshot(box), "out")
     rows = pd.read_parquet(box / "out" / "s" / "images.parquet").set_index("title")
@@ -196,8 +226,9 @@ def test_manifest_path_with_dots_is_refused(dataset: Path) -> None:
 def _rewrite(path: Path, edit) -> None:
     """Edit a parquet file through pandas, keeping strings as the stages write them."""
     table = pa.Table.from_pandas(edit(pd.read_parquet(path)), preserve_index=False)
-    fields = [pa.field(f.name, pa.string()) if f.type == pa.large_string() else f
-              for f in table.schema]  # fmt: skip
+    fields = [
+        pa.field(f.name, pa.string()) if f.type == pa.large_string() else f for f in table.schema
+    ]
     pq.write_table(table.cast(pa.schema(fields)), path)
 
 
@@ -219,8 +250,9 @@ def test_split_on_broken_pairs_parquet(dataset: Path, case: str) -> None:
     else:
         pairs.write_bytes(b"")
     before = snapshot(dataset)
-    proc = cli("split", "--scenes", "scenes", "--landmarks", "landmarks.csv", "--out", "m2",
-               cwd=dataset)  # fmt: skip
+    proc = cli(
+        "split", "--scenes", "scenes", "--landmarks", "landmarks.csv", "--out", "m2", cwd=dataset
+    )
     refused(proc, 2, where)
     unchanged_outside(before, snapshot(dataset), "m2")
 
@@ -230,8 +262,9 @@ def test_undecodable_image_in_leakage_check(dataset: Path) -> None:
     victim = dataset / test["path_a"].iloc[0]  # paths are relative to data/, beside scenes/
     victim.write_bytes(b"not a jpeg")
     (dataset / "scenes" / "phash.parquet").unlink(missing_ok=True)
-    proc = cli("split", "--scenes", "scenes", "--landmarks", "landmarks.csv", "--out", "m2",
-               cwd=dataset)  # fmt: skip
+    proc = cli(
+        "split", "--scenes", "scenes", "--landmarks", "landmarks.csv", "--out", "m2", cwd=dataset
+    )
     refused(proc, 2, victim.name, "leakage check")
 
 
@@ -261,21 +294,42 @@ def test_killed_mining_is_not_taken_as_mined(dataset: Path) -> None:
     scene = dataset / "scenes" / "ta"
     marker = markers.marker_path(scene, "mine-pairs")
     assert marker.is_file() and (scene / "pairs.parquet").is_file()
-    proc = subprocess.Popen([sys.executable, "-m", "doppel_data.cli", "mine-pairs", str(scene),
-                             "--max-num-features", "1024"], env=ENV, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)  # fmt: skip
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "doppel_data.cli",
+            "mine-pairs",
+            str(scene),
+            "--max-num-features",
+            "1024",
+        ],
+        env=ENV,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     deadline = time.monotonic() + 60
     while marker.exists() and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.02)
     proc.kill()
     proc.wait()
     assert not marker.exists()
-    proc = cli("split", "--scenes", "scenes", "--landmarks", "landmarks.csv", "--out", "m2",
-               cwd=dataset)  # fmt: skip
+    proc = cli(
+        "split", "--scenes", "scenes", "--landmarks", "landmarks.csv", "--out", "m2", cwd=dataset
+    )
     refused(proc, 2, "ta", "mine-pairs did not finish", "doppel-data mine-pairs")
     refused(cli("flip", scene), 2, "mine-pairs did not finish")
-    proc = cli("split", "--scenes", "scenes", "--landmarks", "landmarks.csv", "--out", "m3",
-               "--skip-unfinished", cwd=dataset)  # fmt: skip
+    proc = cli(
+        "split",
+        "--scenes",
+        "scenes",
+        "--landmarks",
+        "landmarks.csv",
+        "--out",
+        "m3",
+        "--skip-unfinished",
+        cwd=dataset,
+    )
     assert proc.returncode == 0, proc.stderr
     assert "ta" not in set(pd.read_parquet(dataset / "m3" / "train_flip.parquet")["scene"])
 
@@ -286,8 +340,9 @@ def test_stale_flip_is_refused(dataset: Path) -> None:
     votes = (scene / "suspicious.parquet").read_bytes()
     assert cli("filter", scene, "--knn-k", 2).returncode == 0
     assert (scene / "suspicious.parquet").read_bytes() != votes
-    proc = cli("split", "--scenes", "scenes", "--landmarks", "landmarks.csv", "--out", "m2",
-               cwd=dataset)  # fmt: skip
+    proc = cli(
+        "split", "--scenes", "scenes", "--landmarks", "landmarks.csv", "--out", "m2", cwd=dataset
+    )
     refused(proc, 2, "tb", "flip is older than the files it read", "doppel-data flip")
 
 
@@ -305,8 +360,9 @@ with hold(Path(sys.argv[1]), "mine-pairs"):
 def test_second_writer_is_refused_then_waits(tmp_path: Path) -> None:
     scene = tmp_path / "out" / "synth"
     # held for 6 s: the refused command must start and end inside it, on a loaded machine too
-    holder = subprocess.Popen([sys.executable, "-c", HOLD, str(scene), "6"], env=ENV,
-                              stdout=subprocess.PIPE, text=True)  # fmt: skip
+    holder = subprocess.Popen(
+        [sys.executable, "-c", HOLD, str(scene), "6"], env=ENV, stdout=subprocess.PIPE, text=True
+    )
     assert holder.stdout.readline().strip() == "held"
     before = snapshot(tmp_path)
     line = refused(cli("synth", "--out", tmp_path / "out", "--views", 2), 2, "--wait")
@@ -323,9 +379,21 @@ def test_two_mine_pairs_on_one_scene(dataset: Path) -> None:
     """The second is refused at once, naming the first; the first ends as if alone."""
     scene = dataset / "scenes" / "te"
     lock = scene / ".doppel" / "lock"
-    first = subprocess.Popen([sys.executable, "-m", "doppel_data.cli", "mine-pairs", str(scene),
-                              "--max-num-features", "1024"], env=ENV, stdout=subprocess.DEVNULL,
-                             stderr=subprocess.PIPE, text=True)  # fmt: skip
+    first = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "doppel_data.cli",
+            "mine-pairs",
+            str(scene),
+            "--max-num-features",
+            "1024",
+        ],
+        env=ENV,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     deadline = time.monotonic() + 60
     while not (lock.is_file() and lock.read_text()) and time.monotonic() < deadline:
         time.sleep(0.02)
@@ -342,8 +410,9 @@ def test_two_mine_pairs_on_one_scene(dataset: Path) -> None:
 
 def test_stale_lock_of_a_dead_process_is_taken_over(tmp_path: Path) -> None:
     scene = tmp_path / "out" / "synth"
-    dead = subprocess.Popen([sys.executable, "-c", HOLD, str(scene), "60"], env=ENV,
-                            stdout=subprocess.PIPE, text=True)  # fmt: skip
+    dead = subprocess.Popen(
+        [sys.executable, "-c", HOLD, str(scene), "60"], env=ENV, stdout=subprocess.PIPE, text=True
+    )
     assert dead.stdout.readline().strip() == "held"
     dead.kill()
     dead.wait()
@@ -373,13 +442,20 @@ def test_killed_build_leaves_no_worker_and_resumes(tmp_path: Path) -> None:
     (tmp_path / "lm.csv").write_text("scene,category,split\na,synth:1,train\nb,synth:2,test\n")
     (tmp_path / "b.toml").write_text("[synth]\ndifficulty = 0.0\nwidth = 320\n")
     args = ["build", "lm.csv", "--workers", "2", "--config", "b.toml", "--out", "out"]
-    parent = subprocess.Popen([sys.executable, "-m", "doppel_data.cli", *args], cwd=tmp_path,
-                              env=ENV, stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL)  # fmt: skip
+    parent = subprocess.Popen(
+        [sys.executable, "-m", "doppel_data.cli", *args],
+        cwd=tmp_path,
+        env=ENV,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
-        locks = [p.read_text() for p in (tmp_path / "out" / "scenes").glob("*/.doppel/lock")
-                 if p.is_file()]  # fmt: skip
+        locks = [
+            p.read_text()
+            for p in (tmp_path / "out" / "scenes").glob("*/.doppel/lock")
+            if p.is_file()
+        ]
         if any(locks):  # a worker holds a scene
             break
         time.sleep(0.05)
@@ -400,14 +476,16 @@ def test_killed_build_leaves_no_worker_and_resumes(tmp_path: Path) -> None:
 # --- options, servers, modes ---------------------------------------------------------------
 @pytest.mark.parametrize(
     ("args", "names"),
-    [(["crawl", "X", "--api-url", "ftp://example.org/w/api.php", "--out", "o"], ["ftp://"]),
-     (["crawl", "X", "--api-url", "not a url", "--out", "o"], ["not a url"]),
-     (["crawl", "X", "--timeout", "0", "--out", "o"], ["--timeout 0"]),
-     (["crawl", "X", "--retries", "-1", "--out", "o"], ["--retries -1"]),
-     (["split", "--scenes", "s", "--max-pairs", "-1", "--out", "o"], ["--max-pairs -1"]),
-     (["synth", "--width", "1", "--out", "o"], ["--width 1"]),
-     (["build", "--executor", "slurm", "--out", "o"], ["--executor slurm"])],
-)  # fmt: skip
+    [
+        (["crawl", "X", "--api-url", "ftp://example.org/w/api.php", "--out", "o"], ["ftp://"]),
+        (["crawl", "X", "--api-url", "not a url", "--out", "o"], ["not a url"]),
+        (["crawl", "X", "--timeout", "0", "--out", "o"], ["--timeout 0"]),
+        (["crawl", "X", "--retries", "-1", "--out", "o"], ["--retries -1"]),
+        (["split", "--scenes", "s", "--max-pairs", "-1", "--out", "o"], ["--max-pairs -1"]),
+        (["synth", "--width", "1", "--out", "o"], ["--width 1"]),
+        (["build", "--executor", "slurm", "--out", "o"], ["--executor slurm"]),
+    ],
+)
 def test_option_out_of_range(tmp_path: Path, args: list[str], names: list[str]) -> None:
     refused(cli(*args, cwd=tmp_path), 2, *names)
     assert list(tmp_path.iterdir()) == []
@@ -421,8 +499,15 @@ def test_commands_on_a_folder_that_is_no_manifest(tmp_path: Path, command: str) 
 
 def test_unresolvable_host_fails_fast(tmp_path: Path) -> None:
     t = time.monotonic()
-    proc = cli("crawl", "X", "--api-url", "http://doppel-data-test.invalid/w/api.php", "--out",
-               "o", cwd=tmp_path)  # fmt: skip
+    proc = cli(
+        "crawl",
+        "X",
+        "--api-url",
+        "http://doppel-data-test.invalid/w/api.php",
+        "--out",
+        "o",
+        cwd=tmp_path,
+    )
     refused(proc, 3, "doppel-data-test.invalid", "does not resolve")
     assert time.monotonic() - t < 5
 

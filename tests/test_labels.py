@@ -26,8 +26,9 @@ def images(scene: Path) -> pd.DataFrame:
 
 
 def test_geometry_labels_every_render_with_its_true_side(tmp_path: Path) -> None:
-    config = SynthConfig(scene="g", seed=4, views=6, mislabel=3, difficulty=0.0, width=W,
-                         lat=LAT, lon=LON)  # fmt: skip
+    config = SynthConfig(
+        scene="g", seed=4, views=6, mislabel=3, difficulty=0.0, width=W, lat=LAT, lon=LON
+    )
     df = images(synth.run(config, tmp_path))
     assert df["geo_source"].eq("exif").all() and df["camera_heading"].between(0, 360).all()
     assert (df["geo_direction"] == df["true_direction"]).all()
@@ -39,15 +40,17 @@ def test_geometry_labels_every_render_with_its_true_side(tmp_path: Path) -> None
     assert (df.loc[~wrong, "label_source"] == "both").all()
     assert (df.loc[~wrong, "direction"] == df.loc[~wrong, "true_direction"]).all()
     # trusting geometry settles every conflict on the truth
-    trust = synth.run(SynthConfig(**{**config.__dict__, "scene": "h", "on_conflict": "geometry"}),
-                      tmp_path)  # fmt: skip
+    trust = synth.run(
+        SynthConfig(**{**config.__dict__, "scene": "h", "on_conflict": "geometry"}), tmp_path
+    )
     got = images(trust)
     assert (got["direction"] == got["true_direction"]).all()
 
 
 def test_without_a_position_geometry_is_off(tmp_path: Path) -> None:
-    df = images(synth.run(SynthConfig(scene="n", seed=1, views=2, difficulty=0.0, width=W),
-                          tmp_path))  # fmt: skip
+    df = images(
+        synth.run(SynthConfig(scene="n", seed=1, views=2, difficulty=0.0, width=W), tmp_path)
+    )
     assert df["camera_lat"].isna().all() and (df["label_source"] == "category").all()
 
 
@@ -69,8 +72,10 @@ def test_filter_never_flags_what_both_sources_agree_on(tmp_path: Path) -> None:
 
 
 def test_flat_folder_of_phone_photos_is_labelled_by_geometry(tmp_path: Path) -> None:
-    made = synth.run(SynthConfig(scene="s", seed=5, views=4, difficulty=0.0, width=W, lat=LAT,
-                                 lon=LON), tmp_path / "made")  # fmt: skip
+    made = synth.run(
+        SynthConfig(scene="s", seed=5, views=4, difficulty=0.0, width=W, lat=LAT, lon=LON),
+        tmp_path / "made",
+    )
     truth = images(made)
     root = tmp_path / "phone"
     (root / "Nordseite").mkdir(parents=True)
@@ -104,9 +109,12 @@ def test_flat_folder_of_phone_photos_is_labelled_by_geometry(tmp_path: Path) -> 
 def test_lat_without_lon_is_one_line(tmp_path: Path) -> None:
     with pytest.raises(UsageError, match="--lat without --lon"):
         SynthConfig(lat=1.0).check()
-    out = subprocess.run([sys.executable, "-m", "doppel_data.cli", "synth", "--lat", "1",
-                          "--out", "out"], capture_output=True, text=True,
-                         cwd=tmp_path)  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-m", "doppel_data.cli", "synth", "--lat", "1", "--out", "out"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
     assert out.returncode == 2 and "Traceback" not in out.stderr
     assert "--lat without --lon" in out.stderr and not (tmp_path / "out").exists()
 
@@ -118,8 +126,9 @@ def test_conflicts_are_reviewed_counted_and_kept_out_of_manifests(tmp_path: Path
     from doppel_data.validate import stage as validate
 
     scenes = tmp_path / "scenes"
-    config = SynthConfig(scene="g", seed=4, views=6, mislabel=3, difficulty=0.0, width=W,
-                         lat=LAT, lon=LON)  # fmt: skip
+    config = SynthConfig(
+        scene="g", seed=4, views=6, mislabel=3, difficulty=0.0, width=W, lat=LAT, lon=LON
+    )
     scene = synth.run(config, scenes)
     mine.run(mine.MineConfig(), scene)
     df = images(scene)
@@ -136,10 +145,15 @@ def test_conflicts_are_reviewed_counted_and_kept_out_of_manifests(tmp_path: Path
     # a review settles one conflict on its true side
     settled = sorted(conflicts)[0]
     csv = tmp_path / "d.csv"
-    csv.write_text("scene,kind,image_id,image_a,image_b,decision,direction\n"
-                   f"g,image,{settled},,,move,{df.loc[settled, 'true_direction']}\n")  # fmt: skip
-    out = subprocess.run([sys.executable, "-m", "doppel_data.cli", "review", str(scenes),
-                          "--import", str(csv)], capture_output=True, text=True)  # fmt: skip
+    csv.write_text(
+        "scene,kind,image_id,image_a,image_b,decision,direction\n"
+        f"g,image,{settled},,,move,{df.loc[settled, 'true_direction']}\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-m", "doppel_data.cli", "review", str(scenes), "--import", str(csv)],
+        capture_output=True,
+        text=True,
+    )
     assert out.returncode == 0, out.stderr
     mine.run(mine.MineConfig(), scene)
     lm = tmp_path / "lm.csv"
@@ -163,7 +177,9 @@ def test_conflicts_are_reviewed_counted_and_kept_out_of_manifests(tmp_path: Path
     pair = train[train["source"] == "natural"].iloc[0]
     edited = pd.read_parquet(scene / "images.parquet")
     edited.loc[edited["image_id"] == pair["image_a"], ["label_source", "direction"]] = (
-        "conflict", None)  # fmt: skip
+        "conflict",
+        None,
+    )
     edited.to_parquet(scene / "images.parquet")
     problems = validate.problems(manifest)
     assert any("category and geometry disagree" in p and pair["pair_id"] in p for p in problems)
@@ -174,8 +190,10 @@ def test_landmark_lists_carry_the_position_to_every_source(tmp_path: Path) -> No
     from doppel_data.pipeline.tasks import source_stage
 
     lm = tmp_path / "lm.csv"
-    lm.write_text("scene,category,split,lat,lon\na,synth:1,train,48.87,2.29\n"
-                  "b,folder:/photos,train,,\nc,Some category,test,-33.8,151.2\n")  # fmt: skip
+    lm.write_text(
+        "scene,category,split,lat,lon\na,synth:1,train,48.87,2.29\n"
+        "b,folder:/photos,train,,\nc,Some category,test,-33.8,151.2\n"
+    )
     rows = {r["scene"]: r for r in read_landmarks(lm)}
     _, a = source_stage(rows["a"], {})
     _, b = source_stage(rows["b"], {})

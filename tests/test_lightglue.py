@@ -64,9 +64,19 @@ def small(synth_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> Path
     """A manifest of four test pairs (two of each label) over the synth scenes, no other."""
     root = tmp_path_factory.mktemp("lg")
     shutil.copytree(synth_dataset, root / "ds", symlinks=True)
-    proc = cli("split", "--scenes", root / "ds" / "scenes", "--landmarks",
-               root / "ds" / "landmarks.csv", "--max-pairs", 0, "--test-pairs", 4,
-               "--out", root / "m")  # fmt: skip
+    proc = cli(
+        "split",
+        "--scenes",
+        root / "ds" / "scenes",
+        "--landmarks",
+        root / "ds" / "landmarks.csv",
+        "--max-pairs",
+        0,
+        "--test-pairs",
+        4,
+        "--out",
+        root / "m",
+    )
     assert proc.returncode == 0, proc.stderr
     return root / "m"
 
@@ -75,9 +85,13 @@ def small(synth_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> Path
 def weights(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("weights")
     state = nearest_neighbour_weights(**SIFT)
-    files = {"kornia": root / "sift_kornia.pt", "official": root / "sift_lightglue.pth",
-             "disk": root / "disk_lightglue.pth", "disk_net": root / "depth-save.pth",
-             "loftr": root / "outdoor_ds.ckpt"}  # fmt: skip
+    files = {
+        "kornia": root / "sift_kornia.pt",
+        "official": root / "sift_lightglue.pth",
+        "disk": root / "disk_lightglue.pth",
+        "disk_net": root / "depth-save.pth",
+        "loftr": root / "outdoor_ds.ckpt",
+    }
     torch.save(state, files["kornia"])
     torch.save(official_layout(state), files["official"])
     torch.save(nearest_neighbour_weights(input_dim=128), files["disk"])
@@ -96,8 +110,18 @@ def test_sift_from_the_database_matches_like_colmap(
     small: Path, weights: dict[str, Path], tmp_path: Path
 ) -> None:
     cache = tmp_path / "cache"
-    proc = cli("matches", small, "--matcher", "lightglue", "--weights", weights["official"],
-               "--cache", cache, "--device", "cpu")  # fmt: skip
+    proc = cli(
+        "matches",
+        small,
+        "--matcher",
+        "lightglue",
+        "--weights",
+        weights["official"],
+        "--cache",
+        cache,
+        "--device",
+        "cpu",
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     n = to_compute(proc)
     assert n == len(set(pd.read_parquet(small / "matches_lightglue.parquet")["key"])) > 0
@@ -122,19 +146,42 @@ def test_sift_from_the_database_matches_like_colmap(
         found = db.match_points(name_a, name_b)
         if found is not None and r.n_inliers >= 30:
             size_b = Image.open(scene_dir / name_b).size
-            colmap = np.hstack([to_frame(found[0][found[2]], *size_a),
-                                to_frame(found[1][found[2]], *size_b)])  # fmt: skip
+            colmap = np.hstack(
+                [to_frame(found[0][found[2]], *size_a), to_frame(found[1][found[2]], *size_b)]
+            )
             keep = got["conf"] > 0.8
             confident = np.hstack([got["kpt0"][keep], got["kpt1"][keep]])
             assert _close_to_any(colmap, confident).mean() > 0.3, r.pair_id
             checked += 1
     assert checked >= 2
     # kornia's layout holds the same tensors: nothing to compute again
-    again = cli("matches", small, "--matcher", "lightglue", "--weights", weights["kornia"],
-                "--cache", cache, "--device", "cpu")  # fmt: skip
+    again = cli(
+        "matches",
+        small,
+        "--matcher",
+        "lightglue",
+        "--weights",
+        weights["kornia"],
+        "--cache",
+        cache,
+        "--device",
+        "cpu",
+    )
     assert again.returncode == 0 and to_compute(again) == 0
-    other = cli("matches", small, "--matcher", "lightglue", "--weights", weights["kornia"],
-                "--cache", cache, "--max-keypoints", 256, "--device", "cpu")  # fmt: skip
+    other = cli(
+        "matches",
+        small,
+        "--matcher",
+        "lightglue",
+        "--weights",
+        weights["kornia"],
+        "--cache",
+        cache,
+        "--max-keypoints",
+        256,
+        "--device",
+        "cpu",
+    )
     assert to_compute(other) == n  # other settings: other keys
 
 
@@ -182,8 +229,13 @@ def test_mixed_precision_stays_within_tolerance(small: Path, weights: dict[str, 
     rows = pd.read_parquet(small / "test.parquet")
     out = {}
     for precision in ("fp32", "bf16"):
-        config = MatchesConfig(manifest_dir=small, matcher="lightglue", device="cpu",
-                               weights=weights["kornia"], precision=precision)  # fmt: skip
+        config = MatchesConfig(
+            manifest_dir=small,
+            matcher="lightglue",
+            device="cpu",
+            weights=weights["kornia"],
+            precision=precision,
+        )
         matcher = matchers.build(config)
         out[precision] = matcher.match(rows)
         assert matcher.fingerprint(rows["path_a"].iloc[0]) not in {"", None}
@@ -201,9 +253,24 @@ def test_disk_features_and_the_official_loader_reads_the_export(
 ) -> None:
     """DISK (random weights) is another fingerprint; the export's files read as the official
     dataset class reads them."""
-    proc = cli("matches", small, "--matcher", "lightglue", "--features", "disk", "--weights",
-               weights["disk"], "--feature-weights", weights["disk_net"], "--max-keypoints",
-               512, "--cache", tmp_path / "c", "--device", "cpu")  # fmt: skip
+    proc = cli(
+        "matches",
+        small,
+        "--matcher",
+        "lightglue",
+        "--features",
+        "disk",
+        "--weights",
+        weights["disk"],
+        "--feature-weights",
+        weights["disk_net"],
+        "--max-keypoints",
+        512,
+        "--cache",
+        tmp_path / "c",
+        "--device",
+        "cpu",
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert to_compute(proc) > 0
     out = tmp_path / "export"

@@ -18,8 +18,13 @@ from doppel_data.scene import parse_manifest_path
 
 
 def cli(*args: object, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "doppel_data.cli", *map(str, args)],
-                          capture_output=True, text=True, cwd=cwd, timeout=600)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-m", "doppel_data.cli", *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=600,
+    )
 
 
 def to_compute(proc: subprocess.CompletedProcess) -> int:
@@ -30,9 +35,14 @@ def to_compute(proc: subprocess.CompletedProcess) -> int:
 
 @pytest.mark.parametrize(
     ("size", "frame"),
-    [((4000, 3000), (1024, 768)), ((1000, 333), (1024, 336)), ((333, 1000), (336, 1024)),
-     ((640, 480), (1024, 768)), ((5000, 20), (1024, 8))],
-)  # fmt: skip
+    [
+        ((4000, 3000), (1024, 768)),
+        ((1000, 333), (1024, 336)),
+        ((333, 1000), (336, 1024)),
+        ((640, 480), (1024, 768)),
+        ((5000, 20), (1024, 8)),
+    ],
+)
 def test_frame_is_the_official_resize(size: tuple[int, int], frame: tuple[int, int]) -> None:
     assert frame_size(*size) == frame
     pts = np.array([[size[0], size[1]]], np.float32)
@@ -63,9 +73,11 @@ def test_colmap_matches_exported_as_the_official_loader_reads_them(
     out = tmp_path / "export"
     proc = cli("export", split_dir, "--matches", "colmap", "--out", out)
     assert proc.returncode == 0, proc.stderr
-    folders = {"train_pairs_noflip": ("train_set_noflip", "train_set_noflip"),
-               "train_pairs_flip": ("train_set_flip", "train_set_flip"),
-               "test_pairs": ("test_set", "test_set")}  # fmt: skip
+    folders = {
+        "train_pairs_noflip": ("train_set_noflip", "train_set_noflip"),
+        "train_pairs_flip": ("train_set_flip", "train_set_flip"),
+        "test_pairs": ("test_set", "test_set"),
+    }
     checked = 0
     for name, (images, matches) in folders.items():
         info = np.load(out / "pairs_metadata" / f"{name}.npy", allow_pickle=True)
@@ -111,8 +123,17 @@ def test_cache_is_keyed_by_content_and_resumes(split_dir: Path, tmp_path: Path) 
         f.unlink()
     assert to_compute(cli("matches", split_dir, "--matcher", "colmap", "--cache", cache)) == 3
     other = tmp_path / "m2"  # another seed: other rows, the same image pairs where they overlap
-    proc = cli("split", "--scenes", split_dir / "data" / "scenes", "--landmarks",
-               split_dir / "landmarks.csv", "--seed", 1, "--out", other)  # fmt: skip
+    proc = cli(
+        "split",
+        "--scenes",
+        split_dir / "data" / "scenes",
+        "--landmarks",
+        split_dir / "landmarks.csv",
+        "--seed",
+        1,
+        "--out",
+        other,
+    )
     assert proc.returncode == 0, proc.stderr
     proc = cli("matches", other, "--matcher", "colmap", "--cache", cache)
     index = pd.read_parquet(other / "matches_colmap.parquet")
@@ -125,8 +146,18 @@ def test_ray_tasks_write_the_same_files(split_dir: Path, tmp_path: Path) -> None
     pytest.importorskip("ray")
     local, spread = tmp_path / "local", tmp_path / "ray"
     assert cli("matches", split_dir, "--matcher", "colmap", "--cache", local).returncode == 0
-    proc = cli("matches", split_dir, "--matcher", "colmap", "--executor", "ray", "--chunk", 7,
-               "--cache", spread)  # fmt: skip
+    proc = cli(
+        "matches",
+        split_dir,
+        "--matcher",
+        "colmap",
+        "--executor",
+        "ray",
+        "--chunk",
+        7,
+        "--cache",
+        spread,
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     a = {f.relative_to(local): f.read_bytes() for f in local.rglob("*.npy")}
     b = {f.relative_to(spread): f.read_bytes() for f in spread.rglob("*.npy")}
@@ -147,16 +178,25 @@ def test_loftr_needs_weights_and_reads_both_checkpoint_layouts(
     torch = pytest.importorskip("torch")
     kornia_feature = pytest.importorskip("kornia.feature")
     manifest = tmp_path / "m"  # one test pair of each label, nothing else: LoFTR is slow on CPU
-    proc = cli("split", "--scenes", synth_dataset / "scenes", "--landmarks",
-               synth_dataset / "landmarks.csv", "--max-pairs", 0, "--test-pairs", 2, "--out",
-               manifest)  # fmt: skip
+    proc = cli(
+        "split",
+        "--scenes",
+        synth_dataset / "scenes",
+        "--landmarks",
+        synth_dataset / "landmarks.csv",
+        "--max-pairs",
+        0,
+        "--test-pairs",
+        2,
+        "--out",
+        manifest,
+    )
     assert proc.returncode == 0, proc.stderr
     proc = cli("matches", manifest, "--matcher", "loftr")
     assert proc.returncode == 2 and "--weights" in proc.stderr and "Traceback" not in proc.stderr
     model = kornia_feature.LoFTR(pretrained=None)  # random weights: the format, not the quality
     official = tmp_path / "outdoor_ds.ckpt"
-    torch.save({"state_dict": {f"matcher.{k}": v for k, v in model.state_dict().items()}},
-               official)  # fmt: skip
+    torch.save({"state_dict": {f"matcher.{k}": v for k, v in model.state_dict().items()}}, official)
     plain = tmp_path / "kornia.pt"
     torch.save(model.state_dict(), plain)
     from doppel_data.matches.torch_common import weights_digest
@@ -167,8 +207,18 @@ def test_loftr_needs_weights_and_reads_both_checkpoint_layouts(
     # fingerprint is the loaded weights', not the checkpoint file's)
     cache = tmp_path / "c1"
     for weights, computed in ((official, 2), (plain, 0)):
-        proc = cli("matches", manifest, "--matcher", "loftr", "--weights", weights, "--device",
-                   "cpu", "--cache", cache)  # fmt: skip
+        proc = cli(
+            "matches",
+            manifest,
+            "--matcher",
+            "loftr",
+            "--weights",
+            weights,
+            "--device",
+            "cpu",
+            "--cache",
+            cache,
+        )
         assert proc.returncode == 0, proc.stderr[-2000:]
         assert to_compute(proc) == computed
         files = sorted(cache.rglob("*.npy"))
@@ -179,8 +229,16 @@ def test_loftr_needs_weights_and_reads_both_checkpoint_layouts(
             assert d["kpt0"].shape == d["kpt1"].shape == (len(d["conf"]), 2)
             assert d["kpt0"].dtype == np.float32
     (tmp_path / "bad.ckpt").write_bytes(b"not a checkpoint")
-    proc = cli("matches", manifest, "--matcher", "loftr", "--weights", tmp_path / "bad.ckpt",
-               "--cache", tmp_path / "c3")  # fmt: skip
+    proc = cli(
+        "matches",
+        manifest,
+        "--matcher",
+        "loftr",
+        "--weights",
+        tmp_path / "bad.ckpt",
+        "--cache",
+        tmp_path / "c3",
+    )
     assert proc.returncode == 2 and "not a torch checkpoint" in proc.stderr
 
 

@@ -100,8 +100,10 @@ def test_layouts_are_found(tmp_path: Path) -> None:
         (tmp_path / model / "images.bin").write_bytes(b"")
     for images in ("MegaDepth_v1_SfM/0001", "Undistorted_SfM/0015", "plain"):
         (tmp_path / images / "images").mkdir()
-    found = [(scene, model.relative_to(tmp_path).as_posix()) for scene, model, _ in
-             megadepth.find_models(tmp_path)]  # fmt: skip
+    found = [
+        (scene, model.relative_to(tmp_path).as_posix())
+        for scene, model, _ in megadepth.find_models(tmp_path)
+    ]
     assert found == [
         ("0001", "MegaDepth_v1_SfM/0001/sparse/manhattan/0"),
         ("0001", "MegaDepth_v1_SfM/0001/sparse/manhattan/1"),

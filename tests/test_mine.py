@@ -42,8 +42,10 @@ def test_positives_and_hard_negatives_verify(mined: Path) -> None:
     assert pairs.loc[~same, "verified"].mean() > 0.5
     clean = pairs[~pairs["suspicious"] & pairs["verified"]]
     assert (clean["label"] == 0).sum() > 0 and (clean["label"] == 1).sum() > 0
-    assert (pairs.loc[same & ~pairs["suspicious"], "n_inliers"].median()
-            > pairs.loc[~same & ~pairs["suspicious"], "n_inliers"].median())  # fmt: skip
+    assert (
+        pairs.loc[same & ~pairs["suspicious"], "n_inliers"].median()
+        > pairs.loc[~same & ~pairs["suspicious"], "n_inliers"].median()
+    )
     assert (pairs["image_a"] < pairs["image_b"]).all()
     assert (pairs["n_raw_matches"] >= pairs["n_inliers"]).all() and (
         pairs["n_raw_matches"] > 0
@@ -68,10 +70,16 @@ def test_rerun_extracts_and_matches_nothing_new_images_only_once(
     shutil.copytree(mined, scene)
     calls: dict[str, list] = {"extract": [], "match": []}
     real_extract, real_match = colmap.extract, colmap.match
-    monkeypatch.setattr(colmap, "extract", lambda db, d, names, *a: (calls["extract"].append(names),
-                        real_extract(db, d, names, *a)))  # fmt: skip
-    monkeypatch.setattr(colmap, "match", lambda db, pairs, *a: (calls["match"].append(pairs),
-                        real_match(db, pairs, *a)))  # fmt: skip
+    monkeypatch.setattr(
+        colmap,
+        "extract",
+        lambda db, d, names, *a: (calls["extract"].append(names), real_extract(db, d, names, *a)),
+    )
+    monkeypatch.setattr(
+        colmap,
+        "match",
+        lambda db, pairs, *a: (calls["match"].append(pairs), real_match(db, pairs, *a)),
+    )
     before = pd.read_parquet(scene / "pairs.parquet")
     mine.run(mine.MineConfig(), scene)
     assert calls == {"extract": [[]], "match": [[]]}
@@ -203,13 +211,15 @@ def test_cli_import_folder_mine_and_filter(shared_data: Path, tmp_path: Path) ->
     assert images.loc["North facade/broken.jpg", "status"] == "failed"
     # at 640 px and 2048 features (not 1024 and 8192) the two photos still make their pair
     mine_args = ["--max-image-size", "640", "--max-num-features", "2048"]
-    out = subprocess.run([*run, "mine-pairs", str(tmp_path / "own"), *mine_args],
-                         capture_output=True, text=True)  # fmt: skip
+    out = subprocess.run(
+        [*run, "mine-pairs", str(tmp_path / "own"), *mine_args], capture_output=True, text=True
+    )
     assert out.returncode == 0, out.stderr
     pairs = pd.read_parquet(tmp_path / "own" / "pairs.parquet")
     assert len(pairs) == 1 and pairs["label"].iloc[0] == 0
-    out = subprocess.run([*run, "filter", str(tmp_path / "own"), "--knn-k", "3"],
-                         capture_output=True, text=True)  # fmt: skip
+    out = subprocess.run(
+        [*run, "filter", str(tmp_path / "own"), "--knn-k", "3"], capture_output=True, text=True
+    )
     assert out.returncode == 0 and (tmp_path / "own" / "suspicious.parquet").exists()
     out = subprocess.run(
         [*run, "mine-pairs", str(tmp_path / "nowhere")], capture_output=True, text=True
@@ -242,8 +252,9 @@ def test_pairs_mined_elsewhere_are_adopted_and_split(mined_scene: Path, tmp_path
         [*split, "--out", str(tmp_path / "m0")], capture_output=True, text=True
     )
     assert refused.returncode == 2 and "mine-pairs did not finish" in refused.stderr
-    proc = subprocess.run([*cli, "adopt", str(scene), "--source", "hloc sp+lg"],
-                          capture_output=True, text=True)  # fmt: skip
+    proc = subprocess.run(
+        [*cli, "adopt", str(scene), "--source", "hloc sp+lg"], capture_output=True, text=True
+    )
     assert proc.returncode == 0, proc.stderr
     assert (scene / "suspicious.parquet").is_file()
     assert (

@@ -19,8 +19,13 @@ from doppel_data.paths import scene_name
 
 
 def cli(*args: object, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "doppel_data.cli", *map(str, args)],
-                          capture_output=True, text=True, cwd=cwd, timeout=900)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-m", "doppel_data.cli", *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=900,
+    )
 
 
 def test_landmarks_name_all_56_paper_scenes_with_their_splits() -> None:
@@ -58,11 +63,12 @@ def beside(synth_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> dic
     report (read-only: both tests only read them)."""
     tmp_path = tmp_path_factory.mktemp("beside")
     lm = tmp_path / "lm.csv"
-    lm.write_text("scene,paper_name,category,split\nte,Berlin Cathedral,synth:3,test\n"
-                  "ta,Taj Mahal,synth:1,train\ntb,,synth:2,train\n")  # fmt: skip
+    lm.write_text(
+        "scene,paper_name,category,split\nte,Berlin Cathedral,synth:3,test\n"
+        "ta,Taj Mahal,synth:1,train\ntb,,synth:2,train\n"
+    )
     manifest = tmp_path / "m"
-    proc = cli("split", "--scenes", synth_dataset / "scenes", "--landmarks", lm, "--out",
-               manifest)  # fmt: skip
+    proc = cli("split", "--scenes", synth_dataset / "scenes", "--landmarks", lm, "--out", manifest)
     assert proc.returncode == 0, proc.stderr
     proc = cli("report", manifest, "--out", tmp_path / "r")
     assert proc.returncode == 0, proc.stderr
@@ -83,8 +89,9 @@ def test_report_puts_every_scene_beside_the_paper(beside: dict) -> None:
     assert row["mean"] == pytest.approx(inliers.mean(), abs=1e-3)
     assert row["p95"] == pytest.approx(np.percentile(inliers, 95), abs=1e-3)
     assert row["ap_matches"] == pytest.approx(100 * average_precision_score(y, inliers), abs=1e-3)
-    assert row["ap_ratio"] == pytest.approx(100 * average_precision_score(y, inliers / kp),
-                                            abs=1e-3)  # fmt: skip
+    assert row["ap_ratio"] == pytest.approx(
+        100 * average_precision_score(y, inliers / kp), abs=1e-3
+    )
     assert (row["paper_mean"], row["paper_p95"], row["paper_ap_matches"]) == (77, 372, 91.8)
     assert rows["Taj Mahal"]["status"] == "ok" and rows["Taj Mahal"]["paper_ap_matches"] is None
     assert rows["tb"]["status"] == "not in paper"
@@ -96,8 +103,17 @@ def test_report_puts_every_scene_beside_the_paper(beside: dict) -> None:
     )
     md = (beside["dir"] / "report.md").read_text()
     page = (beside["dir"] / "index.html").read_text()
-    cells = ["test", "Berlin Cathedral", "te", "ok", str(len(te)), f"{inliers.mean():.1f}",
-             "77.0", f"{np.percentile(inliers, 95):.1f}", "372.0"]  # fmt: skip
+    cells = [
+        "test",
+        "Berlin Cathedral",
+        "te",
+        "ok",
+        str(len(te)),
+        f"{inliers.mean():.1f}",
+        "77.0",
+        f"{np.percentile(inliers, 95):.1f}",
+        "372.0",
+    ]
     assert "| " + " | ".join(cells) + " |" in md
     assert "<td>" + "</td><td>".join(cells) + "</td>" in page
     assert "| train | - | tb | not in paper |" in md
@@ -127,10 +143,12 @@ def test_a_paper_shaped_build_follows_the_split_rules(tmp_path: Path) -> None:
         writer = csv.writer(f)
         writer.writerow(["scene", "paper_name", "category", "split"])
         writer.writerows(rows)
-    (tmp_path / "b.toml").write_text("[synth]\nviews = 5\nmislabel = 0\ndifficulty = 0.0\n"
-                                     "[colmap]\nmax_num_features = 1024\n[split]\n"
-                                     "max_pairs = 12\ntest_pairs = 120\n"
-                                     '[matches]\nmatcher = "colmap"\n')  # fmt: skip
+    (tmp_path / "b.toml").write_text(
+        "[synth]\nviews = 5\nmislabel = 0\ndifficulty = 0.0\n"
+        "[colmap]\nmax_num_features = 1024\n[split]\n"
+        "max_pairs = 12\ntest_pairs = 120\n"
+        '[matches]\nmatcher = "colmap"\n'
+    )
     proc = cli("build", "lm.csv", "--config", "b.toml", "--out", "out", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     m = tmp_path / "out" / "manifest"

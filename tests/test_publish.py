@@ -24,8 +24,13 @@ pytestmark = pytest.mark.xdist_group("publish")
 
 def cli(*args: object, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "HF_DATASETS_OFFLINE": "1"}
-    return subprocess.run([sys.executable, "-m", "doppel_data.cli", *map(str, args)],
-                          capture_output=True, text=True, cwd=cwd, env=env)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-m", "doppel_data.cli", *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        env=env,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -67,8 +72,13 @@ def test_croissant_validates_and_yields_every_manifest_row(
         for f in meta["distribution"]:  # the sha256 it states is the file's
             digest = hashlib.sha256((folder / f["contentUrl"]).read_bytes()).hexdigest()
             assert f["sha256"] == digest
-    validate = [sys.executable, "-m", "mlcroissant.scripts.validate", "--jsonld",
-                str(manifest / "croissant.json")]  # fmt: skip
+    validate = [
+        sys.executable,
+        "-m",
+        "mlcroissant.scripts.validate",
+        "--jsonld",
+        str(manifest / "croissant.json"),
+    ]
     proc = subprocess.run(validate, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
 
@@ -114,9 +124,11 @@ def test_doppelgangers_plusplus_loader_finds_every_file(
     """Join every row as its ``Doppelgangers`` dataset (trainon/teston ['dg']) does."""
     root = exports["doppelgangers-plusplus"]
     meta_to_image = {
-        "train_pairs_megadepth.npy": "train_megadepth", "train_pairs_flip.npy": "train_set_flip",
-        "train_pairs_noflip.npy": "train_set_noflip", "test_pairs.npy": "test_set",
-    }  # fmt: skip
+        "train_pairs_megadepth.npy": "train_megadepth",
+        "train_pairs_flip.npy": "train_set_flip",
+        "train_pairs_noflip.npy": "train_set_noflip",
+        "test_pairs.npy": "test_set",
+    }
     opened = 0
     for metadata, folder in meta_to_image.items():
         for pair in np.load(os.path.join(root, "pairs_metadata", metadata), allow_pickle=True):
@@ -127,8 +139,12 @@ def test_doppelgangers_plusplus_loader_finds_every_file(
                 opened += 1
             assert int(pair[2]) in (0, 1)
     train = pd.concat([pd.read_parquet(manifest / f"{s}.parquet") for s in ("train", "train_flip")])
-    assert opened == 2 * (rows(manifest, "train") + len(train.drop_duplicates("pair_id"))
-                          + rows(manifest, "train_megadepth") + rows(manifest, "test"))  # fmt: skip
+    assert opened == 2 * (
+        rows(manifest, "train")
+        + len(train.drop_duplicates("pair_id"))
+        + rows(manifest, "train_megadepth")
+        + rows(manifest, "test")
+    )
 
 
 def test_plusplus_names_hide_gif_from_its_filter() -> None:
@@ -148,8 +164,12 @@ def test_checksums_and_credits_checked_by_validate(
         listed = {line.split("  ", 1)[1] for line in sums}
         assert {"credits.csv", "croissant.json", "manifest/test.parquet"} <= listed
     if shutil.which("sha256sum"):  # the format the tool reads
-        check = subprocess.run(["sha256sum", "-c", "--quiet", "SHA256SUMS"],
-                               cwd=exports["hf"], capture_output=True, text=True)  # fmt: skip
+        check = subprocess.run(
+            ["sha256sum", "-c", "--quiet", "SHA256SUMS"],
+            cwd=exports["hf"],
+            capture_output=True,
+            text=True,
+        )
         assert check.returncode == 0, check.stdout
     copy = tmp_path / "copy"
     shutil.copytree(exports["doppelgangers"], copy, symlinks=True)
@@ -169,8 +189,9 @@ def test_checksums_and_credits_checked_by_validate(
 def test_export_refuses_bad_targets_and_leaves_nothing_half_written(
     split_dataset: Path, exports: dict[str, Path], tmp_path: Path
 ) -> None:
-    proc = cli("export", split_dataset / "manifest", "--format", "hf", "--out",
-               exports["doppelgangers"])  # fmt: skip
+    proc = cli(
+        "export", split_dataset / "manifest", "--format", "hf", "--out", exports["doppelgangers"]
+    )
     assert proc.returncode == 2 and "holds a --format doppelgangers export" in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
     other = tmp_path / "other"

@@ -92,8 +92,10 @@ def test_page_opens_in_headless_chromium_without_broken_images(
     _, index = reported
     with chromium(tmp_path / "profile") as browser:
         browser.get(index.resolve().as_uri())
-        script = ("return Array.from(document.images).map(i => "
-                  "[i.getAttribute('src'), i.complete && i.naturalWidth > 0]);")  # fmt: skip
+        script = (
+            "return Array.from(document.images).map(i => "
+            "[i.getAttribute('src'), i.complete && i.naturalWidth > 0]);"
+        )
         images = browser.run(script)
         title = browser.title()
     assert title == "Dataset report"

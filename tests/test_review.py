@@ -38,8 +38,9 @@ def planted(scene: Path) -> set[str]:
 
 def start(scenes: Path) -> tuple[subprocess.Popen, str]:
     """The server and the URL it printed (with its token)."""
-    server = subprocess.Popen([*CLI, "review", str(scenes)], stdout=subprocess.PIPE,
-                              stderr=subprocess.PIPE, text=True)  # fmt: skip
+    server = subprocess.Popen(
+        [*CLI, "review", str(scenes)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
     address = server.stdout.readline().strip()
     assert address.startswith("http://127.0.0.1:") and "?token=" in address, server.stderr.read()
     return server, address
@@ -68,10 +69,12 @@ def decisions(scene: Path) -> pd.DataFrame:
 
 def layout(browser, buttons: list[str]) -> dict:
     """The page once it shows ``buttons`` (the next item drawn) and every image loaded."""
-    script = ("return {images: Array.from(document.images).map(i => "
-              "[i.getAttribute('src'), i.complete && i.naturalWidth > 0]), "
-              "buttons: Array.from(document.querySelectorAll('button')).map(b => b.id), "
-              "counter: document.getElementById('counter').textContent};")  # fmt: skip
+    script = (
+        "return {images: Array.from(document.images).map(i => "
+        "[i.getAttribute('src'), i.complete && i.naturalWidth > 0]), "
+        "buttons: Array.from(document.querySelectorAll('button')).map(b => b.id), "
+        "counter: document.getElementById('counter').textContent};"
+    )
 
     def ready(v: dict) -> dict | None:
         drawn = set(buttons) <= set(v["buttons"])
@@ -134,9 +137,20 @@ def test_keyboard_review_fixes_the_planted_images_and_survives_a_kill(
         server.wait(10)
 
     # later stages honour the decisions
-    out = subprocess.run([*CLI, "split", "--scenes", str(scenes), "--landmarks",
-                          str(landmarks(tmp_path)), "--out", str(tmp_path / "m")],
-                         capture_output=True, text=True)  # fmt: skip
+    out = subprocess.run(
+        [
+            *CLI,
+            "split",
+            "--scenes",
+            str(scenes),
+            "--landmarks",
+            str(landmarks(tmp_path)),
+            "--out",
+            str(tmp_path / "m"),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert out.returncode == 2 and "run doppel-data mine-pairs" in out.stderr  # reviews changed
     subprocess.run([*CLI, "mine-pairs", str(scene)], check=True, capture_output=True)
     pairs = pd.read_parquet(scene / "pairs.parquet")
@@ -149,9 +163,20 @@ def test_keyboard_review_fixes_the_planted_images_and_survives_a_kill(
     assert key not in set(zip(pairs["image_a"], pairs["image_b"], strict=True))
     votes = pd.read_parquet(scene / "suspicious.parquet")
     assert not votes["flagged"].any()
-    subprocess.run([*CLI, "split", "--scenes", str(scenes), "--landmarks",
-                    str(landmarks(tmp_path)), "--out", str(tmp_path / "m")], check=True,
-                   capture_output=True)  # fmt: skip
+    subprocess.run(
+        [
+            *CLI,
+            "split",
+            "--scenes",
+            str(scenes),
+            "--landmarks",
+            str(landmarks(tmp_path)),
+            "--out",
+            str(tmp_path / "m"),
+        ],
+        check=True,
+        capture_output=True,
+    )
     for s in ("train", "train_flip", "train_megadepth", "test"):
         df = pd.read_parquet(tmp_path / "m" / f"{s}.parquet")
         assert key not in set(zip(df["image_a"], df["image_b"], strict=True))
@@ -172,11 +197,14 @@ def test_csv_export_import_undo_and_bad_input(scenes: Path, tmp_path: Path) -> N
     scene = scenes / "arch"
     wrong = sorted(planted(scene))
     csv = tmp_path / "d.csv"
-    csv.write_text("scene,kind,image_id,image_a,image_b,decision,direction\n"
-                   f"arch,image,{wrong[0]},,,move,north\n"
-                   f"arch,image,{wrong[1]},,,keep,\n")  # fmt: skip
-    out = subprocess.run([*CLI, "review", str(scenes), "--import", str(csv)], capture_output=True,
-                         text=True)  # fmt: skip
+    csv.write_text(
+        "scene,kind,image_id,image_a,image_b,decision,direction\n"
+        f"arch,image,{wrong[0]},,,move,north\n"
+        f"arch,image,{wrong[1]},,,keep,\n"
+    )
+    out = subprocess.run(
+        [*CLI, "review", str(scenes), "--import", str(csv)], capture_output=True, text=True
+    )
     assert out.returncode == 0, out.stderr
     assert len(decisions(scene)) == 2
     # the filter votes on the reviewed labels, and a kept image is not flagged again
@@ -190,17 +218,22 @@ def test_csv_export_import_undo_and_bad_input(scenes: Path, tmp_path: Path) -> N
 
     # an unknown image: one line naming the row, nothing imported
     bad = tmp_path / "bad.csv"
-    bad.write_text("scene,kind,image_id,image_a,image_b,decision,direction\n"
-                   f"arch,image,{wrong[0]},,,drop,\narch,image,synth:nope,,,keep,\n")  # fmt: skip
-    out = subprocess.run([*CLI, "review", str(scenes), "--import", str(bad)], capture_output=True,
-                         text=True)  # fmt: skip
+    bad.write_text(
+        "scene,kind,image_id,image_a,image_b,decision,direction\n"
+        f"arch,image,{wrong[0]},,,drop,\narch,image,synth:nope,,,keep,\n"
+    )
+    out = subprocess.run(
+        [*CLI, "review", str(scenes), "--import", str(bad)], capture_output=True, text=True
+    )
     assert out.returncode == 2 and "line 3" in out.stderr and "synth:nope" in out.stderr
     assert "Traceback" not in out.stderr
     assert set(decisions(scene)["decision"]) == {"move", "keep"}
-    bad.write_text("scene,kind,image_id,image_a,image_b,decision,direction\n"
-                   "elsewhere,image,x,,,keep,\n")  # fmt: skip
-    out = subprocess.run([*CLI, "review", str(scenes), "--import", str(bad)], capture_output=True,
-                         text=True)  # fmt: skip
+    bad.write_text(
+        "scene,kind,image_id,image_a,image_b,decision,direction\nelsewhere,image,x,,,keep,\n"
+    )
+    out = subprocess.run(
+        [*CLI, "review", str(scenes), "--import", str(bad)], capture_output=True, text=True
+    )
     assert out.returncode == 2 and "unknown scene 'elsewhere'" in out.stderr
 
     # a second server is refused while the first runs; undo removes a decision
@@ -212,8 +245,9 @@ def test_csv_export_import_undo_and_bad_input(scenes: Path, tmp_path: Path) -> N
         body = {"scene": "arch", "kind": "image", "image_id": wrong[1]}
         answer = session.post(base + "api/undo", json=body, timeout=10).json()
         assert f"image|arch|{wrong[1]}" not in answer["decisions"]
-        answer = session.post(base + "api/decide", json={**body, "decision": "sideways"},
-                              timeout=10)  # fmt: skip
+        answer = session.post(
+            base + "api/decide", json={**body, "decision": "sideways"}, timeout=10
+        )
         assert answer.status_code == 400 and "sideways" in answer.json()["error"]
     finally:
         server.terminate()
@@ -242,8 +276,9 @@ def test_the_page_lets_in_only_its_user(scenes: Path) -> None:
         assert requests.get(base, timeout=10).status_code == 403
         assert requests.get(base + "api/items", timeout=10).status_code == 403
         assert requests.get(base + "api/items?token=wrong", timeout=10).status_code == 403
-        rebinding = requests.get(address, headers={"Host": f"evil.example:{host.split(':')[1]}"},
-                                 timeout=10)  # fmt: skip
+        rebinding = requests.get(
+            address, headers={"Host": f"evil.example:{host.split(':')[1]}"}, timeout=10
+        )
         assert rebinding.status_code == 403
         session, _ = client(address)
         cookie = session.cookies.get("doppel_review_token")
@@ -252,24 +287,40 @@ def test_the_page_lets_in_only_its_user(scenes: Path) -> None:
         assert "HttpOnly" in set_cookie and "SameSite=Strict" in set_cookie
         refused = [
             requests.post(base + "api/decide", json=decide, timeout=10),  # no token
-            session.post(base + "api/decide", data=json.dumps(decide),
-                         headers={"Content-Type": "text/plain"}, timeout=10),  # a form's body
-            session.post(base + "api/decide", json=decide,
-                         headers={"Origin": "http://evil.example"}, timeout=10),
-            session.post(base + "api/decide", json=decide,
-                         headers={"Host": "evil.example"}, timeout=10),
-        ]  # fmt: skip
+            session.post(
+                base + "api/decide",
+                data=json.dumps(decide),
+                headers={"Content-Type": "text/plain"},
+                timeout=10,
+            ),  # a form's body
+            session.post(
+                base + "api/decide",
+                json=decide,
+                headers={"Origin": "http://evil.example"},
+                timeout=10,
+            ),
+            session.post(
+                base + "api/decide", json=decide, headers={"Host": "evil.example"}, timeout=10
+            ),
+        ]
         assert [r.status_code for r in refused] == [403] * 4
         assert not (scene / "review.parquet").exists()
-        ok = session.post(base + "api/decide", json=decide,
-                          headers={"Origin": f"http://{host}"}, timeout=10)  # fmt: skip
+        ok = session.post(
+            base + "api/decide", json=decide, headers={"Origin": f"http://{host}"}, timeout=10
+        )
         assert ok.status_code == 200, ok.text
         # a decision without a direction: the listing stays strict JSON
         listing = strict_json(session.get(base + "api/items", timeout=10).text)
-        assert listing["decisions"][f"image|arch|{wrong[0]}"] == {"decision": "keep",
-                                                                  "direction": None}  # fmt: skip
-        assert session.get(f"http://localhost:{host.split(':')[1]}/api/items?token={token}",
-                           timeout=10).status_code == 200  # fmt: skip
+        assert listing["decisions"][f"image|arch|{wrong[0]}"] == {
+            "decision": "keep",
+            "direction": None,
+        }
+        assert (
+            session.get(
+                f"http://localhost:{host.split(':')[1]}/api/items?token={token}", timeout=10
+            ).status_code
+            == 200
+        )
     finally:
         server.terminate()
         server.wait(10)

@@ -27,8 +27,10 @@ def dense_votes(labels: np.ndarray, adj: np.ndarray, k: int) -> list[list[int]]:
     sim = unit @ unit.T
     out = []
     for i in range(len(labels)):
-        order = sorted((j for j in range(len(labels)) if j != i and sim[i, j] > 1e-9),
-                       key=lambda j: (-round(sim[i, j], 9), j))  # fmt: skip
+        order = sorted(
+            (j for j in range(len(labels)) if j != i and sim[i, j] > 1e-9),
+            key=lambda j: (-round(sim[i, j], 9), j),
+        )
         out.append(order[:k])
     return out
 
@@ -40,8 +42,14 @@ def graph(seed: int, n: int, m: int, weights: str) -> tuple[list[str], pd.DataFr
     # "ties": few distinct weights, so equal similarities are common
     w = rng.integers(15, 17, a.size) if weights == "ties" else rng.integers(15, 400, a.size)
     ids = [f"i{x:03d}" for x in range(n)]
-    pairs = pd.DataFrame({"image_a": np.array(ids)[a], "image_b": np.array(ids)[b],
-                          "n_inliers": w, "verified": rng.random(a.size) < 0.9})  # fmt: skip
+    pairs = pd.DataFrame(
+        {
+            "image_a": np.array(ids)[a],
+            "image_b": np.array(ids)[b],
+            "n_inliers": w,
+            "verified": rng.random(a.size) < 0.9,
+        }
+    )
     adj = np.zeros((n, n))
     v = pairs["verified"].to_numpy()
     np.add.at(adj, (a[v], b[v]), w[v])
@@ -69,8 +77,10 @@ def test_sparse_knn_finds_the_dense_cosine_neighbours(
     assert got == want
     agree = [np.mean(labels[w] == labels[i]) if w else np.nan for i, w in enumerate(want)]
     np.testing.assert_allclose(votes["agreement"].to_numpy(float), agree)
-    flagged = [len(w) >= config.min_neighbours and a < config.min_agreement
-               for w, a in zip(want, agree, strict=True)]  # fmt: skip
+    flagged = [
+        len(w) >= config.min_neighbours and a < config.min_agreement
+        for w, a in zip(want, agree, strict=True)
+    ]
     assert votes["flagged"].tolist() == flagged
 
 
@@ -84,23 +94,41 @@ def test_filter_runs_on_a_folder_of_two_parquet_files(tmp_path: Path) -> None:
     labels = truth.copy()
     labels[[3, 40]] = ["south", "north"]  # filed under the wrong side
     ids = [f"x:{i}" for i in range(n)]
-    images = pd.DataFrame({"image_id": ids, "local_path": [f"images/{i}.jpg" for i in range(n)],
-                           "sha1": None, "direction": labels, "status": "ok"})  # fmt: skip
-    write_table(pa.Table.from_pandas(images, schemas.IMAGES_READ, preserve_index=False),
-                scene / "images.parquet")  # fmt: skip
+    images = pd.DataFrame(
+        {
+            "image_id": ids,
+            "local_path": [f"images/{i}.jpg" for i in range(n)],
+            "sha1": None,
+            "direction": labels,
+            "status": "ok",
+        }
+    )
+    write_table(
+        pa.Table.from_pandas(images, schemas.IMAGES_READ, preserve_index=False),
+        scene / "images.parquet",
+    )
     rng = np.random.default_rng(1)
     rows = []
     for i in range(n):
         for j in range(i + 1, n):
             if rng.random() < 0.4:
                 same = truth[i] == truth[j]
-                rows.append({
-                    "scene": "elsewhere", "image_a": ids[i], "image_b": ids[j], "n_kp_a": 900,
-                    "n_kp_b": 900, "n_raw_matches": 200, "config": "CALIBRATED",
-                    "n_inliers": int(rng.integers(80, 200) if same else rng.integers(15, 30)),
-                    "verified": True, "direction_a": labels[i], "direction_b": labels[j],
-                    "label": int(labels[i] == labels[j]),
-                })  # fmt: skip
+                rows.append(
+                    {
+                        "scene": "elsewhere",
+                        "image_a": ids[i],
+                        "image_b": ids[j],
+                        "n_kp_a": 900,
+                        "n_kp_b": 900,
+                        "n_raw_matches": 200,
+                        "config": "CALIBRATED",
+                        "n_inliers": int(rng.integers(80, 200) if same else rng.integers(15, 30)),
+                        "verified": True,
+                        "direction_a": labels[i],
+                        "direction_b": labels[j],
+                        "label": int(labels[i] == labels[j]),
+                    }
+                )
     write_table(pa.Table.from_pylist(rows, schema=schemas.PAIRS), scene / "pairs.parquet")
     cmd = [sys.executable, "-m", "doppel_data.cli", "filter", str(scene)]
     out = subprocess.run(cmd, capture_output=True, text=True)

@@ -15,15 +15,23 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.mark.slow
 def test_wheel_install_runs_help_and_a_synth_build_outside_the_checkout(tmp_path: Path) -> None:
     pip = [sys.executable, "-m", "pip", "--disable-pip-version-check", "-q"]
-    subprocess.run([*pip, "wheel", "--no-deps", "--no-build-isolation", "-w", tmp_path / "dist",
-                    ROOT], check=True, capture_output=True)  # fmt: skip
+    subprocess.run(
+        [*pip, "wheel", "--no-deps", "--no-build-isolation", "-w", tmp_path / "dist", ROOT],
+        check=True,
+        capture_output=True,
+    )
     wheel = next((tmp_path / "dist").glob("doppel_data-*.whl"))
     env_dir = tmp_path / "venv"
     venv.create(env_dir, with_pip=False)
     python = env_dir / "bin" / "python"
-    site = Path(subprocess.run([python, "-c", "import sysconfig; print(sysconfig.get_path("
-                                "'purelib'))"], capture_output=True, text=True,
-                               check=True).stdout.strip())  # fmt: skip
+    site = Path(
+        subprocess.run(
+            [python, "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+    )
     subprocess.run([*pip, "install", "--no-deps", "--target", site, wheel], check=True)
     # the dependencies come from this interpreter's site-packages, never the checkout itself
     deps = [p for p in sys.path if p.endswith("site-packages") and Path(p).is_dir()]
@@ -32,11 +40,17 @@ def test_wheel_install_runs_help_and_a_synth_build_outside_the_checkout(tmp_path
     work.mkdir()
 
     def cli(*args: str) -> subprocess.CompletedProcess:
-        return subprocess.run([python, "-m", "doppel_data.cli", *args], cwd=work,
-                              capture_output=True, text=True)  # fmt: skip
+        return subprocess.run(
+            [python, "-m", "doppel_data.cli", *args], cwd=work, capture_output=True, text=True
+        )
 
-    where = subprocess.run([python, "-c", "import doppel_data; print(doppel_data.__file__)"],
-                           cwd=work, capture_output=True, text=True, check=True)  # fmt: skip
+    where = subprocess.run(
+        [python, "-c", "import doppel_data; print(doppel_data.__file__)"],
+        cwd=work,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     assert where.stdout.startswith(str(site))
     assert cli("build", "--help").returncode == 0
     listed = subprocess.run(

@@ -78,8 +78,7 @@ class Database:
         ].to_numpy()
         return ids
 
-    def _frame(self, query: str, columns: tuple[str, ...], batch: int = 200_000
-               ) -> pd.DataFrame:  # fmt: skip
+    def _frame(self, query: str, columns: tuple[str, ...], batch: int = 200_000) -> pd.DataFrame:
         """Integer columns of a query, fetched in batches into arrays: no list of millions of
         tuples (the memory of a large scene's pairs is the table itself)."""
         parts: list[list[np.ndarray]] = [[] for _ in columns]
@@ -93,10 +92,12 @@ class Database:
                 except sqlite3.OperationalError as e:
                     if "no such table" not in str(e):  # stamped, not filled yet
                         raise
-        return pd.DataFrame({
-            c: np.concatenate(p) if p else np.zeros(0, np.int64)
-            for c, p in zip(columns, parts, strict=True)
-        })  # fmt: skip
+        return pd.DataFrame(
+            {
+                c: np.concatenate(p) if p else np.zeros(0, np.int64)
+                for c, p in zip(columns, parts, strict=True)
+            }
+        )
 
     def pairs(self) -> pd.DataFrame:
         """One row per pair with raw matches: names (sorted), keypoints, raw matches, inliers,
@@ -106,10 +107,13 @@ class Database:
         names = {iid: n for n, iid in self.image_ids().items()}
         kp = self._frame("SELECT image_id, rows FROM keypoints", ("image_id", "rows"))
         n_kp = dict(zip(kp["image_id"].tolist(), kp["rows"].tolist(), strict=True))
-        raw = self._frame("SELECT pair_id, rows FROM matches WHERE rows > 0",
-                          ("pair_id", "n_raw_matches"))  # fmt: skip
-        geo = self._frame("SELECT pair_id, rows, config FROM two_view_geometries",
-                          ("pair_id", "n_inliers", "config"))  # fmt: skip
+        raw = self._frame(
+            "SELECT pair_id, rows FROM matches WHERE rows > 0", ("pair_id", "n_raw_matches")
+        )
+        geo = self._frame(
+            "SELECT pair_id, rows, config FROM two_view_geometries",
+            ("pair_id", "n_inliers", "config"),
+        )
         df = raw.merge(geo, on="pair_id", how="left")
         df["n_inliers"] = df["n_inliers"].fillna(0).astype(np.int64)
         configs = {
@@ -135,8 +139,10 @@ class Database:
         if not self.path.exists():
             yield from (np.zeros((0, 128), np.uint8) for _ in names)
             return
-        query = ("SELECT d.rows, d.cols, d.data FROM descriptors d JOIN images USING (image_id) "
-                 "WHERE name = ?")  # fmt: skip
+        query = (
+            "SELECT d.rows, d.cols, d.data FROM descriptors d JOIN images USING (image_id) "
+            "WHERE name = ?"
+        )
         with self._connect() as con:
             for name in names:
                 row = con.execute(query, (name,)).fetchone()
@@ -169,8 +175,9 @@ class Database:
         ka, kb = self.keypoints(ia), self.keypoints(ib)
         return ka[matches[:, 0], :2], kb[matches[:, 1], :2]
 
-    def match_points(self, name_a: str, name_b: str) -> tuple[np.ndarray, np.ndarray,
-                                                              np.ndarray] | None:  # fmt: skip
+    def match_points(
+        self, name_a: str, name_b: str
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """Every raw match of two images: coordinates in each (original pixels) and whether
         geometric verification kept it; None when the pair was never matched."""
         found = self._pair_matches("matches", name_a, name_b)
@@ -183,8 +190,9 @@ class Database:
         ka, kb = self.keypoints(ia), self.keypoints(ib)
         return ka[raw[:, 0], :2], kb[raw[:, 1], :2], verified
 
-    def _pair_matches(self, table: str, name_a: str, name_b: str
-                      ) -> tuple[int, int, np.ndarray] | None:  # fmt: skip
+    def _pair_matches(
+        self, table: str, name_a: str, name_b: str
+    ) -> tuple[int, int, np.ndarray] | None:
         """Both image ids and the pair's match rows of a table, or None."""
         ids = self.image_ids()
         if name_a not in ids or name_b not in ids:
@@ -213,9 +221,13 @@ def write_stamp(path: Path, stamp: dict[str, Any]) -> None:
     con = sqlite3.connect(path, timeout=60)
     try:
         with con:
-            con.execute(f"CREATE TABLE IF NOT EXISTS {STAMP_TABLE} "
-                        "(key TEXT PRIMARY KEY NOT NULL, value TEXT NOT NULL)")  # fmt: skip
-            con.execute(f"INSERT OR REPLACE INTO {STAMP_TABLE} VALUES ('settings', ?)",
-                        (json.dumps(stamp, sort_keys=True),))  # fmt: skip
+            con.execute(
+                f"CREATE TABLE IF NOT EXISTS {STAMP_TABLE} "
+                "(key TEXT PRIMARY KEY NOT NULL, value TEXT NOT NULL)"
+            )
+            con.execute(
+                f"INSERT OR REPLACE INTO {STAMP_TABLE} VALUES ('settings', ?)",
+                (json.dumps(stamp, sort_keys=True),),
+            )
     finally:
         con.close()

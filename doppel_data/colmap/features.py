@@ -79,8 +79,9 @@ def use_database(config: ColmapConfig, db: Path, *, owner: bool) -> None:
     if stamp is not None and stamp.get("fingerprint") == fp:
         if stamp.get("min_inliers") != config.min_inliers:
             if not owner:
-                diff = _differences({"min_inliers": stamp.get("min_inliers")},
-                                    {"min_inliers": config.min_inliers})  # fmt: skip
+                diff = _differences(
+                    {"min_inliers": stamp.get("min_inliers")}, {"min_inliers": config.min_inliers}
+                )
                 _refuse(db, diff)
             write_stamp(db, want)
         return
@@ -90,8 +91,12 @@ def use_database(config: ColmapConfig, db: Path, *, owner: bool) -> None:
         _refuse(db, diff)
     aside = archived(db, old["fingerprint"])
     db.replace(aside)
-    log.warning("%s was filled under other COLMAP settings (%s): kept as %s", db,
-                "; ".join(diff), aside.name)  # fmt: skip
+    log.warning(
+        "%s was filled under other COLMAP settings (%s): kept as %s",
+        db,
+        "; ".join(diff),
+        aside.name,
+    )
     mine = archived(db, fp)
     if mine.exists():
         mine.replace(db)
@@ -113,9 +118,14 @@ def extract(db: Path, image_dir: Path, names: list[str], opts: Any, dev: Any) ->
     if not names:
         return
     pycolmap.extract_features(
-        db, image_dir, image_names=names, camera_mode=pycolmap.CameraMode.PER_IMAGE,
-        reader_options=pycolmap.ImageReaderOptions(), extraction_options=opts, device=dev,
-    )  # fmt: skip
+        db,
+        image_dir,
+        image_names=names,
+        camera_mode=pycolmap.CameraMode.PER_IMAGE,
+        reader_options=pycolmap.ImageReaderOptions(),
+        extraction_options=opts,
+        device=dev,
+    )
 
 
 def match(db: Path, pairs: list[tuple[str, str]], config: ColmapConfig, dev: Any) -> None:
@@ -131,9 +141,12 @@ def match(db: Path, pairs: list[tuple[str, str]], config: ColmapConfig, dev: Any
         pairing = pycolmap.ImportedPairingOptions()
         pairing.match_list_path = pair_file
         pycolmap.match_image_pairs(
-            db, matching_options=options.matching_options(config), pairing_options=pairing,
-            verification_options=options.verification_options(), device=dev,
-        )  # fmt: skip
+            db,
+            matching_options=options.matching_options(config),
+            pairing_options=pairing,
+            verification_options=options.verification_options(),
+            device=dev,
+        )
     finally:
         Path(pair_file).unlink(missing_ok=True)
 
@@ -144,8 +157,12 @@ def extract_missing(config: ColmapConfig, db: Path, image_dir: Path, names: list
     options.quiet()
     have = Database(db).extracted()
     todo = [n for n in names if n not in have]
-    log.info("extracting %d/%d images (%d already in the database)", len(todo), len(names),
-             len(names) - len(todo))  # fmt: skip
+    log.info(
+        "extracting %d/%d images (%d already in the database)",
+        len(todo),
+        len(names),
+        len(names) - len(todo),
+    )
     opts = options.extraction_options(config)
     with progress_bar("extracting SIFT", total=len(todo)) as advance:
         for chunk in _chunks(todo, EXTRACT_CHUNK):
@@ -163,8 +180,10 @@ def write_pair_file(path: Path, pairs: Iterable[tuple[str, str]]) -> int:
         with open(tmp, "w", encoding="utf-8") as f:
             for a, b in pairs:
                 if len(a.split()) != 1 or len(b.split()) != 1:
-                    raise UsageError(f"image name {a!r} or {b!r} holds whitespace: COLMAP's "
-                                     "pair lists can't name it; rename the file")  # fmt: skip
+                    raise UsageError(
+                        f"image name {a!r} or {b!r} holds whitespace: COLMAP's "
+                        "pair lists can't name it; rename the file"
+                    )
                 f.write(f"{a} {b}\n")
                 count += 1
         os.replace(tmp, path)
@@ -191,8 +210,12 @@ def match_missing(config: ColmapConfig, db: Path, pairs: Path | list[tuple[str, 
     for chunk in _pair_chunks(pairs, MATCH_CHUNK):
         total += len(chunk)
         new += int((~_is_done(chunk, ids, done)).sum())
-    log.info("matching %s/%s candidate pairs (%s done before)", f"{new:,}", f"{total:,}",
-             f"{total - new:,}")  # fmt: skip
+    log.info(
+        "matching %s/%s candidate pairs (%s done before)",
+        f"{new:,}",
+        f"{total:,}",
+        f"{total - new:,}",
+    )
     with progress_bar("matching pairs", total=new, unit="pairs") as advance:
         for chunk in _pair_chunks(pairs, max(MATCH_CHUNK, new // 20)):
             todo = [p for p, d in zip(chunk, _is_done(chunk, ids, done), strict=True) if not d]

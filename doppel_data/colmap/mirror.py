@@ -40,10 +40,17 @@ def mirror(scene: Scene, image: pd.Series) -> dict[str, Any]:
         write_bytes_atomic(path, buf.getvalue(), fsync=False)
     data = path.read_bytes()
     row = {k: image.get(k) for k in schemas.IMAGES.names}
-    row.update(image_id=flip_id(image["image_id"]), local_path=rel,
-               sha1=hashlib.sha1(data).hexdigest(), size_bytes=len(data), mime="image/jpeg",
-               title=f"mirrored: {image['title']}", status="ok", reason=None,
-               direction_rule=f"mirror of {image['image_id']}")  # fmt: skip
+    row.update(
+        image_id=flip_id(image["image_id"]),
+        local_path=rel,
+        sha1=hashlib.sha1(data).hexdigest(),
+        size_bytes=len(data),
+        mime="image/jpeg",
+        title=f"mirrored: {image['title']}",
+        status="ok",
+        reason=None,
+        direction_rule=f"mirror of {image['image_id']}",
+    )
     return row
 
 
@@ -60,8 +67,10 @@ def mirror_pairs(
         if source not in rows:
             rows[source] = mirror(scene, images.loc[source])
     mirrors = pd.DataFrame(list(rows.values()), columns=schemas.IMAGES.names)
-    write_table(pa.Table.from_pandas(mirrors, schema=schemas.IMAGES, preserve_index=False),
-                scene.flip_images)  # fmt: skip
+    write_table(
+        pa.Table.from_pandas(mirrors, schema=schemas.IMAGES, preserve_index=False),
+        scene.flip_images,
+    )
     neg = pairs.copy()
     neg["flipped"] = sides
     neg["image_a"] = neg["image_a"] + np.where(sides == "a", FLIP_SUFFIX, "")

@@ -69,8 +69,11 @@ def device(name: str) -> Any:
     """``--device``: auto uses CUDA when this pycolmap build has it."""
     import pycolmap
 
-    devices = {"auto": pycolmap.Device.auto, "cpu": pycolmap.Device.cpu,
-               "cuda": pycolmap.Device.cuda}  # fmt: skip
+    devices = {
+        "auto": pycolmap.Device.auto,
+        "cpu": pycolmap.Device.cpu,
+        "cuda": pycolmap.Device.cuda,
+    }
     if name not in devices:
         raise UsageError(f"--device {name}: use auto, cpu or cuda")
     if name == "cuda" and not pycolmap.has_cuda:

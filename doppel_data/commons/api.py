@@ -56,8 +56,14 @@ def _site(api_url: str, session: PoliteSession) -> mwclient.Site:
     path, _, script = parts.path.rpartition("/")
     if script != "api.php" or parts.scheme not in ("http", "https") or not parts.hostname:
         raise UsageError(f"--api-url {api_url}: give the wiki's api.php, e.g. {COMMONS_API}")
-    return mwclient.Site(parts.netloc, path=path + "/", scheme=parts.scheme, pool=session,
-                         do_init=False, max_retries=0)  # fmt: skip
+    return mwclient.Site(
+        parts.netloc,
+        path=path + "/",
+        scheme=parts.scheme,
+        pool=session,
+        do_init=False,
+        max_retries=0,
+    )
 
 
 class MediaWikiAPI:
@@ -125,8 +131,14 @@ class MediaWikiAPI:
         return pages, redirects
 
 
-def connect(api_url: str, politeness: Politeness, *, gate: Gate | None = None,
-            user: str | None = None, password: str | None = None) -> MediaWikiAPI:  # fmt: skip
+def connect(
+    api_url: str,
+    politeness: Politeness,
+    *,
+    gate: Gate | None = None,
+    user: str | None = None,
+    password: str | None = None,
+) -> MediaWikiAPI:
     """The API of one wiki, logged in when a bot password is given."""
     http_url(api_url)
     client = PoliteClient(politeness, allowed_hosts={urlsplit(api_url).hostname or ""}, gate=gate)
@@ -150,15 +162,26 @@ def _merge(into: dict[str, Any], page: dict[str, Any]) -> None:
 # --- the queries the crawler and discover send ------------------------------------------------
 def category_page(title: str) -> dict[str, Any]:
     """A category with its counts, templates (soft redirects) and wikitext."""
-    return {"titles": title, "redirects": 1, "prop": "info|categoryinfo|templates|revisions",
-            "tltemplates": "|".join(SOFT_REDIRECT_TEMPLATES), "rvprop": "content",
-            "rvslots": "main"}  # fmt: skip
+    return {
+        "titles": title,
+        "redirects": 1,
+        "prop": "info|categoryinfo|templates|revisions",
+        "tltemplates": "|".join(SOFT_REDIRECT_TEMPLATES),
+        "rvprop": "content",
+        "rvslots": "main",
+    }
 
 
 def subcategory_listing(page_id: int) -> dict[str, Any]:
-    return {"generator": "categorymembers", "gcmpageid": page_id, "gcmtype": "subcat",
-            "gcmlimit": "max", "redirects": 1, "prop": "info|templates|categoryinfo",
-            "tltemplates": "|".join(SOFT_REDIRECT_TEMPLATES)}  # fmt: skip
+    return {
+        "generator": "categorymembers",
+        "gcmpageid": page_id,
+        "gcmtype": "subcat",
+        "gcmlimit": "max",
+        "redirects": 1,
+        "prop": "info|templates|categoryinfo",
+        "tltemplates": "|".join(SOFT_REDIRECT_TEMPLATES),
+    }
 
 
 def file_listing(page_id: int, width: int | None, geometry: bool = False) -> dict[str, Any]:
@@ -166,16 +189,23 @@ def file_listing(page_id: int, width: int | None, geometry: bool = False) -> dic
     at ``width`` (None: originals, which allow bigger batches). With ``geometry``, also the
     EXIF (``commonmetadata``) and the wikitext (``{{Location}}``), in the same requests."""
     params: dict[str, Any] = {
-        "generator": "categorymembers", "gcmpageid": page_id, "gcmtype": "file",
-        "gcmlimit": LIST_BATCH if width else "max", "prop": "imageinfo",
+        "generator": "categorymembers",
+        "gcmpageid": page_id,
+        "gcmtype": "file",
+        "gcmlimit": LIST_BATCH if width else "max",
+        "prop": "imageinfo",
         "iiprop": "url|sha1|size|mime|extmetadata",
         "iiextmetadatafilter": "LicenseShortName|LicenseUrl|Artist",
-    }  # fmt: skip
+    }
     if width:
         params["iiurlwidth"] = width
     if geometry:
-        params.update(prop="imageinfo|revisions", rvprop="content", rvslots="main",
-                      iiprop=params["iiprop"] + "|commonmetadata")  # fmt: skip
+        params.update(
+            prop="imageinfo|revisions",
+            rvprop="content",
+            rvslots="main",
+            iiprop=params["iiprop"] + "|commonmetadata",
+        )
     return params
 
 

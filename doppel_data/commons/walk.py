@@ -120,11 +120,18 @@ def walk(
     """All categories under ``root`` (breadth-first, each once) and the parent->child edges."""
     walker = Walker(api)
     page, origin = walker.resolve(category_title(root))
-    nodes = {page["pageid"]: CategoryNode(
-        page_id=page["pageid"], title=page["title"], depth=0, parent_id=None,
-        redirect_from=origin, n_files=_n_files(page), n_subcats=_n_subcats(page),
-        position=object_location(page_text(page)),
-    )}  # fmt: skip
+    nodes = {
+        page["pageid"]: CategoryNode(
+            page_id=page["pageid"],
+            title=page["title"],
+            depth=0,
+            parent_id=None,
+            redirect_from=origin,
+            n_files=_n_files(page),
+            n_subcats=_n_subcats(page),
+            position=object_location(page_text(page)),
+        )
+    }
     edges: list[tuple[int, int]] = []
     queue = deque([nodes[page["pageid"]]])
     while queue:

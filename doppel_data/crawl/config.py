@@ -18,8 +18,9 @@ class CrawlConfig(GeoConfig):
     """What to crawl and how politely. Without --lat and --lon, the landmark's position is
     the root category's {{Object location}}, if it has one (docs/labels.md)."""
 
-    category: str = option(help="Commons category to crawl, with or without 'Category:'.",
-                           argument=True)  # fmt: skip
+    category: str = option(
+        help="Commons category to crawl, with or without 'Category:'.", argument=True
+    )
     api_url: str = option(COMMONS_API, help="api.php of the wiki to crawl.")
     contact: str | None = option(
         None,

@@ -76,21 +76,37 @@ def _plain(value: Any) -> str | None:
     return re.sub(r"\s+", " ", text).strip() or None
 
 
-def _row(config: CrawlConfig, scene: str, pid: int, info: dict, categories: list[str],
-         label: tuple[str | None, str | None]) -> FileRow:  # fmt: skip
+def _row(
+    config: CrawlConfig,
+    scene: str,
+    pid: int,
+    info: dict,
+    categories: list[str],
+    label: tuple[str | None, str | None],
+) -> FileRow:
     ii = imageinfo(info)
     meta = ii.get("extmetadata") or {}
     return FileRow(
-        scene=scene, image_id=f"commons:{pid}", page_id=pid, title=info["title"],
-        sha1=ii.get("sha1"), mime=ii.get("mime"), width=ii.get("width"),
-        height=ii.get("height"), size_bytes=ii.get("size"), url=ii.get("url"),
+        scene=scene,
+        image_id=f"commons:{pid}",
+        page_id=pid,
+        title=info["title"],
+        sha1=ii.get("sha1"),
+        mime=ii.get("mime"),
+        width=ii.get("width"),
+        height=ii.get("height"),
+        size_bytes=ii.get("size"),
+        url=ii.get("url"),
         thumb_url=ii.get("thumburl") if not config.original else None,
-        description_url=ii.get("descriptionurl"), categories=categories,
-        direction=label[0], direction_rule=label[1],
-        license=_plain(meta.get("LicenseShortName")), license_url=_plain(meta.get("LicenseUrl")),
+        description_url=ii.get("descriptionurl"),
+        categories=categories,
+        direction=label[0],
+        direction_rule=label[1],
+        license=_plain(meta.get("LicenseShortName")),
+        license_url=_plain(meta.get("LicenseUrl")),
         artist=_plain(meta.get("Artist")),
         **(_camera(info) if config.landmark() else {}),
-    )  # fmt: skip
+    )
 
 
 def _camera(info: dict[str, Any]) -> dict[str, Any]:
@@ -103,8 +119,13 @@ def _camera(info: dict[str, Any]) -> dict[str, Any]:
     if template is None:
         return camera_columns(found)  # its reason: no position, or malformed EXIF
     lat, lon, heading = template
-    return {"camera_lat": lat, "camera_lon": lon, "camera_heading": heading,
-            "geo_source": "location-template", "geo_reason": None}  # fmt: skip
+    return {
+        "camera_lat": lat,
+        "camera_lon": lon,
+        "camera_heading": heading,
+        "geo_source": "location-template",
+        "geo_reason": None,
+    }
 
 
 def skip_reason(config: CrawlConfig, row: FileRow) -> str | None:

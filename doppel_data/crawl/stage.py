@@ -35,8 +35,16 @@ from doppel_data.scene import Scene
 log = logging.getLogger(__name__)
 
 STAGE = "crawl"
-LISTING_KEYS = ("category", "api_url", "max_depth", "width", "original", "trust_counts", "lat",
-                "lon")  # fmt: skip
+LISTING_KEYS = (
+    "category",
+    "api_url",
+    "max_depth",
+    "width",
+    "original",
+    "trust_counts",
+    "lat",
+    "lon",
+)
 
 
 def validate(config: CrawlConfig) -> None:
@@ -60,8 +68,13 @@ def run(config: CrawlConfig, out_dir: Path, *, gate: Gate | None = None) -> Path
     validate(config)
     overrides = read_overrides(config.directions)
     scene = Scene(stages.source_folder(config, out_dir))
-    api = connect(config.api_url, _politeness(config), gate=gate,
-                  user=config.bot_user, password=config.bot_password)  # fmt: skip
+    api = connect(
+        config.api_url,
+        _politeness(config),
+        gate=gate,
+        user=config.bot_user,
+        password=config.bot_password,
+    )
     if config.dry_run:
         nodes, _ = _walk(config, api, overrides)
         print_tree(nodes)
@@ -87,19 +100,27 @@ def _with_position(config: CrawlConfig, state: CrawlState) -> CrawlConfig:
     found = json.loads(state.get_meta("object_location") or "null")
     if not found:
         return config
-    log.info("the landmark is at %.6f, %.6f ({{Object location}} of %s)", *found,
-             config.category)  # fmt: skip
+    log.info("the landmark is at %.6f, %.6f ({{Object location}} of %s)", *found, config.category)
     return dataclasses.replace(config, lat=found[0], lon=found[1])
 
 
 def _politeness(config: CrawlConfig) -> Politeness:
-    return Politeness(contact=config.contact, timeout_s=config.timeout,
-                      max_retries=config.retries, max_downloads=config.downloads)  # fmt: skip
+    return Politeness(
+        contact=config.contact,
+        timeout_s=config.timeout,
+        max_retries=config.retries,
+        max_downloads=config.downloads,
+    )
 
 
 def _walk(config: CrawlConfig, api: MediaWikiAPI, overrides: dict[str, str | None]):
-    return walk(api, config.category, max_depth=config.max_depth, overrides=overrides,
-                trust_counts=config.trust_counts)  # fmt: skip
+    return walk(
+        api,
+        config.category,
+        max_depth=config.max_depth,
+        overrides=overrides,
+        trust_counts=config.trust_counts,
+    )
 
 
 def _params(config: CrawlConfig, overrides: dict[str, str | None]) -> dict[str, Any]:
@@ -111,8 +132,14 @@ def _params(config: CrawlConfig, overrides: dict[str, str | None]) -> dict[str, 
     }
 
 
-def _crawl(config: CrawlConfig, scene: Scene, state: CrawlState, api: MediaWikiAPI,
-           overrides: dict[str, str | None], params: dict[str, Any]) -> None:  # fmt: skip
+def _crawl(
+    config: CrawlConfig,
+    scene: Scene,
+    state: CrawlState,
+    api: MediaWikiAPI,
+    overrides: dict[str, str | None],
+    params: dict[str, Any],
+) -> None:
     markers.clear(scene.root, STAGE)
     for tmp in scene.images_dir.glob(".tmp-*"):
         tmp.unlink()  # partial downloads of a killed run

@@ -68,11 +68,22 @@ class CrawlState:
             self.db.executemany(
                 "INSERT INTO categories VALUES (?,?,?,?,?,?,?,?,?,?,?,0)",
                 [
-                    (n.page_id, n.title, n.depth, n.parent_id, n.redirect_from,
-                     n.own.label, n.own.rule, n.label, n.rule, n.n_files, n.n_subcats)
+                    (
+                        n.page_id,
+                        n.title,
+                        n.depth,
+                        n.parent_id,
+                        n.redirect_from,
+                        n.own.label,
+                        n.own.rule,
+                        n.label,
+                        n.rule,
+                        n.n_files,
+                        n.n_subcats,
+                    )
                     for n in nodes
                 ],
-            )  # fmt: skip
+            )
             self.db.executemany("INSERT OR IGNORE INTO edges VALUES (?,?)", edges)
             self.db.execute("INSERT OR REPLACE INTO meta VALUES ('walked', '1')")
 
@@ -116,6 +127,13 @@ class CrawlState:
     def save_download(self, sha1: str, variant: str, result: dict[str, Any]) -> None:
         self.db.execute(
             "INSERT OR REPLACE INTO downloads VALUES (?,?,?,?,?,?,?)",
-            (sha1, variant, result["status"], result.get("reason"), result.get("local_path"),
-             result.get("local_width"), result.get("local_height")),
-        )  # fmt: skip
+            (
+                sha1,
+                variant,
+                result["status"],
+                result.get("reason"),
+                result.get("local_path"),
+                result.get("local_width"),
+                result.get("local_height"),
+            ),
+        )

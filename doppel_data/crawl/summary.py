@@ -19,10 +19,13 @@ log = logging.getLogger(__name__)
 def categories_table(scene: str, state: CrawlState) -> pa.Table:
     counts = Counter(c for cs in state.members().values() for c in cs)
     rows = [
-        {**{k: c[k] for k in schemas.CATEGORIES.names if k in c}, "scene": scene,
-         "n_files": counts.get(c["page_id"], 0)}
+        {
+            **{k: c[k] for k in schemas.CATEGORIES.names if k in c},
+            "scene": scene,
+            "n_files": counts.get(c["page_id"], 0),
+        }
         for c in state.categories()
-    ]  # fmt: skip
+    ]
     return pa.Table.from_pylist(rows, schema=schemas.CATEGORIES)
 
 
@@ -35,9 +38,12 @@ def summarize(rows: list[dict[str, Any]], api_requests: int) -> dict[str, Any]:
     n = len(rows)
     log.info(
         "found %s files: %s ok, %s skipped, %s failed (%s API requests)",
-        f"{n:,}", f"{status['ok']:,}", f"{status['skipped']:,}", f"{status['failed']:,}",
+        f"{n:,}",
+        f"{status['ok']:,}",
+        f"{status['skipped']:,}",
+        f"{status['failed']:,}",
         f"{api_requests:,}",
-    )  # fmt: skip
+    )
     for reason, k in skipped.most_common():
         log.info("  skipped %s/%s: %s", f"{k:,}", f"{n:,}", reason)
     for reason, k in failed.most_common():

@@ -16,9 +16,10 @@ class DiscoverConfig:
 
     seed: list[str] = option([], help="Category to walk for landmarks (repeatable).")
     search: list[str] = option(
-        [], help="Phrase to search category names for (repeatable; default: direction phrases "
-                 "in five languages, when no --seed is given)."
-    )  # fmt: skip
+        [],
+        help="Phrase to search category names for (repeatable; default: direction phrases "
+        "in five languages, when no --seed is given).",
+    )
     api_url: str = option(COMMONS_API, help="api.php of the wiki.")
     contact: str | None = option(
         None, envvar="DOPPEL_DATA_CONTACT", help="E-mail or URL for the User-Agent (Wikimedia)."

@@ -29,12 +29,30 @@ from doppel_data.parquet_io import write_bytes_atomic
 log = logging.getLogger(__name__)
 
 SEARCH_PHRASES = (
-    "North facade of", "South facade of", "East facade of", "West facade of", "North side of",
-    "Façade nord", "Façade sud", "Nordseite", "Südseite", "Nordfassade", "Westfassade",
-    "Fachada norte", "Fachada sur", "Facciata nord", "Lato sud",
-)  # fmt: skip
-COLUMNS = ["category", "scene", "labelled_subcategories", "files_per_direction", "directions",
-           "has_opposite"]  # fmt: skip
+    "North facade of",
+    "South facade of",
+    "East facade of",
+    "West facade of",
+    "North side of",
+    "Façade nord",
+    "Façade sud",
+    "Nordseite",
+    "Südseite",
+    "Nordfassade",
+    "Westfassade",
+    "Fachada norte",
+    "Fachada sur",
+    "Facciata nord",
+    "Lato sud",
+)
+COLUMNS = [
+    "category",
+    "scene",
+    "labelled_subcategories",
+    "files_per_direction",
+    "directions",
+    "has_opposite",
+]
 
 
 def _api(api_url: str, contact: str | None) -> MediaWikiAPI:
@@ -54,17 +72,26 @@ def describe(walker: Walker, page_id: int, title: str) -> dict:
             files[label] = files.get(label, 0) + max(0, count)
     labels = sorted(files)
     return {
-        "category": title, "scene": slug(title), "labelled_subcategories": n,
+        "category": title,
+        "scene": slug(title),
+        "labelled_subcategories": n,
         "files_per_direction": ";".join(f"{k}:{files[k]}" for k in labels),
         "directions": ";".join(labels),
         "has_opposite": any(opposite(a) in files for a in labels),
-    }  # fmt: skip
+    }
 
 
 def _search_hits(api: MediaWikiAPI, phrase: str, limit: int) -> list[str]:
     titles: list[str] = []
-    for data in api.query({"list": "search", "srsearch": phrase, "srnamespace": 14,
-                           "srlimit": min(limit, 500), "srwhat": "title"}):  # fmt: skip
+    for data in api.query(
+        {
+            "list": "search",
+            "srsearch": phrase,
+            "srnamespace": 14,
+            "srlimit": min(limit, 500),
+            "srwhat": "title",
+        }
+    ):
         titles += [h["title"] for h in data.get("query", {}).get("search", [])]
         if len(titles) >= limit:
             break
@@ -117,8 +144,12 @@ def run(config: DiscoverConfig, out: Path) -> Path:
     writer.writeheader()
     writer.writerows(rows)
     write_bytes_atomic(out, buf.getvalue().encode())
-    log.info("%d candidate landmarks (%d with opposite directions), %d API requests", len(rows),
-             sum(r["has_opposite"] for r in rows), api.requests)  # fmt: skip
+    log.info(
+        "%d candidate landmarks (%d with opposite directions), %d API requests",
+        len(rows),
+        sum(r["has_opposite"] for r in rows),
+        api.requests,
+    )
     return out
 
 
@@ -126,8 +157,15 @@ class CheckFailed(DoppelError):
     exit_code = 1
 
 
-CHECK_COLUMNS = ["exists", "resolved_title", "redirected", "direction_subcategories",
-                 "directions", "files_per_direction", "has_opposite"]  # fmt: skip
+CHECK_COLUMNS = [
+    "exists",
+    "resolved_title",
+    "redirected",
+    "direction_subcategories",
+    "directions",
+    "files_per_direction",
+    "has_opposite",
+]
 
 
 def check(config: CheckConfig) -> Path:
@@ -155,9 +193,11 @@ def check(config: CheckConfig) -> Path:
             problems.append(row["scene"])
             continue
         red = f", redirects to Category:{found['resolved_title']}" if found["redirected"] else ""
-        print(f"{row['scene']}: {category}: exists{red}; {found['direction_subcategories']} "
-              f"direction subcategories ({found['files_per_direction'] or 'none'}), opposite: "
-              f"{found['has_opposite']}")  # fmt: skip
+        print(
+            f"{row['scene']}: {category}: exists{red}; {found['direction_subcategories']} "
+            f"direction subcategories ({found['files_per_direction'] or 'none'}), opposite: "
+            f"{found['has_opposite']}"
+        )
     if config.out is not None:
         _write_csv(config.out, results, [*rows[0].keys(), *CHECK_COLUMNS] if rows else [])
     if problems:
@@ -171,16 +211,22 @@ def _check_category(walker: Walker, category: str) -> dict:
     except UsageError:
         return {"exists": False}
     d = describe(walker, page["pageid"], page["title"])
-    return {"exists": True, "resolved_title": page["title"].removeprefix("Category:"),
-            "redirected": bool(origin), "direction_subcategories": d["labelled_subcategories"],
-            "directions": d["directions"], "files_per_direction": d["files_per_direction"],
-            "has_opposite": d["has_opposite"]}  # fmt: skip
+    return {
+        "exists": True,
+        "resolved_title": page["title"].removeprefix("Category:"),
+        "redirected": bool(origin),
+        "direction_subcategories": d["labelled_subcategories"],
+        "directions": d["directions"],
+        "files_per_direction": d["files_per_direction"],
+        "has_opposite": d["has_opposite"],
+    }
 
 
 def _write_csv(path: Path, rows: list[dict], columns: list[str]) -> None:
     buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n", restval="",
-                            extrasaction="ignore")  # fmt: skip
+    writer = csv.DictWriter(
+        buf, fieldnames=columns, lineterminator="\n", restval="", extrasaction="ignore"
+    )
     writer.writeheader()
     writer.writerows(rows)
     write_bytes_atomic(path, buf.getvalue().encode())

@@ -19,8 +19,9 @@ class Exported:
     credited: dict[str, dict[str, object]] = field(default_factory=dict)
     files: dict[str, tuple[list[str], list[str]]] = field(default_factory=dict)
 
-    def credit(self, catalog: credits.Catalog, path: str, manifest_path: str,
-               image_id: str) -> None:  # fmt: skip
+    def credit(
+        self, catalog: credits.Catalog, path: str, manifest_path: str, image_id: str
+    ) -> None:
         if path not in self.credited:
             self.credited[path] = catalog.row(path, manifest_path, image_id)
 

@@ -36,8 +36,9 @@ BATCH_ROWS, BATCH_BYTES = 64, 16 << 20
 
 def _features() -> dict[str, Any]:
     """The ``datasets`` features of :data:`SCHEMA`, as its parquet metadata declares them."""
-    out: dict[str, Any] = {f.name: {"dtype": str(f.type), "_type": "Value"}
-                           for f in schemas.MANIFEST}  # fmt: skip
+    out: dict[str, Any] = {
+        f.name: {"dtype": str(f.type), "_type": "Value"} for f in schemas.MANIFEST
+    }
     out.update({"img_a": {"_type": "Image"}, "img_b": {"_type": "Image"}})
     return out
 
@@ -50,8 +51,10 @@ def _read(src: str, folder: str) -> bytes:
     try:
         return Path(src).read_bytes()
     except OSError as e:
-        raise UsageError(f"{src}: image missing while packing {folder} ({e.strerror}); "
-                         "crawl or mine its scene again, then split") from None  # fmt: skip
+        raise UsageError(
+            f"{src}: image missing while packing {folder} ({e.strerror}); "
+            "crawl or mine its scene again, then split"
+        ) from None
 
 
 def _batches(
@@ -69,8 +72,11 @@ def _batches(
     for record, (abs_a, abs_b), path_a, path_b in zip(records, sources, *paths, strict=True):
         # a new dict: ``records`` must not keep every image of the set alive until the end
         data_a, data_b = _read(abs_a, folder), _read(abs_b, folder)
-        row = {**record, "img_a": {"bytes": data_a, "path": path_a},
-               "img_b": {"bytes": data_b, "path": path_b}}  # fmt: skip
+        row = {
+            **record,
+            "img_a": {"bytes": data_a, "path": path_a},
+            "img_b": {"bytes": data_b, "path": path_b},
+        }
         n = len(data_a) + len(data_b)
         if rows and (len(rows) >= BATCH_ROWS or size + n > limit):
             yield pa.RecordBatch.from_pylist(rows, schema=SCHEMA), size
@@ -140,8 +146,13 @@ def _license_ids(credited: dict[str, dict[str, object]]) -> list[str]:
 
 
 def _size_category(n: int) -> str:
-    for limit, name in ((1_000, "n<1K"), (10_000, "1K<n<10K"), (100_000, "10K<n<100K"),
-                        (1_000_000, "100K<n<1M"), (10_000_000, "1M<n<10M")):  # fmt: skip
+    for limit, name in (
+        (1_000, "n<1K"),
+        (10_000, "1K<n<10K"),
+        (100_000, "10K<n<100K"),
+        (1_000_000, "100K<n<1M"),
+        (10_000_000, "1M<n<10M"),
+    ):
         if n < limit:
             return name
     return "10M<n<100M"
@@ -155,11 +166,20 @@ def _yaml(manifests: dict[str, pd.DataFrame], shards: dict[str, int], ids: list[
     lines = ["---", "license:", *[f"- {i}" for i in ids]]
     if "other" in ids:
         lines += ["license_name: per-image (see CREDITS.md)", "license_link: CREDITS.md"]
-    lines += ["task_categories:", "- image-classification", "tags:", "- doppelgangers",
-              "- structure-from-motion", "- image-pairs", "size_categories:",
-              f"- {_size_category(sum(len(m) for m in manifests.values()))}",
-              "pretty_name: Doppelgangers-style image pairs", "configs:",
-              "- config_name: default", "  data_files:"]  # fmt: skip
+    lines += [
+        "task_categories:",
+        "- image-classification",
+        "tags:",
+        "- doppelgangers",
+        "- structure-from-motion",
+        "- image-pairs",
+        "size_categories:",
+        f"- {_size_category(sum(len(m) for m in manifests.values()))}",
+        "pretty_name: Doppelgangers-style image pairs",
+        "configs:",
+        "- config_name: default",
+        "  data_files:",
+    ]
     for name in shards:
         lines += [f"  - split: {name}", f"    path: data/{name}-*.parquet"]
     lines += ["dataset_info:", "  features:"]
@@ -169,20 +189,29 @@ def _yaml(manifests: dict[str, pd.DataFrame], shards: dict[str, int], ids: list[
     return "\n".join([*lines, "---"])
 
 
-def write_card(out: Path, manifests: dict[str, pd.DataFrame], shards: dict[str, int],
-               done: Exported) -> None:  # fmt: skip
+def write_card(
+    out: Path, manifests: dict[str, pd.DataFrame], shards: dict[str, int], done: Exported
+) -> None:
     ids = _license_ids(done.credited)
     body = [
-        "", "# Doppelgangers-style image pairs", "",
+        "",
+        "# Doppelgangers-style image pairs",
+        "",
         "Pairs of photos of a landmark: label 1 when both show the same side, 0 when they show",
         "different but similar sides (doppelgangers, Cai et al., ICCV 2023). Made by",
         "doppel-data. Each row holds both photos (`img_a`, `img_b`) and the manifest's columns.",
-        "", "| split | pairs |", "|---|---|",
+        "",
+        "| split | pairs |",
+        "|---|---|",
         *[f"| {n} | {len(manifests[n]):,} |" for n in manifests],
-        "", "Every photo keeps its author and license: `credits.csv` (one row per photo,",
+        "",
+        "Every photo keeps its author and license: `credits.csv` (one row per photo,",
         "`path` is the Image feature's `path`) and `CREDITS.md`. Share them with the data.",
-        "", "```python", "from datasets import load_dataset",
-        'ds = load_dataset("path/or/hub-id", split="test")', "```",
-    ]  # fmt: skip
+        "",
+        "```python",
+        "from datasets import load_dataset",
+        'ds = load_dataset("path/or/hub-id", split="test")',
+        "```",
+    ]
     text = _yaml(manifests, shards, ids) + "\n" + "\n".join(body) + "\n"
     (out / "README.md").write_text(text)

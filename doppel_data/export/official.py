@@ -41,9 +41,11 @@ LAYOUT = {
 
 # the official configs read matches from these folders (MegaDepth's differs from its images')
 MATCH_FOLDERS = {
-    "train_pairs_noflip": "train_set_noflip", "train_pairs_flip": "train_set_flip",
-    "train_pairs_megadepth": "train_set_megadepth", "test_pairs": "test_set",
-}  # fmt: skip
+    "train_pairs_noflip": "train_set_noflip",
+    "train_pairs_flip": "train_set_flip",
+    "train_pairs_megadepth": "train_set_megadepth",
+    "test_pairs": "test_set",
+}
 
 IMAGES = {"doppelgangers": "images", "doppelgangers-plusplus": "doppelgangers/images"}
 

@@ -32,8 +32,11 @@ from doppel_data.parquet_io import write_table
 from doppel_data.scene import MARKERS
 
 log = logging.getLogger(__name__)
-WRITERS = {"doppelgangers": official.write, "doppelgangers-plusplus": official.write,
-           "hf": hf.write}  # fmt: skip
+WRITERS = {
+    "doppelgangers": official.write,
+    "doppelgangers-plusplus": official.write,
+    "hf": hf.write,
+}
 MANIFEST = "manifest"
 MANIFEST_SCHEMA = pa.schema([*schemas.MANIFEST, ("file_a", pa.string()), ("file_b", pa.string())])
 
@@ -57,14 +60,17 @@ def _check_target(config: ExportConfig, out_dir: Path) -> bool:
     if marker is None and not [p for p in out_dir.iterdir() if p.name != MARKERS]:
         return False  # empty, or only the lock this run holds
     if marker is None:
-        raise UsageError(f"{out_dir} holds files that are not a doppel-data export: "
-                         "choose an empty or new folder")  # fmt: skip
+        raise UsageError(
+            f"{out_dir} holds files that are not a doppel-data export: "
+            "choose an empty or new folder"
+        )
     held = marker.get("summary", {}).get("format")
     if held != config.format:
-        raise UsageError(f"{out_dir} holds a --format {held} export: choose another folder "
-                         f"for --format {config.format}")  # fmt: skip
-    return markers.is_current(out_dir, "export", settings=_settings(config),
-                              inputs=_inputs(config))  # fmt: skip
+        raise UsageError(
+            f"{out_dir} holds a --format {held} export: choose another folder "
+            f"for --format {config.format}"
+        )
+    return markers.is_current(out_dir, "export", settings=_settings(config), inputs=_inputs(config))
 
 
 @contextmanager
@@ -88,8 +94,9 @@ def _staging(out_dir: Path) -> Iterator[Path]:
 def _write_manifests(out: Path, manifests: dict[str, pd.DataFrame], done: Exported) -> None:
     (out / MANIFEST).mkdir()
     for s, df in manifests.items():
-        rows = df[list(schemas.MANIFEST.names)].assign(file_a=done.files[s][0],
-                                                       file_b=done.files[s][1])  # fmt: skip
+        rows = df[list(schemas.MANIFEST.names)].assign(
+            file_a=done.files[s][0], file_b=done.files[s][1]
+        )
         table = pa.Table.from_pandas(rows, schema=MANIFEST_SCHEMA, preserve_index=False)
         write_table(table, out / MANIFEST / f"{s}.parquet")
 
@@ -99,12 +106,15 @@ def _croissant(config: ExportConfig, out: Path, done: Exported) -> None:
     meta = card.get("publish", {})
     licenses = {str(r["license"]) for r in done.credited.values() if r["license"]}
     metadata = croissant.describe(
-        out, {s: f"{MANIFEST}/{s}.parquet" for s in SETS},
+        out,
+        {s: f"{MANIFEST}/{s}.parquet" for s in SETS},
         name=meta.get("name") or config.manifest_dir.resolve().name,
         description=meta.get("description") or croissant.DESCRIPTION,
-        licenses=licenses, creators=meta.get("creators", []), version=__version__,
+        licenses=licenses,
+        creators=meta.get("creators", []),
+        version=__version__,
         extra_files=["credits.csv"],
-    )  # fmt: skip
+    )
     croissant.write(out, metadata)
 
 
@@ -124,11 +134,18 @@ def run(config: ExportConfig, out_dir: Path) -> Path:
         credits.write(tmp, list(done.credited.values()))
         _croissant(config, tmp, done)
         checksums.write(tmp, checksums.files_under(tmp, skip=(checksums.FILE, f"{MARKERS}/")))
-        summary = {"format": config.format, "images": len(done.credited),
-                   "pairs": {s: len(df) for s, df in manifests.items()}}  # fmt: skip
-        markers.write(tmp, "export", settings=_settings(config), inputs=_inputs(config),
-                      summary=summary)  # fmt: skip
+        summary = {
+            "format": config.format,
+            "images": len(done.credited),
+            "pairs": {s: len(df) for s, df in manifests.items()},
+        }
+        markers.write(
+            tmp, "export", settings=_settings(config), inputs=_inputs(config), summary=summary
+        )
     unknown = sum(1 for r in done.credited.values() if not r["license"])
-    log.info("credits.csv: %s image files (%d without a license recorded)",
-             f"{len(done.credited):,}", unknown)  # fmt: skip
+    log.info(
+        "credits.csv: %s image files (%d without a license recorded)",
+        f"{len(done.credited):,}",
+        unknown,
+    )
     return out_dir

@@ -40,12 +40,19 @@ def run(config: FlipConfig, scene: Scene | Path) -> Path:
     match_id_pairs(config, scene, neg, path_of)
     assert config.min_inliers is not None  # filled by stamped()
     out = flip_pairs(scene.name, neg, scene.database, path_of, config.min_inliers)
-    write_table(pa.Table.from_pandas(out, schema=schemas.FLIP_PAIRS, preserve_index=False),
-                scene.flip_pairs)  # fmt: skip
+    write_table(
+        pa.Table.from_pandas(out, schema=schemas.FLIP_PAIRS, preserve_index=False), scene.flip_pairs
+    )
     verified = int(out["verified"].sum())
-    log.info("%s: mirrored %d/%d positives (%d images); %d/%d still verify (hard negatives)",
-             scene.name, len(out), int((pairs["label"] == 1).sum()), n_mirrored,
-             verified, len(out))  # fmt: skip
+    log.info(
+        "%s: mirrored %d/%d positives (%d images); %d/%d still verify (hard negatives)",
+        scene.name,
+        len(out),
+        int((pairs["label"] == 1).sum()),
+        n_mirrored,
+        verified,
+        len(out),
+    )
     stages.complete("flip", config, scene, {"pairs": len(out), "verified": verified})
     return scene.flip_pairs
 

@@ -29,8 +29,11 @@ def write(file: Path, kpt0: np.ndarray, kpt1: np.ndarray, conf: np.ndarray) -> N
     tmp = atomic_path(file)
     try:
         with open(tmp, "wb") as f:
-            data = {"kpt0": np.asarray(kpt0, np.float32), "kpt1": np.asarray(kpt1, np.float32),
-                    "conf": np.asarray(conf, np.float32)}  # fmt: skip
+            data = {
+                "kpt0": np.asarray(kpt0, np.float32),
+                "kpt1": np.asarray(kpt1, np.float32),
+                "conf": np.asarray(conf, np.float32),
+            }
             np.save(f, np.array(data, dtype=object), allow_pickle=True)
         os.replace(tmp, file)
     finally:

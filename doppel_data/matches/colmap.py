@@ -57,7 +57,9 @@ class ColmapMatcher:
     def match(self, rows: pd.DataFrame) -> list[dict[str, np.ndarray]]:
         out = []
         for a, b in zip(rows["path_a"], rows["path_b"], strict=True):
-            (scene, name_a), (_, name_b) = scene_file(self.manifest_dir, a), scene_file(
-                self.manifest_dir, b)  # fmt: skip
+            (scene, name_a), (_, name_b) = (
+                scene_file(self.manifest_dir, a),
+                scene_file(self.manifest_dir, b),
+            )
             out.append(match(scene / "colmap" / "database.db", scene, name_a, name_b))
         return out

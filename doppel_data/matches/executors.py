@@ -40,8 +40,14 @@ def cuda_devices(config: MatchesConfig) -> list[str]:
 Work = Callable[[MatchesConfig, pd.DataFrame, Path, Any], int]
 
 
-def compute(config: MatchesConfig, todo: pd.DataFrame, store: Path,
-            advance: Callable[[int], None], work: Work, inline: Any) -> None:  # fmt: skip
+def compute(
+    config: MatchesConfig,
+    todo: pd.DataFrame,
+    store: Path,
+    advance: Callable[[int], None],
+    work: Work,
+    inline: Any,
+) -> None:
     """Compute ``todo`` with the configured executor, advancing the progress bar; ``inline``
     is the matcher this process built (workers elsewhere build their own)."""
     if not len(todo):
@@ -55,17 +61,29 @@ def compute(config: MatchesConfig, todo: pd.DataFrame, store: Path,
         return
     ctx = mp.get_context("spawn")
     with ProcessPoolExecutor(max_workers=len(devices), mp_context=ctx) as pool:
-        pending = {pool.submit(work, dataclasses.replace(config, device=devices[i % len(devices)]),
-                               chunk, store, None)
-                   for i, chunk in enumerate(chunks(todo, config.chunk))}  # fmt: skip
+        pending = {
+            pool.submit(
+                work,
+                dataclasses.replace(config, device=devices[i % len(devices)]),
+                chunk,
+                store,
+                None,
+            )
+            for i, chunk in enumerate(chunks(todo, config.chunk))
+        }
         while pending:
             done, pending = wait(pending, return_when=FIRST_COMPLETED)
             for fut in done:
                 advance(fut.result())
 
 
-def _ray(config: MatchesConfig, todo: pd.DataFrame, store: Path,
-         advance: Callable[[int], None], work: Work) -> None:  # fmt: skip
+def _ray(
+    config: MatchesConfig,
+    todo: pd.DataFrame,
+    store: Path,
+    advance: Callable[[int], None],
+    work: Work,
+) -> None:
     from doppel_data.errors import UsageError
 
     try:

@@ -41,8 +41,7 @@ def _renamed(state: dict[str, Any], n_layers: int) -> dict[str, Any]:
     for i in range(n_layers):
         for part in ("self_attn", "cross_attn"):
             old, new = f"{part}.{i}.", f"transformers.{i}.{part}."
-            state = {(new + k[len(old):] if k.startswith(old) else k): v
-                     for k, v in state.items()}  # fmt: skip
+            state = {(new + k[len(old) :] if k.startswith(old) else k): v for k, v in state.items()}
     return state
 
 
@@ -58,18 +57,23 @@ class LightGlueMatcher:
         self.torch, self.config, self.batch = torch, config, config.batch
         self.device = tc.device_of(config.device)
         tc.check_precision(config.precision, self.device)
-        self.model = LightGlue(features=None, mp=config.precision != "fp32",
-                               **PRESETS[config.features])  # fmt: skip
+        self.model = LightGlue(
+            features=None, mp=config.precision != "fp32", **PRESETS[config.features]
+        )
         state = tc.read_checkpoint(config.weights, "--weights", LIGHTGLUE_HELP)
         state = _renamed(state, self.model.conf.n_layers)
         for name, buffer in self.model.named_buffers():  # derived, not always saved
             state.setdefault(name, buffer)
         what = f"LightGlue weights for --features {config.features}"
         tc.load_into(self.model, state, "--weights", config.weights, what)
-        key: dict[str, Any] = {"matcher": "lightglue", "features": config.features,
-                               "weights": tc.weights_digest(self.model.state_dict()),
-                               "max_keypoints": config.max_keypoints, "frame": [LONG_EDGE, DIVISOR],
-                               "precision": config.precision}  # fmt: skip
+        key: dict[str, Any] = {
+            "matcher": "lightglue",
+            "features": config.features,
+            "weights": tc.weights_digest(self.model.state_dict()),
+            "max_keypoints": config.max_keypoints,
+            "frame": [LONG_EDGE, DIVISOR],
+            "precision": config.precision,
+        }
         self.model = self.model.eval().to(self.device)
         self.disk: Any = self._disk(key) if config.features == "disk" else None
         self._key = key
@@ -80,10 +84,10 @@ class LightGlueMatcher:
         from kornia.feature import DISK
 
         disk = DISK()
-        state = tc.read_checkpoint(self.config.feature_weights, "--feature-weights",
-                                   "DISK weights for --features disk")  # fmt: skip
-        tc.load_into(disk, state, "--feature-weights", self.config.feature_weights,
-                     "DISK weights")  # fmt: skip
+        state = tc.read_checkpoint(
+            self.config.feature_weights, "--feature-weights", "DISK weights for --features disk"
+        )
+        tc.load_into(disk, state, "--feature-weights", self.config.feature_weights, "DISK weights")
         key["disk"] = tc.weights_digest(disk.state_dict())
         return disk.eval().to(self.device)
 
@@ -99,8 +103,10 @@ class LightGlueMatcher:
         scene, name = scene_file(self.config.manifest_dir, path)
         found = Database(scene / "colmap" / "database.db").features(name)
         if found is None:
-            raise UsageError(f"{scene.name}: {name} is not in the scene's COLMAP database; "
-                             f"run doppel-data mine-pairs {scene}")  # fmt: skip
+            raise UsageError(
+                f"{scene.name}: {name} is not in the scene's COLMAP database; "
+                f"run doppel-data mine-pairs {scene}"
+            )
         kp, desc = found
         if kp.shape[1] >= 6:
             a11, a12, a21, a22 = kp[:, 2], kp[:, 3], kp[:, 4], kp[:, 5]
@@ -114,8 +120,14 @@ class LightGlueMatcher:
         d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-8)
         with Image.open(scene / name) as im:
             size = im.size
-        return {"xy": kp[keep, :2] - 0.5, "desc": d, "scales": scale[keep], "oris": ori[keep],
-                "size": size, "out": to_frame(kp[keep, :2], *size)}  # fmt: skip
+        return {
+            "xy": kp[keep, :2] - 0.5,
+            "desc": d,
+            "scales": scale[keep],
+            "oris": ori[keep],
+            "size": size,
+            "out": to_frame(kp[keep, :2], *size),
+        }
 
     def _disk_features(self, path: str) -> dict[str, Any]:
         scene, name = scene_file(self.config.manifest_dir, path)
@@ -124,8 +136,9 @@ class LightGlueMatcher:
             rgb = np.asarray(im.convert("RGB").resize((w, h), Image.Resampling.BILINEAR))
         image = self.torch.from_numpy(rgb.astype(np.float32) / 255).permute(2, 0, 1)[None]
         with tc.autocast(self.config.precision, self.device):
-            f = self.disk(image.to(self.device), n=self.config.max_keypoints,
-                          pad_if_not_divisible=True)[0]  # fmt: skip
+            f = self.disk(
+                image.to(self.device), n=self.config.max_keypoints, pad_if_not_divisible=True
+            )[0]
         xy = f.keypoints.float().cpu().numpy()
         return {"xy": xy, "desc": f.descriptors.float().cpu().numpy(), "size": (w, h), "out": xy}
 
@@ -139,9 +152,11 @@ class LightGlueMatcher:
 
     def _input(self, f: dict[str, Any]) -> dict[str, Any]:
         torch, dev = self.torch, self.device
-        data = {"keypoints": torch.from_numpy(np.ascontiguousarray(f["xy"], np.float32))[None],
-                "descriptors": torch.from_numpy(np.ascontiguousarray(f["desc"]))[None],
-                "image_size": torch.tensor([f["size"]], dtype=torch.float32)}  # fmt: skip
+        data = {
+            "keypoints": torch.from_numpy(np.ascontiguousarray(f["xy"], np.float32))[None],
+            "descriptors": torch.from_numpy(np.ascontiguousarray(f["desc"]))[None],
+            "image_size": torch.tensor([f["size"]], dtype=torch.float32),
+        }
         if "scales" in f:
             data["scales"] = torch.from_numpy(np.ascontiguousarray(f["scales"], np.float32))[None]
             data["oris"] = torch.from_numpy(np.ascontiguousarray(f["oris"], np.float32))[None]
@@ -160,6 +175,11 @@ class LightGlueMatcher:
                 res = self.model({"image0": self._input(fa), "image1": self._input(fb)})
             m = res["matches"][0].cpu().numpy()
             conf = res["scores"][0].float().cpu().numpy().astype(np.float32)
-            out.append({"kpt0": fa["out"][m[:, 0]].astype(np.float32),
-                        "kpt1": fb["out"][m[:, 1]].astype(np.float32), "conf": conf})  # fmt: skip
+            out.append(
+                {
+                    "kpt0": fa["out"][m[:, 0]].astype(np.float32),
+                    "kpt1": fb["out"][m[:, 1]].astype(np.float32),
+                    "conf": conf,
+                }
+            )
         return out

@@ -50,12 +50,18 @@ class LoFTRMatcher:
         def stack(items: list[tuple[np.ndarray, np.ndarray]], i: int) -> Any:
             return self.torch.from_numpy(np.stack([x[i] for x in items])).to(self.device)
 
-        batch = {"image0": stack(a, 0), "image1": stack(b, 0), "mask0": stack(a, 1),
-                 "mask1": stack(b, 1)}  # fmt: skip
+        batch = {
+            "image0": stack(a, 0),
+            "image1": stack(b, 0),
+            "mask0": stack(a, 1),
+            "mask1": stack(b, 1),
+        }
         with tc.autocast(self.config.precision, self.device):
             out = self.model(batch)
         ids = out["batch_indexes"].cpu().numpy()
         k0, k1 = out["keypoints0"].float().cpu().numpy(), out["keypoints1"].float().cpu().numpy()
         conf = out["confidence"].float().cpu().numpy()
-        return [{"kpt0": k0[ids == i], "kpt1": k1[ids == i], "conf": conf[ids == i]}
-                for i in range(len(rows))]  # fmt: skip
+        return [
+            {"kpt0": k0[ids == i], "kpt1": k1[ids == i], "conf": conf[ids == i]}
+            for i in range(len(rows))
+        ]

@@ -47,13 +47,15 @@ def manifest_rows(manifest_dir: Path) -> pd.DataFrame:
             df = read_manifest(manifest_dir, s)
             frames.append(df.assign(set=s, row=range(len(df))))
     if not frames:
-        raise UsageError(f"{manifest_dir}: no manifest parquet files; run doppel-data split "
-                         f"--out {manifest_dir}")  # fmt: skip
+        raise UsageError(
+            f"{manifest_dir}: no manifest parquet files; run doppel-data split --out {manifest_dir}"
+        )
     return pd.concat(frames, ignore_index=True)
 
 
-def work(config: MatchesConfig, todo: pd.DataFrame, store: Path,
-         matcher: Matcher | None = None) -> int:  # fmt: skip
+def work(
+    config: MatchesConfig, todo: pd.DataFrame, store: Path, matcher: Matcher | None = None
+) -> int:
     """Compute and cache the matches of ``todo`` (a worker builds its own matcher)."""
     matcher = matcher or matchers.build(config)
     n = 0
@@ -71,12 +73,20 @@ def run(config: MatchesConfig) -> Path:
     require_images(config.manifest_dir, dict(tuple(rows.groupby("set"))))  # before a model loads
     store = cache_dir(config)
     matcher: Matcher = matchers.build(config)
-    rows["key"] = [cache.key(a, b, matcher.fingerprint(pa_)) for a, b, pa_ in
-                   zip(rows["sha1_a"], rows["sha1_b"], rows["path_a"], strict=True)]  # fmt: skip
+    rows["key"] = [
+        cache.key(a, b, matcher.fingerprint(pa_))
+        for a, b, pa_ in zip(rows["sha1_a"], rows["sha1_b"], rows["path_a"], strict=True)
+    ]
     unique = rows.drop_duplicates("key")
     todo = unique[[not cache.path(store, k).is_file() for k in unique["key"]]]
-    log.info("%s: %s pairs, %s distinct, %s to compute (the rest cached in %s)", config.matcher,
-             f"{len(rows):,}", f"{len(unique):,}", f"{len(todo):,}", store)  # fmt: skip
+    log.info(
+        "%s: %s pairs, %s distinct, %s to compute (the rest cached in %s)",
+        config.matcher,
+        f"{len(rows):,}",
+        f"{len(unique):,}",
+        f"{len(todo):,}",
+        store,
+    )
     with progress_bar(f"matching ({config.matcher})", total=len(todo), unit="pairs") as advance:
         executors.compute(config, todo, store, advance, work, matcher)
     index = rows[["set", "row", "pair_id", "key"]].assign(

@@ -73,8 +73,7 @@ def read_checkpoint(path: Path | None, flag: str, what: str) -> dict[str, Any]:
     return dict(state)
 
 
-def load_into(model: Any, state: dict[str, Any], flag: str, path: Path | None,
-              what: str) -> None:  # fmt: skip
+def load_into(model: Any, state: dict[str, Any], flag: str, path: Path | None, what: str) -> None:
     """Load ``state`` (strict): weights of another model or feature type are refused."""
     try:
         model.load_state_dict(state, strict=True)

@@ -13,8 +13,9 @@ from doppel_data.config import option
 class MegaDepthConfig(ColmapConfig):
     """Which MegaDepth pairs to take."""
 
-    root: Path = option(help="MegaDepth folder (or any COLMAP model with an images folder).",
-                        argument=True)  # fmt: skip
+    root: Path = option(
+        help="MegaDepth folder (or any COLMAP model with an images folder).", argument=True
+    )
     overlap: tuple[float, float] = option((0.1, 0.7), help="Overlap range of positive pairs.")
     max_pairs: int = option(
         500, min=0, help="Positive pairs per scene at most (each gets a mirror)."

@@ -59,8 +59,9 @@ def overlaps(rec: pycolmap.Reconstruction) -> pd.DataFrame:
         for el in point.track.elements:
             rows.append(row_of[el.image_id])
             cols.append(col)
-    a = sp.csr_matrix((np.ones(len(rows), np.float32), (rows, cols)),
-                      shape=(len(ids), max(1, len(rec.points3D))))  # fmt: skip
+    a = sp.csr_matrix(
+        (np.ones(len(rows), np.float32), (rows, cols)), shape=(len(ids), max(1, len(rec.points3D)))
+    )
     a.data[:] = 1  # an image sees a point once, however many observations
     c = (a @ a.T).tocoo()
     diag = np.asarray(a.sum(axis=1)).ravel()
@@ -68,8 +69,9 @@ def overlaps(rec: pycolmap.Reconstruction) -> pd.DataFrame:
     i, j, n = c.row[keep], c.col[keep], c.data[keep]
     score = np.minimum(n / diag[i], n / diag[j])
     names = np.array([rec.images[iid].name for iid in ids], dtype=object)
-    return pd.DataFrame({"name_a": names[i], "name_b": names[j], "shared": n.astype(np.int64),
-                         "overlap": score})  # fmt: skip
+    return pd.DataFrame(
+        {"name_a": names[i], "name_b": names[j], "shared": n.astype(np.int64), "overlap": score}
+    )
 
 
 def run(config: MegaDepthConfig, out_dir: Path) -> Path:
@@ -88,8 +90,9 @@ def run(config: MegaDepthConfig, out_dir: Path) -> Path:
     return out_dir
 
 
-def run_scene(config: MegaDepthConfig, scene: str, models: list[tuple[Path, Path]],
-              scene_dir: Path) -> Path:  # fmt: skip
+def run_scene(
+    config: MegaDepthConfig, scene: str, models: list[tuple[Path, Path]], scene_dir: Path
+) -> Path:
     lo, hi = config.overlap
     folder = Scene(scene_dir)
     use_database(config, folder.database, owner=True)
@@ -103,21 +106,40 @@ def run_scene(config: MegaDepthConfig, scene: str, models: list[tuple[Path, Path
     cand = sample(cand, config.max_pairs, rng, by=["name_a", "name_b"])
     images = _link_images(scene, cand, scene_dir)
     by_name = images.set_index("title")
-    pos = pd.DataFrame({"image_a": cand["name_a"].map(by_name["image_id"]).to_numpy(),
-                        "image_b": cand["name_b"].map(by_name["image_id"]).to_numpy(),
-                        "overlap": cand["overlap"].to_numpy()})  # fmt: skip
+    pos = pd.DataFrame(
+        {
+            "image_a": cand["name_a"].map(by_name["image_id"]).to_numpy(),
+            "image_b": cand["name_b"].map(by_name["image_id"]).to_numpy(),
+            "overlap": cand["overlap"].to_numpy(),
+        }
+    )
     neg, path_of, _ = mirror_pairs(folder, pos, images, rng)
     pos["flipped"] = None
     both = pd.concat([pos.assign(label=1), neg.assign(label=0)], ignore_index=True)
     match_id_pairs(config, folder, both, path_of)
     out = _with_counts(scene, both, folder.database, path_of, config.min_inliers)
-    write_table(pa.Table.from_pandas(out, schema=schemas.MEGADEPTH_PAIRS, preserve_index=False),
-                folder.pairs)  # fmt: skip
+    write_table(
+        pa.Table.from_pandas(out, schema=schemas.MEGADEPTH_PAIRS, preserve_index=False),
+        folder.pairs,
+    )
     verified = out.groupby("label")["verified"].sum()
-    log.info("%s: %d positives (overlap %.2f-%.2f), %d mirrored negatives; verified %d and %d",
-             scene, len(pos), lo, hi, len(neg), verified.get(1, 0), verified.get(0, 0))  # fmt: skip
-    markers.write(scene_dir, "megadepth", settings=fingerprint(config), inputs={},
-                  summary={"positives": len(pos), "negatives": len(neg)})  # fmt: skip
+    log.info(
+        "%s: %d positives (overlap %.2f-%.2f), %d mirrored negatives; verified %d and %d",
+        scene,
+        len(pos),
+        lo,
+        hi,
+        len(neg),
+        verified.get(1, 0),
+        verified.get(0, 0),
+    )
+    markers.write(
+        scene_dir,
+        "megadepth",
+        settings=fingerprint(config),
+        inputs={},
+        summary={"positives": len(pos), "negatives": len(neg)},
+    )
     return folder.pairs
 
 
@@ -130,7 +152,7 @@ def _link_images(scene: str, cand: pd.DataFrame, scene_dir: Path) -> pd.DataFram
             cand[["name_b", "image_dir"]].set_axis(["name", "dir"], axis=1),
         ]
     )
-    for name, folder in sorted(set(zip(names["name"], names["dir"], strict=True))):  # fmt: skip
+    for name, folder in sorted(set(zip(names["name"], names["dir"], strict=True))):
         src = Path(folder) / name
         rel = f"images/{name}"
         dst = scene_dir / rel
@@ -138,13 +160,22 @@ def _link_images(scene: str, cand: pd.DataFrame, scene_dir: Path) -> pd.DataFram
         if not (dst.exists() or dst.is_symlink()):
             dst.symlink_to(src.resolve())
         row = dict.fromkeys(schemas.IMAGES.names)
-        row.update(scene=scene, image_id=f"megadepth:{scene}:{name}", title=name, local_path=rel,
-                   sha1=_sha1(src), status="ok", license="MegaDepth (see its terms)",
-                   url=str(src))  # fmt: skip
+        row.update(
+            scene=scene,
+            image_id=f"megadepth:{scene}:{name}",
+            title=name,
+            local_path=rel,
+            sha1=_sha1(src),
+            status="ok",
+            license="MegaDepth (see its terms)",
+            url=str(src),
+        )
         rows.append(row)
     images = pd.DataFrame(rows, columns=schemas.IMAGES.names)
-    write_table(pa.Table.from_pandas(images, schema=schemas.IMAGES, preserve_index=False),
-                Scene(scene_dir).images)  # fmt: skip
+    write_table(
+        pa.Table.from_pandas(images, schema=schemas.IMAGES, preserve_index=False),
+        Scene(scene_dir).images,
+    )
     return images
 
 

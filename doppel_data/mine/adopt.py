@@ -31,18 +31,27 @@ def _check(scene: Scene, images: pd.DataFrame, pairs: pd.DataFrame) -> None:
     for side in ("a", "b"):
         unknown = sorted(set(pairs[f"image_{side}"]) - set(ok.index))
         if unknown:
-            raise UsageError(f"{scene.pairs}: {len(unknown)} images of pairs are not 'ok' rows "
-                             f"of images.parquet, such as {unknown[0]!r}")  # fmt: skip
-    want = [pair_label(ok.get(a), ok.get(b)) for a, b in zip(pairs["image_a"], pairs["image_b"],
-                                                              strict=True)]  # fmt: skip
+            raise UsageError(
+                f"{scene.pairs}: {len(unknown)} images of pairs are not 'ok' rows "
+                f"of images.parquet, such as {unknown[0]!r}"
+            )
+    want = [
+        pair_label(ok.get(a), ok.get(b))
+        for a, b in zip(pairs["image_a"], pairs["image_b"], strict=True)
+    ]
     got = pairs["label"].astype("Int64").tolist()
-    wrong = [i for i, (w, g) in enumerate(zip(want, got, strict=True))
-             if (w is None) != pd.isna(g) or (w is not None and w != g)]  # fmt: skip
+    wrong = [
+        i
+        for i, (w, g) in enumerate(zip(want, got, strict=True))
+        if (w is None) != pd.isna(g) or (w is not None and w != g)
+    ]
     if wrong:
         r = pairs.iloc[wrong[0]]
-        raise UsageError(f"{scene.pairs}: {len(wrong)} pairs have a label their directions do "
-                         f"not give, such as {r['image_a']} / {r['image_b']} (label "
-                         f"{r['label']}); label 1: same side, 0: opposite sides")  # fmt: skip
+        raise UsageError(
+            f"{scene.pairs}: {len(wrong)} pairs have a label their directions do "
+            f"not give, such as {r['image_a']} / {r['image_b']} (label "
+            f"{r['label']}); label 1: same side, 0: opposite sides"
+        )
 
 
 def run(config: AdoptConfig, scene: Scene | Path) -> Path:
@@ -50,15 +59,19 @@ def run(config: AdoptConfig, scene: Scene | Path) -> Path:
     scene = Scene.of(scene)
     for path, what in ((scene.images, "images.parquet"), (scene.pairs, "pairs.parquet")):
         if not path.is_file():
-            raise UsageError(f"{scene.root}: no {what} to adopt (docs/mine.md: pairs from "
-                             "another pipeline)")  # fmt: skip
+            raise UsageError(
+                f"{scene.root}: no {what} to adopt (docs/mine.md: pairs from another pipeline)"
+            )
     images = scene.read_images()
     pairs = scene.read_pairs().drop(columns="suspicious")  # checked against its schema
     _check(scene, images, pairs)
     votes = write_suspicious(config, scene, pairs)
-    summary = {"source": config.source, "pairs": len(pairs),
-               "verified": int(pairs["verified"].sum()),
-               "flagged": int(votes["flagged"].sum())}  # fmt: skip
+    summary = {
+        "source": config.source,
+        "pairs": len(pairs),
+        "verified": int(pairs["verified"].sum()),
+        "flagged": int(votes["flagged"].sum()),
+    }
     stages.complete("adopt", config, scene, summary)
     log.info("%s: adopted %s pairs from %s", scene.name, f"{len(pairs):,}", config.source)
     return scene.suspicious

@@ -15,8 +15,9 @@ def run(config: FilterConfig, scene: Scene | Path) -> Path:
     """Judge every labelled image of a mined scene; returns ``suspicious.parquet``."""
     scene = Scene.of(scene)
     if not scene.pairs.exists():
-        raise UsageError(f"{scene.pairs} is missing: run `doppel-data mine-pairs {scene.root}` "
-                         "first")  # fmt: skip
+        raise UsageError(
+            f"{scene.pairs} is missing: run `doppel-data mine-pairs {scene.root}` first"
+        )
     pairs = scene.read_pair_graph()  # four columns, as arrow: no 10M Python strings
     votes = write_suspicious(config, scene, pairs)
     stages.complete("filter", config, scene, {"flagged": int(votes["flagged"].sum())})

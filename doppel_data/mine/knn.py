@@ -121,16 +121,20 @@ def edges(image_ids: list[str], pairs: Pairs) -> tuple[np.ndarray, np.ndarray, n
     its weight: its verified matches, 0 for a pair that did not verify."""
     values = pa.array(image_ids, pa.string())
     with ThreadPoolExecutor(2) as pool:  # arrow hashes without the GIL: both sides at once
-        a, b = pool.map(lambda side: _positions(_column(pairs, side), values),
-                        ("image_a", "image_b"))  # fmt: skip
+        a, b = pool.map(
+            lambda side: _positions(_column(pairs, side), values), ("image_a", "image_b")
+        )
     w = np.where(_numbers(pairs, "verified", bool), _numbers(pairs, "n_inliers", float), 0.0)
     return a, b, w
 
 
 def knn_votes(
-    image_ids: list[str], directions: list[str], pairs: Pairs, config: FilterConfig,
+    image_ids: list[str],
+    directions: list[str],
+    pairs: Pairs,
+    config: FilterConfig,
     graph: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
-) -> pd.DataFrame:  # fmt: skip
+) -> pd.DataFrame:
     """One row per image: its neighbours' labels, the share that agree, and the verdict
     (``graph``: :func:`edges` of ``pairs``, when the caller has them already)."""
     n = len(image_ids)
@@ -177,8 +181,9 @@ def write_suspicious(config: FilterConfig, scene: Scene, pairs: Pairs) -> pd.Dat
     votes.loc[votes["image_id"].isin(review.kept), "flagged"] = False  # a person looked
     sure = votes["flagged"] & votes["image_id"].isin(scene.confirmed())
     if sure.any():  # category and geometry agree: out-voted by look-alikes, not wrong
-        log.info("kept %d images the filter would flag: category and geometry agree",
-                 int(sure.sum()))  # fmt: skip
+        log.info(
+            "kept %d images the filter would flag: category and geometry agree", int(sure.sum())
+        )
         votes.loc[sure, "flagged"] = False
     votes["kept_by_geometry"] = sure
     table = pa.Table.from_pandas(votes, schema=schemas.SUSPICIOUS, preserve_index=False)
@@ -186,6 +191,11 @@ def write_suspicious(config: FilterConfig, scene: Scene, pairs: Pairs) -> pd.Dat
     flagged = np.append(votes["flagged"].to_numpy(bool), False)  # position -1: not judged
     touching = int((flagged[graph[0]] | flagged[graph[1]]).sum())
     bad = int(flagged.sum())
-    log.info("flagged %d/%d images; %s/%s pairs suspicious",
-             bad, len(votes), f"{touching:,}", f"{len(pairs):,}")  # fmt: skip
+    log.info(
+        "flagged %d/%d images; %s/%s pairs suspicious",
+        bad,
+        len(votes),
+        f"{touching:,}",
+        f"{len(pairs):,}",
+    )
     return votes

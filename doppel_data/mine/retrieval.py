@@ -30,8 +30,12 @@ PCA_DIMS = 1024  # VLAD dimensions kept by the PCA (64 words x 128 = 8,192 befor
 PCA_SAMPLE = 4096  # VLAD vectors the PCA is fitted on
 BLOCK = 1024  # rows of the similarity matrix at once (BLOCK x N float32)
 # what decides the candidates beyond k and the features: a candidates file is keyed by it
-SETTINGS = {"words": N_WORDS, "sample": [SAMPLE_PER_IMAGE, SAMPLE_IMAGES],
-            "pca": [FULL_BYTES, PCA_DIMS, PCA_SAMPLE], "version": 3}  # fmt: skip
+SETTINGS = {
+    "words": N_WORDS,
+    "sample": [SAMPLE_PER_IMAGE, SAMPLE_IMAGES],
+    "pca": [FULL_BYTES, PCA_DIMS, PCA_SAMPLE],
+    "version": 3,
+}
 
 
 def vectors(db_path: Path, names: list[str], seed: int = 0) -> np.ndarray:
@@ -61,13 +65,15 @@ def visual_words(db: Database, names: list[str], rng: np.random.Generator) -> np
         return np.zeros((1, 128), np.float32)
     sample = np.concatenate(parts).astype(np.float32)
     words = min(N_WORDS, len(sample))
-    km = MiniBatchKMeans(n_clusters=words, random_state=int(rng.integers(2**31)), n_init=3,
-                         batch_size=4096).fit(sample)  # fmt: skip
+    km = MiniBatchKMeans(
+        n_clusters=words, random_state=int(rng.integers(2**31)), n_init=3, batch_size=4096
+    ).fit(sample)
     return km.cluster_centers_.astype(np.float32)
 
 
-def vlad(descriptors: np.ndarray, centres: np.ndarray, *, unit_residuals: bool = True
-         ) -> np.ndarray:  # fmt: skip
+def vlad(
+    descriptors: np.ndarray, centres: np.ndarray, *, unit_residuals: bool = True
+) -> np.ndarray:
     """Intra-normalised, power-normalised VLAD of one image (zeros when it has no features).
 
     Each residual is scaled to unit length before it is summed (Delhumeau et al. 2013), so a
@@ -134,6 +140,10 @@ def top_k(vectors: np.ndarray, k: int) -> np.ndarray:
 def candidate_pairs(db_path: Path, names: list[str], k: int) -> np.ndarray:
     """Index pairs into ``names`` that retrieval proposes for matching."""
     pairs = top_k(vectors(db_path, names), k)
-    log.info("retrieval: %s candidate pairs for %s images (top %d each)", f"{len(pairs):,}",
-             f"{len(names):,}", k)  # fmt: skip
+    log.info(
+        "retrieval: %s candidate pairs for %s images (top %d each)",
+        f"{len(pairs):,}",
+        f"{len(names):,}",
+        k,
+    )
     return pairs

@@ -66,11 +66,15 @@ def candidates_file(config: MineConfig, scene: Scene, names: list[str]) -> Path:
     without retrieval; other settings or other images write a new one."""
     exhaustive = len(names) <= config.exhaustive_max
     settings = options.database_settings(config)
-    key = digest({
-        "method": "exhaustive" if exhaustive else "retrieval", "names": digest(names),
-        "k": None if exhaustive else config.k, "database": options.settings_fingerprint(settings),
-        "retrieval": None if exhaustive else retrieval.SETTINGS,
-    })  # fmt: skip
+    key = digest(
+        {
+            "method": "exhaustive" if exhaustive else "retrieval",
+            "names": digest(names),
+            "k": None if exhaustive else config.k,
+            "database": options.settings_fingerprint(settings),
+            "retrieval": None if exhaustive else retrieval.SETTINGS,
+        }
+    )
     path = scene.colmap_dir / f"candidates-{key}.txt"
     if path.is_file():
         log.info("candidate pairs from %s (written by an earlier run)", path.name)
@@ -81,8 +85,12 @@ def candidates_file(config: MineConfig, scene: Scene, names: list[str]) -> Path:
     if exhaustive:
         pairs = itertools.combinations(names, 2)  # names are sorted: each pair is too
     else:
-        log.info("%d images > --exhaustive-max %d: retrieval, top %d", len(names),
-                 config.exhaustive_max, config.k)  # fmt: skip
+        log.info(
+            "%d images > --exhaustive-max %d: retrieval, top %d",
+            len(names),
+            config.exhaustive_max,
+            config.k,
+        )
         found = retrieval.candidate_pairs(scene.database, names, config.k)
         pairs = ((names[i], names[j]) for i, j in found.tolist())
     count = write_pair_file(path, pairs)
@@ -139,17 +147,28 @@ def build_pairs(
     return raw.sort_values(["image_a", "image_b"])[schemas.PAIRS.names].reset_index(drop=True)
 
 
-def summary(scene: Scene, pairs: pd.DataFrame, n_images: int, n_candidates: int,
-            votes: pd.DataFrame) -> dict:  # fmt: skip
+def summary(
+    scene: Scene, pairs: pd.DataFrame, n_images: int, n_candidates: int, votes: pd.DataFrame
+) -> dict:
     v = pairs[pairs["verified"]]
     counts = {
-        "images": n_images, "candidate_pairs": n_candidates, "pairs_with_matches": len(pairs),
-        "verified": len(v), "positives": int((v["label"] == 1).sum()),
-        "negatives": int((v["label"] == 0).sum()), "flagged_images": int(votes["flagged"].sum()),
-    }  # fmt: skip
+        "images": n_images,
+        "candidate_pairs": n_candidates,
+        "pairs_with_matches": len(pairs),
+        "verified": len(v),
+        "positives": int((v["label"] == 1).sum()),
+        "negatives": int((v["label"] == 0).sum()),
+        "flagged_images": int(votes["flagged"].sum()),
+    }
     log.info(
         "%s: %d images, %s candidate pairs, %s verified: %s positives, %s negatives; "
-        "%d images flagged", scene.name, n_images, f"{n_candidates:,}", f"{len(v):,}",
-        f"{counts['positives']:,}", f"{counts['negatives']:,}", counts["flagged_images"],
-    )  # fmt: skip
+        "%d images flagged",
+        scene.name,
+        n_images,
+        f"{n_candidates:,}",
+        f"{len(v):,}",
+        f"{counts['positives']:,}",
+        f"{counts['negatives']:,}",
+        counts["flagged_images"],
+    )
     return counts

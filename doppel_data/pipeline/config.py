@@ -12,10 +12,13 @@ from doppel_data.config import option
 class BuildConfig:
     """What to build and where to run it."""
 
-    landmarks: Path | None = option(None, argument=True,
-                                    help="CSV of scene,category,split (category: Commons, "
-                                         "folder:PATH or synth:SEED); default: the list the "
-                                         "package ships.")  # fmt: skip
+    landmarks: Path | None = option(
+        None,
+        argument=True,
+        help="CSV of scene,category,split (category: Commons, "
+        "folder:PATH or synth:SEED); default: the list the "
+        "package ships.",
+    )
     flip_landmarks: Path | None = option(
         None,
         help="Second CSV of training scenes with direction subcategories (no test rows), for "

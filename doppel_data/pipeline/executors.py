@@ -123,13 +123,18 @@ class Pool:
         self.units: dict[Future, tuple[dict, str]] = {}
 
     def _new_pool(self) -> ProcessPoolExecutor:
-        return ProcessPoolExecutor(max_workers=self.workers, mp_context=self.ctx,
-                                   initializer=_watch_parent, initargs=(os.getpid(),))  # fmt: skip
+        return ProcessPoolExecutor(
+            max_workers=self.workers,
+            mp_context=self.ctx,
+            initializer=_watch_parent,
+            initargs=(os.getpid(),),
+        )
 
     def submit(self, row: dict, unit: str) -> Future:
         try:
-            fut = self.pool.submit(tasks.run_unit, row, unit, self.settings, self.scenes_dir,
-                                   self.gate)  # fmt: skip
+            fut = self.pool.submit(
+                tasks.run_unit, row, unit, self.settings, self.scenes_dir, self.gate
+            )
         except BrokenProcessPool:
             self.pool = self._new_pool()
             return self.submit(row, unit)
@@ -213,8 +218,14 @@ def _ray_unit(row: dict, unit: str, settings: dict, scenes_dir: Path) -> dict:
 class Ray:
     """Each unit a Ray task, with resource hints (mining: ``mine_cpus``, a GPU with CUDA)."""
 
-    def __init__(self, settings: dict, scenes_dir: Path, max_downloads: int,
-                 address: str | None, mine_cpus: int) -> None:  # fmt: skip
+    def __init__(
+        self,
+        settings: dict,
+        scenes_dir: Path,
+        max_downloads: int,
+        address: str | None,
+        mine_cpus: int,
+    ) -> None:
         import pycolmap
         import ray
 

@@ -104,16 +104,16 @@ def _backend(config: BuildConfig, settings: dict, scenes_dir: Path) -> Any:
             raise UsageError(
                 "--executor ray: install the extra, pip install 'doppel-data[ray]'"
             ) from None
-        return executors.Ray(settings, scenes_dir, max_downloads, config.address,
-                             config.mine_cpus)  # fmt: skip
+        return executors.Ray(settings, scenes_dir, max_downloads, config.address, config.mine_cpus)
     raise UsageError(f"--executor {config.executor}: use local or ray")
 
 
 def run(config: BuildConfig, out_dir: Path) -> Path:
     """Build everything; returns the report's index.html (exit 1 when any scene failed)."""
     settings = settings_from(config)
-    rows = read_lists(config.landmarks, config.flip_landmarks,
-                      packaged_flip=config.landmarks is None)  # fmt: skip
+    rows = read_lists(
+        config.landmarks, config.flip_landmarks, packaged_flip=config.landmarks is None
+    )
     scenes_dir = out_dir / "scenes"
     scenes_dir.mkdir(parents=True, exist_ok=True)
     summary: dict[str, list[dict]] = {}
@@ -126,9 +126,15 @@ def run(config: BuildConfig, out_dir: Path) -> Path:
         counts["failed" if results[-1]["status"] == "failed" else "done"] += 1
         left = len(rows) - sum(counts.values())
         running = min(left, workers)
-        log.info("scenes: %d done, %d running, %d waiting, %d failed; %s: %s", counts["done"],
-                 running, left - running, counts["failed"], scene,
-                 ", ".join(f"{r['stage']} {r['status']}" for r in results))  # fmt: skip
+        log.info(
+            "scenes: %d done, %d running, %d waiting, %d failed; %s: %s",
+            counts["done"],
+            running,
+            left - running,
+            counts["failed"],
+            scene,
+            ", ".join(f"{r['stage']} {r['status']}" for r in results),
+        )
 
     log.info("building %d scenes with the %s executor", len(rows), config.executor)
     backend = _backend(config, settings, scenes_dir)
@@ -222,8 +228,14 @@ def _finish_inputs(scenes_dir: Path, md_dir: Path | None) -> dict[str, Path]:
             continue
         for folder in sorted(p for p in root.iterdir() if p.is_dir()):
             scene = Scene(folder)
-            files = [*sorted((folder / MARKERS).glob("*.json")), scene.images, scene.pairs,
-                     scene.suspicious, scene.flip_images, scene.flip_pairs]  # fmt: skip
+            files = [
+                *sorted((folder / MARKERS).glob("*.json")),
+                scene.images,
+                scene.pairs,
+                scene.suspicious,
+                scene.flip_images,
+                scene.flip_pairs,
+            ]
             for path in files:
                 out[str(path.relative_to(root.parent))] = path
     return out

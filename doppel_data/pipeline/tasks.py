@@ -25,15 +25,23 @@ log = logging.getLogger(__name__)
 
 # the build's TOML sections: [colmap] feeds every stage that fills a COLMAP database
 SECTIONS = {
-    "colmap": None, "crawl": "crawl", "synth": "synth", "mine": "mine-pairs", "flip": "flip",
-    "megadepth": "megadepth", "split": "split", "report": "report", "matches": "matches",
-}  # fmt: skip
+    "colmap": None,
+    "crawl": "crawl",
+    "synth": "synth",
+    "mine": "mine-pairs",
+    "flip": "flip",
+    "megadepth": "megadepth",
+    "split": "split",
+    "report": "report",
+    "matches": "matches",
+}
 COLMAP_FIELDS = tuple(f.name for f in dataclasses.fields(ColmapConfig))
 COLMAP_USERS = ("mine", "flip", "megadepth")
 # what mine-pairs fills a database with when [colmap] is silent: a build's flip says so too
 # (flip alone would read the database's stamp, and its marker then keys other settings)
-COLMAP_DEFAULTS = {f.name: f.default for f in dataclasses.fields(ColmapConfig)
-                   if f.name != "device"}  # fmt: skip
+COLMAP_DEFAULTS = {
+    f.name: f.default for f in dataclasses.fields(ColmapConfig) if f.name != "device"
+}
 
 
 def section_fields(section: str) -> set[str]:
@@ -51,8 +59,10 @@ def colmap_settings(settings: dict[str, dict]) -> dict[str, Any]:
     for section in ("flip", "megadepth"):
         extra = sorted(set(settings.get(section, {})) & set(COLMAP_FIELDS))
         if extra:
-            raise UsageError(f"--config [{section}] {extra[0]}: COLMAP settings go in [colmap], "
-                             "so that mining and mirrors are verified alike")  # fmt: skip
+            raise UsageError(
+                f"--config [{section}] {extra[0]}: COLMAP settings go in [colmap], "
+                "so that mining and mirrors are verified alike"
+            )
     return out
 
 
@@ -92,8 +102,9 @@ def unit_stage(row: dict, unit: str, settings: dict[str, dict]) -> tuple[str, An
     return name, stages.get(name).config_class()(**stage_options(unit, settings))
 
 
-def run_unit(row: dict, unit: str, settings: dict[str, dict], scenes_dir: Path,
-             gate: Any = None) -> dict:  # fmt: skip
+def run_unit(
+    row: dict, unit: str, settings: dict[str, dict], scenes_dir: Path, gate: Any = None
+) -> dict:
     """One stage of one scene. Never raises: the result says ok, skipped or failed (with the
     error and, if unexpected, its traceback), so one scene's failure stops only that scene."""
     scene = Scene(scenes_dir / row["scene"])
@@ -113,6 +124,11 @@ def run_unit(row: dict, unit: str, settings: dict[str, dict], scenes_dir: Path,
         return {**result, "status": "failed", "error": str(e), "exit_code": e.exit_code}
     except Exception as e:  # a scene's bug must not stop the others; it is reported in full
         log.exception("%s: %s failed unexpectedly", row["scene"], unit)
-        return {**result, "status": "failed", "error": f"{type(e).__name__}: {e}",
-                "exit_code": 1, "traceback": traceback.format_exc()}  # fmt: skip
+        return {
+            **result,
+            "status": "failed",
+            "error": f"{type(e).__name__}: {e}",
+            "exit_code": 1,
+            "traceback": traceback.format_exc(),
+        }
     return {**result, "status": "ok", "seconds": round(time.perf_counter() - t, 2)}

@@ -30,8 +30,9 @@ def run(config: CompareConfig) -> None:
     found = paper.compare(report, names)["differences"]
     for line in found:
         typer.echo(line)
-    log.info("%d figures differ from the paper's beyond the tolerances %s", len(found),
-             paper.TOLERANCES)  # fmt: skip
+    log.info(
+        "%d figures differ from the paper's beyond the tolerances %s", len(found), paper.TOLERANCES
+    )
 
 
 def _empty() -> dict:

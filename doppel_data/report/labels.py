@@ -30,10 +30,14 @@ def scene_labels(scene: Scene) -> dict[str, Any] | None:
     judged = counts["both"] + counts["conflict"] + counts["review"]
     reasons = Counter(images.loc[images["label_source"].isna(), "geo_reason"].dropna())
     flagged, kept = _votes(scene)
-    return {**counts, "images": len(images),
-            "agreement": round(counts["both"] / judged, 4) if judged else None,
-            "unlabelled": dict(reasons.most_common()), "flagged": len(flagged),
-            "kept_by_geometry": sorted(kept)}  # fmt: skip
+    return {
+        **counts,
+        "images": len(images),
+        "agreement": round(counts["both"] / judged, 4) if judged else None,
+        "unlabelled": dict(reasons.most_common()),
+        "flagged": len(flagged),
+        "kept_by_geometry": sorted(kept),
+    }
 
 
 def _votes(scene: Scene) -> tuple[set[str], set[str]]:
@@ -60,9 +64,16 @@ def labels(
         kept = set(found.pop("kept_by_geometry"))
         found["kept_by_geometry"] = len(kept)
         found["pairs_kept"] = {
-            s: int((df["scene"].eq(name) & (df["image_a"].map(source_id).isin(kept)
-                    | df["image_b"].map(source_id).isin(kept))).sum())
+            s: int(
+                (
+                    df["scene"].eq(name)
+                    & (
+                        df["image_a"].map(source_id).isin(kept)
+                        | df["image_b"].map(source_id).isin(kept)
+                    )
+                ).sum()
+            )
             for s, df in sets.items()
-        }  # fmt: skip
+        }
         out[name] = found
     return out

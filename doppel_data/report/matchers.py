@@ -36,8 +36,9 @@ def verified(kpt0: np.ndarray, kpt1: np.ndarray, conf: np.ndarray) -> int:
     keep = conf > CONF
     if keep.sum() < 8:
         return 0
-    options = pycolmap.RANSACOptions(max_error=RANSAC_PX, confidence=RANSAC_CONFIDENCE,
-                                     random_seed=SEED)  # fmt: skip
+    options = pycolmap.RANSACOptions(
+        max_error=RANSAC_PX, confidence=RANSAC_CONFIDENCE, random_seed=SEED
+    )
     found = pycolmap.estimate_fundamental_matrix(
         kpt0[keep].astype(np.float64), kpt1[keep].astype(np.float64), options
     )
@@ -94,14 +95,20 @@ def _paper(column: str | None, names: dict[str, str], scenes: list[str]) -> dict
     rows = {r["paper_name"]: r for r in paper.scenes() if r["split"] == "test"}
     mean = {}
     for key, suffix in (("ap_matches", "n"), ("ap_ratio", "pct")):
-        values = [float(r[f"ap_{column}_{suffix}"]) for r in rows.values()
-                  if r[f"ap_{column}_{suffix}"] is not None]  # fmt: skip
+        values = [
+            float(r[f"ap_{column}_{suffix}"])
+            for r in rows.values()
+            if r[f"ap_{column}_{suffix}"] is not None
+        ]
         mean[key] = round(float(np.mean(values)), 1) if values else None
     per_scene = {
-        s: {"ap_matches": rows[names[s]][f"ap_{column}_n"],
-            "ap_ratio": rows[names[s]][f"ap_{column}_pct"]}
-        for s in scenes if names.get(s) in rows
-    }  # fmt: skip
+        s: {
+            "ap_matches": rows[names[s]][f"ap_{column}_n"],
+            "ap_ratio": rows[names[s]][f"ap_{column}_pct"],
+        }
+        for s in scenes
+        if names.get(s) in rows
+    }
     return {**mean, "per_scene": per_scene}
 
 

@@ -29,8 +29,13 @@ def histogram(df: pd.DataFrame, name: str, out: Path) -> str:
     hi = max(1.0, float(np.percentile(df["n_inliers"], 99)))
     bins = np.linspace(0, hi, 40)
     for label, color, text in ((1, "tab:blue", "positives"), (0, "tab:red", "negatives")):
-        ax.hist(df.loc[df["label"] == label, "n_inliers"].clip(upper=hi), bins=bins, alpha=0.6,
-                color=color, label=text)  # fmt: skip
+        ax.hist(
+            df.loc[df["label"] == label, "n_inliers"].clip(upper=hi),
+            bins=bins,
+            alpha=0.6,
+            color=color,
+            label=text,
+        )
     ax.set_xlabel("verified matches")
     ax.set_ylabel("pairs")
     ax.set_title(f"{name}: verified matches")
@@ -69,7 +74,10 @@ def scatter(df: pd.DataFrame, name: str, out: Path, seed: int = 0) -> str:
     for label, color, text in ((1, "tab:blue", "positives"), (0, "tab:red", "negatives")):
         m = (df["label"] == label).to_numpy()
         ax.scatter(kp[m], df["n_inliers"][m], s=4, alpha=0.5, color=color, label=text)
-    ax.set(xlabel="keypoints (image with fewer)", ylabel="verified matches",
-           title=f"{name}: keypoints vs matches")  # fmt: skip
+    ax.set(
+        xlabel="keypoints (image with fewer)",
+        ylabel="verified matches",
+        title=f"{name}: keypoints vs matches",
+    )
     ax.legend()
     return _save(fig, out / f"scatter_{name}.png")

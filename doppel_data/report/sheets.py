@@ -27,8 +27,10 @@ def pair_sheet(rows: pd.DataFrame, data_root: Path, title: str, out: Path) -> st
         tile = Image.new("RGB", (pair.width, ROW_H + 24), "white")
         tile.paste(pair, (0, 0))
         label = "positive" if r.label == 1 else "negative"
-        caption = (f"{r.scene} | {label} ({r.source}) | {r.n_inliers} verified, "
-                   f"{r.n_raw_matches} raw, {r.n_kp_a}/{r.n_kp_b} keypoints")  # fmt: skip
+        caption = (
+            f"{r.scene} | {label} ({r.source}) | {r.n_inliers} verified, "
+            f"{r.n_raw_matches} raw, {r.n_kp_a}/{r.n_kp_b} keypoints"
+        )
         ImageDraw.Draw(tile).text((4, ROW_H + 6), caption, fill="black")
         tiles.append(tile)
     return _stack(tiles, title, out)

@@ -27,15 +27,32 @@ from doppel_data.report.stats import summarize
 log = logging.getLogger(__name__)
 
 # what the report reads of a manifest (not the ids, hashes and absolute paths of every pair)
-COLUMNS = ["pair_id", "split", "set", "scene", "image_a", "image_b", "path_a", "path_b", "label",
-           "n_raw_matches", "n_inliers", "n_kp_a", "n_kp_b", "source", "flipped"]  # fmt: skip
+COLUMNS = [
+    "pair_id",
+    "split",
+    "set",
+    "scene",
+    "image_a",
+    "image_b",
+    "path_a",
+    "path_b",
+    "label",
+    "n_raw_matches",
+    "n_inliers",
+    "n_kp_a",
+    "n_kp_b",
+    "source",
+    "flipped",
+]
 
 
 def load(manifest_dir: Path) -> dict[str, pd.DataFrame]:
     """The sets of a manifest folder that split finished writing."""
     if manifest_dir.is_dir() and markers.read(manifest_dir, "split") is None:
-        raise UsageError(f"{manifest_dir}: split did not finish here (no done marker); run "
-                         f"doppel-data split --out {manifest_dir}")  # fmt: skip
+        raise UsageError(
+            f"{manifest_dir}: split did not finish here (no done marker); run "
+            f"doppel-data split --out {manifest_dir}"
+        )
     sets = {}
     for s in SETS:
         path = manifest_dir / f"{s}.parquet"
@@ -76,22 +93,29 @@ def run(config: ReportConfig, out_dir: Path) -> Path:
                 "curves": plots.curves(df, name, out_dir / "plots"),
                 "scatter": plots.scatter(df, name, out_dir / "plots", config.seed),
                 "hard_negatives": sheets.pair_sheet(
-                    _extreme(df, 0, config.sheet_pairs, largest=True), data_root,
+                    _extreme(df, 0, config.sheet_pairs, largest=True),
+                    data_root,
                     f"{name}: negatives with the most verified matches (hardest doppelgangers)",
-                    out_dir / "sheets" / f"hard_negatives_{name}.png"),
+                    out_dir / "sheets" / f"hard_negatives_{name}.png",
+                ),
                 "weak_positives": sheets.pair_sheet(
-                    _extreme(df, 1, config.sheet_pairs, largest=False), data_root,
+                    _extreme(df, 1, config.sheet_pairs, largest=False),
+                    data_root,
                     f"{name}: positives with the fewest verified matches",
-                    out_dir / "sheets" / f"weak_positives_{name}.png"),
-            }  # fmt: skip
+                    out_dir / "sheets" / f"weak_positives_{name}.png",
+                ),
+            }
             advance(1)
     scenes = sorted(set().union(*(df["scene"] for df in sets.values())))
     flagged = sheets.flagged_sheet(data_root, scenes, out_dir / "sheets" / "flagged.png")
     report["figures"] = {
-        name: {k: f"plots/{v}" if k in ("histogram", "curves", "scatter") else f"sheets/{v}"
-               for k, v in figs.items() if v}
+        name: {
+            k: f"plots/{v}" if k in ("histogram", "curves", "scatter") else f"sheets/{v}"
+            for k, v in figs.items()
+            if v
+        }
         for name, figs in figures.items()
-    }  # fmt: skip
+    }
     report["figures"]["flagged"] = f"sheets/{flagged}" if flagged else None
     report["labels"] = labels.labels(data_root, scenes, sets)
     write_json(out_dir / "report.json", report)
@@ -118,9 +142,21 @@ def _fmt(v) -> str:
 
 
 Table = tuple[str, list[str], list[list[str]]]  # title, header, rows of cells
-SCENE_HEAD = ["split", "paper scene", "our scene", "status", "pairs", "mean", "paper mean", "p95",
-              "paper p95", "#matches AP", "paper #matches AP", "%matches AP",
-              "paper %matches AP"]  # fmt: skip
+SCENE_HEAD = [
+    "split",
+    "paper scene",
+    "our scene",
+    "status",
+    "pairs",
+    "mean",
+    "paper mean",
+    "p95",
+    "paper p95",
+    "#matches AP",
+    "paper #matches AP",
+    "%matches AP",
+    "paper %matches AP",
+]
 
 
 def _cell(v) -> str:
@@ -128,53 +164,117 @@ def _cell(v) -> str:
 
 
 def _scene_cells(r: dict) -> list[str]:
-    return [r["split"], r["paper_name"] or "-", r["scene"] or "-", r["status"],
-            _fmt(r["pairs"]), *(_cell(r.get(k)) for k in
-            ("mean", "paper_mean", "p95", "paper_p95", "ap_matches", "paper_ap_matches",
-             "ap_ratio", "paper_ap_ratio"))]  # fmt: skip
+    return [
+        r["split"],
+        r["paper_name"] or "-",
+        r["scene"] or "-",
+        r["status"],
+        _fmt(r["pairs"]),
+        *(
+            _cell(r.get(k))
+            for k in (
+                "mean",
+                "paper_mean",
+                "p95",
+                "paper_p95",
+                "ap_matches",
+                "paper_ap_matches",
+                "ap_ratio",
+                "paper_ap_ratio",
+            )
+        ),
+    ]
 
 
 def tables(report: dict) -> list[Table]:
     """Every table of the report as cells, rendered by both the HTML and markdown writers."""
     cols = ["images", "pairs", "positives", "negatives", "mean_matches", "p95_matches"]
     cmp = report["paper"]
-    out: list[Table] = [("Totals beside the paper's", ["", "ours", "paper"],
-                         [[r["figure"], _fmt(r["ours"]), f"{r['paper']:,}"]
-                          for r in cmp["totals"]])]  # fmt: skip
-    out.append(("Scenes beside the paper's (verified matches per pair; AP of the SIFT "
-                "baselines)", SCENE_HEAD, [_scene_cells(r) for r in cmp["scenes"]]))  # fmt: skip
+    out: list[Table] = [
+        (
+            "Totals beside the paper's",
+            ["", "ours", "paper"],
+            [[r["figure"], _fmt(r["ours"]), f"{r['paper']:,}"] for r in cmp["totals"]],
+        )
+    ]
+    out.append(
+        (
+            "Scenes beside the paper's (verified matches per pair; AP of the SIFT baselines)",
+            SCENE_HEAD,
+            [_scene_cells(r) for r in cmp["scenes"]],
+        )
+    )
     if report.get("matchers"):
         out.append(_matchers_table(report["matchers"]))
     if report.get("labels"):
         out.append(_labels_table(report["labels"]))
     for name, s in report["sets"].items():
-        rows = [[scene, *(_fmt(row[c]) if row[c] is not None else "-" for c in cols)]
-                for scene, row in [*s["scenes"].items(), ("all", s["totals"])]]  # fmt: skip
+        rows = [
+            [scene, *(_fmt(row[c]) if row[c] is not None else "-" for c in cols)]
+            for scene, row in [*s["scenes"].items(), ("all", s["totals"])]
+        ]
         out.append((f"Set {name}", ["scene", *cols], rows))
         b = s["baselines"]
         if b:
             paper = report["paper_baselines"]
-            head = ["baseline", "AP (mean of scenes)", "ROC AUC (mean)", "AP pooled",
-                    "ROC AUC pooled", "paper AP", "paper ROC AUC"]  # fmt: skip
-            rows = [[report["baseline_definitions"][key], _fmt(v["ap_mean"]),
-                     _fmt(v["roc_auc_mean"]), _fmt(v["ap_pooled"]), _fmt(v["roc_auc_pooled"]),
-                     str(paper[key]["ap"]), str(paper[key]["roc_auc"])]
-                    for key, v in b.items()]  # fmt: skip
-            out.append((f"Baselines on {name} ({b['matches']['scenes_scored']} scenes with both "
-                        "labels; near 100 means easy negatives)", head, rows))  # fmt: skip
+            head = [
+                "baseline",
+                "AP (mean of scenes)",
+                "ROC AUC (mean)",
+                "AP pooled",
+                "ROC AUC pooled",
+                "paper AP",
+                "paper ROC AUC",
+            ]
+            rows = [
+                [
+                    report["baseline_definitions"][key],
+                    _fmt(v["ap_mean"]),
+                    _fmt(v["roc_auc_mean"]),
+                    _fmt(v["ap_pooled"]),
+                    _fmt(v["roc_auc_pooled"]),
+                    str(paper[key]["ap"]),
+                    str(paper[key]["roc_auc"]),
+                ]
+                for key, v in b.items()
+            ]
+            out.append(
+                (
+                    f"Baselines on {name} ({b['matches']['scenes_scored']} scenes with both "
+                    "labels; near 100 means easy negatives)",
+                    head,
+                    rows,
+                )
+            )
     return out
 
 
 def _matchers_table(per_matcher: dict[str, Any]) -> Table:
-    head = ["matcher", "#matches AP", "paper #matches AP", "%matches AP", "paper %matches AP",
-            "#matches ROC AUC", "%matches ROC AUC", "scenes"]  # fmt: skip
+    head = [
+        "matcher",
+        "#matches AP",
+        "paper #matches AP",
+        "%matches AP",
+        "paper %matches AP",
+        "#matches ROC AUC",
+        "%matches ROC AUC",
+        "scenes",
+    ]
     rows = []
     for name, b in per_matcher.items():
         mean, p = b["mean"] or {}, b["paper"]
-        rows.append([name if b["mean"] else f"{name} (paper only)", _cell(mean.get("ap_matches")),
-                     _cell(p["ap_matches"]), _cell(mean.get("ap_ratio")), _cell(p["ap_ratio"]),
-                     _cell(mean.get("roc_auc_matches")), _cell(mean.get("roc_auc_ratio")),
-                     _fmt(len(b["per_scene"]))])  # fmt: skip
+        rows.append(
+            [
+                name if b["mean"] else f"{name} (paper only)",
+                _cell(mean.get("ap_matches")),
+                _cell(p["ap_matches"]),
+                _cell(mean.get("ap_ratio")),
+                _cell(p["ap_ratio"]),
+                _cell(mean.get("roc_auc_matches")),
+                _cell(mean.get("roc_auc_ratio")),
+                _fmt(len(b["per_scene"])),
+            ]
+        )
     return (
         "Baselines by matcher on the test set (mean over scenes; confidence > 0.8, "
         "F-matrix RANSAC 3 px)",
@@ -184,14 +284,29 @@ def _matchers_table(per_matcher: dict[str, Any]) -> Table:
 
 
 def _labels_table(per_scene: dict[str, dict[str, Any]]) -> Table:
-    head = ["scene", "images", *labels.SOURCES, "agreement", "unlabelled by geometry",
-            "flagged", "kept by geometry", "pairs it kept"]  # fmt: skip
-    rows = [[scene, _fmt(d["images"]), *(_fmt(d[k]) for k in labels.SOURCES),
-             "-" if d["agreement"] is None else f"{100 * d['agreement']:.1f}%",
-             "; ".join(f"{k} {v}" for k, v in d["unlabelled"].items()) or "-",
-             _fmt(d["flagged"]), _fmt(d["kept_by_geometry"]),
-             ", ".join(f"{s} {n}" for s, n in d["pairs_kept"].items() if n) or "-"]
-            for scene, d in per_scene.items()]  # fmt: skip
+    head = [
+        "scene",
+        "images",
+        *labels.SOURCES,
+        "agreement",
+        "unlabelled by geometry",
+        "flagged",
+        "kept by geometry",
+        "pairs it kept",
+    ]
+    rows = [
+        [
+            scene,
+            _fmt(d["images"]),
+            *(_fmt(d[k]) for k in labels.SOURCES),
+            "-" if d["agreement"] is None else f"{100 * d['agreement']:.1f}%",
+            "; ".join(f"{k} {v}" for k, v in d["unlabelled"].items()) or "-",
+            _fmt(d["flagged"]),
+            _fmt(d["kept_by_geometry"]),
+            ", ".join(f"{s} {n}" for s, n in d["pairs_kept"].items() if n) or "-",
+        ]
+        for scene, d in per_scene.items()
+    ]
     return (
         "Labels by source (agreement: geometry agrees with the category where both exist)",
         head,
@@ -221,21 +336,27 @@ def _table_html(head: list[str], rows: list[list[str]]) -> str:
 
 
 def page(report: dict) -> str:
-    parts = ["<!doctype html><html><head><meta charset='utf-8'><title>Dataset report</title>",
-             "<style>body{font-family:sans-serif;margin:2em}table{border-collapse:collapse;"
-             "margin-bottom:1.5em}td,th{border:1px solid #ccc;padding:2px 8px;text-align:right}"
-             "img{max-width:100%;display:block;margin:1em 0}</style></head><body>",
-             "<h1>Dataset report</h1>"]  # fmt: skip
+    parts = [
+        "<!doctype html><html><head><meta charset='utf-8'><title>Dataset report</title>",
+        "<style>body{font-family:sans-serif;margin:2em}table{border-collapse:collapse;"
+        "margin-bottom:1.5em}td,th{border:1px solid #ccc;padding:2px 8px;text-align:right}"
+        "img{max-width:100%;display:block;margin:1em 0}</style></head><body>",
+        "<h1>Dataset report</h1>",
+    ]
     for title, head, rows in tables(report):
         parts += [f"<h2>{html.escape(title)}</h2>", _table_html(head, rows)]
     for name, figs in report["figures"].items():
         if not isinstance(figs, dict):
             continue
         parts.append(f"<h2>Figures: {html.escape(name)}</h2>")
-        parts += [f"<img src='{html.escape(v)}' alt='{html.escape(k)} {html.escape(name)}'>"
-                  for k, v in figs.items()]  # fmt: skip
+        parts += [
+            f"<img src='{html.escape(v)}' alt='{html.escape(k)} {html.escape(name)}'>"
+            for k, v in figs.items()
+        ]
     if report["figures"].get("flagged"):
-        parts += ["<h2>Images flagged by the KNN filter</h2>",
-                  f"<img src='{report['figures']['flagged']}' alt='flagged images'>"]  # fmt: skip
+        parts += [
+            "<h2>Images flagged by the KNN filter</h2>",
+            f"<img src='{report['figures']['flagged']}' alt='flagged images'>",
+        ]
     parts.append("</body></html>")
     return "\n".join(parts)

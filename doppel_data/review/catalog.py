@@ -41,12 +41,16 @@ def load(scenes_dir: Path) -> dict[str, SceneData]:
         if not scene.pairs.is_file():
             continue
         if not scene.suspicious.is_file():
-            raise UsageError(f"{folder}: no suspicious.parquet to review; run doppel-data "
-                             f"mine-pairs {folder} (or doppel-data filter {folder})")  # fmt: skip
+            raise UsageError(
+                f"{folder}: no suspicious.parquet to review; run doppel-data "
+                f"mine-pairs {folder} (or doppel-data filter {folder})"
+            )
         out[scene.name] = _scene(scene)
     if not out:
-        raise UsageError(f"{scenes_dir}: no mined scene (pairs.parquet); run doppel-data "
-                         "mine-pairs on its scene folders first")  # fmt: skip
+        raise UsageError(
+            f"{scenes_dir}: no mined scene (pairs.parquet); run doppel-data "
+            "mine-pairs on its scene folders first"
+        )
     return out
 
 
@@ -59,8 +63,14 @@ def _scene(scene: Scene) -> SceneData:
     directions = [d for d in LABELS if d in found] or list(LABELS)
     keys = zip(pairs["image_a"], pairs["image_b"], strict=True)
     counts = dict(zip(keys, pairs["n_inliers"].astype(int).tolist(), strict=True))
-    return SceneData(scene=scene, images=images, pairs=pairs.reset_index(drop=True),
-                     votes=votes, directions=directions, counts=counts)  # fmt: skip
+    return SceneData(
+        scene=scene,
+        images=images,
+        pairs=pairs.reset_index(drop=True),
+        votes=votes,
+        directions=directions,
+        counts=counts,
+    )
 
 
 def items(data: dict[str, SceneData], n_pairs: int) -> list[dict[str, Any]]:
@@ -85,14 +95,27 @@ def _image_items(name: str, d: SceneData, decided: pd.DataFrame) -> list[dict[st
         if image_id not in d.images.index:
             continue
         nbrs = list(votes.loc[image_id, "neighbours"]) if image_id in votes.index else []
-        out.append({
-            "key": f"image|{name}|{image_id}", "kind": "image", "scene": name,
-            "image_id": image_id, "direction": _dir(d.images.loc[image_id, "direction"]),
-            "directions": d.directions, "note": conflicts.get(image_id),
-            "neighbours": [{"image_id": n, "direction": _dir(d.images.loc[n, "direction"])
-                            if n in d.images.index else None, "n_inliers": d.inliers(image_id, n)}
-                           for n in nbrs],
-        })  # fmt: skip
+        out.append(
+            {
+                "key": f"image|{name}|{image_id}",
+                "kind": "image",
+                "scene": name,
+                "image_id": image_id,
+                "direction": _dir(d.images.loc[image_id, "direction"]),
+                "directions": d.directions,
+                "note": conflicts.get(image_id),
+                "neighbours": [
+                    {
+                        "image_id": n,
+                        "direction": _dir(d.images.loc[n, "direction"])
+                        if n in d.images.index
+                        else None,
+                        "n_inliers": d.inliers(image_id, n),
+                    }
+                    for n in nbrs
+                ],
+            }
+        )
     return out
 
 
@@ -101,16 +124,28 @@ def _pair_items(name: str, d: SceneData, decided: pd.DataFrame, n: int) -> list[
     hard = p[p["label"] == 0].nlargest(n, "n_inliers")
     weak = p[p["label"] == 1].nsmallest(n, "n_inliers")
     rows: list[tuple[str, str, int | None, int | None, str]]
-    rows = [(r.image_a, r.image_b, int(r.label), int(r.n_inliers), why)
-            for frame, why in ((hard, "hard negative"), (weak, "weak positive"))
-            for r in frame.itertuples(index=False)]  # fmt: skip
+    rows = [
+        (r.image_a, r.image_b, int(r.label), int(r.n_inliers), why)
+        for frame, why in ((hard, "hard negative"), (weak, "weak positive"))
+        for r in frame.itertuples(index=False)
+    ]
     seen = {(a, b) for a, b, *_ in rows}
     for r in decided[decided["kind"] == "pair"].itertuples(index=False):
         if (r.image_a, r.image_b) not in seen:
             rows.append((r.image_a, r.image_b, None, d.inliers(r.image_a, r.image_b), "decided"))
-    return [{"key": f"pair|{name}|{a}|{b}", "kind": "pair", "scene": name, "image_a": a,
-             "image_b": b, "label": label, "n_inliers": inl, "why": why}
-            for a, b, label, inl, why in rows]  # fmt: skip
+    return [
+        {
+            "key": f"pair|{name}|{a}|{b}",
+            "kind": "pair",
+            "scene": name,
+            "image_a": a,
+            "image_b": b,
+            "label": label,
+            "n_inliers": inl,
+            "why": why,
+        }
+        for a, b, label, inl, why in rows
+    ]
 
 
 def _dir(value: Any) -> str | None:
@@ -121,10 +156,16 @@ def require_images(data: dict[str, SceneData], queue: list[dict[str, Any]]) -> N
     """Refuse (one line, exit 2) a queue that shows an image gone from disk, naming it."""
     for it in queue:
         d = data[it["scene"]]
-        ids = [it.get("image_id"), it.get("image_a"), it.get("image_b"),
-               *(n["image_id"] for n in it.get("neighbours", []))]  # fmt: skip
+        ids = [
+            it.get("image_id"),
+            it.get("image_a"),
+            it.get("image_b"),
+            *(n["image_id"] for n in it.get("neighbours", [])),
+        ]
         for image_id in (i for i in ids if i is not None and i in d.images.index):
             path = d.scene.root / d.images.loc[image_id, "local_path"]
             if not path.is_file():
-                raise UsageError(f"{path}: missing, an image of scene {it['scene']} that the "
-                                 "review shows; crawl or mine the scene again")  # fmt: skip
+                raise UsageError(
+                    f"{path}: missing, an image of scene {it['scene']} that the "
+                    "review shows; crawl or mine the scene again"
+                )

@@ -68,8 +68,9 @@ def undo(d: SceneData, row: dict[str, Any]) -> pd.DataFrame:
 
 def _entry(d: SceneData, row: dict[str, Any], when: str) -> dict[str, Any]:
     entry: dict[str, Any] = {f: None for f in reviews.SCHEMA.names}
-    entry.update(scene=d.scene.name, kind=row["kind"], decision=row.get("decision"),
-                 decided_at=when)  # fmt: skip
+    entry.update(
+        scene=d.scene.name, kind=row["kind"], decision=row.get("decision"), decided_at=when
+    )
     if row["kind"] == "image":
         entry["image_id"] = row["image_id"]
         entry["previous"] = d.images.loc[row["image_id"], "direction"]
@@ -88,8 +89,11 @@ def _without(frame: pd.DataFrame, entry: dict[str, Any]) -> pd.DataFrame:
     if entry["kind"] == "image":
         same = (frame["kind"] == "image") & (frame["image_id"] == entry["image_id"])
     else:
-        same = ((frame["kind"] == "pair") & (frame["image_a"] == entry["image_a"])
-                & (frame["image_b"] == entry["image_b"]))  # fmt: skip
+        same = (
+            (frame["kind"] == "pair")
+            & (frame["image_a"] == entry["image_a"])
+            & (frame["image_b"] == entry["image_b"])
+        )
     return frame[~same]
 
 

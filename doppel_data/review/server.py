@@ -70,8 +70,11 @@ class Review:
         out = {}
         for name, d in self.data.items():
             for r in reviews.read_frame(d.scene).itertuples(index=False):
-                key = (f"image|{name}|{r.image_id}" if r.kind == "image"
-                       else f"pair|{name}|{r.image_a}|{r.image_b}")  # fmt: skip
+                key = (
+                    f"image|{name}|{r.image_id}"
+                    if r.kind == "image"
+                    else f"pair|{name}|{r.image_a}|{r.image_b}"
+                )
                 out[key] = {"decision": r.decision, "direction": r.direction}
         return out
 
@@ -137,11 +140,11 @@ def handler(review: Review, hosts: set[str]) -> type[BaseHTTPRequestHandler]:
             elif url.path == "/api/items":
                 self._json(200, review.listing())
             elif url.path == "/thumb":
-                self._image(review.thumb(q.get("scene", ""), q.get("image", ""),
-                                         _height(q, 160)))  # fmt: skip
+                self._image(review.thumb(q.get("scene", ""), q.get("image", ""), _height(q, 160)))
             elif url.path == "/pair":
-                self._image(review.pair(q.get("scene", ""), q.get("a", ""), q.get("b", ""),
-                                        _height(q, 260)))  # fmt: skip
+                self._image(
+                    review.pair(q.get("scene", ""), q.get("a", ""), q.get("b", ""), _height(q, 260))
+                )
             else:
                 self._json(404, {"error": "not found"})
 
@@ -178,11 +181,13 @@ def handler(review: Review, hosts: set[str]) -> type[BaseHTTPRequestHandler]:
                 self._send(200, data, "image/jpeg", cache=True)
 
         def _json(self, status: int, body: dict[str, Any]) -> None:
-            self._send(status, json.dumps(strict(body), allow_nan=False).encode(),
-                       "application/json")  # fmt: skip
+            self._send(
+                status, json.dumps(strict(body), allow_nan=False).encode(), "application/json"
+            )
 
-        def _send(self, status: int, body: bytes, kind: str, cache: bool = False,
-                  cookie: bool = False) -> None:  # fmt: skip
+        def _send(
+            self, status: int, body: bytes, kind: str, cache: bool = False, cookie: bool = False
+        ) -> None:
             self.send_response(status)
             self.send_header("Content-Type", kind)
             self.send_header("Content-Length", str(len(body)))
@@ -190,8 +195,9 @@ def handler(review: Review, hosts: set[str]) -> type[BaseHTTPRequestHandler]:
             self.send_header("X-Content-Type-Options", "nosniff")
             self.send_header("X-Frame-Options", "DENY")
             if cookie:
-                self.send_header("Set-Cookie", f"{COOKIE}={review.token}; HttpOnly; "
-                                 "SameSite=Strict; Path=/")  # fmt: skip
+                self.send_header(
+                    "Set-Cookie", f"{COOKIE}={review.token}; HttpOnly; SameSite=Strict; Path=/"
+                )
             self.end_headers()
             self.wfile.write(body)
 

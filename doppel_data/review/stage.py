@@ -53,12 +53,18 @@ def serve(data: dict[str, catalog.SceneData], config: ReviewConfig) -> None:
     catalog.require_images(data, catalog.items(data, config.pairs))
     review = server.Review(data, config.pairs)
     if config.host != "127.0.0.1":
-        log.warning("--host %s: the page is reachable from other machines; anyone who has "
-                    "its URL (with the token) can change the labels", config.host)  # fmt: skip
+        log.warning(
+            "--host %s: the page is reachable from other machines; anyone who has "
+            "its URL (with the token) can change the labels",
+            config.host,
+        )
     httpd = server.serve(review, config.port, config.host)
     queue = catalog.items(data, config.pairs)
-    log.info("%d items to review in %d scenes; Ctrl-C stops (decisions are saved as they are "
-             "taken)", len(queue), len(data))  # fmt: skip
+    log.info(
+        "%d items to review in %d scenes; Ctrl-C stops (decisions are saved as they are taken)",
+        len(queue),
+        len(data),
+    )
     typer.echo(server.address(httpd, review))  # the line a script (or a person) opens
     try:
         httpd.serve_forever()

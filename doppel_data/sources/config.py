@@ -21,9 +21,10 @@ class ImportConfig(GeoConfig):
     scene: str = option(help="Scene folder name.")
     max_mb: int = option(200, min=1, help="Refuse files larger than this many megabytes.")
     license: str = option(
-        "own photo", help="The photos' license as credits and split's --licenses read it "
-        "(e.g. 'CC BY-SA 4.0'; the default, 'own photo', is allowed by split)."
-    )  # fmt: skip
+        "own photo",
+        help="The photos' license as credits and split's --licenses read it "
+        "(e.g. 'CC BY-SA 4.0'; the default, 'own photo', is allowed by split).",
+    )
     author: str | None = option(None, help="The photographer, written into the credits.")
 
     def scene_name(self) -> str:
@@ -35,9 +36,10 @@ class SynthConfig(GeoConfig):
     """The synthetic scene to render."""
 
     scene: str = option(
-        "synth", help="Scene folder name. With --lat and --lon, every render carries EXIF GPS "
-        "and heading of a camera placed on its true side."
-    )  # fmt: skip
+        "synth",
+        help="Scene folder name. With --lat and --lon, every render carries EXIF GPS "
+        "and heading of a camera placed on its true side.",
+    )
     seed: int = option(0, help="Random seed: the same seed gives the same files.")
     views: int = option(6, min=1, max=100, help="Photos per facade.")
     mislabel: int = option(0, min=0, help="Images filed under the opposite direction.")

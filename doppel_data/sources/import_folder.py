@@ -56,8 +56,13 @@ def run(config: ImportConfig, out_dir: Path) -> Path:
     write_table(pa.Table.from_pylist(rows, schema=schemas.IMAGES), Scene(scene_dir).images)
     labelled = sum(1 for r in rows if r["direction"])
     failed = sum(1 for r in rows if r["status"] != "ok")
-    log.info("imported %d/%d images with a direction label into %s (%d refused)", labelled,
-             len(rows), scene_dir, failed)  # fmt: skip
+    log.info(
+        "imported %d/%d images with a direction label into %s (%d refused)",
+        labelled,
+        len(rows),
+        scene_dir,
+        failed,
+    )
     stages.complete("import-folder", config, Scene(scene_dir))
     return scene_dir
 
@@ -103,11 +108,14 @@ def _import(path: Path, config: ImportConfig, scene_dir: Path) -> dict:
     found = detect(folder) if folder else None
     row: dict[str, Any] = {name: None for name in schemas.IMAGES.names}
     row.update(license=config.license, artist=config.author)
-    row.update(scene=scene_dir.name, image_id=f"folder:{rel.as_posix()}", title=rel.as_posix(),
-               categories=[folder] if folder else [],
-               direction=found.label if found else None,
-               direction_rule=f"folder '{folder}': {found.rule}" if found and found.label
-               else None)  # fmt: skip
+    row.update(
+        scene=scene_dir.name,
+        image_id=f"folder:{rel.as_posix()}",
+        title=rel.as_posix(),
+        categories=[folder] if folder else [],
+        direction=found.label if found else None,
+        direction_rule=f"folder '{folder}': {found.rule}" if found and found.label else None,
+    )
     try:
         data = read_bounded(path, config.root, config.max_mb * 1_000_000)
         row.update(sha1=hashlib.sha1(data).hexdigest(), size_bytes=len(data))
@@ -120,6 +128,13 @@ def _import(path: Path, config: ImportConfig, scene_dir: Path) -> dict:
     local = f"images/{row['sha1']}.{ext}"
     if not (scene_dir / local).exists():
         write_bytes_atomic(scene_dir / local, stored, fsync=False)
-    row.update(status="ok", local_path=local, width=width, height=height, local_width=width,
-               local_height=height, mime=MIMES[ext])  # fmt: skip
+    row.update(
+        status="ok",
+        local_path=local,
+        width=width,
+        height=height,
+        local_width=width,
+        local_height=height,
+        mime=MIMES[ext],
+    )
     return row

@@ -48,8 +48,10 @@ def _pattern(rng: np.random.Generator, w: int, h: int, n: int) -> Image.Image:
         elif kind == 1:
             draw.rectangle(box, fill=fill)
         else:
-            draw.polygon([(int(x), int(y - r)), (int(x - r), int(y + r)), (int(x + r), int(y + r))],
-                         fill=fill)  # fmt: skip
+            draw.polygon(
+                [(int(x), int(y - r)), (int(x - r), int(y + r)), (int(x + r), int(y + r))],
+                fill=fill,
+            )
     return im
 
 
@@ -104,8 +106,9 @@ def _homography(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     return np.linalg.solve(np.array(rows, float), np.array(rhs, float))
 
 
-def render(facade: Image.Image, rng: np.random.Generator, width: int,
-           difficulty: float = 0.0) -> Image.Image:  # fmt: skip
+def render(
+    facade: Image.Image, rng: np.random.Generator, width: int, difficulty: float = 0.0
+) -> Image.Image:
     """One photo: the facade under a random perspective, scale and light, on clutter; with
     ``difficulty``, closer and off-centre views, so that two photos overlap in part only."""
     height = width * 3 // 4
@@ -120,16 +123,21 @@ def render(facade: Image.Image, rng: np.random.Generator, width: int,
     )
     yaw = rng.uniform(-1, 1) * (0.25 + 0.3 * difficulty)  # the near side looks taller
     left, right = 1 + yaw, 1 - yaw
-    dst = np.array([
-        [cx - w / 2, cy - h / 2 * left], [cx + w / 2, cy - h / 2 * right],
-        [cx + w / 2, cy + h / 2 * right], [cx - w / 2, cy + h / 2 * left],
-    ])  # fmt: skip
+    dst = np.array(
+        [
+            [cx - w / 2, cy - h / 2 * left],
+            [cx + w / 2, cy - h / 2 * right],
+            [cx + w / 2, cy + h / 2 * right],
+            [cx - w / 2, cy + h / 2 * left],
+        ]
+    )
     dst += rng.normal(0, 0.01 * width, dst.shape)
     src = np.array([[0, 0], [FACADE_W, 0], [FACADE_W, FACADE_H], [0, FACADE_H]], float)
     coeffs = _homography(src, dst)
     background = _pattern(rng, width, height, 40).convert("RGB").filter(ImageFilter.GaussianBlur(3))
-    warped = facade.transform((width, height), Image.Transform.PERSPECTIVE, tuple(coeffs),
-                              Image.Resampling.BILINEAR)  # fmt: skip
+    warped = facade.transform(
+        (width, height), Image.Transform.PERSPECTIVE, tuple(coeffs), Image.Resampling.BILINEAR
+    )
     mask = Image.new("L", facade.size, 255).transform(
         (width, height), Image.Transform.PERSPECTIVE, tuple(coeffs), Image.Resampling.BILINEAR
     )
@@ -196,16 +204,40 @@ def _camera(
     return lat, lon, ((bearing + 180 + rng.uniform(-20, 20)) % 360)
 
 
-def _row(config: SynthConfig, k: int, sha1: str, rel: str, size: tuple[int, int], nbytes: int,
-         label: str, truth: str) -> dict:  # fmt: skip
+def _row(
+    config: SynthConfig,
+    k: int,
+    sha1: str,
+    rel: str,
+    size: tuple[int, int],
+    nbytes: int,
+    label: str,
+    truth: str,
+) -> dict:
     w, h = size
     return {
-        "scene": config.scene, "image_id": f"synth:{config.scene}:{k}", "page_id": None,
-        "title": f"{config.scene} {truth} view {k}", "sha1": sha1, "mime": "image/jpeg",
-        "width": w, "height": h, "size_bytes": nbytes, "url": None, "thumb_url": None,
-        "description_url": None, "local_path": rel, "local_width": w, "local_height": h,
-        "categories": [f"{truth} facade"], "direction": label,
+        "scene": config.scene,
+        "image_id": f"synth:{config.scene}:{k}",
+        "page_id": None,
+        "title": f"{config.scene} {truth} view {k}",
+        "sha1": sha1,
+        "mime": "image/jpeg",
+        "width": w,
+        "height": h,
+        "size_bytes": nbytes,
+        "url": None,
+        "thumb_url": None,
+        "description_url": None,
+        "local_path": rel,
+        "local_width": w,
+        "local_height": h,
+        "categories": [f"{truth} facade"],
+        "direction": label,
         "direction_rule": "synth" if label == truth else "synth: planted mislabel",
-        "license": "CC0", "license_url": None, "artist": "doppel-data synth",
-        "status": "ok", "reason": None, "true_direction": truth,
-    }  # fmt: skip
+        "license": "CC0",
+        "license_url": None,
+        "artist": "doppel-data synth",
+        "status": "ok",
+        "reason": None,
+        "true_direction": truth,
+    }

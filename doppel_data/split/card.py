@@ -49,46 +49,70 @@ def review_counts(scenes_dir: Path) -> dict[str, Any]:
 def publish_fields(config, out_dir: Path) -> dict[str, Any]:
     """What the Croissant and Hugging Face cards say of the dataset (exports read it here)."""
     creators = [c.strip() for c in config.creator.split(",") if c.strip()]
-    return {"name": config.name or out_dir.resolve().name, "creators": creators,
-            "description": croissant.DESCRIPTION}  # fmt: skip
+    return {
+        "name": config.name or out_dir.resolve().name,
+        "creators": creators,
+        "description": croissant.DESCRIPTION,
+    }
 
 
 def _counts(table: pa.Table) -> dict[str, Any]:
     per_scene = pc.value_counts(table["scene"]).to_pylist()
-    return {"pairs": len(table), "positives": pc.sum(pc.equal(table["label"], 1)).as_py() or 0,
-            "negatives": pc.sum(pc.equal(table["label"], 0)).as_py() or 0,
-            "scenes": len(per_scene),
-            "per_scene": {r["values"]: r["counts"] for r in sorted(
-                per_scene, key=lambda r: r["values"])}}  # fmt: skip
+    return {
+        "pairs": len(table),
+        "positives": pc.sum(pc.equal(table["label"], 1)).as_py() or 0,
+        "negatives": pc.sum(pc.equal(table["label"], 0)).as_py() or 0,
+        "scenes": len(per_scene),
+        "per_scene": {
+            r["values"]: r["counts"] for r in sorted(per_scene, key=lambda r: r["values"])
+        },
+    }
 
 
-def write_card(out_dir: Path, tables: dict[str, pa.Table], config, version: str,
-               licenses: dict[str, Any]) -> None:  # fmt: skip
+def write_card(
+    out_dir: Path, tables: dict[str, pa.Table], config, version: str, licenses: dict[str, Any]
+) -> None:
     counts = {s: _counts(table) for s, table in tables.items()}
     params = {
         k: str(v) if isinstance(v, Path) else v for k, v in dataclasses.asdict(config).items()
     }
     review = review_counts(config.scenes)
     publish = publish_fields(config, out_dir)
-    card = {"version": version, "counts": counts, "parameters": params, "seed": config.seed,
-            "dataset_root": "data", "inputs": _hash_inputs(config), "review": review,
-            "licenses": licenses, "publish": publish}  # fmt: skip
+    card = {
+        "version": version,
+        "counts": counts,
+        "parameters": params,
+        "seed": config.seed,
+        "dataset_root": "data",
+        "inputs": _hash_inputs(config),
+        "review": review,
+        "licenses": licenses,
+        "publish": publish,
+    }
     write_json(out_dir / "card.json", card)
     metadata = croissant.describe(
-        out_dir, {s: f"{s}.parquet" for s in tables}, name=publish["name"],
-        description=publish["description"], licenses=licenses["images_by_license"],
-        creators=publish["creators"], version=version,
-    )  # fmt: skip
+        out_dir,
+        {s: f"{s}.parquet" for s in tables},
+        name=publish["name"],
+        description=publish["description"],
+        licenses=licenses["images_by_license"],
+        creators=publish["creators"],
+        version=version,
+    )
     croissant.write(out_dir, metadata)
     lines = [
-        "# Doppelgangers-style pair dataset", "",
-        f"Made by doppel-data {version} (`doppel-data split`, seed {config.seed}).", "",
+        "# Doppelgangers-style pair dataset",
+        "",
+        f"Made by doppel-data {version} (`doppel-data split`, seed {config.seed}).",
+        "",
         "| set | pairs | positives | negatives | scenes | paper (about) |",
         "|---|---|---|---|---|---|",
-    ]  # fmt: skip
+    ]
     for s, c in counts.items():
-        lines.append(f"| {s} | {c['pairs']:,} | {c['positives']:,} | {c['negatives']:,} | "
-                     f"{c['scenes']} | {PAPER[s]:,} |")  # fmt: skip
+        lines.append(
+            f"| {s} | {c['pairs']:,} | {c['positives']:,} | {c['negatives']:,} | "
+            f"{c['scenes']} | {PAPER[s]:,} |"
+        )
     lines += [
         "",
         "Files: `train.parquet` (natural pairs of training scenes with natural negatives),",
@@ -103,10 +127,19 @@ def write_card(out_dir: Path, tables: dict[str, pa.Table], config, version: str,
         + ", ".join(f"{v:,} {k.replace('_', ' ')}" for k, v in review["total"].items())
         + ".",
     ]
-    lines += ["", f"Licenses (allowed: {', '.join(licenses['allowed'])}):", "",
-              "| license | images |", "|---|---|"]  # fmt: skip
+    lines += [
+        "",
+        f"Licenses (allowed: {', '.join(licenses['allowed'])}):",
+        "",
+        "| license | images |",
+        "|---|---|",
+    ]
     lines += [f"| {k} | {v:,} |" for k, v in licenses["images_by_license"].items()]
     if licenses["refused"]:
-        lines += ["", "Left out by the license rule: " + ", ".join(
-            f"{v:,} ({k})" for k, v in licenses["refused"].items()) + "."]  # fmt: skip
+        lines += [
+            "",
+            "Left out by the license rule: "
+            + ", ".join(f"{v:,} ({k})" for k, v in licenses["refused"].items())
+            + ".",
+        ]
     write_bytes_atomic(out_dir / "README.md", ("\n".join(lines) + "\n").encode())

@@ -29,8 +29,9 @@ TRAIN_SETS = ("train", "train_flip", "train_megadepth")
 def check(tables: dict[str, pa.Table], config, roots: dict[str, Path | None]) -> None:
     test = tables["test"]
     train = pa.concat_tables([tables[s] for s in TRAIN_SETS])
-    both = sorted(set(pc.unique(test["scene"]).to_pylist())
-                  & set(pc.unique(train["scene"]).to_pylist()))  # fmt: skip
+    both = sorted(
+        set(pc.unique(test["scene"]).to_pylist()) & set(pc.unique(train["scene"]).to_pylist())
+    )
     if both:
         raise UsageError(f"test scene {both[0]} also appears in a training set")
     test_img, train_img = _images(test), _images(train)
@@ -53,8 +54,12 @@ def check(tables: dict[str, pa.Table], config, roots: dict[str, Path | None]) ->
             f"look like the same photo (dHash distance {d} <= --phash-threshold "
             f"{config.phash_threshold}); drop one of them or raise the threshold"
         )
-    log.info("no leakage: %s test and %s train images, no shared sha1, no dHash within %d bits",
-             f"{len(test_img):,}", f"{len(train_img):,}", config.phash_threshold)  # fmt: skip
+    log.info(
+        "no leakage: %s test and %s train images, no shared sha1, no dHash within %d bits",
+        f"{len(test_img):,}",
+        f"{len(train_img):,}",
+        config.phash_threshold,
+    )
 
 
 def _images(pairs: pa.Table) -> pd.DataFrame:
@@ -67,8 +72,9 @@ def _images(pairs: pa.Table) -> pd.DataFrame:
     index = codes.to_numpy(zero_copy_only=False).astype(np.int64)
     before = np.maximum.accumulate(np.concatenate([[-1], index[:-1]]))
     first = np.flatnonzero(index > before)
-    return pd.DataFrame({"sha1": sha1.take(first).to_pylist(),
-                         "path": path.take(first).to_pylist()})  # fmt: skip
+    return pd.DataFrame(
+        {"sha1": sha1.take(first).to_pylist(), "path": path.take(first).to_pylist()}
+    )
 
 
 def phashes(images: pd.DataFrame, roots: dict[str, Path | None]) -> dict[str, np.uint64]:
@@ -94,8 +100,9 @@ def phashes(images: pd.DataFrame, roots: dict[str, Path | None]) -> dict[str, np
                 cache[sha1] = np.uint64(dhash(file))
             except (OSError, ValueError) as e:
                 todo_msg = f"fix or remove it and mine {base / scene} again"
-                raise UsageError(f"{file}: can't be decoded for the leakage check ({e}); "
-                                 f"{todo_msg}") from None  # fmt: skip
+                raise UsageError(
+                    f"{file}: can't be decoded for the leakage check ({e}); {todo_msg}"
+                ) from None
             advance(1)
     if len(todo):
         table = pa.table({"sha1": list(cache), "dhash": np.array(list(cache.values()), np.uint64)})

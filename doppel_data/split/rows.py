@@ -21,16 +21,29 @@ from doppel_data.sampling import PAIR_KEY, sample_table
 from doppel_data.scene import FLIP_SUFFIX, IMAGES_HINT, Scene, flip_id
 
 # what a set keeps of a pairs file (the rest: the manifest's own columns, and the images')
-PAIR_COLUMNS = ["scene", "image_a", "image_b", "label", "verified", "n_raw_matches",
-                "n_inliers", "n_kp_a", "n_kp_b"]  # fmt: skip
+PAIR_COLUMNS = [
+    "scene",
+    "image_a",
+    "image_b",
+    "label",
+    "verified",
+    "n_raw_matches",
+    "n_inliers",
+    "n_kp_a",
+    "n_kp_b",
+]
 IMAGE_COLUMNS = ["image_id", "local_path", "sha1"]
 
 
 def _plain(table: pa.Table) -> pa.Table:
     """String columns as plain strings (a file may hold large or dictionary strings), so the
     string kernels below see one type."""
-    fields = [pa.field(f.name, pa.string()) if pa.types.is_large_string(f.type)
-              or pa.types.is_dictionary(f.type) else f for f in table.schema]  # fmt: skip
+    fields = [
+        pa.field(f.name, pa.string())
+        if pa.types.is_large_string(f.type) or pa.types.is_dictionary(f.type)
+        else f
+        for f in table.schema
+    ]
     schema = pa.schema(fields)
     return table if schema.equals(table.schema) else table.cast(schema)
 
@@ -46,8 +59,14 @@ def candidates(
     touching no image of ``flagged`` (the KNN filter's) nor of ``refused`` (by its license);
     a mirror counts as its original. In :data:`PAIR_KEY` order, as samples draw them."""
     hint = f"run doppel-data {'flip' if path == scene.flip_pairs else 'mine-pairs'} {scene.root}"
-    table = read_checked(path, schemas.PAIRS, hint=hint, columns=PAIR_COLUMNS,
-                         optional=("source", "flipped"), arrow=True)  # fmt: skip
+    table = read_checked(
+        path,
+        schemas.PAIRS,
+        hint=hint,
+        columns=PAIR_COLUMNS,
+        optional=("source", "flipped"),
+        arrow=True,
+    )
     table = _plain(table)
     ok = pc.is_valid(table["label"])
     if not unverified:
@@ -94,8 +113,9 @@ def source_ids(ids: pa.ChunkedArray) -> pa.ChunkedArray:
 
 def flip_sources(flips: pa.Table, natural: pa.Table) -> pa.Table:
     """The positives the mirrored pairs were made from."""
-    keys = pc.binary_join_element_wise(source_ids(flips["image_a"]),
-                                       source_ids(flips["image_b"]), "\x1f")  # fmt: skip
+    keys = pc.binary_join_element_wise(
+        source_ids(flips["image_a"]), source_ids(flips["image_b"]), "\x1f"
+    )
     have = pc.binary_join_element_wise(natural["image_a"], natural["image_b"], "\x1f")
     return natural.filter(pc.is_in(have, value_set=pc.unique(keys)))
 
@@ -104,15 +124,29 @@ def read_images(scene: Scene) -> pa.Table:
     """Where each image of a pair lies and its sha1, mirrors after the originals (``mirror``),
     with the originals' status, license and artist for the license rule."""
     hint = f"{IMAGES_HINT} {scene.root}"
-    tables = [read_checked(scene.images, schemas.IMAGES_READ, hint=hint,
-                           columns=[*IMAGE_COLUMNS, "status"], optional=("license", "artist"),
-                           arrow=True)]  # fmt: skip
+    tables = [
+        read_checked(
+            scene.images,
+            schemas.IMAGES_READ,
+            hint=hint,
+            columns=[*IMAGE_COLUMNS, "status"],
+            optional=("license", "artist"),
+            arrow=True,
+        )
+    ]
     if scene.flip_images.is_file():
-        tables.append(read_checked(scene.flip_images, schemas.IMAGES_READ,
-                                   hint=f"run doppel-data flip {scene.root}",
-                                   columns=IMAGE_COLUMNS, arrow=True))  # fmt: skip
-    tables = [_plain(t).append_column("mirror", pa.repeat(k > 0, len(t)))
-              for k, t in enumerate(tables)]  # fmt: skip
+        tables.append(
+            read_checked(
+                scene.flip_images,
+                schemas.IMAGES_READ,
+                hint=f"run doppel-data flip {scene.root}",
+                columns=IMAGE_COLUMNS,
+                arrow=True,
+            )
+        )
+    tables = [
+        _plain(t).append_column("mirror", pa.repeat(k > 0, len(t))) for k, t in enumerate(tables)
+    ]
     return pa.concat_tables(tables, promote_options="permissive")
 
 
@@ -123,11 +157,14 @@ def manifest_rows(
     dataset ``root`` (``where``: the scene and its root's name), sha1s, source, pair id."""
     scene, root = where
     n, names = len(table), table.column_names
-    source = pc.fill_null(table["source"] if "source" in names else pa.nulls(n, pa.string()),
-                          "natural")  # fmt: skip
+    source = pc.fill_null(
+        table["source"] if "source" in names else pa.nulls(n, pa.string()), "natural"
+    )
     ids = pair_ids(table["scene"], table["image_a"], table["image_b"], source)
-    order = pc.sort_indices(pa.table({"scene": table["scene"], "pair_id": ids}),
-                            [("scene", "ascending"), ("pair_id", "ascending")])  # fmt: skip
+    order = pc.sort_indices(
+        pa.table({"scene": table["scene"], "pair_id": ids}),
+        [("scene", "ascending"), ("pair_id", "ascending")],
+    )
     table = table.take(order)
     cols = {name: table[name] for name in PAIR_COLUMNS}
     cols["pair_id"], cols["source"] = ids.take(order), source.take(order)
@@ -136,8 +173,10 @@ def manifest_rows(
         at = pc.index_in(ids, value_set=images["image_id"])
         if at.null_count:
             missing = ids.filter(pc.is_null(at))[0].as_py()
-            raise UsageError(f"{scene.root}: image {missing} of a pair is not in "
-                             "images.parquet; mine the scene again")  # fmt: skip
+            raise UsageError(
+                f"{scene.root}: image {missing} of a pair is not in "
+                "images.parquet; mine the scene again"
+            )
         local = images["local_path"].take(at)
         cols[f"path_{side}"] = pc.binary_join_element_wise(f"{root}/{scene.name}/", local, "")
         cols[f"sha1_{side}"] = images["sha1"].take(at)

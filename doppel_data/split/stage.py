@@ -85,12 +85,15 @@ class Licensed:
         ok = pc.and_(pc.invert(images["mirror"]), pc.equal(images["status"], "ok"))
         cols = [c for c in ("image_id", "license", "artist") if c in images.column_names]
         # the first row of an id counts, as everywhere else
-        table = {r["image_id"]: SimpleNamespace(**r) for r in
-                 reversed(images.filter(ok).select(cols).to_pylist())}  # fmt: skip
+        table = {
+            r["image_id"]: SimpleNamespace(**r)
+            for r in reversed(images.filter(ok).select(cols).to_pylist())
+        }
         refused = licenses.refusals(table.values(), self.allowed)
         key = f"{root}/{scene.name}|"
-        names = {key + i: getattr(r, "license", None) or "license unknown"
-                 for i, r in table.items()}  # fmt: skip
+        names = {
+            key + i: getattr(r, "license", None) or "license unknown" for i, r in table.items()
+        }
         with self._lock:
             self.refused.update(refused.values())
             self.names.update(names)
@@ -107,9 +110,11 @@ class Licensed:
                 keys.update(pc.unique(key).to_pylist())
         by_license = Counter(self.names.get(k, "license unknown") for k in keys)
         refused = sorted(self.refused.items(), key=lambda kv: (-kv[1], kv[0]))  # stable
-        return {"allowed": sorted(self.allowed),
-                "images_by_license": dict(sorted(by_license.items())),
-                "refused": dict(refused)}  # fmt: skip
+        return {
+            "allowed": sorted(self.allowed),
+            "images_by_license": dict(sorted(by_license.items())),
+            "refused": dict(refused),
+        }
 
 
 def _natural(
@@ -127,8 +132,9 @@ def _candidates(
     scene: Scene, path: Path, config: SplitConfig, left_out: tuple[set[str], set[str]]
 ) -> pa.Table:
     flagged, refused = left_out
-    return rows.candidates(scene, path, unverified=config.include_unverified, flagged=flagged,
-                           refused=refused)  # fmt: skip
+    return rows.candidates(
+        scene, path, unverified=config.include_unverified, flagged=flagged, refused=refused
+    )
 
 
 def gather(
@@ -141,16 +147,19 @@ def gather(
         raise UsageError(f"--scenes {config.scenes}: no scene folder with pairs.parquet")
     unknown = [s.name for s in scenes if s.name not in landmarks]
     if unknown:
-        raise UsageError(f"scene {unknown[0]} is not in {config.landmarks}: add it as train or "
-                         "test")  # fmt: skip
+        raise UsageError(
+            f"scene {unknown[0]} is not in {config.landmarks}: add it as train or test"
+        )
 
     def one(scene: Scene) -> list[tuple[str, pa.Table]]:
         return _scene_sets(scene, config, landmarks[scene.name], licensed)
 
     # scenes in threads: reading parquet and arrow's kernels run without the GIL; results
     # come back in scene order, each scene drawn from its own generator
-    with (progress_bar("reading scenes", total=len(scenes), unit="scenes") as advance,
-          ThreadPoolExecutor(WORKERS) as pool):  # fmt: skip
+    with (
+        progress_bar("reading scenes", total=len(scenes), unit="scenes") as advance,
+        ThreadPoolExecutor(WORKERS) as pool,
+    ):
         for out in pool.map(one, scenes):
             for set_name, table in out:
                 sets[set_name].append(table)
@@ -178,8 +187,9 @@ def _scene_sets(
     if scene.flip_pairs.is_file():
         flips = _candidates(scene, scene.flip_pairs, config, left_out)
         flips = sample_table(flips, min(len(flips), config.max_pairs // 2), rng, presorted=True)
-        both = pa.concat_tables([flips, rows.flip_sources(flips, natural)],
-                                promote_options="permissive")  # fmt: skip
+        both = pa.concat_tables(
+            [flips, rows.flip_sources(flips, natural)], promote_options="permissive"
+        )
         out.append(("train_flip", rows.manifest_rows(both, images, where, "train_flip", "train")))
     return out
 
@@ -198,8 +208,7 @@ def _megadepth(
         rng = scene_rng(config.seed, "megadepth/" + scene.name)
         images, natural, _ = _natural(scene, config, licensed, "megadepth")
         md = rows.balanced(natural, config.max_megadepth_pairs, rng, strict=False, presorted=True)
-        out.append(rows.manifest_rows(md, images, (scene, "megadepth"), "train_megadepth",
-                                      "train"))  # fmt: skip
+        out.append(rows.manifest_rows(md, images, (scene, "megadepth"), "train_megadepth", "train"))
     return out
 
 
@@ -216,8 +225,12 @@ def cap_test(frames: list[pa.Table], config: SplitConfig) -> list[pa.Table]:
         keep = int(len(frame) * share) // 2 * 2
         rng = scene_rng(config.seed, "test-cap/" + scene)
         out.append(rows.in_order(rows.balanced(frame, keep, rng, strict=True, presorted=False)))
-    log.info("test: kept %s/%s pairs (--test-pairs %s)", f"{sum(len(f) for f in out):,}",
-             f"{total:,}", f"{config.test_pairs:,}")  # fmt: skip
+    log.info(
+        "test: kept %s/%s pairs (--test-pairs %s)",
+        f"{sum(len(f) for f in out):,}",
+        f"{total:,}",
+        f"{config.test_pairs:,}",
+    )
     return out
 
 
@@ -245,14 +258,16 @@ def run(config: SplitConfig, out_dir: Path) -> Path:
     with ThreadPoolExecutor(len(tables)) as pool:  # arrow writes without the GIL
         list(pool.map(lambda s: write_table(tables[s], out_dir / f"{s}.parquet"), tables))
     for s, table in tables.items():
-        log.info("%s: %s pairs over %d scenes", s, f"{len(table):,}",
-                 len(pc.unique(table["scene"])))  # fmt: skip
+        log.info(
+            "%s: %s pairs over %d scenes", s, f"{len(table):,}", len(pc.unique(table["scene"]))
+        )
     # the list it read, beside the manifests: scene -> split and paper name, for the report
     write_bytes_atomic(out_dir / LANDMARKS, landmarks_path(config.landmarks).read_bytes())
     lic = licensed.counts(tables)
     if lic["refused"]:
-        log.info("left out by --licenses: %s", ", ".join(f"{k} {v:,}" for k, v in
-                                                      lic["refused"].items()))  # fmt: skip
+        log.info(
+            "left out by --licenses: %s", ", ".join(f"{k} {v:,}" for k, v in lic["refused"].items())
+        )
     write_card(out_dir, tables, config, __version__, lic)
     markers.write(out_dir, "split", settings=fingerprint(config), inputs={})
     return out_dir

@@ -50,11 +50,15 @@ def problems(folder: Path) -> list[str]:
     files, found_f = _exported_files(out)
     found += found_c + found_f
     embedded = marker.get("summary", {}).get("format") == "hf"
-    found += [f"{f}: an exported image with no row in credits.csv"
-              for f in sorted(files - credited)]  # fmt: skip
+    found += [
+        f"{f}: an exported image with no row in credits.csv" for f in sorted(files - credited)
+    ]
     if not embedded:
-        found += [f"{f}: in credits.csv but not in the export" for f in sorted(credited)
-                  if not (out / f).is_file()]  # fmt: skip
+        found += [
+            f"{f}: in credits.csv but not in the export"
+            for f in sorted(credited)
+            if not (out / f).is_file()
+        ]
     if len(found) > MAX_LISTED:
         found = [*found[:MAX_LISTED], f"... and {len(found) - MAX_LISTED} more"]
     return found

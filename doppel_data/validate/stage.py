@@ -43,8 +43,10 @@ def problems(folder: Path) -> list[str]:
             found.append(f"{path.name}: not a readable parquet file ({e})")
             continue
         found += _schema_problems(path.name, schema)
-        if all(f.name in schema.names and compatible(schema.field(f.name).type, f.type)
-               for f in schemas.MANIFEST):  # fmt: skip
+        if all(
+            f.name in schema.names and compatible(schema.field(f.name).type, f.type)
+            for f in schemas.MANIFEST
+        ):
             tables[s] = table  # the checks below can read its columns
     for s, df in tables.items():
         found += _set_problems(folder, s, df)
@@ -64,14 +66,17 @@ def _conflict_problems(folder: Path, tables: dict[str, pd.DataFrame]) -> list[st
         for scene_name, rows in natural.groupby("scene"):
             scene = Scene(folder / "data" / "scenes" / str(scene_name))
             sources = scene.label_sources()
-            open_ = sources.index[(sources["label_source"] == "conflict")
-                                  & sources["direction"].isna()]  # fmt: skip
+            open_ = sources.index[
+                (sources["label_source"] == "conflict") & sources["direction"].isna()
+            ]
             undecided = set(open_) - set(reviews.read(scene).moved)
             for r in rows.itertuples(index=False):
                 if {source_id(r.image_a), source_id(r.image_b)} & undecided:
-                    out.append(f"{s}: pair {r.pair_id} uses an image whose category and "
-                               "geometry disagree; settle it with doppel-data review, or make "
-                               "the scene again with --on-conflict category|geometry")  # fmt: skip
+                    out.append(
+                        f"{s}: pair {r.pair_id} uses an image whose category and "
+                        "geometry disagree; settle it with doppel-data review, or make "
+                        "the scene again with --on-conflict category|geometry"
+                    )
     return out[:MAX_LISTED]
 
 
@@ -117,8 +122,10 @@ def _set_problems(folder: Path, s: str, df: pd.DataFrame) -> list[str]:
         counts = df.groupby(["scene", "label"]).size().unstack(fill_value=0)
         for scene, row in counts.iterrows():
             if row.get(0, 0) != row.get(1, 0):
-                out.append(f"test: scene {scene} has {row.get(1, 0)} positives and {row.get(0, 0)} "
-                           "negatives (must be balanced)")  # fmt: skip
+                out.append(
+                    f"test: scene {scene} has {row.get(1, 0)} positives and {row.get(0, 0)} "
+                    "negatives (must be balanced)"
+                )
     flips = df[df["source"] == "flip"]
     out += [f"{s}: flip pair {p} has label 1" for p in flips.loc[flips["label"] != 0, "pair_id"]]
     root = folder / "data"
@@ -195,14 +202,17 @@ def _scene_review_problems(s: str, scene: Scene, rows: pd.DataFrame) -> list[str
             out.append(f"{s}: pair {r.pair_id} has an image review dropped")
         elif (a, b) in review.dropped_pairs:
             out.append(f"{s}: pair {r.pair_id} was dropped by review")
-        elif r.source == "natural" and ({a, b} & review.moved.keys()
-                                         or (a, b) in review.wrong_pairs):  # fmt: skip
+        elif r.source == "natural" and (
+            {a, b} & review.moved.keys() or (a, b) in review.wrong_pairs
+        ):
             want = pair_label(direction.get(a), direction.get(b))
             if want is not None and (a, b) in review.wrong_pairs:
                 want = 1 - want
             if want != r.label:
-                out.append(f"{s}: pair {r.pair_id} has label {r.label}; review says {want}: "
-                           "run mine-pairs and split again")  # fmt: skip
+                out.append(
+                    f"{s}: pair {r.pair_id} has label {r.label}; review says {want}: "
+                    "run mine-pairs and split again"
+                )
     return out
 
 

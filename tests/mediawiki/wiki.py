@@ -66,10 +66,24 @@ class LocalWiki:
     def install(self) -> None:
         (self.data / "images").mkdir(parents=True, exist_ok=True)
         self.php(
-            "install.php", "--dbtype", "sqlite", "--dbpath", str(self.data), "--dbname", "wiki",
-            "--server", self.server, "--scriptpath", "", "--pass", "Doppel-test-pass-1",
-            "--confpath", str(self.root), "DoppelTestWiki", "Admin",
-        )  # fmt: skip
+            "install.php",
+            "--dbtype",
+            "sqlite",
+            "--dbpath",
+            str(self.data),
+            "--dbname",
+            "wiki",
+            "--server",
+            self.server,
+            "--scriptpath",
+            "",
+            "--pass",
+            "Doppel-test-pass-1",
+            "--confpath",
+            str(self.root),
+            "DoppelTestWiki",
+            "Admin",
+        )
         with open(self.settings, "a") as f:
             f.write("\n" + (HERE / "settings.php").read_text().removeprefix("<?php") + "\n")
 
@@ -79,9 +93,12 @@ class LocalWiki:
     def import_images(self, folder: Path) -> None:
         """Every file in ``folder``; ``NAME.txt`` beside a file is its description page."""
         self.php(
-            "importImages.php", "--comment-ext=txt", "--user=Admin", str(folder),
+            "importImages.php",
+            "--comment-ext=txt",
+            "--user=Admin",
+            str(folder),
             "--extensions=jpg,jpeg,png,gif,svg,pdf,webp,tif",
-        )  # fmt: skip
+        )
 
     def run_jobs(self) -> None:
         self.php("runJobs.php")
