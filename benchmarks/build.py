@@ -13,7 +13,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from doppel_data.pipeline import stage as build
+from doppel_data.stages.build import runner as build
 
 TOML = (
     "[synth]\nviews = 5\ndifficulty = 0.0\n\n[mine]\nmax_num_features = 2048\n\n"

@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from doppel_data.colmap import features
 from doppel_data.colmap.database import Database
 from doppel_data.colmap.options import ColmapConfig
-from doppel_data.sources import synth
+from doppel_data.stages.sources import synth
 
 
 def cuda_available() -> tuple[bool, str]:

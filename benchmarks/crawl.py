@@ -27,10 +27,10 @@ from PIL import Image
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from doppel_data.crawl import stage
-from doppel_data.crawl.config import CrawlConfig
-from doppel_data.exif import gps_exif
-from doppel_data.geo import destination
+from doppel_data.labels.exif import gps_exif
+from doppel_data.labels.geo import destination
+from doppel_data.stages.crawl import runner
+from doppel_data.stages.crawl.config import CrawlConfig
 from tests.mediawiki.wiki import LocalWiki, available
 
 AT = (48.8738, 2.2950)
@@ -85,20 +85,20 @@ def main() -> None:
 
 def run(wiki: LocalWiki, root: Path, latency_ms: float) -> None:
     cfg = dict(category="Bench Arch", api_url=wiki.api_url, contact="bench@example.org", width=500)
-    stage.run(CrawlConfig(**cfg), root / "warm")  # renders every thumbnail once
+    runner.run(CrawlConfig(**cfg), root / "warm")  # renders every thumbnail once
     timed: dict[str, float] = {}
-    original = stage.download_all
+    original = runner.download_all
 
     def download_all(*a, **kw):
         t = time.perf_counter()
         original(*a, **kw)
         timed["crawler"] = time.perf_counter() - t
 
-    stage.download_all = download_all
+    runner.download_all = download_all
     if latency_ms:
         wiki.set_rules([{"match": "#^/images/#", "do": "delay", "ms": latency_ms, "times": 10**9}])
     wiki.clear_log()
-    scene_dir = stage.run(CrawlConfig(**cfg), root / "out")
+    scene_dir = runner.run(CrawlConfig(**cfg), root / "out")
     seen = wiki.requests_seen()
     api = sum(r["uri"].startswith("/api.php") for r in seen)
     df = pd.read_parquet(scene_dir / "images.parquet")

@@ -27,8 +27,8 @@ from PIL import Image
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from doppel_data import schemas
-from doppel_data.parquet_io import write_table
+from doppel_data.scene import schemas
+from doppel_data.scene.files import write_table
 
 SHARE = {"train": 0.4, "train_flip": 0.2, "train_megadepth": 0.3, "test": 0.1}
 

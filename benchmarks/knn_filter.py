@@ -28,16 +28,16 @@ import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from doppel_data.mine import knn
-from doppel_data.mine.config import FilterConfig
+from doppel_data.stages.mine_pairs import knn
+from doppel_data.stages.mine_pairs.config import FilterConfig
 
 
 def scene_folder(root: Path, n: int, n_pairs: int, local: bool = True) -> tuple[Path, set[str]]:
     """images.parquet and pairs.parquet of a two-facade scene; the planted image ids.
     ``local``: a photo matches photos taken near it; otherwise any photo of the facade (at
     100,000 photos the neighbours then share almost no partner and the votes are noise)."""
-    from doppel_data import schemas
-    from doppel_data.parquet_io import write_frame
+    from doppel_data.scene import schemas
+    from doppel_data.scene.files import write_frame
 
     rng = np.random.default_rng(0)
     truth = np.where(np.arange(n) < n // 2, "north", "south")

@@ -27,10 +27,10 @@ import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from doppel_data.mine import stage as mine
-from doppel_data.sources import synth
-from doppel_data.split import stage as split
-from doppel_data.split.config import SplitConfig
+from doppel_data.stages.mine_pairs import runner as mine
+from doppel_data.stages.sources import synth
+from doppel_data.stages.split import runner as split
+from doppel_data.stages.split.config import SplitConfig
 
 BARE_LOFTR = r"""
 import sys, numpy as np, torch

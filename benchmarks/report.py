@@ -23,8 +23,8 @@ import pyarrow as pa
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from doppel_data import markers, schemas
-from doppel_data.parquet_io import write_table
+from doppel_data.scene import markers, schemas
+from doppel_data.scene.files import write_table
 
 
 def main() -> None:

@@ -29,9 +29,9 @@ import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from doppel_data.mine import retrieval
-from doppel_data.mine import stage as mine
-from doppel_data.sources import synth
+from doppel_data.stages.mine_pairs import retrieval
+from doppel_data.stages.mine_pairs import runner as mine
+from doppel_data.stages.sources import synth
 
 
 def clear_matches(db: Path) -> None:

@@ -68,8 +68,8 @@ def make(db_path: Path, images: int, features: int) -> list[str]:
 
 def candidates(scene: Path, k: int) -> None:
     """In its own process: what mine-pairs does between extraction and matching."""
-    from doppel_data.mine import stage as mine
-    from doppel_data.scene import Scene
+    from doppel_data.scene.folder import Scene
+    from doppel_data.stages.mine_pairs import runner as mine
 
     names = json.loads((scene / "names.json").read_text())
     t = time.perf_counter()

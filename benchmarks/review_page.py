@@ -25,8 +25,8 @@ from PIL import Image
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from doppel_data import schemas
-from doppel_data.parquet_io import write_table
+from doppel_data.scene import schemas
+from doppel_data.scene.files import write_table
 from tests.browser import chromium
 
 

@@ -24,12 +24,13 @@ import pyarrow as pa
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from doppel_data import schemas, stages
-from doppel_data.flip.config import FlipConfig
-from doppel_data.mine.config import MineConfig
-from doppel_data.parquet_io import write_table
-from doppel_data.scene import FLIP_SUFFIX, Scene
-from doppel_data.split import stage as split
+from doppel_data import registry
+from doppel_data.scene import schemas
+from doppel_data.scene.files import write_table
+from doppel_data.scene.folder import FLIP_SUFFIX, Scene
+from doppel_data.stages.flip.config import FlipConfig
+from doppel_data.stages.mine_pairs.config import MineConfig
+from doppel_data.stages.split import runner as split
 
 
 def make_scene(
@@ -90,7 +91,7 @@ def make_scene(
         pa.Table.from_pandas(images, schema=schemas.IMAGES, preserve_index=False),
         scene / "images.parquet",
     )
-    stages.complete("mine-pairs", MineConfig(), Scene(scene))  # as if mined here
+    registry.complete("mine-pairs", MineConfig(), Scene(scene))  # as if mined here
     if flips:
         write_flips(Scene(scene), pairs, images, rng)
     return list(sha1)
@@ -118,7 +119,7 @@ def write_flips(
         ),
         scene.flip_pairs,
     )
-    stages.complete("flip", FlipConfig(), scene)
+    registry.complete("flip", FlipConfig(), scene)
 
 
 def main() -> None:

@@ -19,12 +19,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from doppel_data.mine import stage as mine
-from doppel_data.report.stats import baseline
 from doppel_data.sampling import scene_rng
-from doppel_data.scene import Scene
-from doppel_data.sources import synth
-from doppel_data.split import rows
+from doppel_data.scene.folder import Scene
+from doppel_data.stages.mine_pairs import runner as mine
+from doppel_data.stages.report.metrics import baseline
+from doppel_data.stages.sources import synth
+from doppel_data.stages.split import rows
 
 
 def test_pairs(scene: Scene) -> pd.DataFrame:

@@ -17,8 +17,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from PIL import Image
 
-from doppel_data.mine import stage as mine
-from doppel_data.sources import synth
+from doppel_data.stages.mine_pairs import runner as mine
+from doppel_data.stages.sources import synth
 from tests.browser import chromium
 
 

@@ -3,9 +3,9 @@
 __version__ = "0.1.0"
 
 
-def __getattr__(name: str):  # lazy: `import doppel_data` stays cheap
+def __getattr__(name: str) -> object:  # lazy: `import doppel_data` stays cheap
     if name == "read_manifest":
-        from doppel_data.manifest import read_manifest
+        from doppel_data.publish.manifest import read_manifest
 
         return read_manifest
     raise AttributeError(name)

@@ -1,6 +1,6 @@
 """``doppel-data``: each command maps flags onto a stage's config dataclass and nothing else.
 
-Commands come from the stage registry (:mod:`doppel_data.stages`): the flags from the config
+Commands come from the stage registry (:mod:`doppel_data.registry`): the flags from the config
 class (light modules), the runner imported only when the command runs, so ``--help`` never
 pays for pycolmap, matplotlib or Ray.
 """
@@ -16,9 +16,9 @@ from typing import Annotated, Any, get_type_hints
 
 import typer
 
-from doppel_data import __version__, stages
+from doppel_data import __version__, registry
 from doppel_data.errors import DoppelError
-from doppel_data.scene import Scene
+from doppel_data.scene.folder import Scene
 
 app = typer.Typer(
     add_completion=False,
@@ -41,7 +41,7 @@ def _setup_logging(verbose: bool) -> None:
     logging.basicConfig(level=logging.DEBUG if verbose else logging.INFO, handlers=[handler])
 
 
-def _target(stage: stages.Stage) -> dict[str, tuple[type, Any]]:
+def _target(stage: registry.Stage) -> dict[str, tuple[type, Any]]:
     """The command's own path parameter: --out, a scene folder, or none."""
     if stage.name == "flip":
         arg = typer.Argument(help=stage.target_help, metavar="SCENE_DIR...")
@@ -54,13 +54,13 @@ def _target(stage: stages.Stage) -> dict[str, tuple[type, Any]]:
     return {}
 
 
-def _invoke(stage: stages.Stage, config: Any, paths: dict[str, Any], wait: bool) -> Path:
+def _invoke(stage: registry.Stage, config: Any, paths: dict[str, Any], wait: bool) -> Path:
     if "scene_dirs" in paths:  # flip takes several scene folders
-        runs = [stages.call(stage.name, config, Scene(p), wait=wait) for p in paths["scene_dirs"]]
+        runs = [registry.call(stage.name, config, Scene(p), wait=wait) for p in paths["scene_dirs"]]
         return runs[-1]
     if stage.kind == "scene":
-        return stages.call(stage.name, config, Scene(paths["scene_dir"]), wait=wait)
-    return stages.call(stage.name, config, *paths.values(), wait=wait)
+        return registry.call(stage.name, config, Scene(paths["scene_dir"]), wait=wait)
+    return registry.call(stage.name, config, *paths.values(), wait=wait)
 
 
 def _params(config_cls: type) -> list[inspect.Parameter]:
@@ -87,7 +87,7 @@ def _params(config_cls: type) -> list[inspect.Parameter]:
     return params
 
 
-def stage_command(stage: stages.Stage) -> None:
+def stage_command(stage: registry.Stage) -> None:
     """Register one stage: config fields become flags, its target an option or argument."""
     config_cls = stage.config_class()
     params = _params(config_cls)
@@ -140,7 +140,7 @@ def stage_command(stage: stages.Stage) -> None:
     app.command(stage.name)(command)
 
 
-for _stage in stages.STAGES:
+for _stage in registry.STAGES:
     stage_command(_stage)
 
 

@@ -18,9 +18,9 @@ from pathlib import Path
 
 import pytest
 
-from doppel_data.flip import stage as flip
-from doppel_data.mine import stage as mine
-from doppel_data.sources import synth
+from doppel_data.stages.flip import runner as flip
+from doppel_data.stages.mine_pairs import runner as mine
+from doppel_data.stages.sources import synth
 from tests.mediawiki import fixture
 from tests.mediawiki.wiki import LocalWiki, available
 

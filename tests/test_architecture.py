@@ -9,26 +9,14 @@ from pathlib import Path
 
 import pytest
 
-from doppel_data import stages
+from doppel_data import registry
 from doppel_data.errors import UsageError
 
 PACKAGE = Path(__file__).resolve().parents[1] / "doppel_data"
-# packages that hold stages; everything else in doppel_data is a library
-STAGE_PACKAGES = {
-    "crawl",
-    "sources",
-    "mine",
-    "flip",
-    "megadepth",
-    "split",
-    "validate",
-    "export",
-    "report",
-    "pipeline",
-    "discover",
-    "matches",
-    "review",
-}
+# the layout is the rule: a stage is a package under doppel_data/stages/, a library is
+# everything else (flat modules and the library packages)
+STAGES_DIR = PACKAGE / "stages"
+MAX_FLAT = 12
 
 
 def _imports(path: Path) -> set[str]:
@@ -44,14 +32,19 @@ def _imports(path: Path) -> set[str]:
 
 
 def _package(module: str) -> str | None:
+    """The stage package a module belongs to, or None for a library."""
     parts = module.split(".")
-    return parts[1] if len(parts) > 1 and parts[1] in STAGE_PACKAGES else None
+    return parts[2] if len(parts) > 2 and parts[1] == "stages" else None
+
+
+def _own(path: Path) -> str | None:
+    return _package("doppel_data." + ".".join(path.relative_to(PACKAGE).with_suffix("").parts))
 
 
 def test_no_stage_imports_another_stage() -> None:
     wrong = []
     for path in sorted(PACKAGE.rglob("*.py")):
-        own = _package("doppel_data." + ".".join(path.relative_to(PACKAGE).with_suffix("").parts))
+        own = _own(path)
         for module in _imports(path):
             other = _package(module)
             if other is not None and other != own:
@@ -63,8 +56,7 @@ def test_libraries_import_no_stage() -> None:
     wrong = [
         f"{path.relative_to(PACKAGE)} imports {module}"
         for path in sorted(PACKAGE.rglob("*.py"))
-        if path.relative_to(PACKAGE).parts[0] not in STAGE_PACKAGES
-        and path.name != "cli.py"  # the CLI reads the registry, which names stages by string
+        if _own(path) is None
         for module in _imports(path)
         if _package(module) is not None
     ]
@@ -72,12 +64,12 @@ def test_libraries_import_no_stage() -> None:
 
 
 def test_registry_loads_every_stage_and_refuses_unknown_names() -> None:
-    for stage in stages.STAGES:
+    for stage in registry.STAGES:
         assert callable(stage.load()) and isinstance(stage.config_class(), type)
         for attr in (*stage.inputs, *stage.outputs):
-            assert isinstance(getattr(stages.Scene(Path("x")), attr), Path)
+            assert isinstance(getattr(registry.Scene(Path("x")), attr), Path)
     with pytest.raises(UsageError, match="unknown stage 'mine'"):
-        stages.get("mine")
+        registry.get("mine")
 
 
 def test_help_imports_no_heavy_module() -> None:
@@ -117,3 +109,36 @@ def test_no_module_imports_in_a_circle() -> None:
         if m not in state:
             visit(m, [m])
     assert cycles == []
+
+
+def _names() -> dict[str, set[str]]:
+    """Every module and package name under doppel_data, with where it is."""
+    found: dict[str, set[str]] = {}
+    for path in PACKAGE.rglob("*"):
+        if (path.suffix == ".py" and path.stem != "__init__") or (path / "__init__.py").is_file():
+            found.setdefault(path.stem, set()).add(str(path.relative_to(PACKAGE)))
+    return found
+
+
+def _one_letter_apart(a: str, b: str) -> bool:
+    if abs(len(a) - len(b)) > 1 or a == b:
+        return False
+    if len(a) == len(b):
+        return sum(x != y for x, y in zip(a, b, strict=True)) == 1
+    short, long = sorted((a, b), key=len)
+    return any(long[:i] + long[i + 1 :] == short for i in range(len(long)))
+
+
+def test_the_layout_shows_the_plan() -> None:
+    """At most a dozen flat modules, and no two names a letter apart (review and reviews,
+    matches and matchers): a reader finds each thing under one name."""
+    flat = sorted(p.name for p in PACKAGE.glob("*.py"))
+    assert len(flat) <= MAX_FLAT, flat
+    names = _names()
+    close = [
+        f"{sorted(names[a])} ~ {sorted(names[b])}"
+        for a in sorted(names)
+        for b in sorted(names)
+        if a < b and _one_letter_apart(a, b)
+    ]
+    assert close == []

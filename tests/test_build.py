@@ -12,7 +12,7 @@ import pandas as pd
 import pytest
 
 from doppel_data.errors import DoppelError
-from doppel_data.pipeline import stage as build
+from doppel_data.stages.build import runner as build
 from tests.mediawiki import fixture
 from tests.mediawiki.wiki import LocalWiki
 
@@ -242,8 +242,8 @@ def _peaks(gate) -> dict[tuple[str, str], int]:
 
 @pytest.mark.slow
 def test_local_pool_and_ray_gates_grant_the_same_limits_per_host(ray_cluster) -> None:
-    from doppel_data.http import LocalGate
-    from doppel_data.pipeline import executors
+    from doppel_data.stages.build import executors
+    from doppel_data.web.http import LocalGate
 
     want = {("api", h): 1 for h in ("a.example", "b.example")}
     want |= {("download", h): 2 for h in ("a.example", "b.example")}

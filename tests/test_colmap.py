@@ -11,11 +11,11 @@ import pytest
 
 from doppel_data.colmap.database import Database, pair_id
 from doppel_data.errors import UsageError
-from doppel_data.flip import stage as flip
-from doppel_data.mine import stage as mine
-from doppel_data.mine.filter import run as run_filter
-from doppel_data.scene import Scene
-from doppel_data.sources import synth
+from doppel_data.scene.folder import Scene
+from doppel_data.stages.flip import runner as flip
+from doppel_data.stages.mine_pairs import runner as mine
+from doppel_data.stages.mine_pairs.filter import run as run_filter
+from doppel_data.stages.sources import synth
 
 
 @pytest.fixture(scope="module")

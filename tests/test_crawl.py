@@ -16,8 +16,8 @@ import pandas as pd
 import pytest
 from PIL import Image
 
-from doppel_data.crawl import stage as crawl
 from doppel_data.errors import UsageError
+from doppel_data.stages.crawl import runner as crawl
 from tests.mediawiki import fixture
 from tests.mediawiki.wiki import LocalWiki
 
@@ -344,8 +344,8 @@ def test_sigkill_at_any_moment_then_resume_gives_the_same_manifest(
 
 
 def test_bot_password_login_through_mwclient(wiki: LocalWiki, tmp_path: Path) -> None:
-    from doppel_data.commons.api import connect
-    from doppel_data.http import Politeness
+    from doppel_data.web.api import connect
+    from doppel_data.web.http import Politeness
 
     password = "doppeltestbotpassword0123456789a"
     try:
@@ -407,8 +407,8 @@ def test_license_rule_judges_the_license_records_commons_gives(
     """Photos planted with every kind of license record: the split's default rule keeps the
     free ones (an anonymous one only under CC0 or public domain) and names why it refuses
     the others; the credits read author and link from what the crawl stored."""
-    from doppel_data.credits import Catalog
-    from doppel_data.licenses import DEFAULT_LICENSES, allowed_families, refusals
+    from doppel_data.publish.licenses import DEFAULT_LICENSES, allowed_families, refusals
+    from doppel_data.stages.export.credits import Catalog
 
     scene_dir = crawl.run(config(wiki, category=fixture.LIC_ROOT), tmp_path / "scenes")
     df = images(scene_dir)

@@ -17,12 +17,13 @@ from hypothesis import strategies as st
 from PIL import Image
 
 import doppel_data
-from doppel_data import markers, stages
+from doppel_data import registry
 from doppel_data.errors import UsageError
-from doppel_data.export import stage as export
-from doppel_data.scene import Scene, source_id
-from doppel_data.split import stage as split
-from doppel_data.validate import stage as validate
+from doppel_data.scene import markers
+from doppel_data.scene.folder import Scene, source_id
+from doppel_data.stages.export import runner as export
+from doppel_data.stages.split import runner as split
+from doppel_data.stages.validate import runner as validate
 
 
 @pytest.fixture(scope="module")
@@ -100,7 +101,7 @@ def test_split_refuses_leakage(mined: Path, tmp_path: Path) -> None:
             scenes / "ta",
             stage,
             settings="test",
-            inputs=stages.inputs_of(stage, Scene(scenes / "ta")),
+            inputs=registry.inputs_of(stage, Scene(scenes / "ta")),
         )
     config = split.SplitConfig(scenes=scenes, landmarks=mined / "landmarks.csv")
     with pytest.raises(UsageError, match="look like the same photo"):
@@ -228,7 +229,7 @@ def test_licenses_decide_which_images_may_enter_a_set(mined: Path, tmp_path: Pat
             scenes / "ta",
             stage,
             settings="test",
-            inputs=stages.inputs_of(stage, Scene(scenes / "ta")),
+            inputs=registry.inputs_of(stage, Scene(scenes / "ta")),
         )
     config = split.SplitConfig(scenes=scenes, landmarks=mined / "landmarks.csv")
     m = split.run(config, tmp_path / "m")
@@ -262,7 +263,7 @@ def test_licenses_decide_which_images_may_enter_a_set(mined: Path, tmp_path: Pat
 def test_license_rule(image_id: str, lic: str | None, artist: str | None, why: str | None) -> None:
     from collections import namedtuple
 
-    from doppel_data.licenses import DEFAULT_LICENSES, allowed_families, refusals
+    from doppel_data.publish.licenses import DEFAULT_LICENSES, allowed_families, refusals
 
     row = namedtuple("row", "image_id license artist")(image_id, lic, artist)
     assert refusals([row], allowed_families(DEFAULT_LICENSES)).get(image_id) == why

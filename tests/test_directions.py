@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from doppel_data.directions import LABELS, detect, opposite, tokenize
+from doppel_data.labels.directions import LABELS, detect, opposite, tokenize
 
 LABELLED = [
     ("Category:North facade of the Arc de Triomphe de l'Étoile", "north"),

@@ -7,7 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from doppel_data.discover import stage as discover
+from doppel_data.stages.discover import runner as discover
 from tests.mediawiki import fixture
 from tests.mediawiki.wiki import LocalWiki
 

@@ -14,7 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from PIL import Image
 
-from doppel_data import exif, geo
+from doppel_data.labels import exif, geo
 
 LANDMARK = (48.8738, 2.2950)  # the Arc de Triomphe
 RULE = geo.GeoRule()

@@ -25,7 +25,7 @@ import pyarrow.parquet as pq
 import pytest
 from PIL import Image
 
-from doppel_data import markers
+from doppel_data.scene import markers
 
 ENV = {**os.environ, "DOPPEL_DATA_SLEEP_SCALE": "0.01", "COLUMNS": "200"}
 
@@ -350,7 +350,7 @@ def test_stale_flip_is_refused(dataset: Path) -> None:
 HOLD = """
 import sys, time
 from pathlib import Path
-from doppel_data.locks import hold
+from doppel_data.scene.locks import hold
 with hold(Path(sys.argv[1]), "mine-pairs"):
     print("held", flush=True)
     time.sleep(float(sys.argv[2]))
@@ -416,7 +416,7 @@ def test_stale_lock_of_a_dead_process_is_taken_over(tmp_path: Path) -> None:
     assert dead.stdout.readline().strip() == "held"
     dead.kill()
     dead.wait()
-    from doppel_data.locks import lock_path
+    from doppel_data.scene.locks import lock_path
 
     assert json.loads(lock_path(scene).read_text())["pid"] == dead.pid  # left behind
     proc = cli("synth", "--out", tmp_path / "out", "--views", 2)

@@ -8,7 +8,7 @@ import time
 import pytest
 
 from doppel_data.errors import UsageError
-from doppel_data.http import is_wikimedia, parse_retry_after, require_contact, user_agent
+from doppel_data.web.http import is_wikimedia, parse_retry_after, require_contact, user_agent
 
 
 def test_retry_after_in_seconds_or_as_a_date() -> None:

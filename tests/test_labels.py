@@ -13,9 +13,9 @@ import pandas as pd
 import pytest
 
 from doppel_data.errors import UsageError
-from doppel_data.mine import stage as mine
-from doppel_data.sources import import_folder, synth
-from doppel_data.sources.config import ImportConfig, SynthConfig
+from doppel_data.stages.mine_pairs import runner as mine
+from doppel_data.stages.sources import import_folder, synth
+from doppel_data.stages.sources.config import ImportConfig, SynthConfig
 from tests.conftest import W
 
 LAT, LON = 48.8738, 2.2950
@@ -120,10 +120,10 @@ def test_lat_without_lon_is_one_line(tmp_path: Path) -> None:
 
 
 def test_conflicts_are_reviewed_counted_and_kept_out_of_manifests(tmp_path: Path) -> None:
-    from doppel_data.report import stage as report
-    from doppel_data.review import catalog
-    from doppel_data.split import stage as split
-    from doppel_data.validate import stage as validate
+    from doppel_data.stages.report import runner as report
+    from doppel_data.stages.review import catalog
+    from doppel_data.stages.split import runner as split
+    from doppel_data.stages.validate import runner as validate
 
     scenes = tmp_path / "scenes"
     config = SynthConfig(
@@ -186,8 +186,8 @@ def test_conflicts_are_reviewed_counted_and_kept_out_of_manifests(tmp_path: Path
 
 
 def test_landmark_lists_carry_the_position_to_every_source(tmp_path: Path) -> None:
-    from doppel_data.landmarks import read_landmarks
-    from doppel_data.pipeline.tasks import source_stage
+    from doppel_data.labels.landmarks import read_landmarks
+    from doppel_data.stages.build.tasks import source_stage
 
     lm = tmp_path / "lm.csv"
     lm.write_text(

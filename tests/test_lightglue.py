@@ -16,8 +16,8 @@ import pytest
 from PIL import Image
 
 from doppel_data.colmap.database import Database
-from doppel_data.matches.frame import frame_size, to_frame
-from doppel_data.scene import parse_manifest_path
+from doppel_data.scene.folder import parse_manifest_path
+from doppel_data.stages.matches.frame import frame_size, to_frame
 from tests.test_matches import cli, to_compute
 
 pytestmark = [pytest.mark.torch, pytest.mark.xdist_group("lightglue")]
@@ -223,8 +223,8 @@ def test_bad_weights_are_one_line(small: Path, weights: dict[str, Path], tmp_pat
 
 def test_mixed_precision_stays_within_tolerance(small: Path, weights: dict[str, Path]) -> None:
     """bf16 (CPU autocast): at least 90% of fp32's confident matches, at the same points."""
-    from doppel_data import matchers
-    from doppel_data.matches.config import MatchesConfig
+    from doppel_data.publish import matcher_names
+    from doppel_data.stages.matches.config import MatchesConfig
 
     rows = pd.read_parquet(small / "test.parquet")
     out = {}
@@ -236,7 +236,7 @@ def test_mixed_precision_stays_within_tolerance(small: Path, weights: dict[str, 
             weights=weights["kornia"],
             precision=precision,
         )
-        matcher = matchers.build(config)
+        matcher = matcher_names.build(config)
         out[precision] = matcher.match(rows)
         assert matcher.fingerprint(rows["path_a"].iloc[0]) not in {"", None}
     for full, half in zip(out["fp32"], out["bf16"], strict=True):

@@ -13,8 +13,8 @@ import pytest
 from PIL import Image
 
 from doppel_data.colmap.database import Database
-from doppel_data.matches.frame import frame_size, prepare, to_frame
-from doppel_data.scene import parse_manifest_path
+from doppel_data.scene.folder import parse_manifest_path
+from doppel_data.stages.matches.frame import frame_size, prepare, to_frame
 
 
 def cli(*args: object, cwd: Path | None = None) -> subprocess.CompletedProcess:
@@ -199,7 +199,7 @@ def test_loftr_needs_weights_and_reads_both_checkpoint_layouts(
     torch.save({"state_dict": {f"matcher.{k}": v for k, v in model.state_dict().items()}}, official)
     plain = tmp_path / "kornia.pt"
     torch.save(model.state_dict(), plain)
-    from doppel_data.matches.torch_common import weights_digest
+    from doppel_data.stages.matches.torch_common import weights_digest
 
     other = kornia_feature.LoFTR(pretrained=None)  # other random weights: another key
     assert weights_digest(other.state_dict()) != weights_digest(model.state_dict())
@@ -266,7 +266,7 @@ def test_report_gives_each_matchers_baselines_beside_the_papers(
     assert "loftr" not in report["matchers"]  # no files: not shown as ours
     text = (tmp_path / "r" / "report.md").read_text()
     assert "| colmap | " in text and "| superglue (paper only) |" in text
-    from doppel_data.report.matchers import verified
+    from doppel_data.stages.report.match_metrics import verified
 
     rng = np.random.default_rng(0)
     pts = rng.uniform(0, 500, (60, 2))

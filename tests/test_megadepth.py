@@ -12,7 +12,7 @@ import pytest
 
 from doppel_data.colmap import options as colmap
 from doppel_data.errors import UsageError
-from doppel_data.megadepth import stage as megadepth
+from doppel_data.stages.megadepth import runner as megadepth
 
 
 def _set_overlap(rec: pycolmap.Reconstruction, a: str, b: str) -> float:

@@ -10,14 +10,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from doppel_data import markers
 from doppel_data.colmap import features as colmap
 from doppel_data.errors import UsageError
-from doppel_data.mine import knn
-from doppel_data.mine import stage as mine
-from doppel_data.mine.config import FilterConfig
-from doppel_data.scene import Scene
-from doppel_data.sources import import_folder, synth
+from doppel_data.scene import markers
+from doppel_data.scene.folder import Scene
+from doppel_data.stages.mine_pairs import knn
+from doppel_data.stages.mine_pairs import runner as mine
+from doppel_data.stages.mine_pairs.config import FilterConfig
+from doppel_data.stages.sources import import_folder, synth
 from tests.conftest import W
 
 
@@ -234,8 +234,8 @@ def test_pairs_mined_elsewhere_are_adopted_and_split(mined_scene: Path, tmp_path
     import subprocess
     import sys
 
-    from doppel_data import schemas
-    from doppel_data.parquet_io import write_frame
+    from doppel_data.scene import schemas
+    from doppel_data.scene.files import write_frame
 
     cli = [sys.executable, "-m", "doppel_data.cli"]
     scene = tmp_path / "scenes" / "ext"

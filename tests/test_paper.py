@@ -13,9 +13,9 @@ import pandas as pd
 import pytest
 from sklearn.metrics import average_precision_score
 
-from doppel_data import paper
-from doppel_data.landmarks import landmarks_path, read_landmarks, read_lists
-from doppel_data.paths import scene_name
+from doppel_data.labels.landmarks import landmarks_path, read_landmarks, read_lists
+from doppel_data.scene.paths import scene_name
+from doppel_data.stages.report import paper
 
 
 def cli(*args: object, cwd: Path | None = None) -> subprocess.CompletedProcess:

@@ -17,7 +17,7 @@ import pandas as pd
 import pytest
 from PIL import Image
 
-from doppel_data.manifest import SETS
+from doppel_data.publish.manifest import SETS
 
 pytestmark = pytest.mark.xdist_group("publish")
 
@@ -148,7 +148,7 @@ def test_doppelgangers_plusplus_loader_finds_every_file(
 
 
 def test_plusplus_names_hide_gif_from_its_filter() -> None:
-    from doppel_data.export.official import _name
+    from doppel_data.stages.export.official import _name
 
     name = _name("scenes/gifu_castle/images/a_gif.jpg", "commons:1", plusplus=True)
     assert "gif" not in name and name == "GIFu_castle/images/a_GIF.jpg"
@@ -218,8 +218,8 @@ def test_export_refuses_bad_targets_and_leaves_nothing_half_written(
 def test_hf_packing_stops_on_an_image_gone_midway(split_dataset: Path, tmp_path: Path) -> None:
     """An image that vanishes after the check: one line, exit 2, no export left behind."""
     from doppel_data.errors import UsageError
-    from doppel_data.export import hf
-    from doppel_data.manifest import read_manifest
+    from doppel_data.publish.manifest import read_manifest
+    from doppel_data.stages.export import hf
 
     df = read_manifest(split_dataset / "manifest", "test")
     df.loc[df.index[-1], "abs_path_b"] = str(tmp_path / "vanished.jpg")

@@ -12,8 +12,8 @@ import pandas as pd
 import pytest
 from sklearn.metrics import average_precision_score, roc_auc_score
 
-from doppel_data.report import stage as report
-from doppel_data.split import stage as split
+from doppel_data.stages.report import runner as report
+from doppel_data.stages.split import runner as split
 from tests.browser import chromium
 
 

@@ -329,7 +329,7 @@ def test_the_page_lets_in_only_its_user(scenes: Path) -> None:
 def test_strict_json_has_no_nan() -> None:
     import numpy as np
 
-    from doppel_data.review.server import strict
+    from doppel_data.stages.review.server import strict
 
     value = {"a": float("nan"), "b": [np.float64("inf"), np.int64(3)], "c": "x", "d": None}
     assert strict(value) == {"a": None, "b": [None, 3], "c": "x", "d": None}

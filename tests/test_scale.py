@@ -14,10 +14,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from doppel_data import schemas
-from doppel_data.mine import knn
-from doppel_data.mine.config import FilterConfig
-from doppel_data.parquet_io import write_table
+from doppel_data.scene import schemas
+from doppel_data.scene.files import write_table
+from doppel_data.stages.mine_pairs import knn
+from doppel_data.stages.mine_pairs.config import FilterConfig
 
 
 def dense_votes(labels: np.ndarray, adj: np.ndarray, k: int) -> list[list[int]]:
@@ -149,7 +149,7 @@ def test_filter_names_the_missing_file(tmp_path: Path, missing: str) -> None:
 
 
 def test_block_top_k_equals_the_dense_top_k() -> None:
-    from doppel_data.mine import retrieval
+    from doppel_data.stages.mine_pairs import retrieval
 
     rng = np.random.default_rng(3)
     v = rng.normal(size=(2500, 16)).astype(np.float32)  # more rows than one block
@@ -168,10 +168,10 @@ def test_matching_resumes_from_the_candidates_file(
     import logging
     import sqlite3
 
-    from doppel_data import markers
-    from doppel_data.mine import retrieval
-    from doppel_data.mine import stage as mine
-    from doppel_data.sources import synth
+    from doppel_data.scene import markers
+    from doppel_data.stages.mine_pairs import retrieval
+    from doppel_data.stages.mine_pairs import runner as mine
+    from doppel_data.stages.sources import synth
 
     cfg = synth.SynthConfig(scene="big", seed=4, views=3, buildings=3, difficulty=0.0, width=320)
     scene = synth.run(cfg, tmp_path)
@@ -214,7 +214,7 @@ def test_matching_resumes_from_the_candidates_file(
 def test_device_cuda_without_a_cuda_build_says_how_to_install_it(tmp_path: Path) -> None:
     import pycolmap
 
-    from doppel_data.sources import synth
+    from doppel_data.stages.sources import synth
 
     if pycolmap.has_cuda:
         pytest.skip("this pycolmap is a CUDA build")

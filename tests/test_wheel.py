@@ -57,7 +57,7 @@ def test_wheel_install_runs_help_and_a_synth_build_outside_the_checkout(tmp_path
         [
             python,
             "-c",
-            "from doppel_data.landmarks import read_landmarks as r; print(len(r(None)))",
+            "from doppel_data.labels.landmarks import read_landmarks as r; print(len(r(None)))",
         ],
         cwd=work,
         capture_output=True,

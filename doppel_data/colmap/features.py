@@ -26,8 +26,8 @@ from doppel_data.colmap.database import MAX_IMAGES, Database, write_stamp
 from doppel_data.colmap.options import ColmapConfig
 from doppel_data.config import flag_name
 from doppel_data.errors import UsageError
-from doppel_data.parquet_io import atomic_path
 from doppel_data.progress import progress_bar
+from doppel_data.scene.files import atomic_path
 
 log = logging.getLogger(__name__)
 

@@ -16,12 +16,12 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 
-from doppel_data import schemas
 from doppel_data.colmap.database import Database
 from doppel_data.colmap.features import extract_missing, match_missing
 from doppel_data.colmap.options import ColmapConfig
-from doppel_data.parquet_io import write_bytes_atomic, write_table
-from doppel_data.scene import FLIP_SUFFIX, Scene, flip_id
+from doppel_data.scene import schemas
+from doppel_data.scene.files import write_bytes_atomic, write_table
+from doppel_data.scene.folder import FLIP_SUFFIX, Scene, flip_id
 
 
 def mirror(scene: Scene, image: pd.Series) -> dict[str, Any]:

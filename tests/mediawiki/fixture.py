@@ -196,8 +196,8 @@ def _add_licensed(upload: Path) -> None:
 def _add_geo(upload: Path) -> None:
     """The Geo Arch photos: the camera in their EXIF (as a phone writes it) or in a
     {{Location}} template on their page."""
-    from doppel_data.exif import gps_exif
-    from doppel_data.geo import destination
+    from doppel_data.labels.exif import gps_exif
+    from doppel_data.labels.geo import destination
 
     for n, (title, (cats, camera, how, *_)) in enumerate(GEO_FILES.items()):
         data, text = _image(500 + n), description(cats, 500 + n)

@@ -1,0 +1,134 @@
+"""The (scene, stage) units of a build: what each runs, and one result rule for both executors.
+
+A scene's stages are ``source`` (crawl, import-folder or synth), ``mine`` (mine-pairs with
+the KNN filter) and, for training scenes, ``flip``. A unit is skipped when its stage's marker
+is current (:func:`doppel_data.registry.up_to_date`: same settings, same input files), so a
+changed option or a re-mined scene redoes exactly what depends on it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+import traceback
+from pathlib import Path
+from typing import Any
+
+from doppel_data import registry
+from doppel_data.colmap.options import ColmapConfig
+from doppel_data.errors import DoppelError, UsageError
+from doppel_data.labels.landmarks import position
+from doppel_data.scene.folder import Scene
+
+log = logging.getLogger(__name__)
+
+# the build's TOML sections: [colmap] feeds every stage that fills a COLMAP database
+SECTIONS = {
+    "colmap": None,
+    "crawl": "crawl",
+    "synth": "synth",
+    "mine": "mine-pairs",
+    "flip": "flip",
+    "megadepth": "megadepth",
+    "split": "split",
+    "report": "report",
+    "matches": "matches",
+}
+COLMAP_FIELDS = tuple(f.name for f in dataclasses.fields(ColmapConfig))
+COLMAP_USERS = ("mine", "flip", "megadepth")
+# what mine-pairs fills a database with when [colmap] is silent: a build's flip says so too
+# (flip alone would read the database's stamp, and its marker then keys other settings)
+COLMAP_DEFAULTS = {
+    f.name: f.default for f in dataclasses.fields(ColmapConfig) if f.name != "device"
+}
+
+
+def section_fields(section: str) -> set[str]:
+    if section == "colmap":
+        return set(COLMAP_FIELDS)
+    stage = SECTIONS[section]
+    assert stage is not None  # colmap, the only section of no stage, is handled above
+    return {f.name for f in dataclasses.fields(registry.get(stage).config_class())}
+
+
+def colmap_settings(settings: dict[str, dict]) -> dict[str, Any]:
+    """The COLMAP settings of every scene: [colmap], which [mine] may also set (as before)."""
+    mine = settings.get("mine", {})
+    out = {**settings.get("colmap", {}), **{k: v for k, v in mine.items() if k in COLMAP_FIELDS}}
+    for section in ("flip", "megadepth"):
+        extra = sorted(set(settings.get(section, {})) & set(COLMAP_FIELDS))
+        if extra:
+            raise UsageError(
+                f"--config [{section}] {extra[0]}: COLMAP settings go in [colmap], "
+                "so that mining and mirrors are verified alike"
+            )
+    return out
+
+
+def stage_options(section: str, settings: dict[str, dict]) -> dict[str, Any]:
+    opts = dict(settings.get(section, {}))
+    if section == "flip":
+        opts.update(COLMAP_DEFAULTS)
+    if section in COLMAP_USERS:
+        opts.update(colmap_settings(settings))
+    return opts
+
+
+def source_stage(row: dict, settings: dict[str, dict]) -> tuple[str, Any]:
+    """What makes the scene: a Commons crawl, a local folder, or a synth scene."""
+    category, scene, where = row["category"], row["scene"], position(row)
+    if category.startswith("synth:"):
+        opts = {**settings.get("synth", {}), "scene": scene, "seed": int(category[6:]), **where}
+        return "synth", registry.get("synth").config_class()(**opts)
+    if category.startswith("folder:"):
+        return "import-folder", registry.get("import-folder").config_class()(
+            root=Path(category[7:]), scene=scene, **where
+        )
+    opts = {**settings.get("crawl", {}), "category": category, "scene": scene, **where}
+    return "crawl", registry.get("crawl").config_class()(**opts)
+
+
+def scene_stages(row: dict) -> list[str]:
+    """The build's names for a scene's units, in order."""
+    return ["source", "mine", "flip"] if row["split"] == "train" else ["source", "mine"]
+
+
+def unit_stage(row: dict, unit: str, settings: dict[str, dict]) -> tuple[str, Any]:
+    """The registry stage and config of one unit."""
+    if unit == "source":
+        return source_stage(row, settings)
+    name = {"mine": "mine-pairs", "flip": "flip"}[unit]
+    return name, registry.get(name).config_class()(**stage_options(unit, settings))
+
+
+def run_unit(
+    row: dict, unit: str, settings: dict[str, dict], scenes_dir: Path, gate: Any = None
+) -> dict:
+    """One stage of one scene. Never raises: the result says ok, skipped or failed (with the
+    error and, if unexpected, its traceback), so one scene's failure stops only that scene."""
+    scene = Scene(scenes_dir / row["scene"])
+    result = {"scene": row["scene"], "stage": unit}
+    try:
+        name, config = unit_stage(row, unit, settings)
+        if registry.up_to_date(name, config, scene):
+            return {**result, "status": "skipped"}
+        t = time.perf_counter()
+        log.info("%s: %s ...", row["scene"], unit)
+        if registry.get(name).kind == "source":
+            extra = {"gate": gate} if name == "crawl" else {}
+            registry.call(name, config, scenes_dir, **extra)
+        else:
+            registry.call(name, config, scene)
+    except DoppelError as e:
+        return {**result, "status": "failed", "error": str(e), "exit_code": e.exit_code}
+    except Exception as e:  # a scene's bug must not stop the others; it is reported in full
+        log.exception("%s: %s failed unexpectedly", row["scene"], unit)
+        return {
+            **result,
+            "status": "failed",
+            "error": f"{type(e).__name__}: {e}",
+            "exit_code": 1,
+            "traceback": traceback.format_exc(),
+        }
+    return {**result, "status": "ok", "seconds": round(time.perf_counter() - t, 2)}

@@ -1,0 +1,153 @@
+"""``doppel-data export``: a manifest folder in a layout that others read, ready to share.
+
+Every format (:mod:`.official`, :mod:`.hf`) also writes ``credits.csv`` and ``CREDITS.md``
+(:mod:`.credits`), ``manifest/<set>.parquet`` (the manifest's rows with ``file_a``/``file_b``,
+where each image went), ``croissant.json`` over those, and ``SHA256SUMS`` over every file.
+The export is written in a temporary folder beside ``OUT`` and renamed into place once
+complete, its marker last: a failed export leaves nothing that looks finished, and ``OUT``
+only ever holds one format.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import pandas as pd
+import pyarrow as pa
+
+from doppel_data import __version__
+from doppel_data.config import fingerprint
+from doppel_data.errors import UsageError
+from doppel_data.publish import croissant
+from doppel_data.publish.manifest import SETS, read_manifest, require_images
+from doppel_data.scene import checksums, markers, schemas
+from doppel_data.scene.files import write_table
+from doppel_data.scene.folder import MARKERS
+from doppel_data.stages.export import credits, hf, official
+from doppel_data.stages.export.common import Exported
+from doppel_data.stages.export.config import ExportConfig
+
+log = logging.getLogger(__name__)
+WRITERS = {
+    "doppelgangers": official.write,
+    "doppelgangers-plusplus": official.write,
+    "hf": hf.write,
+}
+MANIFEST = "manifest"
+MANIFEST_SCHEMA = pa.schema([*schemas.MANIFEST, ("file_a", pa.string()), ("file_b", pa.string())])
+
+
+def _settings(config: ExportConfig) -> str:
+    return fingerprint(config, keys=("format", "copy", "matches", "shard_mb"))
+
+
+def _inputs(config: ExportConfig) -> dict[str, Path]:
+    return {s: config.manifest_dir / f"{s}.parquet" for s in SETS}
+
+
+def _check_target(config: ExportConfig, out_dir: Path) -> bool:
+    """True when ``out_dir`` already holds this very export; refuse a folder that holds
+    another format or files that are not an export."""
+    marker = markers.read(out_dir, "export")
+    if marker is None and not out_dir.exists():
+        return False
+    if not out_dir.is_dir():
+        raise UsageError(f"{out_dir} is a file: choose a folder for the export")
+    if marker is None and not [p for p in out_dir.iterdir() if p.name != MARKERS]:
+        return False  # empty, or only the lock this run holds
+    if marker is None:
+        raise UsageError(
+            f"{out_dir} holds files that are not a doppel-data export: "
+            "choose an empty or new folder"
+        )
+    held = marker.get("summary", {}).get("format")
+    if held != config.format:
+        raise UsageError(
+            f"{out_dir} holds a --format {held} export: choose another folder "
+            f"for --format {config.format}"
+        )
+    return markers.is_current(out_dir, "export", settings=_settings(config), inputs=_inputs(config))
+
+
+@contextmanager
+def _staging(out_dir: Path) -> Iterator[Path]:
+    """A temporary folder beside ``out_dir``, renamed over it when the block completes."""
+    tmp = out_dir.parent / f".{out_dir.name}.partial-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    old = out_dir.parent / f".{out_dir.name}.old-{os.getpid()}"
+    if out_dir.exists():
+        out_dir.rename(old)
+    tmp.rename(out_dir)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def _write_manifests(out: Path, manifests: dict[str, pd.DataFrame], done: Exported) -> None:
+    (out / MANIFEST).mkdir()
+    for s, df in manifests.items():
+        rows = df[list(schemas.MANIFEST.names)].assign(
+            file_a=done.files[s][0], file_b=done.files[s][1]
+        )
+        table = pa.Table.from_pandas(rows, schema=MANIFEST_SCHEMA, preserve_index=False)
+        write_table(table, out / MANIFEST / f"{s}.parquet")
+
+
+def _croissant(config: ExportConfig, out: Path, done: Exported) -> None:
+    card = json.loads((config.manifest_dir / "card.json").read_text())
+    meta = card.get("publish", {})
+    licenses = {str(r["license"]) for r in done.credited.values() if r["license"]}
+    metadata = croissant.describe(
+        out,
+        {s: f"{MANIFEST}/{s}.parquet" for s in SETS},
+        name=meta.get("name") or config.manifest_dir.resolve().name,
+        description=meta.get("description") or croissant.DESCRIPTION,
+        licenses=licenses,
+        creators=meta.get("creators", []),
+        version=__version__,
+        extra_files=["credits.csv"],
+    )
+    croissant.write(out, metadata)
+
+
+def run(config: ExportConfig, out_dir: Path) -> Path:
+    """Write the export to ``out_dir`` (replacing an older one of the same format)."""
+    missing = [s for s in SETS if not (config.manifest_dir / f"{s}.parquet").is_file()]
+    if missing:
+        raise UsageError(f"{config.manifest_dir}: no {missing[0]}.parquet; run `doppel-data split`")
+    if _check_target(config, out_dir):
+        log.info("%s: already exported with these settings", out_dir)
+        return out_dir
+    manifests = {s: read_manifest(config.manifest_dir, s) for s in SETS}  # all checked first
+    require_images(config.manifest_dir, manifests)  # before anything is written
+    with _staging(out_dir) as tmp:
+        done = WRITERS[config.format](config, manifests, tmp)
+        _write_manifests(tmp, manifests, done)
+        credits.write(tmp, list(done.credited.values()))
+        _croissant(config, tmp, done)
+        checksums.write(tmp, checksums.files_under(tmp, skip=(checksums.FILE, f"{MARKERS}/")))
+        summary = {
+            "format": config.format,
+            "images": len(done.credited),
+            "pairs": {s: len(df) for s, df in manifests.items()},
+        }
+        markers.write(
+            tmp, "export", settings=_settings(config), inputs=_inputs(config), summary=summary
+        )
+    unknown = sum(1 for r in done.credited.values() if not r["license"])
+    log.info(
+        "credits.csv: %s image files (%d without a license recorded)",
+        f"{len(done.credited):,}",
+        unknown,
+    )
+    return out_dir

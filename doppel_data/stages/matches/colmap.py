@@ -1,0 +1,65 @@
+"""The COLMAP matcher: a scene's own SIFT matches, in the official frame, no weights.
+
+Every raw match of the pair in the scene's database is written; ``conf`` is 1.0 for the ones
+geometric verification kept and 0.5 for the others, so that the official loader's threshold
+(conf > 0.8) and its fundamental-matrix RANSAC see exactly what COLMAP verified.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from PIL import Image
+
+from doppel_data.colmap.database import Database
+from doppel_data.config import digest
+from doppel_data.stages.matches.base import scene_file
+from doppel_data.stages.matches.config import MatchesConfig
+from doppel_data.stages.matches.frame import to_frame
+
+VERIFIED, RAW = 1.0, 0.5
+
+
+def fingerprint(database: Path) -> str:
+    """What decides the matches: the settings stamp of the scene's database."""
+    return digest({"matcher": "colmap", "stamp": Database(database).stamp()})
+
+
+def match(database: Path, scene_dir: Path, name_a: str, name_b: str) -> dict[str, np.ndarray]:
+    """The pair's matches (empty arrays when it was never matched)."""
+    found = Database(database).match_points(name_a, name_b)
+    if found is None:
+        empty = np.zeros((0, 2), np.float32)
+        return {"kpt0": empty, "kpt1": empty, "conf": np.zeros(0, np.float32)}
+    pa, pb, verified = found
+    with Image.open(scene_dir / name_a) as ia, Image.open(scene_dir / name_b) as ib:
+        (wa, ha), (wb, hb) = ia.size, ib.size
+    conf = np.where(verified, VERIFIED, RAW).astype(np.float32)
+    return {"kpt0": to_frame(pa, wa, ha), "kpt1": to_frame(pb, wb, hb), "conf": conf}
+
+
+class ColmapMatcher:
+    name = "colmap"
+    batch = 1
+
+    def __init__(self, config: MatchesConfig) -> None:
+        self.manifest_dir = config.manifest_dir
+        self._stamps: dict[Path, str] = {}
+
+    def fingerprint(self, path_a: str) -> str:
+        db = scene_file(self.manifest_dir, path_a)[0] / "colmap" / "database.db"
+        if db not in self._stamps:
+            self._stamps[db] = fingerprint(db)
+        return self._stamps[db]
+
+    def match(self, rows: pd.DataFrame) -> list[dict[str, np.ndarray]]:
+        out = []
+        for a, b in zip(rows["path_a"], rows["path_b"], strict=True):
+            (scene, name_a), (_, name_b) = (
+                scene_file(self.manifest_dir, a),
+                scene_file(self.manifest_dir, b),
+            )
+            out.append(match(scene / "colmap" / "database.db", scene, name_a, name_b))
+        return out

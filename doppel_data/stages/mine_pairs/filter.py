@@ -1,0 +1,24 @@
+"""``doppel-data filter``: the KNN mislabel filter again, alone, on a mined scene."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from doppel_data import registry
+from doppel_data.errors import UsageError
+from doppel_data.scene.folder import Scene
+from doppel_data.stages.mine_pairs.config import FilterConfig
+from doppel_data.stages.mine_pairs.knn import write_suspicious
+
+
+def run(config: FilterConfig, scene: Scene | Path) -> Path:
+    """Judge every labelled image of a mined scene; returns ``suspicious.parquet``."""
+    scene = Scene.of(scene)
+    if not scene.pairs.exists():
+        raise UsageError(
+            f"{scene.pairs} is missing: run `doppel-data mine-pairs {scene.root}` first"
+        )
+    pairs = scene.read_pair_graph()  # four columns, as arrow: no 10M Python strings
+    votes = write_suspicious(config, scene, pairs)
+    registry.complete("filter", config, scene, {"flagged": int(votes["flagged"].sum())})
+    return scene.suspicious

@@ -1,0 +1,202 @@
+"""The KNN mislabel filter of the Doppelgangers supplement: the one writer of
+``suspicious.parquet`` (mine-pairs runs it after matching, ``doppel-data filter`` alone).
+
+A(i, j) = verified matches between images i and j; rows scaled to unit length; similarity =
+dot product of rows (cosine). An image is flagged when, among its K most similar labelled
+images (similarity > 0), fewer than ``min_agreement`` carry its label, given at least
+``min_neighbours`` of them. Images filed under the wrong direction match the other facade's
+photos best, so their neighbours out-vote their label.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any, TypeAlias
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.compute as pc
+import scipy.sparse as sp
+
+from doppel_data.labels import decisions
+from doppel_data.progress import progress_bar
+from doppel_data.scene import schemas
+from doppel_data.scene.files import write_table
+from doppel_data.scene.folder import Scene
+from doppel_data.stages.mine_pairs.config import FilterConfig
+
+log = logging.getLogger(__name__)
+
+
+ROW_BLOCK = 8192  # rows of A·Aᵀ a call: progress shows, and memory stays O(block + N·k)
+TIE_SLACK = 4  # extra neighbours fetched so that ties at the k-th place break by index
+
+
+def _neighbours(adj: sp.csr_matrix, n: int, knn_k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of each row's nearest rows by cosine, and which of them vote.
+
+    Only images that share a matched neighbour have a similarity above 0, so the product of
+    the row-normalised adjacency with its transpose, sparse and cut to its top entries per
+    row as it is computed, finds them without an N x N matrix.
+    """
+    width = min(knn_k, max(n - 1, 0))
+    if n < 2 or adj.nnz == 0:
+        return np.zeros((n, width), int), np.zeros((n, width), bool)
+    from sparse_dot_topn import sp_matmul_topn  # compiled; only when needed
+
+    # adj is symmetric: scaling its rows gives the unit rows, scaling its columns their transpose
+    counts = np.diff(adj.indptr)
+    nonempty = counts > 0
+    squares = np.zeros(n)  # each row's sum of squares, without a copy of A
+    squares[nonempty] = np.add.reduceat(adj.data**2, adj.indptr[:-1][nonempty])
+    norms = np.sqrt(squares)
+    inverse = 1 / np.where(norms > 0, norms, 1)
+    rows = np.repeat(np.arange(n), counts)
+    unit = sp.csr_matrix((adj.data * inverse[rows], adj.indices, adj.indptr), shape=adj.shape)
+    unit_t = sp.csr_matrix((adj.data * inverse[adj.indices], adj.indices, adj.indptr), adj.shape)
+    fetch = min(knn_k + 1 + TIE_SLACK, n)
+    idx = np.zeros((n, width), np.int64)
+    keep = np.zeros((n, width), bool)
+    with progress_bar("KNN filter", total=n, unit="images") as advance:
+        for start in range(0, n, ROW_BLOCK):
+            stop = min(start + ROW_BLOCK, n)
+            top = sp_matmul_topn(unit[start:stop], unit_t, top_n=fetch, n_threads=_threads())
+            idx[start:stop], keep[start:stop] = _top_rows(top, start, width)
+            advance(stop - start)
+    return idx, keep
+
+
+def _top_rows(top: sp.csr_matrix, start: int, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ``width`` most similar other rows of each row, most similar first, ties by index."""
+    rows = np.repeat(np.arange(top.shape[0]), np.diff(top.indptr))
+    cols, sims = top.indices.astype(np.int64), top.data
+    ok = (cols != rows + start) & (sims > 1e-9)  # not itself; similarity > 0
+    rows, cols, sims = rows[ok], cols[ok], sims[ok]
+    order = np.lexsort((cols, -np.round(sims, 9), rows))  # sums in another order: equal
+    rows, cols = rows[order], cols[order]
+    first = np.searchsorted(rows, np.arange(top.shape[0]))
+    rank = np.arange(len(rows)) - first[rows]
+    take = rank < width
+    idx = np.zeros((top.shape[0], width), np.int64)
+    keep = np.zeros((top.shape[0], width), bool)
+    idx[rows[take], rank[take]] = cols[take]
+    keep[rows[take], rank[take]] = True
+    return idx, keep
+
+
+def _threads() -> int:
+    """The cores this process may use: OMP_NUM_THREADS where set (Ray sets it to a task's
+    CPUs), else the CPU affinity."""
+    if os.environ.get("OMP_NUM_THREADS", "").isdigit():
+        return max(1, int(os.environ["OMP_NUM_THREADS"]))
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+Pairs: TypeAlias = Any  # a DataFrame (mine-pairs) or an arrow table (the filter)
+
+
+def _column(pairs: Pairs, name: str) -> pa.ChunkedArray:
+    if isinstance(pairs, pa.Table):
+        return pairs.column(name)
+    return pa.chunked_array([pa.array(pairs[name])])
+
+
+def _positions(column: pa.ChunkedArray, image_ids: pa.Array) -> np.ndarray:
+    """Each value's index in ``image_ids`` (-1 when absent): arrow hashes ten million ids of
+    an arrow column in about a second (a dictionary-encoded read, or a pandas column of
+    Python strings, costs more than that)."""
+    found = pc.index_in(column.cast(pa.string()), value_set=image_ids)
+    return found.fill_null(-1).to_numpy().astype(np.int64)
+
+
+def _numbers(pairs: Pairs, name: str, dtype: type) -> np.ndarray:
+    column = _column(pairs, name)
+    return column.to_numpy().astype(dtype) if column.num_chunks else np.zeros(0, dtype)
+
+
+def edges(image_ids: list[str], pairs: Pairs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Both images' positions in ``image_ids`` of every pair (-1: not a judged image), and
+    its weight: its verified matches, 0 for a pair that did not verify."""
+    values = pa.array(image_ids, pa.string())
+    with ThreadPoolExecutor(2) as pool:  # arrow hashes without the GIL: both sides at once
+        a, b = pool.map(
+            lambda side: _positions(_column(pairs, side), values), ("image_a", "image_b")
+        )
+    w = np.where(_numbers(pairs, "verified", bool), _numbers(pairs, "n_inliers", float), 0.0)
+    return a, b, w
+
+
+def knn_votes(
+    image_ids: list[str],
+    directions: list[str],
+    pairs: Pairs,
+    config: FilterConfig,
+    graph: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+) -> pd.DataFrame:
+    """One row per image: its neighbours' labels, the share that agree, and the verdict
+    (``graph``: :func:`edges` of ``pairs``, when the caller has them already)."""
+    n = len(image_ids)
+    a, b, w = graph if graph is not None else edges(image_ids, pairs)
+    ok = (a >= 0) & (b >= 0) & (w > 0)
+    a, b, w = a[ok], b[ok], w[ok]
+    adj = sp.coo_matrix((np.r_[w, w], (np.r_[a, b], np.r_[b, a])), shape=(n, n)).tocsr()
+    labels = np.asarray(directions, dtype=object)
+    idx, keep = _neighbours(adj, n, config.knn_k)
+    same = keep & (labels[idx] == labels[:, None]) if idx.size else keep
+    votes = keep.sum(axis=1)
+    agreement = np.where(votes > 0, same.sum(axis=1) / np.maximum(votes, 1), np.nan)
+    ids = np.asarray(image_ids, dtype=object)
+    return pd.DataFrame(
+        {
+            "image_id": image_ids,
+            "direction": directions,
+            "neighbour_directions": _lists(labels, idx, keep),
+            "neighbours": _lists(ids, idx, keep),
+            "agreement": agreement,
+            "flagged": (votes >= config.min_neighbours) & (agreement < config.min_agreement),
+        }
+    )
+
+
+def _lists(values: np.ndarray, idx: np.ndarray, keep: np.ndarray) -> np.ndarray:
+    """Row i: ``values`` of its voting neighbours, in order (arrays, made in one pass)."""
+    offsets = np.r_[0, np.cumsum(keep.sum(axis=1))]
+    flat = values[idx[keep]] if keep.size else values[:0]
+    out = np.empty(len(keep), dtype=object)
+    out[:] = np.split(np.asarray(flat, dtype=object), offsets[1:-1]) if len(keep) else []
+    return out
+
+
+def write_suspicious(config: FilterConfig, scene: Scene, pairs: Pairs) -> pd.DataFrame:
+    """Judge every labelled image of the scene on its mined pairs; write the votes."""
+    review = decisions.read(scene)
+    images = decisions.apply_images(scene.read_images(), review)
+    images = images[(images["status"] == "ok") & images["direction"].notna()]
+    images = images.drop_duplicates("local_path")
+    ids = images["image_id"].tolist()
+    graph = edges(ids, pairs)
+    votes = knn_votes(ids, images["direction"].tolist(), pairs, config, graph)
+    votes.loc[votes["image_id"].isin(review.kept), "flagged"] = False  # a person looked
+    sure = votes["flagged"] & votes["image_id"].isin(scene.confirmed())
+    if sure.any():  # category and geometry agree: out-voted by look-alikes, not wrong
+        log.info(
+            "kept %d images the filter would flag: category and geometry agree", int(sure.sum())
+        )
+        votes.loc[sure, "flagged"] = False
+    votes["kept_by_geometry"] = sure
+    table = pa.Table.from_pandas(votes, schema=schemas.SUSPICIOUS, preserve_index=False)
+    write_table(table, scene.suspicious)
+    flagged = np.append(votes["flagged"].to_numpy(bool), False)  # position -1: not judged
+    touching = int((flagged[graph[0]] | flagged[graph[1]]).sum())
+    bad = int(flagged.sum())
+    log.info(
+        "flagged %d/%d images; %s/%s pairs suspicious",
+        bad,
+        len(votes),
+        f"{touching:,}",
+        f"{len(pairs):,}",
+    )
+    return votes

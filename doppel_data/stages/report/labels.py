@@ -1,0 +1,79 @@
+"""Where each scene's labels came from: categories, geometry, both, conflicts, decisions."""
+
+from __future__ import annotations
+
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+import pyarrow.parquet as pq
+
+from doppel_data.labels import decisions
+from doppel_data.scene.folder import Scene, source_id
+
+SOURCES = ("category", "geometry", "both", "conflict", "review")
+
+
+def scene_labels(scene: Scene) -> dict[str, Any] | None:
+    """Counts by label_source (a conflict a review settled counts as review), the agreement
+    of geometry with the categories where both exist (a measured error rate of the category
+    labels) and why geometry left photos unlabelled; None for a scene without geometry."""
+    images = scene.label_sources().reset_index()
+    images = images[images["status"] == "ok"].drop_duplicates("image_id")
+    if images["camera_lat"].isna().all() and images["geo_reason"].isna().all():
+        return None  # geometry was off (no landmark position)
+    source = images["label_source"].copy()
+    settled = images["image_id"].isin(decisions.read(scene).moved) & (source == "conflict")
+    source[settled] = "review"
+    counts = {k: int((source == k).sum()) for k in SOURCES}
+    judged = counts["both"] + counts["conflict"] + counts["review"]
+    reasons = Counter(images.loc[images["label_source"].isna(), "geo_reason"].dropna())
+    flagged, kept = _votes(scene)
+    return {
+        **counts,
+        "images": len(images),
+        "agreement": round(counts["both"] / judged, 4) if judged else None,
+        "unlabelled": dict(reasons.most_common()),
+        "flagged": len(flagged),
+        "kept_by_geometry": sorted(kept),
+    }
+
+
+def _votes(scene: Scene) -> tuple[set[str], set[str]]:
+    """The filter's flagged images, and those it out-voted that geometry kept."""
+    if not scene.suspicious.is_file():
+        return set(), set()
+    names = pq.read_schema(scene.suspicious).names
+    cols = [c for c in ("image_id", "flagged", "kept_by_geometry") if c in names]
+    votes = pq.read_table(scene.suspicious, columns=cols).to_pandas()
+    kept = votes["kept_by_geometry"] if "kept_by_geometry" in votes else votes["flagged"] & False
+    return set(votes.loc[votes["flagged"], "image_id"]), set(votes.loc[kept, "image_id"])
+
+
+def labels(
+    data_root: Path, scenes: list[str], sets: dict[str, pd.DataFrame]
+) -> dict[str, dict[str, Any]]:
+    """Per scene with geometry: :func:`scene_labels`, and the pairs of the sets that geometry's
+    agreement kept (the filter would have left them out)."""
+    out = {}
+    for name in scenes:
+        found = scene_labels(Scene(data_root / "scenes" / name))
+        if found is None:
+            continue
+        kept = set(found.pop("kept_by_geometry"))
+        found["kept_by_geometry"] = len(kept)
+        found["pairs_kept"] = {
+            s: int(
+                (
+                    df["scene"].eq(name)
+                    & (
+                        df["image_a"].map(source_id).isin(kept)
+                        | df["image_b"].map(source_id).isin(kept)
+                    )
+                ).sum()
+            )
+            for s, df in sets.items()
+        }
+        out[name] = found
+    return out

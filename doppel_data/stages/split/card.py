@@ -1,0 +1,146 @@
+"""``card.json`` and the README dataset card of a manifest folder."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+import pyarrow.compute as pc
+
+from doppel_data.labels import decisions
+from doppel_data.publish import croissant
+from doppel_data.scene.files import write_bytes_atomic, write_json
+from doppel_data.scene.folder import Scene
+
+PAPER = {"test": 4660, "train": 73_000, "train_flip": 92_000, "train_megadepth": 57_000}
+
+
+def _hash_inputs(config) -> dict[str, str]:
+    """sha1 of every input file the split read, by path relative to its root."""
+    out = {}
+    roots = {"scenes": config.scenes, "megadepth": config.megadepth}
+    for name, root in roots.items():
+        if root is None:
+            continue
+        # suspicious.parquet: the filter's votes decide which pairs split leaves out
+        patterns = (
+            "*/pairs.parquet",
+            "*/flip/pairs.parquet",
+            "*/suspicious.parquet",
+            "*/review.parquet",
+        )
+        for path in (p for pattern in patterns for p in sorted(root.glob(pattern))):
+            out[f"{name}/{path.relative_to(root)}"] = hashlib.sha1(path.read_bytes()).hexdigest()
+    out["landmarks"] = hashlib.sha1(config.landmarks.read_bytes()).hexdigest()
+    return out
+
+
+def review_counts(scenes_dir: Path) -> dict[str, Any]:
+    """What people's reviews changed, per scene with a review.parquet and in total."""
+    per_scene: dict[str, dict[str, int]] = {}
+    for folder in sorted(p for p in scenes_dir.iterdir() if (p / "review.parquet").is_file()):
+        per_scene[folder.name] = decisions.read(Scene(folder)).counts()
+    total = {k: sum(c[k] for c in per_scene.values()) for k in decisions.Reviews().counts()}
+    return {"total": total, "per_scene": per_scene}
+
+
+def publish_fields(config, out_dir: Path) -> dict[str, Any]:
+    """What the Croissant and Hugging Face cards say of the dataset (exports read it here)."""
+    creators = [c.strip() for c in config.creator.split(",") if c.strip()]
+    return {
+        "name": config.name or out_dir.resolve().name,
+        "creators": creators,
+        "description": croissant.DESCRIPTION,
+    }
+
+
+def _counts(table: pa.Table) -> dict[str, Any]:
+    per_scene = pc.value_counts(table["scene"]).to_pylist()
+    return {
+        "pairs": len(table),
+        "positives": pc.sum(pc.equal(table["label"], 1)).as_py() or 0,
+        "negatives": pc.sum(pc.equal(table["label"], 0)).as_py() or 0,
+        "scenes": len(per_scene),
+        "per_scene": {
+            r["values"]: r["counts"] for r in sorted(per_scene, key=lambda r: r["values"])
+        },
+    }
+
+
+def write_card(
+    out_dir: Path, tables: dict[str, pa.Table], config, version: str, licenses: dict[str, Any]
+) -> None:
+    counts = {s: _counts(table) for s, table in tables.items()}
+    params = {
+        k: str(v) if isinstance(v, Path) else v for k, v in dataclasses.asdict(config).items()
+    }
+    review = review_counts(config.scenes)
+    publish = publish_fields(config, out_dir)
+    card = {
+        "version": version,
+        "counts": counts,
+        "parameters": params,
+        "seed": config.seed,
+        "dataset_root": "data",
+        "inputs": _hash_inputs(config),
+        "review": review,
+        "licenses": licenses,
+        "publish": publish,
+    }
+    write_json(out_dir / "card.json", card)
+    metadata = croissant.describe(
+        out_dir,
+        {s: f"{s}.parquet" for s in tables},
+        name=publish["name"],
+        description=publish["description"],
+        licenses=licenses["images_by_license"],
+        creators=publish["creators"],
+        version=version,
+    )
+    croissant.write(out_dir, metadata)
+    lines = [
+        "# Doppelgangers-style pair dataset",
+        "",
+        f"Made by doppel-data {version} (`doppel-data split`, seed {config.seed}).",
+        "",
+        "| set | pairs | positives | negatives | scenes | paper (about) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for s, c in counts.items():
+        lines.append(
+            f"| {s} | {c['pairs']:,} | {c['positives']:,} | {c['negatives']:,} | "
+            f"{c['scenes']} | {PAPER[s]:,} |"
+        )
+    lines += [
+        "",
+        "Files: `train.parquet` (natural pairs of training scenes with natural negatives),",
+        "`train_flip.parquet` (mirrored negatives of every training scene and the positives",
+        "they were made from), `train_megadepth.parquet`, `test.parquet` (natural pairs only,",
+        "balanced per scene). Image paths are relative to `data/` in this folder.",
+        "Every image keeps its license, author and source URL in its scene's `images.parquet`.",
+        "Read them with `doppel_data.read_manifest(folder, set)`; `croissant.json` describes",
+        'them in MLCommons Croissant (`mlcroissant.Dataset(jsonld="croissant.json")`).',
+        "",
+        "Changed by review (`doppel-data review`): "
+        + ", ".join(f"{v:,} {k.replace('_', ' ')}" for k, v in review["total"].items())
+        + ".",
+    ]
+    lines += [
+        "",
+        f"Licenses (allowed: {', '.join(licenses['allowed'])}):",
+        "",
+        "| license | images |",
+        "|---|---|",
+    ]
+    lines += [f"| {k} | {v:,} |" for k, v in licenses["images_by_license"].items()]
+    if licenses["refused"]:
+        lines += [
+            "",
+            "Left out by the license rule: "
+            + ", ".join(f"{v:,} ({k})" for k, v in licenses["refused"].items())
+            + ".",
+        ]
+    write_bytes_atomic(out_dir / "README.md", ("\n".join(lines) + "\n").encode())

@@ -1,0 +1,111 @@
+"""Refuse manifests that leak: a test scene or a test photo seen in training.
+
+Commons files the same photo under several categories, often resized or recompressed, so
+photos are compared by sha1 and by a 64-bit dHash (``--phash-threshold`` bits). Hashes are
+cached by sha1 in ``<scenes>/phash.parquet``.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.compute as pc
+
+from doppel_data.errors import UsageError
+from doppel_data.progress import progress_bar
+from doppel_data.scene.files import write_table
+from doppel_data.scene.folder import parse_manifest_path
+from doppel_data.stages.split.phash import close_pairs, dhash
+
+log = logging.getLogger(__name__)
+
+TRAIN_SETS = ("train", "train_flip", "train_megadepth")
+
+
+def check(tables: dict[str, pa.Table], config, roots: dict[str, Path | None]) -> None:
+    test = tables["test"]
+    train = pa.concat_tables([tables[s] for s in TRAIN_SETS])
+    both = sorted(
+        set(pc.unique(test["scene"]).to_pylist()) & set(pc.unique(train["scene"]).to_pylist())
+    )
+    if both:
+        raise UsageError(f"test scene {both[0]} also appears in a training set")
+    test_img, train_img = _images(test), _images(train)
+    same = sorted(set(test_img["sha1"]) & set(train_img["sha1"]))
+    if same:
+        a = test_img[test_img["sha1"] == same[0]].iloc[0]
+        b = train_img[train_img["sha1"] == same[0]].iloc[0]
+        raise UsageError(
+            f"the same file is in test ({a['path']}) and train ({b['path']}): sha1 {same[0]}"
+        )
+    if test_img.empty or train_img.empty:
+        return
+    hashes = phashes(pd.concat([test_img, train_img]), roots)
+    ta, tb = test_img["sha1"].map(hashes).to_numpy(), train_img["sha1"].map(hashes).to_numpy()
+    close = close_pairs(ta, tb, config.phash_threshold)
+    if close:
+        i, j, d = close[0]
+        raise UsageError(
+            f"test image {test_img['path'].iloc[i]} and train image {train_img['path'].iloc[j]} "
+            f"look like the same photo (dHash distance {d} <= --phash-threshold "
+            f"{config.phash_threshold}); drop one of them or raise the threshold"
+        )
+    log.info(
+        "no leakage: %s test and %s train images, no shared sha1, no dHash within %d bits",
+        f"{len(test_img):,}",
+        f"{len(train_img):,}",
+        config.phash_threshold,
+    )
+
+
+def _images(pairs: pa.Table) -> pd.DataFrame:
+    """Each distinct photo of the pairs (by sha1) with the first path it has there."""
+    sha1 = pa.concat_arrays(pairs["sha1_a"].chunks + pairs["sha1_b"].chunks)
+    path = pa.chunked_array(pairs["path_a"].chunks + pairs["path_b"].chunks, pa.string())
+    # codes are numbered in order of first appearance: a row is a first one when its code
+    # exceeds every code before it
+    codes = pc.dictionary_encode(sha1, null_encoding="encode").indices
+    index = codes.to_numpy(zero_copy_only=False).astype(np.int64)
+    before = np.maximum.accumulate(np.concatenate([[-1], index[:-1]]))
+    first = np.flatnonzero(index > before)
+    return pd.DataFrame(
+        {"sha1": sha1.take(first).to_pylist(), "path": path.take(first).to_pylist()}
+    )
+
+
+def phashes(images: pd.DataFrame, roots: dict[str, Path | None]) -> dict[str, np.uint64]:
+    """sha1 -> dHash, from the cache or the files (paths start with their root's name)."""
+    scenes = roots["scenes"]
+    assert scenes is not None  # split always has its scenes folder
+    cache_path = scenes / "phash.parquet"
+    cache = {}
+    if cache_path.is_file():
+        try:
+            df = pd.read_parquet(cache_path)
+        except (pa.ArrowException, OSError, ValueError):
+            df = pd.DataFrame({"sha1": [], "dhash": []})  # a cache: rebuilt when unreadable
+        cache = dict(zip(df["sha1"], df["dhash"].astype(np.uint64), strict=True))
+    todo = images[[s not in cache for s in images["sha1"]]].drop_duplicates("sha1")
+    with progress_bar("hashing images", total=len(todo)) as advance:
+        for sha1, path in zip(todo["sha1"], todo["path"], strict=True):
+            root, scene, local = parse_manifest_path(path)
+            base = roots[root]
+            assert base is not None  # parse_manifest_path only names roots the split has
+            file = base / scene / local
+            try:
+                cache[sha1] = np.uint64(dhash(file))
+            except (OSError, ValueError) as e:
+                todo_msg = f"fix or remove it and mine {base / scene} again"
+                raise UsageError(
+                    f"{file}: can't be decoded for the leakage check ({e}); {todo_msg}"
+                ) from None
+            advance(1)
+    if len(todo):
+        table = pa.table({"sha1": list(cache), "dhash": np.array(list(cache.values()), np.uint64)})
+        write_table(table, cache_path)
+        log.info("hashed %d images (cache: %s)", len(todo), cache_path)
+    return cache

@@ -1,0 +1,350 @@
+"""HTTP with the manners Wikimedia asks for, shared by every stage that talks to a server.
+
+- a User-Agent that names the tool and a contact;
+- one API request at a time, at most ``max_downloads`` downloads at once;
+- ``Retry-After`` honoured on 429, 503 and maxlag errors, and it pauses every thread;
+- exponential backoff with jitter on 5xx and connection errors, bounded retries;
+- a timeout on every request; redirects followed only to hosts the API named, same scheme.
+
+``DOPPEL_DATA_SLEEP_SCALE`` (a float, default 1) scales every wait; tests set it low.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import email.utils
+import logging
+import os
+import random
+import socket
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager
+from dataclasses import dataclass
+from typing import Any, Protocol
+from urllib.parse import urljoin, urlsplit
+
+import requests
+from requests.__version__ import __version__ as requests_version
+
+from doppel_data import __version__
+from doppel_data.errors import RemoteError, UsageError
+
+log = logging.getLogger(__name__)
+
+WIKIMEDIA_DOMAINS = (
+    "wikimedia.org",
+    "wikipedia.org",
+    "wikidata.org",
+    "wiktionary.org",
+    "wikibooks.org",
+    "wikiquote.org",
+    "wikisource.org",
+    "wikivoyage.org",
+    "wikinews.org",
+    "mediawiki.org",
+)
+MAX_REDIRECTS = 5
+
+
+def is_wikimedia(url: str) -> bool:
+    host = (urlsplit(url).hostname or "").lower()
+    return any(host == d or host.endswith("." + d) for d in WIKIMEDIA_DOMAINS)
+
+
+def user_agent(contact: str | None) -> str:
+    """The User-Agent of the Wikimedia policy: tool/version (contact) library/version."""
+    who = f" ({contact})" if contact else ""
+    return f"doppel-data/{__version__}{who} requests/{requests_version}"
+
+
+@dataclass(kw_only=True)
+class Politeness:
+    """How hard we may push a server."""
+
+    contact: str | None = None
+    timeout_s: float = 30.0
+    max_retries: int = 5
+    backoff_s: float = 1.0
+    backoff_max_s: float = 60.0
+    max_downloads: int = 2
+
+
+class Gate(Protocol):
+    """Politeness permits, keyed by host: one API request at a time and at most
+    ``max_downloads`` downloads to a host, and a pause (Retry-After) that holds every request
+    to it. :class:`LocalGate` serves the threads of one process or, over a multiprocessing
+    manager, a local pool; a Ray build passes a gate backed by one actor. All of them count
+    with :class:`Permits`, so local and cluster builds obey the same limits."""
+
+    def api(self, host: str) -> AbstractContextManager[None]: ...
+
+    def download(self, host: str) -> AbstractContextManager[None]: ...
+
+    def pause(self, host: str, seconds: float) -> None: ...
+
+    def pause_left(self, host: str) -> float: ...
+
+
+class Permits:
+    """The counting behind every gate: permits per (kind, host), pauses per host, peaks."""
+
+    def __init__(self, max_downloads: int) -> None:
+        self.limits = {"api": 1, "download": max_downloads}
+        self._held: dict[tuple[str, str], int] = {}
+        self._pauses: dict[str, float] = {}
+        self._peak: dict[str, int] = {"api": 0, "downloads": 0}
+        self._cond = threading.Condition()
+
+    def acquire(self, kind: str, host: str, timeout: float) -> bool:
+        """Take a permit, waiting at most ``timeout`` seconds; False when none came free."""
+        key = (kind, host)
+        with self._cond:
+            ok = self._cond.wait_for(
+                lambda: self._held.get(key, 0) < self.limits[kind], timeout=timeout
+            )
+            if ok:
+                self._held[key] = self._held.get(key, 0) + 1
+                name = "api" if kind == "api" else "downloads"
+                self._peak[name] = max(self._peak[name], self._held[key])
+            return ok
+
+    def release(self, kind: str, host: str) -> None:
+        with self._cond:
+            self._held[(kind, host)] -= 1
+            self._cond.notify_all()
+
+    def pause(self, host: str, seconds: float) -> None:
+        with self._cond:
+            self._pauses[host] = max(self._pauses.get(host, 0.0), time.time() + seconds)
+
+    def pause_left(self, host: str) -> float:
+        with self._cond:
+            return self._pauses.get(host, 0.0) - time.time()
+
+    def stats(self) -> dict[str, int]:
+        """The most permits of each kind held at once for one host."""
+        with self._cond:
+            return dict(self._peak)
+
+
+class LocalGate:
+    """A :class:`Gate` over a :class:`Permits`: in this process, or a manager's proxy of one
+    shared by a local pool's processes, or a Ray actor's handle (see doppel_data.stages.build)."""
+
+    def __init__(self, permits: Any, *, wait_s: float = 1.0) -> None:
+        self.permits = permits
+        self.wait_s = wait_s
+
+    @classmethod
+    def for_threads(cls, max_downloads: int) -> LocalGate:
+        return cls(Permits(max_downloads))
+
+    @contextlib.contextmanager
+    def _permit(self, kind: str, host: str) -> Iterator[None]:
+        while not self.permits.acquire(kind, host, self.wait_s):
+            pass
+        try:
+            yield
+        finally:
+            self.permits.release(kind, host)
+
+    def api(self, host: str) -> AbstractContextManager[None]:
+        return self._permit("api", host)
+
+    def download(self, host: str) -> AbstractContextManager[None]:
+        return self._permit("download", host)
+
+    def pause(self, host: str, seconds: float) -> None:
+        self.permits.pause(host, seconds)
+
+    def pause_left(self, host: str) -> float:
+        return float(self.permits.pause_left(host))
+
+
+class TransientError(Exception):
+    """A failure worth another try (connection dropped, body truncated, 5xx)."""
+
+
+def parse_retry_after(value: str | None, default: float) -> float:
+    """Seconds to wait from a Retry-After header (seconds or an HTTP date)."""
+    if not value:
+        return default
+    try:
+        return max(0.0, float(value))
+    except ValueError:
+        pass
+    try:
+        when = email.utils.parsedate_to_datetime(value)
+    except (TypeError, ValueError):
+        return default
+    return max(0.0, when.timestamp() - time.time())
+
+
+class PoliteClient:
+    """A requests session that every thread of a crawl shares."""
+
+    def __init__(
+        self,
+        politeness: Politeness,
+        *,
+        allowed_hosts: set[str],
+        sleep: Callable[[float], None] = time.sleep,
+        gate: Gate | None = None,
+    ) -> None:
+        self.politeness = politeness
+        self.allowed_hosts = {h.lower() for h in allowed_hosts}
+        self.scale = float(os.environ.get("DOPPEL_DATA_SLEEP_SCALE", "1"))
+        self._sleep = sleep
+        self._session = requests.Session()
+        adapter = requests.adapters.HTTPAdapter(pool_maxsize=max(4, politeness.max_downloads))
+        self._session.mount("http://", adapter)
+        self._session.mount("https://", adapter)
+        self._session.headers["User-Agent"] = user_agent(politeness.contact)
+        self.gate: Gate = gate or LocalGate.for_threads(politeness.max_downloads)
+        self.requests_sent = 0
+
+    def allow_host(self, url: str) -> None:
+        """Let redirects reach the host of a URL the API returned (the upload host)."""
+        host = urlsplit(url).hostname
+        if host:
+            self.allowed_hosts.add(host.lower())
+
+    def pause(self, seconds: float, why: str, url: str = "") -> None:
+        """Hold every request to that host for ``seconds`` (already scaled)."""
+        self.gate.pause(urlsplit(url).hostname or "", seconds)
+        log.warning("pausing all requests for %.1f s: %s", seconds, why)
+
+    def _wait_pause(self, url: str) -> None:
+        host = urlsplit(url).hostname or ""
+        while (left := self.gate.pause_left(host)) > 0:
+            self._sleep(min(left, 1.0))
+
+    def api_permit(self, url: str) -> AbstractContextManager[None]:
+        """One API request at a time to this host (across the cluster with a Ray gate)."""
+        return self.gate.api(urlsplit(url).hostname or "")
+
+    def download_permit(self, url: str) -> AbstractContextManager[None]:
+        return self.gate.download(urlsplit(url).hostname or "")
+
+    def _backoff(self, attempt: int) -> float:
+        p = self.politeness
+        base = min(p.backoff_max_s, p.backoff_s * 2.0**attempt)
+        return base * random.uniform(0.5, 1.0) * self.scale
+
+    def get(self, url: str, params: dict[str, Any] | None = None) -> requests.Response:
+        return self.request("GET", url, params=params)
+
+    def request(
+        self,
+        method: str,
+        url: str,
+        *,
+        params: dict[str, Any] | None = None,
+        data: Any = None,
+        headers: dict[str, Any] | None = None,
+    ) -> requests.Response:
+        """A request with retries; returns the last response (maybe 4xx), body fully read.
+        Retry-After on 429, 503 and database lag (maxlag) pauses every request to the host."""
+        last = "no attempt"
+        for attempt in range(self.politeness.max_retries + 1):
+            self._wait_pause(url)
+            try:
+                resp = self._following(method, url, params, data, headers)
+            except TransientError as e:
+                last = str(e)
+                wait = self._backoff(attempt)
+                log.info("retrying %s in %.1f s (%s)", url, wait, last)
+                self._sleep(wait)
+                continue
+            lagged = "X-Database-Lag" in resp.headers
+            if resp.status_code in (429, 503) or lagged:
+                wait = parse_retry_after(resp.headers.get("Retry-After"), default=5.0)
+                last = "maxlag" if lagged else f"HTTP {resp.status_code}"
+                self.pause(wait * self.scale, f"{last} with Retry-After {wait:g} s from {url}", url)
+                continue
+            if resp.status_code >= 500:
+                last = f"HTTP {resp.status_code}"
+                self._sleep(self._backoff(attempt))
+                continue
+            return resp
+        if last == "maxlag":
+            raise RemoteError(f"{url} stayed lagged (maxlag) after every retry; try later")
+        raise RemoteError(
+            f"{url} still failing after {self.politeness.max_retries} retries ({last}); "
+            "the server may be down or rate-limiting, try again later"
+        )
+
+    def _following(
+        self,
+        method: str,
+        url: str,
+        params: dict[str, Any] | None,
+        data: Any,
+        headers: dict[str, Any] | None,
+    ) -> requests.Response:
+        for _ in range(MAX_REDIRECTS + 1):
+            try:
+                self.requests_sent += 1
+                resp = self._session.request(
+                    method,
+                    url,
+                    params=params,
+                    data=data,
+                    headers=headers,
+                    timeout=self.politeness.timeout_s,
+                    allow_redirects=False,
+                )
+                _ = resp.content  # read the body inside the retry loop: truncation raises here
+            except (requests.ConnectionError, requests.Timeout) as e:
+                if unresolvable(e):  # a name that does not resolve won't after a backoff
+                    host = urlsplit(url).hostname
+                    raise RemoteError(
+                        f"{host}: the host name does not resolve; check the URL or the network"
+                    ) from None
+                raise TransientError(f"{type(e).__name__}: {e}") from e
+            except requests.exceptions.ChunkedEncodingError as e:
+                raise TransientError(f"truncated body: {e}") from e
+            if resp.status_code not in (301, 302, 303, 307, 308):
+                return resp
+            target = urljoin(resp.url, resp.headers.get("Location", ""))
+            self._check_redirect(url, target)
+            url, params, data = target, None, None
+            method = "GET" if resp.status_code in (301, 302, 303) else method
+        raise RemoteError(f"more than {MAX_REDIRECTS} redirects from {url}")
+
+    def _check_redirect(self, source: str, target: str) -> None:
+        src, dst = urlsplit(source), urlsplit(target)
+        if dst.scheme != src.scheme:
+            raise RemoteError(f"refusing redirect from {source} to another scheme: {target}")
+        if (dst.hostname or "").lower() not in self.allowed_hosts:
+            raise RemoteError(f"refusing redirect from {source} to an unknown host: {target}")
+
+
+def unresolvable(error: BaseException) -> bool:
+    """Whether a connection error is a DNS failure (anywhere in its chain of causes)."""
+    seen: set[int] = set()
+    todo: list[BaseException] = [error]
+    while todo:
+        e = todo.pop()
+        if id(e) in seen:
+            continue
+        seen.add(id(e))
+        if isinstance(e, socket.gaierror) or type(e).__name__ == "NameResolutionError":
+            return True
+        todo += [
+            x
+            for x in (e.__cause__, e.__context__, getattr(e, "reason", None), *e.args)
+            if isinstance(x, BaseException)
+        ]
+    return False
+
+
+def require_contact(url: str, contact: str | None) -> None:
+    """Wikimedia blocks anonymous tools; refuse to crawl its hosts without a contact."""
+    if is_wikimedia(url) and not contact:
+        raise UsageError(
+            f"{urlsplit(url).hostname} is a Wikimedia host: give a contact e-mail or URL with "
+            "--contact or DOPPEL_DATA_CONTACT (their User-Agent policy requires one)"
+        )
