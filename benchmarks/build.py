@@ -16,7 +16,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from doppel_data.stages.build import runner as build
 
 TOML = (
-    "[synth]\nviews = 5\ndifficulty = 0.0\n\n[mine]\nmax_num_features = 2048\n\n"
+    "[synth]\nviews = 5\ndifficulty = 0.0\n\n[mine-pairs]\nmax_num_features = 2048\n\n"
     "[flip]\nmax_pairs = 10\n"
 )
 

@@ -43,7 +43,7 @@ def _setup_logging(verbose: bool) -> None:
 
 def _target(stage: registry.Stage) -> dict[str, tuple[type, Any]]:
     """The command's own path parameter: --out, a scene folder, or none."""
-    if stage.name == "flip":
+    if stage.several:
         arg = typer.Argument(help=stage.target_help, metavar="SCENE_DIR...")
         return {"scene_dirs": (list[Path], arg)}
     if stage.kind == "scene":
@@ -55,7 +55,7 @@ def _target(stage: registry.Stage) -> dict[str, tuple[type, Any]]:
 
 
 def _invoke(stage: registry.Stage, config: Any, paths: dict[str, Any], wait: bool) -> Path:
-    if "scene_dirs" in paths:  # flip takes several scene folders
+    if "scene_dirs" in paths:  # a stage that takes several scene folders (flip)
         runs = [registry.call(stage.name, config, Scene(p), wait=wait) for p in paths["scene_dirs"]]
         return runs[-1]
     if stage.kind == "scene":

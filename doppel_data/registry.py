@@ -11,7 +11,8 @@ target is depends on the stage's kind:
 
 Config classes and runners are named by import path and loaded when used, so that listing
 the commands (``doppel-data --help``) imports no stage. Stage modules never import each
-other; the build reaches them through :func:`runner`.
+other; every caller runs them through :func:`call`, and each finishes through
+:func:`complete`.
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ class Stage:
     outputs: tuple[str, ...] = ()  # Scene attributes it writes (each file has one writer)
     target_help: str = ""  # the CLI help of its target (--out or the scene folder)
     writes_folder: bool = True  # its target is a folder it writes (and locks while it runs)
+    several: bool = False  # a scene stage the CLI runs on several scene folders in turn
 
     def config_class(self) -> type:
         cls: type = _load(self.config)
@@ -138,6 +140,7 @@ STAGES: tuple[Stage, ...] = (
         inputs=("images", "pairs", "suspicious"),
         outputs=("flip_images", "flip_pairs"),
         target_help="Mined scene folders.",
+        several=True,
     ),
     _stage(
         "megadepth",
@@ -242,21 +245,27 @@ def get(name: str) -> Stage:
         raise UsageError(f"unknown stage {name!r}; stages: {', '.join(REGISTRY)}") from None
 
 
-def runner(name: str) -> Callable[..., Path]:
-    return get(name).load()
-
-
 def inputs_of(name: str, scene: Scene) -> dict[str, Path]:
     return {attr: scene.path(attr) for attr in get(name).inputs}
 
 
-def complete(name: str, config: Any, scene: Scene, summary: dict[str, Any] | None = None) -> Path:
-    """The stage's done marker, written last: its settings and the inputs it read."""
+def complete(
+    name: str,
+    config: Any,
+    target: Scene | Path,
+    summary: dict[str, Any] | None = None,
+    *,
+    settings: str | None = None,
+    inputs: dict[str, Path] | None = None,
+) -> Path:
+    """How every stage finishes: its done marker, written last, with its settings and the
+    inputs it read (by default the fingerprint of ``config`` and the registry's inputs)."""
+    scene = Scene.of(target)
     return markers.write(
         scene.root,
         name,
-        settings=fingerprint(config),
-        inputs=inputs_of(name, scene),
+        settings=fingerprint(config) if settings is None else settings,
+        inputs=inputs_of(name, scene) if inputs is None else inputs,
         summary=summary,
     )
 

@@ -17,7 +17,7 @@ from tests.mediawiki import fixture
 from tests.mediawiki.wiki import LocalWiki
 
 TOML = (  # easy scenes (difficulty 0): every planted pair is found
-    "[synth]\nviews = 4\ndifficulty = 0.0\nwidth = 320\n\n[mine]\nmax_num_features = 1024\n\n"
+    "[synth]\nviews = 4\ndifficulty = 0.0\nwidth = 320\n\n[mine-pairs]\nmax_num_features = 1024\n\n"
     "[flip]\nmax_pairs = 6\n"
 )
 
@@ -101,8 +101,11 @@ def test_local_build_resumes_and_reports_failures(tmp_path: Path, shared_data: P
     out = tmp_path / "out"
     summary = json.loads((out / "build.json").read_text())
     assert summary["failed"] == ["broken"]
-    assert [r["stage"] for r in summary["scenes"]["sa"]] == ["source", "mine", "flip"]
-    assert [r["stage"] for r in summary["scenes"]["sc"]] == ["source", "mine"]  # no flips in test
+    assert [r["stage"] for r in summary["scenes"]["sa"]] == ["source", "mine-pairs", "flip"]
+    assert [r["stage"] for r in summary["scenes"]["sc"]] == [
+        "source",
+        "mine-pairs",
+    ]  # no flips in test
     assert (out / "report" / "index.html").is_file()
     assert len(pd.read_parquet(out / "manifest" / "test.parquet")) > 0
     before = markers(out)

@@ -1,4 +1,9 @@
-"""Reading manifests from training code: ``doppel_data.read_manifest(folder, set)``."""
+"""A manifest folder's sets, declared once and read in one place.
+
+Training code reads one set with ``doppel_data.read_manifest(folder, set)``; every stage that
+reads a manifest (report, matches, export, validate) takes its sets from :func:`read_sets`,
+which first requires split's done marker.
+"""
 
 from __future__ import annotations
 
@@ -8,11 +13,18 @@ from pathlib import Path
 import pandas as pd
 
 from doppel_data.errors import UsageError
+from doppel_data.scene import markers
 from doppel_data.scene.files import read_checked
 from doppel_data.scene.folder import parse_manifest_path
 from doppel_data.scene.schemas import MANIFEST
 
-SETS = ("train", "train_flip", "train_megadepth", "test")
+# the four sets split writes, MANIFEST_DIR/<set>.parquet: the only place their names are spelled
+TRAIN = "train"  # natural pairs of the training scenes with natural negatives ("noflip")
+TRAIN_FLIP = "train_flip"  # every training scene's positives and their mirrored negatives
+TRAIN_MEGADEPTH = "train_megadepth"  # MegaDepth positives by overlap and their mirrors
+TEST = "test"  # the test landmarks' natural pairs, balanced per scene
+SETS = (TRAIN, TRAIN_FLIP, TRAIN_MEGADEPTH, TEST)
+TRAIN_SETS = (TRAIN, TRAIN_FLIP, TRAIN_MEGADEPTH)
 
 
 def read_manifest(
@@ -36,6 +48,34 @@ def read_manifest(
         for side in ("a", "b"):  # checked above: relative, no "..", no empty part
             df[f"abs_path_{side}"] = root + "/" + df[f"path_{side}"].astype(str)
     return df
+
+
+def require_split(manifest_dir: str | Path) -> None:
+    """Refuse (one line, exit 2) a folder split did not finish writing: its sets may be
+    half-written or from an older run."""
+    folder = Path(manifest_dir)
+    if not folder.is_dir():
+        raise UsageError(f"{folder} is not a folder; run doppel-data split --out {folder}")
+    if markers.read(folder, "split") is None:
+        raise UsageError(
+            f"{folder}: split did not finish here (no done marker); run "
+            f"doppel-data split --out {folder}"
+        )
+
+
+def read_sets(
+    manifest_dir: str | Path, columns: list[str] | None = None, *, every: bool = False
+) -> dict[str, pd.DataFrame]:
+    """The sets of a manifest folder that split finished, in :data:`SETS` order: those present,
+    or (``every``) all four, a missing one refused."""
+    require_split(manifest_dir)
+    folder = Path(manifest_dir)
+    names = [s for s in SETS if every or (folder / f"{s}.parquet").is_file()]
+    if not names:
+        raise UsageError(
+            f"{folder}: no manifest parquet files; run doppel-data split --out {folder}"
+        )
+    return {s: read_manifest(folder, s, columns) for s in names}
 
 
 def require_images(manifest_dir: str | Path, sets: dict[str, pd.DataFrame]) -> None:

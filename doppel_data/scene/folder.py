@@ -116,10 +116,6 @@ class Scene:
     def state_dir(self) -> Path:
         return self.root / ".state"
 
-    @property
-    def markers_dir(self) -> Path:
-        return self.root / MARKERS
-
     def path(self, name: str) -> Path:
         """A file of the scene by its attribute name (``"pairs"`` -> ``pairs.parquet``)."""
         value = getattr(self, name)
@@ -213,9 +209,6 @@ class Scene:
 
         cols = ["image_a", "image_b", "n_inliers", "verified"]
         return self._read(self.pairs, PAIRS, "run doppel-data mine-pairs", columns=cols, arrow=True)
-
-    def read_flip_pairs(self) -> pd.DataFrame:
-        return self.read_pairs(self.flip_pairs)
 
 
 def manifest_path(root: str, scene: str, local_path: Any) -> Any:

@@ -26,7 +26,7 @@ class BuildConfig:
     )
     config: Path | None = option(
         None,
-        help="TOML with sections colmap, crawl, synth, mine, flip, megadepth, split, report, "
+        help="TOML with sections colmap, crawl, synth, mine-pairs, flip, megadepth, split, report, "
         "matches (each [name] holds that stage's options; [matches] turns on per-pair match "
         "files); flags override it.",
     )

@@ -10,11 +10,7 @@ actor for a cluster, so every worker obeys the same per-host limits and pauses.
 from __future__ import annotations
 
 import logging
-import multiprocessing as mp
 import os
-import signal
-import threading
-import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -22,6 +18,7 @@ from multiprocessing.managers import BaseManager
 from pathlib import Path
 from typing import Any, Protocol
 
+from doppel_data.executors import SPAWN, process_pool, start_ray, watch_parent
 from doppel_data.stages.build import tasks
 from doppel_data.web.http import LocalGate, Permits
 
@@ -78,34 +75,6 @@ class _Manager(BaseManager):
 
 
 _Manager.register("Permits", Permits)
-WATCH_S = 0.5
-PR_SET_PDEATHSIG = 1
-
-
-def _die_with_parent() -> None:
-    """Linux: the kernel sends SIGTERM to this process when its parent dies (instant, and
-    works while native code holds the GIL; the thread below is the portable fallback)."""
-    try:
-        import ctypes
-
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
-    except (OSError, AttributeError):
-        pass
-
-
-def _watch_parent(parent: int) -> None:
-    """Runs in each pool process: end it when the build that started it is gone (a SIGKILL
-    of the build runs no cleanup, and an orphan would go on writing its scene)."""
-
-    _die_with_parent()
-
-    def watch() -> None:
-        while os.getppid() == parent:
-            time.sleep(WATCH_S)
-        os._exit(1)
-
-    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
 
 
 class Pool:
@@ -114,21 +83,15 @@ class Pool:
 
     def __init__(self, settings: dict, scenes_dir: Path, max_downloads: int, workers: int):
         self.settings, self.scenes_dir, self.workers = settings, scenes_dir, workers
-        self.ctx = mp.get_context("spawn")
-        self.manager = _Manager(ctx=self.ctx)
-        self.manager.start(_watch_parent, (os.getpid(),))
+        self.manager = _Manager(ctx=SPAWN)
+        self.manager.start(watch_parent, (os.getpid(),))
         # Permits is registered on the manager class at import: mypy can't see it
         self.gate = LocalGate(self.manager.Permits(max_downloads))  # type: ignore[attr-defined]
         self.pool = self._new_pool()
         self.units: dict[Future, tuple[dict, str]] = {}
 
     def _new_pool(self) -> ProcessPoolExecutor:
-        return ProcessPoolExecutor(
-            max_workers=self.workers,
-            mp_context=self.ctx,
-            initializer=_watch_parent,
-            initargs=(os.getpid(),),
-        )
+        return process_pool(self.workers)
 
     def submit(self, row: dict, unit: str) -> Future:
         try:
@@ -227,10 +190,8 @@ class Ray:
         mine_cpus: int,
     ) -> None:
         import pycolmap
-        import ray
 
-        if not ray.is_initialized():
-            ray.init(address=address, log_to_driver=False)
+        ray = start_ray(address)
         self.ray = ray
         self.settings, self.scenes_dir = settings, scenes_dir
         self.actor = start_ray_permits(max_downloads)
@@ -239,7 +200,7 @@ class Ray:
         self.heavy = {"num_cpus": mine_cpus, "num_gpus": gpus}
 
     def submit(self, row: dict, unit: str) -> Any:
-        opts = self.heavy if unit in ("mine", "flip") else {"num_cpus": 1}
+        opts = self.heavy if unit in ("mine-pairs", "flip") else {"num_cpus": 1}
         return self.task.options(**opts).remote(row, unit, self.settings, self.scenes_dir)
 
     def wait(self, handles: list[Any]) -> list[tuple[Any, dict]]:

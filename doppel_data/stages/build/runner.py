@@ -76,6 +76,9 @@ def settings_from(config: BuildConfig) -> dict[str, dict]:
         except tomllib.TOMLDecodeError as e:
             raise UsageError(f"--config {config.config}: {e}") from None
         for section, values in data.items():
+            if section in tasks.RENAMED:
+                log.warning("--config: [%s] is now [%s]", section, tasks.RENAMED[section])
+                section = tasks.RENAMED[section]
             if section not in tasks.SECTIONS:
                 raise UsageError(
                     f"--config: unknown section [{section}]; use {', '.join(tasks.SECTIONS)}"
@@ -84,7 +87,7 @@ def settings_from(config: BuildConfig) -> dict[str, dict]:
             if bad:
                 raise UsageError(f"--config [{section}]: unknown option {bad[0]}")
             settings[section] = dict(values)
-    tasks.colmap_settings(settings)  # refuses COLMAP settings outside [colmap] and [mine]
+    tasks.colmap_settings(settings)  # refuses COLMAP settings outside [colmap] and [mine-pairs]
     crawl_opts = settings.setdefault("crawl", {})
     for key in ("api_url", "contact"):
         if getattr(config, key):
@@ -99,12 +102,6 @@ def _backend(config: BuildConfig, settings: dict, scenes_dir: Path) -> Any:
             return executors.Inline(settings, scenes_dir, max_downloads)
         return executors.Pool(settings, scenes_dir, max_downloads, config.workers)
     if config.executor == "ray":
-        try:
-            import ray  # noqa: F401
-        except ImportError:
-            raise UsageError(
-                "--executor ray: install the extra, pip install 'doppel-data[ray]'"
-            ) from None
         return executors.Ray(settings, scenes_dir, max_downloads, config.address, config.mine_cpus)
     raise UsageError(f"--executor {config.executor}: use local or ray")
 
@@ -196,7 +193,7 @@ def finish(config: BuildConfig, settings: dict[str, dict], rows: list[dict], out
         test = [r["scene"] for r in rows if r["split"] == "test"]
         md = {**tasks.stage_options("megadepth", settings), "root": config.megadepth}
         md["exclude"] = sorted(set(md.get("exclude", [])) | set(test))
-        registry.runner("megadepth")(_config("megadepth", **md), md_dir)
+        registry.call("megadepth", _config("megadepth", **md), md_dir)
     listed = write_landmarks(rows, out_dir / "landmarks.csv")  # every list, as split reads it
     paths = {"scenes": scenes_dir, "landmarks": listed, "megadepth": md_dir}
     # a failed scene is in build.json; the dataset is made of the scenes that finished
@@ -207,17 +204,17 @@ def finish(config: BuildConfig, settings: dict[str, dict], rows: list[dict], out
     inputs["landmarks"] = listed
     key = digest(settings)
     index = out_dir / "report" / "index.html"
-    if markers.is_current(out_dir, "finish", settings=key, inputs=inputs) and index.is_file():
+    if markers.is_current(out_dir, "build", settings=key, inputs=inputs) and index.is_file():
         log.info("split, validate and report are up to date")
         return index
-    registry.runner("split")(split_cfg, manifest)
-    registry.runner("validate")(_config("validate", manifest_dir=manifest))
+    registry.call("split", split_cfg, manifest)
+    registry.call("validate", _config("validate", manifest_dir=manifest))
     if "matches" in settings:  # off unless the TOML has a [matches] section
         opts = {**settings["matches"], "manifest_dir": manifest}
         registry.call("matches", _config("matches", **opts))
     rep = {**settings.get("report", {}), "manifest_dir": manifest}
-    index = registry.runner("report")(_config("report", **rep), out_dir / "report")
-    markers.write(out_dir, "finish", settings=key, inputs=inputs)
+    index = registry.call("report", _config("report", **rep), out_dir / "report")
+    registry.complete("build", config, out_dir, settings=key, inputs=inputs)
     return index
 
 

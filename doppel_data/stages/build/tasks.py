@@ -1,7 +1,7 @@
 """The (scene, stage) units of a build: what each runs, and one result rule for both executors.
 
-A scene's stages are ``source`` (crawl, import-folder or synth), ``mine`` (mine-pairs with
-the KNN filter) and, for training scenes, ``flip``. A unit is skipped when its stage's marker
+A scene's stages are ``source`` (crawl, import-folder or synth), ``mine-pairs`` (with the
+KNN filter) and, for training scenes, ``flip``. A unit is skipped when its stage's marker
 is current (:func:`doppel_data.registry.up_to_date`: same settings, same input files), so a
 changed option or a re-mined scene redoes exactly what depends on it.
 """
@@ -23,20 +23,22 @@ from doppel_data.scene.folder import Scene
 
 log = logging.getLogger(__name__)
 
-# the build's TOML sections: [colmap] feeds every stage that fills a COLMAP database
-SECTIONS = {
-    "colmap": None,
-    "crawl": "crawl",
-    "synth": "synth",
-    "mine": "mine-pairs",
-    "flip": "flip",
-    "megadepth": "megadepth",
-    "split": "split",
-    "report": "report",
-    "matches": "matches",
-}
+# the build's TOML sections, each a stage's name but [colmap], which feeds every stage that
+# fills a COLMAP database
+SECTIONS = (
+    "colmap",
+    "crawl",
+    "synth",
+    "mine-pairs",
+    "flip",
+    "megadepth",
+    "split",
+    "report",
+    "matches",
+)
+RENAMED = {"mine": "mine-pairs"}  # old section names, still read
 COLMAP_FIELDS = tuple(f.name for f in dataclasses.fields(ColmapConfig))
-COLMAP_USERS = ("mine", "flip", "megadepth")
+COLMAP_USERS = ("mine-pairs", "flip", "megadepth")
 # what mine-pairs fills a database with when [colmap] is silent: a build's flip says so too
 # (flip alone would read the database's stamp, and its marker then keys other settings)
 COLMAP_DEFAULTS = {
@@ -47,14 +49,12 @@ COLMAP_DEFAULTS = {
 def section_fields(section: str) -> set[str]:
     if section == "colmap":
         return set(COLMAP_FIELDS)
-    stage = SECTIONS[section]
-    assert stage is not None  # colmap, the only section of no stage, is handled above
-    return {f.name for f in dataclasses.fields(registry.get(stage).config_class())}
+    return {f.name for f in dataclasses.fields(registry.get(section).config_class())}
 
 
 def colmap_settings(settings: dict[str, dict]) -> dict[str, Any]:
-    """The COLMAP settings of every scene: [colmap], which [mine] may also set (as before)."""
-    mine = settings.get("mine", {})
+    """The COLMAP settings of every scene: [colmap], which [mine-pairs] may also set."""
+    mine = settings.get("mine-pairs", {})
     out = {**settings.get("colmap", {}), **{k: v for k, v in mine.items() if k in COLMAP_FIELDS}}
     for section in ("flip", "megadepth"):
         extra = sorted(set(settings.get(section, {})) & set(COLMAP_FIELDS))
@@ -91,15 +91,15 @@ def source_stage(row: dict, settings: dict[str, dict]) -> tuple[str, Any]:
 
 def scene_stages(row: dict) -> list[str]:
     """The build's names for a scene's units, in order."""
-    return ["source", "mine", "flip"] if row["split"] == "train" else ["source", "mine"]
+    units = ["source", "mine-pairs", "flip"]
+    return units if row["split"] == "train" else units[:2]
 
 
 def unit_stage(row: dict, unit: str, settings: dict[str, dict]) -> tuple[str, Any]:
     """The registry stage and config of one unit."""
     if unit == "source":
         return source_stage(row, settings)
-    name = {"mine": "mine-pairs", "flip": "flip"}[unit]
-    return name, registry.get(name).config_class()(**stage_options(unit, settings))
+    return unit, registry.get(unit).config_class()(**stage_options(unit, settings))
 
 
 def run_unit(

@@ -24,6 +24,7 @@ import pandas as pd
 
 from doppel_data.errors import UsageError
 from doppel_data.progress import progress_bar
+from doppel_data.publish.manifest import TEST, TRAIN, TRAIN_FLIP, TRAIN_MEGADEPTH
 from doppel_data.scene.files import read_checked
 from doppel_data.stages.export import credits
 from doppel_data.stages.export.common import Exported, image_name
@@ -33,10 +34,10 @@ log = logging.getLogger(__name__)
 
 # official file -> (image folder, manifest sets); a set's files are those of its first folder
 LAYOUT = {
-    "train_pairs_noflip": ("train_set_noflip", ("train",)),
-    "train_pairs_flip": ("train_set_flip", ("train", "train_flip")),
-    "train_pairs_megadepth": ("train_megadepth", ("train_megadepth",)),
-    "test_pairs": ("test_set", ("test",)),
+    "train_pairs_noflip": ("train_set_noflip", (TRAIN,)),
+    "train_pairs_flip": ("train_set_flip", (TRAIN, TRAIN_FLIP)),
+    "train_pairs_megadepth": ("train_megadepth", (TRAIN_MEGADEPTH,)),
+    "test_pairs": ("test_set", (TEST,)),
 }
 
 # the official configs read matches from these folders (MegaDepth's differs from its images')

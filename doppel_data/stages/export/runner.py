@@ -21,11 +21,11 @@ from pathlib import Path
 import pandas as pd
 import pyarrow as pa
 
-from doppel_data import __version__
+from doppel_data import __version__, registry
 from doppel_data.config import fingerprint
 from doppel_data.errors import UsageError
 from doppel_data.publish import croissant
-from doppel_data.publish.manifest import SETS, read_manifest, require_images
+from doppel_data.publish.manifest import SETS, read_sets, require_images
 from doppel_data.scene import checksums, markers, schemas
 from doppel_data.scene.files import write_table
 from doppel_data.scene.folder import MARKERS
@@ -128,7 +128,7 @@ def run(config: ExportConfig, out_dir: Path) -> Path:
     if _check_target(config, out_dir):
         log.info("%s: already exported with these settings", out_dir)
         return out_dir
-    manifests = {s: read_manifest(config.manifest_dir, s) for s in SETS}  # all checked first
+    manifests = read_sets(config.manifest_dir, every=True)  # all checked first
     require_images(config.manifest_dir, manifests)  # before anything is written
     with _staging(out_dir) as tmp:
         done = WRITERS[config.format](config, manifests, tmp)
@@ -141,8 +141,8 @@ def run(config: ExportConfig, out_dir: Path) -> Path:
             "images": len(done.credited),
             "pairs": {s: len(df) for s, df in manifests.items()},
         }
-        markers.write(
-            tmp, "export", settings=_settings(config), inputs=_inputs(config), summary=summary
+        registry.complete(
+            "export", config, tmp, summary, settings=_settings(config), inputs=_inputs(config)
         )
     unknown = sum(1 for r in done.credited.values() if not r["license"])
     log.info(

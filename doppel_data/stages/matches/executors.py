@@ -1,4 +1,5 @@
-"""Where matches are computed: this process, one process per CUDA device, or Ray tasks.
+"""Where matches are computed: this process, one process per CUDA device, or Ray tasks
+(the pools and Ray of :mod:`doppel_data.executors`, which the build uses too).
 
 Every worker writes its pairs straight into the cache (atomic files, keyed by content), so
 workers share nothing but the cache folder, and a task that dies leaves only pairs that the
@@ -8,14 +9,14 @@ next run computes.
 from __future__ import annotations
 
 import dataclasses
-import multiprocessing as mp
 from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, wait
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 
+from doppel_data.executors import process_pool, start_ray
 from doppel_data.publish.matcher_names import MATCHERS
 from doppel_data.stages.matches.config import MatchesConfig
 
@@ -59,8 +60,7 @@ def compute(
         for chunk in chunks(todo, config.batch):
             advance(work(config, chunk, store, inline))
         return
-    ctx = mp.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=len(devices), mp_context=ctx) as pool:
+    with process_pool(len(devices)) as pool:
         pending = {
             pool.submit(
                 work,
@@ -84,14 +84,7 @@ def _ray(
     advance: Callable[[int], None],
     work: Work,
 ) -> None:
-    from doppel_data.errors import UsageError
-
-    try:
-        import ray
-    except ImportError:
-        raise UsageError("--executor ray: pip install 'doppel-data[ray]'") from None
-    if not ray.is_initialized():
-        ray.init(address=config.address, log_to_driver=False)
+    ray = start_ray(config.address)
     gpus = 1 if MATCHERS[config.matcher].torch and config.device == "cuda" else 0
     task = ray.remote(work).options(num_cpus=1, num_gpus=gpus)
     pending = [task.remote(config, chunk, store, None) for chunk in chunks(todo, config.chunk)]

@@ -17,10 +17,9 @@ from pathlib import Path
 import pandas as pd
 import pyarrow as pa
 
-from doppel_data.errors import UsageError
 from doppel_data.progress import progress_bar
 from doppel_data.publish import matcher_names
-from doppel_data.publish.manifest import SETS, read_manifest, require_images
+from doppel_data.publish.manifest import read_sets, require_images
 from doppel_data.scene.files import write_table
 from doppel_data.stages.matches import cache, executors
 from doppel_data.stages.matches.base import Matcher
@@ -41,15 +40,7 @@ def cache_dir(config: MatchesConfig) -> Path:
 
 def manifest_rows(manifest_dir: Path) -> pd.DataFrame:
     """Every row of every set present, with its set's row index (the official ``idx``)."""
-    frames = []
-    for s in SETS:
-        if (manifest_dir / f"{s}.parquet").is_file():
-            df = read_manifest(manifest_dir, s)
-            frames.append(df.assign(set=s, row=range(len(df))))
-    if not frames:
-        raise UsageError(
-            f"{manifest_dir}: no manifest parquet files; run doppel-data split --out {manifest_dir}"
-        )
+    frames = [df.assign(set=s, row=range(len(df))) for s, df in read_sets(manifest_dir).items()]
     return pd.concat(frames, ignore_index=True)
 
 

@@ -20,12 +20,12 @@ import pyarrow as pa
 import pycolmap
 import scipy.sparse as sp
 
+from doppel_data import registry
 from doppel_data.colmap.features import use_database
 from doppel_data.colmap.mirror import match_id_pairs, mirror_pairs, with_counts
-from doppel_data.config import fingerprint
 from doppel_data.errors import UsageError
 from doppel_data.sampling import sample, scene_rng
-from doppel_data.scene import markers, schemas
+from doppel_data.scene import schemas
 from doppel_data.scene.files import write_table
 from doppel_data.scene.folder import Scene
 from doppel_data.stages.megadepth.config import MegaDepthConfig
@@ -133,12 +133,8 @@ def run_scene(
         verified.get(1, 0),
         verified.get(0, 0),
     )
-    markers.write(
-        scene_dir,
-        "megadepth",
-        settings=fingerprint(config),
-        inputs={},
-        summary={"positives": len(pos), "negatives": len(neg)},
+    registry.complete(
+        "megadepth", config, scene_dir, {"positives": len(pos), "negatives": len(neg)}
     )
     return folder.pairs
 

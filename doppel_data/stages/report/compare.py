@@ -11,6 +11,7 @@ import logging
 
 import typer
 
+from doppel_data.publish.manifest import TEST
 from doppel_data.stages.report import match_metrics, paper
 from doppel_data.stages.report.config import CompareConfig
 from doppel_data.stages.report.metrics import summarize
@@ -24,8 +25,8 @@ def run(config: CompareConfig) -> None:
     sets = {k: v for k, v in load(config.manifest_dir).items() if len(v)}
     report = summarize(sets) if sets else {"sets": {}, "totals": _empty()}
     names = paper_names(config.manifest_dir)
-    if "test" in sets:
-        report["matchers"] = match_metrics.baselines(config.manifest_dir, sets["test"], names)
+    if TEST in sets:
+        report["matchers"] = match_metrics.baselines(config.manifest_dir, sets[TEST], names)
     found = paper.compare(report, names)["differences"]
     for line in found:
         typer.echo(line)

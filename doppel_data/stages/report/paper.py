@@ -14,6 +14,8 @@ import io
 from importlib import resources
 from typing import Any
 
+from doppel_data.publish.manifest import TEST, TRAIN, TRAIN_FLIP, TRAIN_MEGADEPTH
+
 # main paper, dataset statistics (Sec. 4) and baselines (Table 1, SIFT+RANSAC on the test set)
 TOTALS = {
     "images": 76_000,
@@ -78,13 +80,13 @@ def scene_rows(report: dict[str, Any], names: dict[str, str]) -> list[dict[str, 
         }
         table = _scene_table(sets, set_name, ours)
         status = "ok" if table else "missing"
-        if not table and set_name == "train" and _scene_table(sets, "train_flip", ours):
-            set_name, status = "train_flip", "no natural negatives"  # mined, none found
+        if not table and set_name == TRAIN and _scene_table(sets, TRAIN_FLIP, ours):
+            set_name, status = TRAIN_FLIP, "no natural negatives"  # mined, none found
             table = _scene_table(sets, set_name, ours)
         row.update(status=status, **_ours(sets, set_name, ours, table))
         out.append(row)
     mapped = {r["scene"] for r in out if r["scene"]}
-    for set_name in ("test", "train", "train_flip"):
+    for set_name in (TEST, TRAIN, TRAIN_FLIP):
         for scene, table in sets.get(set_name, {}).get("scenes", {}).items():
             if scene not in mapped:
                 mapped.add(scene)
@@ -135,24 +137,24 @@ def totals_rows(report: dict[str, Any]) -> list[dict[str, Any]]:
     def n_scenes(name: str) -> int:
         return len(sets.get(name, {}).get("scenes", {}))
 
-    flip_scenes = set(sets.get("train_flip", {}).get("scenes", {}))
+    flip_scenes = set(sets.get(TRAIN_FLIP, {}).get("scenes", {}))
     ours = {
         "images": t["images"],
         "scenes": len(
             set(flip_scenes)
-            | set(sets.get("train", {}).get("scenes", {}))
-            | set(sets.get("test", {}).get("scenes", {}))
+            | set(sets.get(TRAIN, {}).get("scenes", {}))
+            | set(sets.get(TEST, {}).get("scenes", {}))
         ),
         "pairs": t["pairs"],
         "negatives": t["negatives"],
-        "test_scenes": n_scenes("test"),
-        "test_pairs": pairs("test"),
-        "train_scenes": n_scenes("train"),
-        "train_pairs": pairs("train"),
-        "train_flip_pairs": pairs("train_flip"),
-        "train_flip_scenes": n_scenes("train_flip"),
-        "train_megadepth_pairs": pairs("train_megadepth"),
-        "train_megadepth_scenes": n_scenes("train_megadepth"),
+        "test_scenes": n_scenes(TEST),
+        "test_pairs": pairs(TEST),
+        "train_scenes": n_scenes(TRAIN),
+        "train_pairs": pairs(TRAIN),
+        "train_flip_pairs": pairs(TRAIN_FLIP),
+        "train_flip_scenes": n_scenes(TRAIN_FLIP),
+        "train_megadepth_pairs": pairs(TRAIN_MEGADEPTH),
+        "train_megadepth_scenes": n_scenes(TRAIN_MEGADEPTH),
     }
     return [{"figure": k, "ours": ours[k], "paper": v} for k, v in TOTALS.items()]
 
@@ -215,7 +217,7 @@ def differences(
             ours, theirs = b["mean"].get(key), b["paper"].get(key)
             if theirs is not None and (ours is None or abs(ours - theirs) > tol["ap_points"]):
                 out.append(f"test mean {key} AP of {name} files: {ours} vs paper {theirs:g}")
-    test = report["sets"].get("test", {}).get("baselines") or {}
+    test = report["sets"].get(TEST, {}).get("baselines") or {}
     for key, paper in BASELINES.items():
         ours = (test.get(key) or {}).get("ap_mean")
         if ours is None or abs(ours - paper["ap"]) > tol["ap_points"]:

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import html
 import logging
+from importlib import resources
 from pathlib import Path
+from string import Template
 from typing import Any
 
 import pandas as pd
@@ -17,8 +19,7 @@ import pandas as pd
 from doppel_data.errors import UsageError
 from doppel_data.labels.landmarks import read_landmarks
 from doppel_data.progress import progress_bar
-from doppel_data.publish.manifest import SETS, read_manifest, require_images
-from doppel_data.scene import markers
+from doppel_data.publish.manifest import TEST, read_sets, require_images
 from doppel_data.scene.files import write_bytes_atomic, write_json
 from doppel_data.stages.report import labels, match_metrics, paper, plots, sheets
 from doppel_data.stages.report.config import ReportConfig
@@ -47,20 +48,8 @@ COLUMNS = [
 
 
 def load(manifest_dir: Path) -> dict[str, pd.DataFrame]:
-    """The sets of a manifest folder that split finished writing."""
-    if manifest_dir.is_dir() and markers.read(manifest_dir, "split") is None:
-        raise UsageError(
-            f"{manifest_dir}: split did not finish here (no done marker); run "
-            f"doppel-data split --out {manifest_dir}"
-        )
-    sets = {}
-    for s in SETS:
-        path = manifest_dir / f"{s}.parquet"
-        if path.is_file():
-            sets[s] = read_manifest(manifest_dir, s, columns=COLUMNS)
-    if not sets:
-        raise UsageError(f"{manifest_dir}: no manifest parquet files; run `doppel-data split`")
-    return sets
+    """The sets of a manifest folder that split finished writing, the columns shown."""
+    return read_sets(manifest_dir, COLUMNS)
 
 
 def paper_names(manifest_dir: Path) -> dict[str, str]:
@@ -83,7 +72,7 @@ def run(config: ReportConfig, out_dir: Path) -> Path:
     report = summarize(sets)
     names = paper_names(config.manifest_dir)
     report["matchers"] = match_metrics.baselines(
-        config.manifest_dir, sets.get("test", _NO_TEST), names
+        config.manifest_dir, sets.get(TEST, _NO_TEST), names
     )
     report["paper"] = paper.compare(report, names)
     figures: dict[str, dict[str, str | None]] = {}
@@ -143,7 +132,8 @@ def _fmt(v) -> str:
     return f"{v:,}" if isinstance(v, int) else f"{v:.1f}"
 
 
-Table = tuple[str, list[str], list[list[str]]]  # title, header, rows of cells
+# title, header, rows of cells; a fourth item, True, folds the table on the page
+Table = tuple[str, list[str], list[list[str]]] | tuple[str, list[str], list[list[str]], bool]
 SCENE_HEAD = [
     "split",
     "paper scene",
@@ -189,65 +179,84 @@ def _scene_cells(r: dict) -> list[str]:
 
 
 def tables(report: dict) -> list[Table]:
-    """Every table of the report as cells, rendered by both the HTML and markdown writers."""
-    cols = ["images", "pairs", "positives", "negatives", "mean_matches", "p95_matches"]
-    cmp = report["paper"]
-    out: list[Table] = [
-        (
-            "Totals beside the paper's",
-            ["", "ours", "paper"],
-            [[r["figure"], _fmt(r["ours"]), f"{r['paper']:,}"] for r in cmp["totals"]],
-        )
-    ]
-    out.append(
-        (
-            "Scenes beside the paper's (verified matches per pair; AP of the SIFT baselines)",
-            SCENE_HEAD,
-            [_scene_cells(r) for r in cmp["scenes"]],
-        )
-    )
+    """Every table of the report as cells, rendered by both the HTML and markdown writers:
+    the dataset's own sets first, then its matchers and labels, then the paper's figures."""
+    out: list[Table] = []
+    for name, s in report["sets"].items():
+        out += _set_tables(report, name, s)
     if report.get("matchers"):
         out.append(_matchers_table(report["matchers"]))
     if report.get("labels"):
         out.append(_labels_table(report["labels"]))
-    for name, s in report["sets"].items():
-        rows = [
-            [scene, *(_fmt(row[c]) if row[c] is not None else "-" for c in cols)]
-            for scene, row in [*s["scenes"].items(), ("all", s["totals"])]
+    return out + _paper_tables(report["paper"])
+
+
+def _paper_tables(cmp: dict[str, Any]) -> list[Table]:
+    """Totals and scenes beside the paper's. When most of the paper's scenes are missing
+    (a small or partial build), the scenes present lead and the missing ones are folded."""
+    totals = (
+        "Totals beside the paper's",
+        ["", "ours", "paper"],
+        [[r["figure"], _fmt(r["ours"]), f"{r['paper']:,}"] for r in cmp["totals"]],
+    )
+    title = "Scenes beside the paper's (verified matches per pair; AP of the SIFT baselines)"
+    missing = [r for r in cmp["scenes"] if r["status"] == "missing"]
+    if 2 * len(missing) <= len(cmp["scenes"]):
+        return [totals, (title, SCENE_HEAD, [_scene_cells(r) for r in cmp["scenes"]])]
+    present = [r for r in cmp["scenes"] if r["status"] != "missing"]
+    n_paper = sum(1 for r in cmp["scenes"] if r["paper_name"])
+    return [
+        totals,
+        (title, SCENE_HEAD, [_scene_cells(r) for r in present]),
+        (
+            f"{len(missing)} of the paper's {n_paper} scenes are not in this dataset",
+            SCENE_HEAD,
+            [_scene_cells(r) for r in missing],
+            True,
+        ),
+    ]
+
+
+def _set_tables(report: dict, name: str, s: dict[str, Any]) -> list[Table]:
+    """A set's scenes with their counts, and its baselines beside the paper's."""
+    cols = ["images", "pairs", "positives", "negatives", "mean_matches", "p95_matches"]
+    rows = [
+        [scene, *(_fmt(row[c]) if row[c] is not None else "-" for c in cols)]
+        for scene, row in [*s["scenes"].items(), ("all", s["totals"])]
+    ]
+    out: list[Table] = [(f"Set {name}", ["scene", *cols], rows)]
+    b = s["baselines"]
+    if b:
+        paper = report["paper_baselines"]
+        head = [
+            "baseline",
+            "AP (mean of scenes)",
+            "ROC AUC (mean)",
+            "AP pooled",
+            "ROC AUC pooled",
+            "paper AP",
+            "paper ROC AUC",
         ]
-        out.append((f"Set {name}", ["scene", *cols], rows))
-        b = s["baselines"]
-        if b:
-            paper = report["paper_baselines"]
-            head = [
-                "baseline",
-                "AP (mean of scenes)",
-                "ROC AUC (mean)",
-                "AP pooled",
-                "ROC AUC pooled",
-                "paper AP",
-                "paper ROC AUC",
+        rows = [
+            [
+                report["baseline_definitions"][key],
+                _fmt(v["ap_mean"]),
+                _fmt(v["roc_auc_mean"]),
+                _fmt(v["ap_pooled"]),
+                _fmt(v["roc_auc_pooled"]),
+                str(paper[key]["ap"]),
+                str(paper[key]["roc_auc"]),
             ]
-            rows = [
-                [
-                    report["baseline_definitions"][key],
-                    _fmt(v["ap_mean"]),
-                    _fmt(v["roc_auc_mean"]),
-                    _fmt(v["ap_pooled"]),
-                    _fmt(v["roc_auc_pooled"]),
-                    str(paper[key]["ap"]),
-                    str(paper[key]["roc_auc"]),
-                ]
-                for key, v in b.items()
-            ]
-            out.append(
-                (
-                    f"Baselines on {name} ({b['matches']['scenes_scored']} scenes with both "
-                    "labels; near 100 means easy negatives)",
-                    head,
-                    rows,
-                )
+            for key, v in b.items()
+        ]
+        out.append(
+            (
+                f"Baselines on {name} ({b['matches']['scenes_scored']} scenes with both "
+                "labels; near 100 means easy negatives)",
+                head,
+                rows,
             )
+        )
     return out
 
 
@@ -318,7 +327,7 @@ def _labels_table(per_scene: dict[str, dict[str, Any]]) -> Table:
 
 def markdown(report: dict) -> str:
     parts = ["# Dataset report", ""]
-    for title, head, rows in tables(report):
+    for title, head, rows, *_ in tables(report):
         lines = [head, ["---"] * len(head), *rows]
         parts += [f"## {title}", "", *("| " + " | ".join(r) + " |" for r in lines), ""]
     for name, figs in report["figures"].items():
@@ -329,24 +338,23 @@ def markdown(report: dict) -> str:
     return "\n".join(parts) + "\n"
 
 
-def _table_html(head: list[str], rows: list[list[str]]) -> str:
+def _asset(name: str) -> str:
+    return (resources.files(__package__) / "assets" / name).read_text(encoding="utf-8")
+
+
+def _table_html(title: str, head: list[str], rows: list[list[str]], folded: bool) -> str:
     th = "".join(f"<th>{html.escape(c)}</th>" for c in head)
     body = "".join(
         "<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in rows
     )
-    return f"<table><thead><tr>{th}</tr></thead><tbody>{body}</tbody></table>"
+    table = f"<table><thead><tr>{th}</tr></thead><tbody>{body}</tbody></table>"
+    if folded:
+        return f"<details><summary>{html.escape(title)}</summary>{table}</details>"
+    return f"<h2>{html.escape(title)}</h2>{table}"
 
 
-def page(report: dict) -> str:
-    parts = [
-        "<!doctype html><html><head><meta charset='utf-8'><title>Dataset report</title>",
-        "<style>body{font-family:sans-serif;margin:2em}table{border-collapse:collapse;"
-        "margin-bottom:1.5em}td,th{border:1px solid #ccc;padding:2px 8px;text-align:right}"
-        "img{max-width:100%;display:block;margin:1em 0}</style></head><body>",
-        "<h1>Dataset report</h1>",
-    ]
-    for title, head, rows in tables(report):
-        parts += [f"<h2>{html.escape(title)}</h2>", _table_html(head, rows)]
+def _figures_html(report: dict) -> list[str]:
+    parts = []
     for name, figs in report["figures"].items():
         if not isinstance(figs, dict):
             continue
@@ -358,7 +366,14 @@ def page(report: dict) -> str:
     if report["figures"].get("flagged"):
         parts += [
             "<h2>Images flagged by the KNN filter</h2>",
-            f"<img src='{report['figures']['flagged']}' alt='flagged images'>",
+            f"<img src='{html.escape(report['figures']['flagged'])}' alt='flagged images'>",
         ]
-    parts.append("</body></html>")
-    return "\n".join(parts)
+    return parts
+
+
+def page(report: dict) -> str:
+    """``index.html``: ``assets/index.html`` filled with the tables and figures."""
+    parts = [_table_html(t[0], t[1], t[2], len(t) > 3 and bool(t[3])) for t in tables(report)]
+    return Template(_asset("index.html")).substitute(
+        style=_asset("report.css"), body="\n".join(parts + _figures_html(report))
+    )

@@ -12,10 +12,11 @@ import pyarrow.compute as pc
 
 from doppel_data.labels import decisions
 from doppel_data.publish import croissant
+from doppel_data.publish.manifest import TEST, TRAIN, TRAIN_FLIP, TRAIN_MEGADEPTH
 from doppel_data.scene.files import write_bytes_atomic, write_json
 from doppel_data.scene.folder import Scene
 
-PAPER = {"test": 4660, "train": 73_000, "train_flip": 92_000, "train_megadepth": 57_000}
+PAPER = {TEST: 4660, TRAIN: 73_000, TRAIN_FLIP: 92_000, TRAIN_MEGADEPTH: 57_000}
 
 
 def _hash_inputs(config) -> dict[str, str]:

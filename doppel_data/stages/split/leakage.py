@@ -17,17 +17,16 @@ import pyarrow.compute as pc
 
 from doppel_data.errors import UsageError
 from doppel_data.progress import progress_bar
+from doppel_data.publish.manifest import TEST, TRAIN_SETS
 from doppel_data.scene.files import write_table
 from doppel_data.scene.folder import parse_manifest_path
 from doppel_data.stages.split.phash import close_pairs, dhash
 
 log = logging.getLogger(__name__)
 
-TRAIN_SETS = ("train", "train_flip", "train_megadepth")
-
 
 def check(tables: dict[str, pa.Table], config, roots: dict[str, Path | None]) -> None:
-    test = tables["test"]
+    test = tables[TEST]
     train = pa.concat_tables([tables[s] for s in TRAIN_SETS])
     both = sorted(
         set(pc.unique(test["scene"]).to_pylist()) & set(pc.unique(train["scene"]).to_pylist())

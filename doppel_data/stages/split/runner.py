@@ -23,12 +23,12 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from doppel_data import __version__, registry
-from doppel_data.config import fingerprint
 from doppel_data.errors import UsageError
 from doppel_data.labels.landmarks import landmarks_path, read_landmarks
 from doppel_data.progress import progress_bar
 from doppel_data.publish import licenses
 from doppel_data.publish.licenses import allowed_families
+from doppel_data.publish.manifest import SETS, TEST, TRAIN, TRAIN_FLIP, TRAIN_MEGADEPTH
 from doppel_data.sampling import sample_table, scene_rng
 from doppel_data.scene import markers, schemas
 from doppel_data.scene.files import write_bytes_atomic, write_table
@@ -39,7 +39,6 @@ from doppel_data.stages.split.config import SplitConfig
 
 log = logging.getLogger(__name__)
 
-SETS = ("train", "train_flip", "train_megadepth", "test")
 WORKERS = min(4, os.cpu_count() or 1)  # threads reading scenes
 ROOT = "data"
 LANDMARKS = "landmarks.csv"
@@ -105,7 +104,7 @@ class Licensed:
         """Images of the sets by license, and the images the rule left out by reason."""
         keys: set[str] = set()
         for set_name, table in tables.items():
-            root = "megadepth" if set_name == "train_megadepth" else "scenes"
+            root = "megadepth" if set_name == TRAIN_MEGADEPTH else "scenes"
             for side in ("a", "b"):
                 ids = rows.source_ids(table[f"image_{side}"])
                 key = pc.binary_join_element_wise(f"{root}/", table["scene"], "|", ids, "")
@@ -166,9 +165,9 @@ def gather(
             for set_name, table in out:
                 sets[set_name].append(table)
             advance(1)
-    sets["test"] = cap_test(sets["test"], config)
+    sets[TEST] = cap_test(sets[TEST], config)
     if config.megadepth is not None:
-        sets["train_megadepth"] = _megadepth(config, landmarks, licensed)
+        sets[TRAIN_MEGADEPTH] = _megadepth(config, landmarks, licensed)
     return sets
 
 
@@ -181,18 +180,18 @@ def _scene_sets(
     where = (scene, "scenes")
     if split == "test":
         test = rows.balanced(natural, config.max_test_pairs, rng, strict=True, presorted=True)
-        return [("test", rows.manifest_rows(test, images, where, "test", "test"))]
+        return [(TEST, rows.manifest_rows(test, images, where, TEST, "test"))]
     out = []
     if rows.has_negatives(natural):
         train = rows.balanced(natural, config.max_pairs, rng, strict=False, presorted=True)
-        out.append(("train", rows.manifest_rows(train, images, where, "train", "train")))
+        out.append((TRAIN, rows.manifest_rows(train, images, where, TRAIN, "train")))
     if scene.flip_pairs.is_file():
         flips = _candidates(scene, scene.flip_pairs, config, left_out)
         flips = sample_table(flips, min(len(flips), config.max_pairs // 2), rng, presorted=True)
         both = pa.concat_tables(
             [flips, rows.flip_sources(flips, natural)], promote_options="permissive"
         )
-        out.append(("train_flip", rows.manifest_rows(both, images, where, "train_flip", "train")))
+        out.append((TRAIN_FLIP, rows.manifest_rows(both, images, where, TRAIN_FLIP, "train")))
     return out
 
 
@@ -210,7 +209,7 @@ def _megadepth(
         rng = scene_rng(config.seed, "megadepth/" + scene.name)
         images, natural, _ = _natural(scene, config, licensed, "megadepth")
         md = rows.balanced(natural, config.max_megadepth_pairs, rng, strict=False, presorted=True)
-        out.append(rows.manifest_rows(md, images, (scene, "megadepth"), "train_megadepth", "train"))
+        out.append(rows.manifest_rows(md, images, (scene, "megadepth"), TRAIN_MEGADEPTH, "train"))
     return out
 
 
@@ -271,7 +270,7 @@ def run(config: SplitConfig, out_dir: Path) -> Path:
             "left out by --licenses: %s", ", ".join(f"{k} {v:,}" for k, v in lic["refused"].items())
         )
     write_card(out_dir, tables, config, __version__, lic)
-    markers.write(out_dir, "split", settings=fingerprint(config), inputs={})
+    registry.complete("split", config, out_dir)
     return out_dir
 
 

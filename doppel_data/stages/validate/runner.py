@@ -13,7 +13,7 @@ import pyarrow.parquet as pq
 from doppel_data.errors import DoppelError, UsageError
 from doppel_data.labels import decisions
 from doppel_data.labels.directions import pair_label
-from doppel_data.publish.manifest import SETS
+from doppel_data.publish.manifest import SETS, TEST, TRAIN, TRAIN_FLIP, require_split
 from doppel_data.scene import schemas
 from doppel_data.scene.files import compatible
 from doppel_data.scene.folder import Scene, parse_manifest_path, source_id
@@ -29,7 +29,8 @@ class InvalidManifest(DoppelError):
 
 
 def problems(folder: Path) -> list[str]:
-    """Every violated invariant, one line each."""
+    """Every violated invariant, one line each (a folder split did not finish is refused)."""
+    require_split(folder)
     found: list[str] = []
     tables: dict[str, pd.DataFrame] = {}
     for s in SETS:
@@ -116,7 +117,7 @@ def _set_problems(folder: Path, s: str, df: pd.DataFrame) -> list[str]:
         for p, v in zip(df["pair_id"], df["set"], strict=True)
         if v != s
     ]
-    if s == "test":
+    if s == TEST:
         unnatural = df[df["source"] != "natural"]
         pairs = zip(unnatural["pair_id"], unnatural["source"], strict=True)
         out += [f"test: pair {p} is a {v} pair (test is natural pairs only)" for p, v in pairs]
@@ -142,10 +143,10 @@ def _set_problems(folder: Path, s: str, df: pd.DataFrame) -> list[str]:
 
 
 def _leakage(tables: dict[str, pd.DataFrame]) -> list[str]:
-    if "test" not in tables:
+    if TEST not in tables:
         return []
-    test = tables["test"]
-    train = pd.concat([df for s, df in tables.items() if s != "test"], ignore_index=True)
+    test = tables[TEST]
+    train = pd.concat([df for s, df in tables.items() if s != TEST], ignore_index=True)
     out = [
         f"test scene {s} is in a training set"
         for s in sorted(set(test["scene"]) & set(train["scene"]))
@@ -168,7 +169,7 @@ def _caps(folder: Path, tables: dict[str, pd.DataFrame]) -> list[str]:
     except (OSError, ValueError, KeyError, TypeError) as e:
         return [f"card.json: unreadable or without parameters.max_pairs ({type(e).__name__}: {e})"]
     out = []
-    for s in ("train", "train_flip"):
+    for s in (TRAIN, TRAIN_FLIP):
         for scene, n in (
             tables.get(s, pd.DataFrame(columns=["scene"])).groupby("scene").size().items()
         ):
