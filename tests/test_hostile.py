@@ -523,5 +523,5 @@ def test_written_files_honour_the_umask(tmp_path: Path, umask: int, mode: int) -
 def test_build_help_names_its_sections() -> None:
     proc = cli("build", "--help")
     text = " ".join(proc.stdout.split())
-    assert "colmap, crawl, synth, mine, flip, megadepth, split, report" in text
+    assert "colmap, crawl, synth, mine-pairs, flip, megadepth, split, report" in text
     assert "(overrides [crawl])" in text
