@@ -12,7 +12,6 @@ import fcntl
 import os
 import shutil
 import subprocess
-import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -21,13 +20,14 @@ import pytest
 from doppel_data.stages.flip import runner as flip
 from doppel_data.stages.mine_pairs import runner as mine
 from doppel_data.stages.sources import synth
+from tests.helpers import command, jpeg
 from tests.mediawiki import fixture
 from tests.mediawiki.wiki import LocalWiki, available
 
 SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 ONE_WORKER = {"wiki", "wiki_server", "ray_cluster"}  # fixtures that hold a server
 # modules whose module-scoped fixtures are costly: each runs on one worker, built once
-ONE_MODULE = {"test_colmap.py", "test_megadepth.py", "test_paper.py", "test_report.py"}
+ONE_MODULE = {"test_megadepth.py", "test_report.py"}
 # synth photos at 320 px: SIFT 2.7x faster than at the default 640, and still every planted
 # mislabel flagged and every pair verified (the tests' margins hold). Not where flips must
 # verify: a mirrored pair has 15 inliers (the threshold) at 640 px, 10 at 400
@@ -121,6 +121,20 @@ def mined_scene(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return _built_once(tmp_path_factory, "mined", _mine_arch) / "scenes" / "arch"
 
 
+def _mine_2048(root: Path) -> None:
+    scene = synth.run(
+        synth.SynthConfig(scene="c", seed=2, views=3, mislabel=1, difficulty=0.0), root
+    )
+    mine.run(mine.MineConfig(max_num_features=2048), scene)
+
+
+@pytest.fixture(scope="session")
+def mined_2048(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A synth scene of two facades, 3 images each, one filed under the wrong side, mined
+    with ``--max-num-features 2048`` (not the default): ``<shared>/colmap/c``."""
+    return _built_once(tmp_path_factory, "colmap", _mine_2048) / "c"
+
+
 SCENES = {"ta": ("train", 1), "tb": ("train", 2), "te": ("test", 3)}
 
 
@@ -154,18 +168,7 @@ def _split(root: Path, dataset: Path) -> None:
     shutil.copytree(dataset, root, symlinks=True, dirs_exist_ok=True)
     (root / ".built").unlink()
     proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "doppel_data.cli",
-            "split",
-            "--scenes",
-            "scenes",
-            "--landmarks",
-            "landmarks.csv",
-            "--out",
-            "manifest",
-        ],
+        command("split", "--scenes", "scenes", "--landmarks", "landmarks.csv", "--out", "manifest"),
         cwd=root,
         capture_output=True,
         text=True,
@@ -178,3 +181,27 @@ def split_dataset(synth_dataset: Path, tmp_path_factory: pytest.TempPathFactory)
     """The synth dataset split by the command (run in its folder, with relative paths) into
     ``manifest``. Copy it whole (``symlinks=True``): the manifest links ``../scenes``."""
     return _built_once(tmp_path_factory, "split", lambda root: _split(root, synth_dataset))
+
+
+@pytest.fixture
+def dataset(split_dataset: Path, tmp_path: Path) -> Path:
+    """A copy of the split synth dataset (``scenes``, ``manifest``): free to break."""
+    root = tmp_path / "ds"
+    shutil.copytree(split_dataset, root, symlinks=True)
+    return root
+
+
+@pytest.fixture
+def split_dir(dataset: Path) -> Path:
+    """The copy's manifest (its ``data/scenes`` links the copy's scenes)."""
+    return dataset / "manifest"
+
+
+@pytest.fixture
+def box(tmp_path: Path) -> Path:
+    """A sandbox: photos in ``photos/north`` and ``photos/south``, and a deeper ``A/B`` to aim
+    ``--out`` at."""
+    jpeg(tmp_path / "photos" / "north" / "n1.jpg", 1)
+    jpeg(tmp_path / "photos" / "south" / "s1.jpg", 2)
+    (tmp_path / "A" / "B").mkdir(parents=True)
+    return tmp_path

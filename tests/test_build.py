@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
-import sys
+import time
 from pathlib import Path
 
 import pandas as pd
@@ -13,6 +14,15 @@ import pytest
 
 from doppel_data.errors import DoppelError
 from doppel_data.stages.build import runner as build
+from tests.helpers import (
+    ENV,
+    cli,
+    command,
+    landmarks,
+    refused,
+    snapshot,
+    unchanged_outside,
+)
 from tests.mediawiki import fixture
 from tests.mediawiki.wiki import LocalWiki
 
@@ -22,12 +32,7 @@ TOML = (  # easy scenes (difficulty 0): every planted pair is found
 )
 
 
-def landmarks(path: Path, rows: list[tuple[str, str, str]]) -> Path:
-    path.write_text("scene,category,split\n" + "".join(f"{a},{b},{c}\n" for a, b, c in rows))
-    return path
-
-
-def markers(out: Path) -> dict[str, float]:
+def marker_times(out: Path) -> dict[str, float]:
     return {
         str(p.relative_to(out)): p.stat().st_mtime_ns
         for p in sorted(out.glob("scenes/*/.doppel/*.json"))
@@ -44,17 +49,9 @@ def test_a_build_that_fails_everywhere_says_why(tmp_path: Path) -> None:
         '\ncontact = "tests@example.org"\n'
     )
     proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "doppel_data.cli",
-            "build",
-            str(lm),
-            "--config",
-            str(tmp_path / "b.toml"),
-            "--out",
-            str(tmp_path / "out"),
-        ],
+        command(
+            "build", str(lm), "--config", str(tmp_path / "b.toml"), "--out", str(tmp_path / "out")
+        ),
         capture_output=True,
         text=True,
         timeout=300,
@@ -80,10 +77,7 @@ def test_local_build_resumes_and_reports_failures(tmp_path: Path, shared_data: P
         ],
     )
     (tmp_path / "b.toml").write_text(TOML)
-    cmd = [
-        sys.executable,
-        "-m",
-        "doppel_data.cli",
+    cmd = command(
         "build",
         str(lm),
         "--config",
@@ -92,7 +86,7 @@ def test_local_build_resumes_and_reports_failures(tmp_path: Path, shared_data: P
         str(tmp_path / "out"),
         "--workers",
         "2",
-    ]
+    )
     first = subprocess.run(cmd, capture_output=True, text=True)
     assert first.returncode == 2, first.stderr  # the failure's own exit code (a bad folder)
     assert "1/5 scenes failed (1 at source)" in first.stderr
@@ -108,14 +102,14 @@ def test_local_build_resumes_and_reports_failures(tmp_path: Path, shared_data: P
     ]  # no flips in test
     assert (out / "report" / "index.html").is_file()
     assert len(pd.read_parquet(out / "manifest" / "test.parquet")) > 0
-    before = markers(out)
+    before = marker_times(out)
     again = subprocess.run(cmd, capture_output=True, text=True)
     assert again.returncode == 2
-    assert markers(out) == before  # nothing redone
+    assert marker_times(out) == before  # nothing redone
     assert "split, validate and report are up to date" in again.stderr
     (tmp_path / "b.toml").write_text(TOML.replace("max_pairs = 6", "max_pairs = 4"))
     subprocess.run(cmd, capture_output=True, text=True)
-    after = markers(out)
+    after = marker_times(out)
     changed = {k for k in after if after[k] != before.get(k)}
     assert changed == {
         "scenes/sa/.doppel/flip.json",
@@ -263,3 +257,78 @@ def test_local_pool_and_ray_gates_grant_the_same_limits_per_host(ray_cluster) ->
     finally:
         ray.kill(actor)
     assert threads == pool == cluster == want
+
+
+def test_build_refuses_a_scene_name_with_dots(box: Path) -> None:
+    (box / "lm.csv").write_text("scene,category,split\n../../../x,synth:1,train\n")
+    before = snapshot(box)
+    proc = cli("build", "lm.csv", "--out", "A/B/out", cwd=box)
+    refused(proc, 2, "lm.csv:2", "'../../../x'")
+    unchanged_outside(before, snapshot(box), "A/B/out")
+
+
+def test_build_refuses_a_scene_listed_twice(box: Path) -> None:
+    (box / "lm.csv").write_text(
+        "scene,category,split\na,synth:1,train\nb,synth:2,test\na,synth:3,test\n"
+    )
+    refused(cli("build", "lm.csv", "--out", "out", cwd=box), 2, "lm.csv:4", "line 2", "a")
+
+
+FAST_ENV = {**os.environ, **ENV}
+
+
+def _children(pid: int) -> set[int]:
+    out = set()
+    for task in Path(f"/proc/{pid}/task").glob("*/children"):
+        out |= {int(x) for x in task.read_text().split()}
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(") ")[1][0] != "Z"
+    except (OSError, IndexError):
+        return False
+
+
+@pytest.mark.slow
+def test_killed_build_leaves_no_worker_and_resumes(tmp_path: Path) -> None:
+    (tmp_path / "lm.csv").write_text("scene,category,split\na,synth:1,train\nb,synth:2,test\n")
+    (tmp_path / "b.toml").write_text("[synth]\ndifficulty = 0.0\nwidth = 320\n")
+    args = ["build", "lm.csv", "--workers", "2", "--config", "b.toml", "--out", "out"]
+    parent = subprocess.Popen(
+        command(*args),
+        cwd=tmp_path,
+        env=FAST_ENV,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        locks = [
+            p.read_text()
+            for p in (tmp_path / "out" / "scenes").glob("*/.doppel/lock")
+            if p.is_file()
+        ]
+        if any(locks):  # a worker holds a scene
+            break
+        time.sleep(0.05)
+    workers = _children(parent.pid)
+    assert workers, "the build started no worker"
+    parent.send_signal(signal.SIGKILL)
+    parent.wait()
+    deadline = time.monotonic() + 5
+    while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not [w for w in workers if _alive(w)], "workers outlived the build by 5 s"
+    proc = cli(*args, cwd=tmp_path, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    summary = json.loads((tmp_path / "out" / "build.json").read_text())
+    assert summary["failed"] == [] and set(summary["scenes"]) == {"a", "b"}
+
+
+def test_build_help_names_its_sections() -> None:
+    proc = cli("build", "--help")
+    text = "".join(proc.stdout.split())  # wrapped anywhere, "mine-pairs" too
+    assert "colmap,crawl,synth,mine-pairs,flip,megadepth,split,report" in text
+    assert "(overrides[crawl])" in text

@@ -8,7 +8,7 @@ import os
 import re
 import signal
 import subprocess
-import sys
+import time
 from collections import Counter
 from pathlib import Path
 
@@ -18,6 +18,11 @@ from PIL import Image
 
 from doppel_data.errors import UsageError
 from doppel_data.stages.crawl import runner as crawl
+from tests.helpers import (
+    cli,
+    refused,
+    start,
+)
 from tests.mediawiki import fixture
 from tests.mediawiki.wiki import LocalWiki
 
@@ -37,18 +42,6 @@ def images(scene_dir: Path) -> pd.DataFrame:
 
 def none_if_na(value: object) -> object:
     return None if pd.isna(value) else value
-
-
-def cli(*args: str, env: dict | None = None, **kw) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "doppel_data.cli", *args]
-    return subprocess.Popen(
-        cmd,
-        env={**os.environ, **(env or {})},
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        **kw,
-    )
 
 
 def image_gets(wiki: LocalWiki) -> Counter:
@@ -137,7 +130,7 @@ def test_retry_after_is_honoured_for_429_503_and_maxlag(wiki: LocalWiki, tmp_pat
     )
     wiki.set_lag(30, 1)
     env = {"DOPPEL_DATA_SLEEP_SCALE": "0.1"}
-    proc = cli(
+    proc = start(
         "crawl",
         fixture.ROOT,
         "--out",
@@ -168,7 +161,7 @@ def test_retry_after_is_honoured_for_429_503_and_maxlag(wiki: LocalWiki, tmp_pat
 
 def test_lagged_server_after_all_retries_is_a_clear_error(wiki: LocalWiki, tmp_path: Path) -> None:
     wiki.set_lag(30, 100)
-    proc = cli(
+    proc = start(
         "crawl",
         fixture.ROOT,
         "--out",
@@ -257,7 +250,7 @@ def test_all_images_and_direction_overrides(wiki: LocalWiki, tmp_path: Path) -> 
 
 
 def test_dry_run_prints_the_tree_and_downloads_nothing(wiki: LocalWiki, tmp_path: Path) -> None:
-    proc = cli(
+    proc = start(
         "crawl",
         fixture.ROOT,
         "--out",
@@ -287,7 +280,7 @@ def test_dry_run_prints_the_tree_and_downloads_nothing(wiki: LocalWiki, tmp_path
 def test_expected_failures_exit_2_with_one_line(
     wiki: LocalWiki, tmp_path: Path, args: list[str], needle: str
 ) -> None:
-    proc = cli("crawl", *args, "--out", str(tmp_path), "--api-url", wiki.api_url)
+    proc = start("crawl", *args, "--out", str(tmp_path), "--api-url", wiki.api_url)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 2
     assert needle in err and "Traceback" not in err
@@ -305,7 +298,7 @@ def test_sigkill_at_any_moment_then_resume_gives_the_same_manifest(
     wiki: LocalWiki, tmp_path: Path
 ) -> None:
     args = ["--api-url", wiki.api_url, "--contact", CONTACT, "--width", "250", "--downloads", "2"]
-    ref = cli("crawl", fixture.ROOT, "--out", str(tmp_path / "ref"), *args)
+    ref = start("crawl", fixture.ROOT, "--out", str(tmp_path / "ref"), *args)
     assert ref.wait(120) == 0
     wiki.clear_log()
     # slow the server a little so that kills land in the walk, the listing and the downloads
@@ -318,7 +311,7 @@ def test_sigkill_at_any_moment_then_resume_gives_the_same_manifest(
     out = tmp_path / "killed"
     kills, finished = 0, False
     for delay in [0.7 + 0.2 * k for k in range(40)]:
-        proc = cli("crawl", fixture.ROOT, "--out", str(out), *args)
+        proc = start("crawl", fixture.ROOT, "--out", str(out), *args)
         try:
             finished = proc.wait(delay) == 0
             if finished:
@@ -337,7 +330,7 @@ def test_sigkill_at_any_moment_then_resume_gives_the_same_manifest(
     refetched = sum(n - 1 for n in gets.values() if n > 1)
     assert refetched <= 2 * kills
     # and a finished crawl is not redone
-    again = cli("crawl", fixture.ROOT, "--out", str(out), *args)
+    again = start("crawl", fixture.ROOT, "--out", str(out), *args)
     wiki.clear_log()
     assert again.wait(60) == 0
     assert not wiki.requests_seen()
@@ -427,3 +420,18 @@ def test_license_rule_judges_the_license_records_commons_gives(
     )
     assert credit["author"] == "Ann Author" and credit["license"] == "CC BY-SA 4.0"
     assert credit["source_url"] == row["description_url"] and "File:Lic" in credit["source_url"]
+
+
+def test_unresolvable_host_fails_fast(tmp_path: Path) -> None:
+    t = time.monotonic()
+    proc = cli(
+        "crawl",
+        "X",
+        "--api-url",
+        "http://doppel-data-test.invalid/w/api.php",
+        "--out",
+        "o",
+        cwd=tmp_path,
+    )
+    refused(proc, 3, "doppel-data-test.invalid", "does not resolve")
+    assert time.monotonic() - t < 5

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import pandas as pd
@@ -17,6 +16,7 @@ from doppel_data.stages.mine_pairs import runner as mine
 from doppel_data.stages.sources import import_folder, synth
 from doppel_data.stages.sources.config import ImportConfig, SynthConfig
 from tests.conftest import W
+from tests.helpers import command
 
 LAT, LON = 48.8738, 2.2950
 
@@ -110,7 +110,7 @@ def test_lat_without_lon_is_one_line(tmp_path: Path) -> None:
     with pytest.raises(UsageError, match="--lat without --lon"):
         SynthConfig(lat=1.0).check()
     out = subprocess.run(
-        [sys.executable, "-m", "doppel_data.cli", "synth", "--lat", "1", "--out", "out"],
+        command("synth", "--lat", "1", "--out", "out"),
         capture_output=True,
         text=True,
         cwd=tmp_path,
@@ -150,7 +150,7 @@ def test_conflicts_are_reviewed_counted_and_kept_out_of_manifests(tmp_path: Path
         f"g,image,{settled},,,move,{df.loc[settled, 'true_direction']}\n"
     )
     out = subprocess.run(
-        [sys.executable, "-m", "doppel_data.cli", "review", str(scenes), "--import", str(csv)],
+        command("review", str(scenes), "--import", str(csv)),
         capture_output=True,
         text=True,
     )

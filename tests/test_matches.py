@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -15,16 +13,7 @@ from PIL import Image
 from doppel_data.colmap.database import Database
 from doppel_data.scene.folder import parse_manifest_path
 from doppel_data.stages.matches.frame import frame_size, prepare, to_frame
-
-
-def cli(*args: object, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "doppel_data.cli", *map(str, args)],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        timeout=600,
-    )
+from tests.helpers import cli
 
 
 def to_compute(proc: subprocess.CompletedProcess) -> int:
@@ -55,13 +44,6 @@ def test_prepared_image_is_padded_square_with_its_mask(tmp_path: Path) -> None:
     assert image.shape == (1, 1024, 1024) and mask.shape == (1024, 1024)
     assert image[0, :336, :1024].min() == pytest.approx(1.0) and image[0, 336:].max() == 0
     assert mask[:336].all() and not mask[336:].any()
-
-
-@pytest.fixture
-def split_dir(split_dataset: Path, tmp_path: Path) -> Path:
-    """A copy of the split synth dataset: its manifest (``data/scenes`` links its scenes)."""
-    shutil.copytree(split_dataset, tmp_path / "ds", symlinks=True)
-    return tmp_path / "ds" / "manifest"
 
 
 def test_colmap_matches_exported_as_the_official_loader_reads_them(
@@ -164,12 +146,6 @@ def test_ray_tasks_write_the_same_files(split_dir: Path, tmp_path: Path) -> None
     assert a == b and len(a) > 10
 
 
-def test_export_without_matches_says_what_to_run(split_dir: Path, tmp_path: Path) -> None:
-    proc = cli("export", split_dir, "--matches", "colmap", "--out", tmp_path / "e")
-    assert proc.returncode == 2 and "Traceback" not in proc.stderr
-    assert "run doppel-data matches" in proc.stderr
-
-
 @pytest.mark.torch
 @pytest.mark.slow
 def test_loftr_needs_weights_and_reads_both_checkpoint_layouts(
@@ -240,54 +216,3 @@ def test_loftr_needs_weights_and_reads_both_checkpoint_layouts(
         tmp_path / "c3",
     )
     assert proc.returncode == 2 and "not a torch checkpoint" in proc.stderr
-
-
-def test_report_gives_each_matchers_baselines_beside_the_papers(
-    split_dir: Path, tmp_path: Path
-) -> None:
-    """The COLMAP files' #matches (conf > 0.8 and F-RANSAC) are COLMAP's verified matches or
-    fewer, so their AP is the manifest's SIFT baseline, near enough; SuperGlue and D2-Net
-    appear as the paper's only."""
-    assert (
-        cli("matches", split_dir, "--matcher", "colmap", "--cache", tmp_path / "c").returncode == 0
-    )
-    proc = cli("report", split_dir, "--out", tmp_path / "r")
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    import json
-
-    report = json.loads((tmp_path / "r" / "report.json").read_text())
-    colmap = report["matchers"]["colmap"]
-    sift = report["sets"]["test"]["baselines"]["matches"]
-    assert colmap["paper"]["ap_matches"] == 83.4 and colmap["paper"]["ap_ratio"] == 81.2
-    assert set(colmap["per_scene"]) == set(sift["per_scene"])
-    assert abs(colmap["mean"]["ap_matches"] - sift["ap_mean"]) <= 10
-    assert report["matchers"]["superglue"]["mean"] is None
-    assert report["matchers"]["superglue"]["paper"]["ap_matches"] == 79.6
-    assert "loftr" not in report["matchers"]  # no files: not shown as ours
-    text = (tmp_path / "r" / "report.md").read_text()
-    assert "| colmap | " in text and "| superglue (paper only) |" in text
-    from doppel_data.stages.report.match_metrics import verified
-
-    rng = np.random.default_rng(0)
-    pts = rng.uniform(0, 500, (60, 2))
-    assert verified(pts, pts + 3.0, np.ones(60)) == 60  # a translation: every match fits
-    assert verified(pts, pts + 3.0, np.full(60, 0.5)) == 0  # none confident
-
-
-def test_a_missing_image_is_one_line_in_every_stage_that_reads_them(
-    split_dir: Path, tmp_path: Path
-) -> None:
-    scene = (split_dir / "data" / "scenes" / "te").resolve()
-    for f in (scene / "images").iterdir():
-        f.unlink()
-    runs = {
-        "matches": cli("matches", split_dir, "--matcher", "colmap", "--cache", tmp_path / "c"),
-        "report": cli("report", split_dir, "--out", tmp_path / "r"),
-        "export": cli("export", split_dir, "--out", tmp_path / "e"),
-        "review": cli("review", split_dir / "data" / "scenes"),
-    }
-    for name, proc in runs.items():
-        assert proc.returncode == 2, (name, proc.stderr[-1500:])
-        assert "missing, an image of scene te" in proc.stderr, (name, proc.stderr[-1500:])
-        assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
-    assert not list(tmp_path.glob("c/*/*.npy")) and not (tmp_path / "e").exists()

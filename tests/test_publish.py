@@ -1,227 +1,82 @@
-"""Publishing: Croissant, Hugging Face and Doppelgangers++ exports read back by the real
-readers (mlcroissant, datasets, huggingface_hub, the Doppelgangers++ loader's joins), their
-checksums and credits checked by ``validate --export``, and bad input refused."""
+"""The publish library: the manifest reader every stage shares, license families."""
 
 from __future__ import annotations
 
-import csv
-import hashlib
-import os
-import shutil
-import subprocess
-import sys
 from pathlib import Path
 
-import numpy as np
-import pandas as pd
 import pytest
-from PIL import Image
 
-from doppel_data.publish.manifest import SETS
-
-pytestmark = pytest.mark.xdist_group("publish")
-
-
-def cli(*args: object, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
-    env = {**os.environ, "HF_HUB_OFFLINE": "1", "HF_DATASETS_OFFLINE": "1"}
-    return subprocess.run(
-        [sys.executable, "-m", "doppel_data.cli", *map(str, args)],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        env=env,
-    )
+from tests.helpers import (
+    cli,
+    refused,
+    rewrite_parquet,
+    snapshot,
+    unchanged_outside,
+)
 
 
-@pytest.fixture(scope="module")
-def manifest(split_dataset: Path) -> Path:
-    return split_dataset / "manifest"
+@pytest.mark.parametrize(
+    ("image_id", "lic", "artist", "why"),
+    [
+        ("commons:1", "CC BY-SA 4.0", "A", None),
+        ("commons:2", "CC BY-SA 4.0", None, "no author recorded (cc by-sa needs one)"),
+        ("commons:3", "Public domain", None, None),
+        ("commons:4", "CC0", "", None),
+        ("commons:5", "CC BY-NC 2.0", "A", "license cc by-nc not allowed"),
+        ("commons:6", None, "A", "no license recorded"),
+        ("commons:7", "Attribution only", "A", "license 'Attribution only' not known"),
+        ("folder:x.jpg", "own photo", None, None),
+        ("synth:s:1", "CC0", None, None),
+        ("megadepth:0001:x.jpg", "MegaDepth (see its terms)", None, None),
+    ],
+)
+def test_license_rule(image_id: str, lic: str | None, artist: str | None, why: str | None) -> None:
+    from collections import namedtuple
+
+    from doppel_data.publish.licenses import DEFAULT_LICENSES, allowed_families, refusals
+
+    row = namedtuple("row", "image_id license artist")(image_id, lic, artist)
+    assert refusals([row], allowed_families(DEFAULT_LICENSES)).get(image_id) == why
 
 
-@pytest.fixture(scope="module")
-def exports(manifest: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    """One export of each format, made once for this module (hf in shards of 1 MB)."""
-    root = tmp_path_factory.mktemp("exports")
-    out = {}
-    for fmt in ("doppelgangers", "doppelgangers-plusplus", "hf"):
-        extra = ("--shard-mb", "1") if fmt == "hf" else ()
-        proc = cli("export", manifest, "--format", fmt, "--out", root / fmt, *extra)
-        assert proc.returncode == 0, proc.stderr
-        out[fmt] = root / fmt
-    return out
+def test_manifest_path_with_dots_is_refused(dataset: Path) -> None:
+    escape = "scenes/../../../../../../etc/escape.jpg"
+    rewrite_parquet(dataset / "manifest" / "test.parquet", lambda df: df.assign(path_a=escape))
+    proc = cli("validate", "manifest", cwd=dataset)
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr
+    assert escape in proc.stderr
+    before = snapshot(dataset)
+    proc = cli("export", "manifest", "--copy", "--out", "export", cwd=dataset)
+    refused(proc, 2, "../")
+    unchanged_outside(before, snapshot(dataset), "export")
+    assert not (dataset / "export" / "images").exists()
 
 
-def rows(folder: Path, s: str) -> int:
-    return len(pd.read_parquet(folder / f"{s}.parquet"))
+def test_report_refuses_an_unfinished_manifest(dataset: Path) -> None:
+    (dataset / "manifest" / ".doppel" / "split.json").unlink()
+    refused(cli("report", "manifest", "--out", "r", cwd=dataset), 2, "split did not finish")
 
 
-def test_croissant_validates_and_yields_every_manifest_row(
-    manifest: Path, exports: dict[str, Path]
+@pytest.mark.parametrize("command", ["matches", "compare-paper", "validate"])
+def test_commands_on_a_folder_that_is_no_manifest(tmp_path: Path, command: str) -> None:
+    args = ["--matcher", "colmap"] if command == "matches" else []
+    refused(cli(command, tmp_path / "nothing", *args), 2, "nothing")
+
+
+def test_a_missing_image_is_one_line_in_every_stage_that_reads_them(
+    split_dir: Path, tmp_path: Path
 ) -> None:
-    import mlcroissant as mlc
-
-    for folder, tables in ((manifest, manifest), *((e, e / "manifest") for e in exports.values())):
-        dataset = mlc.Dataset(jsonld=folder / "croissant.json")  # raises on any error
-        meta = dataset.metadata.to_json()
-        assert "Doppelgangers" in meta["citeAs"] and meta["license"]
-        for s in SETS:
-            records = list(dataset.records(record_set=s))
-            assert len(records) == rows(tables, s), (folder, s)
-            if records:
-                assert records[0][f"{s}/label"] in (0, 1)
-        for f in meta["distribution"]:  # the sha256 it states is the file's
-            digest = hashlib.sha256((folder / f["contentUrl"]).read_bytes()).hexdigest()
-            assert f["sha256"] == digest
-    validate = [
-        sys.executable,
-        "-m",
-        "mlcroissant.scripts.validate",
-        "--jsonld",
-        str(manifest / "croissant.json"),
-    ]
-    proc = subprocess.run(validate, capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stderr
-
-
-def test_hf_export_loads_with_datasets_and_its_card_parses(
-    manifest: Path, exports: dict[str, Path], monkeypatch: pytest.MonkeyPatch, tmp_path: Path
-) -> None:
-    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
-    monkeypatch.setenv("HF_HOME", str(tmp_path / "hf"))
-    import datasets
-    from huggingface_hub import DatasetCard
-
-    out = exports["hf"]
-    loaded = datasets.load_dataset(str(out), cache_dir=str(tmp_path / "cache"))
-    nonempty = [s for s in SETS if rows(manifest, s)]
-    assert sorted(loaded) == sorted(nonempty)
-    credited = set(pd.read_csv(out / "credits.csv")["path"])
-    for s in nonempty:
-        want = pd.read_parquet(manifest / f"{s}.parquet").set_index("pair_id")
-        split = loaded[s]
-        assert len(split) == len(want)
-        first = split[0]
-        row = want.loc[first["pair_id"]]
-        original = manifest / "data" / row["path_a"]
-        with Image.open(original) as im:
-            assert first["img_a"].size == im.size  # decoded, the very photo
-        assert first["label"] == row["label"] and first["n_inliers"] == row["n_inliers"]
-        paths = split.cast_column("img_a", datasets.Image(decode=False))["img_a"]
-        assert {p["path"] for p in paths} <= credited  # every embedded photo is credited
-    shards = sorted((out / "data").glob("*.parquet"))
-    assert len(shards) > len(nonempty)  # 1 MB shards: the larger sets take several
-    assert all(p.stat().st_size < (1 << 20) + (256 << 10) for p in shards)
-    card = DatasetCard.load(out / "README.md")
-    assert card.data.task_categories == ["image-classification"]
-    assert card.data.license == ["cc0-1.0"] and card.data.size_categories == ["n<1K"]
-    splits = {d["split"] for c in card.data.configs for d in c["data_files"]}
-    assert splits == set(nonempty)
-
-
-def test_doppelgangers_plusplus_loader_finds_every_file(
-    manifest: Path, exports: dict[str, Path]
-) -> None:
-    """Join every row as its ``Doppelgangers`` dataset (trainon/teston ['dg']) does."""
-    root = exports["doppelgangers-plusplus"]
-    meta_to_image = {
-        "train_pairs_megadepth.npy": "train_megadepth",
-        "train_pairs_flip.npy": "train_set_flip",
-        "train_pairs_noflip.npy": "train_set_noflip",
-        "test_pairs.npy": "test_set",
+    scene = (split_dir / "data" / "scenes" / "te").resolve()
+    for f in (scene / "images").iterdir():
+        f.unlink()
+    runs = {
+        "matches": cli("matches", split_dir, "--matcher", "colmap", "--cache", tmp_path / "c"),
+        "report": cli("report", split_dir, "--out", tmp_path / "r"),
+        "export": cli("export", split_dir, "--out", tmp_path / "e"),
+        "review": cli("review", split_dir / "data" / "scenes"),
     }
-    opened = 0
-    for metadata, folder in meta_to_image.items():
-        for pair in np.load(os.path.join(root, "pairs_metadata", metadata), allow_pickle=True):
-            assert "gif" not in pair[0] and "gif" not in pair[1]  # it would skip the row
-            for p in pair[:2]:
-                with Image.open(os.path.join(root, "doppelgangers", "images", folder, p)) as im:
-                    im.load()
-                opened += 1
-            assert int(pair[2]) in (0, 1)
-    train = pd.concat([pd.read_parquet(manifest / f"{s}.parquet") for s in ("train", "train_flip")])
-    assert opened == 2 * (
-        rows(manifest, "train")
-        + len(train.drop_duplicates("pair_id"))
-        + rows(manifest, "train_megadepth")
-        + rows(manifest, "test")
-    )
-
-
-def test_plusplus_names_hide_gif_from_its_filter() -> None:
-    from doppel_data.stages.export.official import _name
-
-    name = _name("scenes/gifu_castle/images/a_gif.jpg", "commons:1", plusplus=True)
-    assert "gif" not in name and name == "GIFu_castle/images/a_GIF.jpg"
-
-
-def test_checksums_and_credits_checked_by_validate(
-    exports: dict[str, Path], tmp_path: Path
-) -> None:
-    for fmt, out in exports.items():
-        proc = cli("validate", "--export", out)
-        assert proc.returncode == 0, (fmt, proc.stderr)
-        sums = (out / "SHA256SUMS").read_text().splitlines()
-        listed = {line.split("  ", 1)[1] for line in sums}
-        assert {"credits.csv", "croissant.json", "manifest/test.parquet"} <= listed
-    if shutil.which("sha256sum"):  # the format the tool reads
-        check = subprocess.run(
-            ["sha256sum", "-c", "--quiet", "SHA256SUMS"],
-            cwd=exports["hf"],
-            capture_output=True,
-            text=True,
-        )
-        assert check.returncode == 0, check.stdout
-    copy = tmp_path / "copy"
-    shutil.copytree(exports["doppelgangers"], copy, symlinks=True)
-    with (copy / "credits.csv").open() as f:
-        credits = list(csv.DictReader(f))
-    dropped = credits.pop(3)["path"]
-    with (copy / "credits.csv").open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(credits[0]))
-        writer.writeheader()
-        writer.writerows(credits)
-    proc = cli("validate", "--export", copy)
-    assert proc.returncode == 1
-    assert "credits.csv: its sha256 differs" in proc.stderr
-    assert f"{dropped}: an exported image with no row in credits.csv" in proc.stderr
-
-
-def test_export_refuses_bad_targets_and_leaves_nothing_half_written(
-    split_dataset: Path, exports: dict[str, Path], tmp_path: Path
-) -> None:
-    proc = cli(
-        "export", split_dataset / "manifest", "--format", "hf", "--out", exports["doppelgangers"]
-    )
-    assert proc.returncode == 2 and "holds a --format doppelgangers export" in proc.stderr
-    assert len(proc.stderr.strip().splitlines()) == 1
-    other = tmp_path / "other"
-    other.mkdir()
-    (other / "notes.txt").write_text("mine")
-    proc = cli("export", split_dataset / "manifest", "--out", other)
-    assert proc.returncode == 2 and "not a doppel-data export" in proc.stderr
-    assert (other / "notes.txt").read_text() == "mine"
-    # an image gone: refused before anything is written, for every format
-    dataset = tmp_path / "dataset"
-    shutil.copytree(split_dataset, dataset, symlinks=True)  # data/scenes links ../../scenes
-    test = pd.read_parquet(dataset / "manifest" / "test.parquet")
-    gone = (dataset / "manifest" / "data" / test["path_a"].iloc[0]).resolve()
-    assert gone.is_relative_to(dataset.resolve())
-    gone.unlink()
-    for fmt in ("doppelgangers", "hf"):
-        proc = cli("export", dataset / "manifest", "--format", fmt, "--out", tmp_path / fmt)
-        assert proc.returncode == 2 and "missing, an image of scene" in proc.stderr, proc.stderr
-        assert "Traceback" not in proc.stderr
-        assert not (tmp_path / fmt).exists() or not any((tmp_path / fmt).iterdir())
-        assert not list(tmp_path.glob(f".{fmt}.partial-*"))
-
-
-def test_hf_packing_stops_on_an_image_gone_midway(split_dataset: Path, tmp_path: Path) -> None:
-    """An image that vanishes after the check: one line, exit 2, no export left behind."""
-    from doppel_data.errors import UsageError
-    from doppel_data.publish.manifest import read_manifest
-    from doppel_data.stages.export import hf
-
-    df = read_manifest(split_dataset / "manifest", "test")
-    df.loc[df.index[-1], "abs_path_b"] = str(tmp_path / "vanished.jpg")
-    with pytest.raises(UsageError, match=r"vanished\.jpg: image missing while packing test"):
-        list(hf._batches(df, "test", 1 << 20, (list(df["path_a"]), list(df["path_b"]))))
+    for name, proc in runs.items():
+        assert proc.returncode == 2, (name, proc.stderr[-1500:])
+        assert "missing, an image of scene te" in proc.stderr, (name, proc.stderr[-1500:])
+        assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert not list(tmp_path.glob("c/*/*.npy")) and not (tmp_path / "e").exists()

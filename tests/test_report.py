@@ -15,6 +15,7 @@ from sklearn.metrics import average_precision_score, roc_auc_score
 from doppel_data.stages.report import runner as report
 from doppel_data.stages.split import runner as split
 from tests.browser import chromium
+from tests.helpers import cli
 
 
 @pytest.fixture(scope="module")
@@ -101,3 +102,109 @@ def test_page_opens_in_headless_chromium_without_broken_images(
     assert title == "Dataset report"
     assert len(images) >= 10
     assert [src for src, ok in images if not ok] == []
+
+
+def test_report_gives_each_matchers_baselines_beside_the_papers(
+    split_dir: Path, tmp_path: Path
+) -> None:
+    """The COLMAP files' #matches (conf > 0.8 and F-RANSAC) are COLMAP's verified matches or
+    fewer, so their AP is the manifest's SIFT baseline, near enough; SuperGlue and D2-Net
+    appear as the paper's only."""
+    assert (
+        cli("matches", split_dir, "--matcher", "colmap", "--cache", tmp_path / "c").returncode == 0
+    )
+    proc = cli("report", split_dir, "--out", tmp_path / "r")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    import json
+
+    report = json.loads((tmp_path / "r" / "report.json").read_text())
+    colmap = report["matchers"]["colmap"]
+    sift = report["sets"]["test"]["baselines"]["matches"]
+    assert colmap["paper"]["ap_matches"] == 83.4 and colmap["paper"]["ap_ratio"] == 81.2
+    assert set(colmap["per_scene"]) == set(sift["per_scene"])
+    assert abs(colmap["mean"]["ap_matches"] - sift["ap_mean"]) <= 10
+    assert report["matchers"]["superglue"]["mean"] is None
+    assert report["matchers"]["superglue"]["paper"]["ap_matches"] == 79.6
+    assert "loftr" not in report["matchers"]  # no files: not shown as ours
+    text = (tmp_path / "r" / "report.md").read_text()
+    assert "| colmap | " in text and "| superglue (paper only) |" in text
+    from doppel_data.stages.report.match_metrics import verified
+
+    rng = np.random.default_rng(0)
+    pts = rng.uniform(0, 500, (60, 2))
+    assert verified(pts, pts + 3.0, np.ones(60)) == 60  # a translation: every match fits
+    assert verified(pts, pts + 3.0, np.full(60, 0.5)) == 0  # none confident
+
+
+@pytest.fixture(scope="module")
+def beside(synth_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """The synth dataset split with a list that names te and ta after paper scenes, and its
+    report (read-only: both tests only read them)."""
+    tmp_path = tmp_path_factory.mktemp("beside")
+    lm = tmp_path / "lm.csv"
+    lm.write_text(
+        "scene,paper_name,category,split\nte,Berlin Cathedral,synth:3,test\n"
+        "ta,Taj Mahal,synth:1,train\ntb,,synth:2,train\n"
+    )
+    manifest = tmp_path / "m"
+    proc = cli("split", "--scenes", synth_dataset / "scenes", "--landmarks", lm, "--out", manifest)
+    assert proc.returncode == 0, proc.stderr
+    proc = cli("report", manifest, "--out", tmp_path / "r")
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads((tmp_path / "r" / "report.json").read_text())
+    return {"manifest": manifest, "report": report, "dir": tmp_path / "r"}
+
+
+def test_report_puts_every_scene_beside_the_paper(beside: dict) -> None:
+    cmp = beside["report"]["paper"]
+    rows = {r["paper_name"] or r["scene"]: r for r in cmp["scenes"]}
+    test = pd.read_parquet(beside["manifest"] / "test.parquet")
+    te = test[test["scene"] == "te"]
+    inliers = te["n_inliers"].to_numpy(float)
+    y = te["label"].to_numpy(int)
+    kp = np.minimum(te["n_kp_a"], te["n_kp_b"]).to_numpy(float)
+    row = rows["Berlin Cathedral"]
+    assert row["scene"] == "te" and row["status"] == "ok" and row["pairs"] == len(te)
+    assert row["mean"] == pytest.approx(inliers.mean(), abs=1e-3)
+    assert row["p95"] == pytest.approx(np.percentile(inliers, 95), abs=1e-3)
+    assert row["ap_matches"] == pytest.approx(100 * average_precision_score(y, inliers), abs=1e-3)
+    assert row["ap_ratio"] == pytest.approx(
+        100 * average_precision_score(y, inliers / kp), abs=1e-3
+    )
+    assert (row["paper_mean"], row["paper_p95"], row["paper_ap_matches"]) == (77, 372, 91.8)
+    assert rows["Taj Mahal"]["status"] == "ok" and rows["Taj Mahal"]["paper_ap_matches"] is None
+    assert rows["tb"]["status"] == "not in paper"
+    assert sum(r["status"] == "missing" for r in cmp["scenes"]) == 54
+    totals = {r["figure"]: r for r in cmp["totals"]}
+    assert totals["test_pairs"]["ours"] == len(test) and totals["test_scenes"]["ours"] == 1
+    assert totals["train_flip_pairs"]["ours"] == len(
+        pd.read_parquet(beside["manifest"] / "train_flip.parquet")
+    )
+    md = (beside["dir"] / "report.md").read_text()
+    page = (beside["dir"] / "index.html").read_text()
+    cells = [
+        "test",
+        "Berlin Cathedral",
+        "te",
+        "ok",
+        str(len(te)),
+        f"{inliers.mean():.1f}",
+        "77.0",
+        f"{np.percentile(inliers, 95):.1f}",
+        "372.0",
+    ]
+    assert "| " + " | ".join(cells) + " |" in md
+    assert "<td>" + "</td><td>".join(cells) + "</td>" in page
+    assert "| train | - | tb | not in paper |" in md
+    assert md.count("| missing |") == 54
+
+
+def test_compare_paper_lists_each_difference(beside: dict) -> None:
+    proc = cli("compare-paper", beside["manifest"])
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    assert lines == beside["report"]["paper"]["differences"]
+    assert "test_scenes: 1 vs paper 16" in lines
+    assert "train scene tb: not a scene of the paper" in lines
+    assert "test scene Florence Cathedral: missing (no pairs of ours)" in lines
+    assert sum(ln.endswith("missing (no pairs of ours)") for ln in lines) == 54

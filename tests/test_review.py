@@ -7,7 +7,6 @@ import json
 import shutil
 import signal
 import subprocess
-import sys
 from pathlib import Path
 
 import pandas as pd
@@ -16,8 +15,9 @@ import requests
 from PIL import Image
 
 from tests.browser import chromium
+from tests.helpers import command
 
-CLI = [sys.executable, "-m", "doppel_data.cli"]
+CLI = command()
 IMAGE_BUTTONS = ["btn-keep", "btn-opposite", "btn-move-north", "btn-move-south", "btn-drop"]
 PAIR_BUTTONS = ["btn-correct", "btn-wrong", "btn-drop"]
 NAV_BUTTONS = ["btn-prev", "btn-next", "btn-undo"]
@@ -36,7 +36,7 @@ def planted(scene: Path) -> set[str]:
     return set(images.loc[images["direction"] != images["true_direction"], "image_id"])
 
 
-def start(scenes: Path) -> tuple[subprocess.Popen, str]:
+def serve(scenes: Path) -> tuple[subprocess.Popen, str]:
     """The server and the URL it printed (with its token)."""
     server = subprocess.Popen(
         [*CLI, "review", str(scenes)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
@@ -90,7 +90,7 @@ def test_keyboard_review_fixes_the_planted_images_and_survives_a_kill(
     scene = scenes / "arch"
     wrong = planted(scene)
     assert len(wrong) == 2
-    server, address = start(scenes)
+    server, address = serve(scenes)
     try:
         with chromium(tmp_path / "profile") as browser:
             browser.get(address)
@@ -127,7 +127,7 @@ def test_keyboard_review_fixes_the_planted_images_and_survives_a_kill(
     assert dropped["decision"] == "drop"
 
     # a new server resumes: the three decisions are there
-    server, address = start(scenes)
+    server, address = serve(scenes)
     try:
         session, base = client(address)
         listing = strict_json(session.get(base + "api/items", timeout=10).text)
@@ -237,7 +237,7 @@ def test_csv_export_import_undo_and_bad_input(scenes: Path, tmp_path: Path) -> N
     assert out.returncode == 2 and "unknown scene 'elsewhere'" in out.stderr
 
     # a second server is refused while the first runs; undo removes a decision
-    server, address = start(scenes)
+    server, address = serve(scenes)
     try:
         out = subprocess.run([*CLI, "review", str(scenes)], capture_output=True, text=True)
         assert out.returncode == 2 and "another review runs there" in out.stderr
@@ -267,7 +267,7 @@ def test_the_page_lets_in_only_its_user(scenes: Path) -> None:
     the page's own origin. Each refused request is 403 and changes nothing."""
     scene = scenes / "arch"
     wrong = sorted(planted(scene))
-    server, address = start(scenes)
+    server, address = serve(scenes)
     try:
         base = address.split("?")[0]
         token = address.split("token=")[1]

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.helpers import cli
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -39,11 +41,6 @@ def test_wheel_install_runs_help_and_a_synth_build_outside_the_checkout(tmp_path
     work = tmp_path / "elsewhere"
     work.mkdir()
 
-    def cli(*args: str) -> subprocess.CompletedProcess:
-        return subprocess.run(
-            [python, "-m", "doppel_data.cli", *args], cwd=work, capture_output=True, text=True
-        )
-
     where = subprocess.run(
         [python, "-c", "import doppel_data; print(doppel_data.__file__)"],
         cwd=work,
@@ -52,7 +49,7 @@ def test_wheel_install_runs_help_and_a_synth_build_outside_the_checkout(tmp_path
         check=True,
     )
     assert where.stdout.startswith(str(site))
-    assert cli("build", "--help").returncode == 0
+    assert cli("build", "--help", python=python, cwd=work).returncode == 0
     listed = subprocess.run(
         [
             python,
@@ -70,6 +67,6 @@ def test_wheel_install_runs_help_and_a_synth_build_outside_the_checkout(tmp_path
         "[synth]\nviews = 5\ndifficulty = 0.0\nwidth = 320\n[colmap]\nmax_num_features = 1024\n"
         "[flip]\nmax_pairs = 4\n"
     )
-    out = cli("build", "lm.csv", "--config", "b.toml", "--out", "data")
+    out = cli("build", "lm.csv", "--config", "b.toml", "--out", "data", python=python, cwd=work)
     assert out.returncode == 0, out.stderr[-2000:]
     assert (work / "data" / "report" / "index.html").is_file()

@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import sqlite3
+import subprocess
+import time
 from pathlib import Path
 
 import numpy as np
@@ -12,24 +16,22 @@ import pytest
 
 from doppel_data.colmap import features as colmap
 from doppel_data.errors import UsageError
-from doppel_data.scene import markers
+from doppel_data.scene import markers, schemas
 from doppel_data.scene.folder import Scene
-from doppel_data.stages.mine_pairs import knn
 from doppel_data.stages.mine_pairs import runner as mine
-from doppel_data.stages.mine_pairs.config import FilterConfig
 from doppel_data.stages.sources import import_folder, synth
 from tests.conftest import W
+from tests.helpers import (
+    ENV,
+    cli,
+    command,
+    refused,
+)
 
 
 @pytest.fixture
 def mined(mined_scene: Path) -> Path:
     return mined_scene
-
-
-def test_synth_is_deterministic(tmp_path: Path) -> None:
-    a = synth.run(synth.SynthConfig(scene="s", seed=5, views=2, difficulty=0.0), tmp_path / "a")
-    b = synth.run(synth.SynthConfig(scene="s", seed=5, views=2, difficulty=0.0), tmp_path / "b")
-    assert (a / "images.parquet").read_bytes() == (b / "images.parquet").read_bytes()
 
 
 def test_positives_and_hard_negatives_verify(mined: Path) -> None:
@@ -50,17 +52,6 @@ def test_positives_and_hard_negatives_verify(mined: Path) -> None:
     assert (pairs["n_raw_matches"] >= pairs["n_inliers"]).all() and (
         pairs["n_raw_matches"] > 0
     ).all()
-
-
-def test_planted_mislabels_are_flagged_and_no_others(mined: Path) -> None:
-    votes = pd.read_parquet(mined / "suspicious.parquet").set_index("image_id")
-    images = pd.read_parquet(mined / "images.parquet").set_index("image_id")
-    wrong = set(images.index[images["direction"] != images["true_direction"]])
-    assert len(wrong) == 2
-    assert set(votes.index[votes["flagged"]]) == wrong
-    pairs = Scene(mined).read_pairs()
-    touches = pairs["image_a"].isin(wrong) | pairs["image_b"].isin(wrong)
-    assert (pairs["suspicious"] == touches).all()
 
 
 def test_rerun_extracts_and_matches_nothing_new_images_only_once(
@@ -134,32 +125,6 @@ def test_real_photos_of_one_building_verify(shared_data: Path, tmp_path: Path) -
     assert (pairs.loc[pairs["verified"], "label"] == 1).all()
 
 
-def test_knn_filter_scales_and_finds_planted_mislabels() -> None:
-    rng = np.random.default_rng(0)
-    n, per = 2000, 40
-    truth = np.array(["north", "south"])[rng.integers(0, 2, n)]
-    a = rng.integers(0, n, n * per)
-    b = rng.integers(0, n, n * per)
-    same = truth[a] == truth[b]
-    inliers = np.where(same, rng.integers(50, 300, a.size), rng.integers(15, 40, a.size))
-    keep = a != b
-    ids = np.array([f"i{x}" for x in range(n)])
-    pairs = pd.DataFrame(
-        {
-            "image_a": ids[a[keep]],
-            "image_b": ids[b[keep]],
-            "n_inliers": inliers[keep],
-            "verified": True,
-        }
-    )
-    labels = truth.copy()
-    planted = rng.choice(n, 20, replace=False)
-    labels[planted] = np.where(labels[planted] == "north", "south", "north")
-    votes = knn.knn_votes(list(ids), list(labels), pairs, FilterConfig())
-    flagged = set(np.flatnonzero(votes["flagged"]))
-    assert flagged == set(planted)
-
-
 @pytest.mark.slow
 def test_retrieval_recovers_most_verified_pairs(tmp_path: Path) -> None:
     # four unrelated buildings: each image overlaps 7 others, as in a sparse real scene
@@ -193,7 +158,6 @@ def test_fixed_ransac_seed_gives_stable_inlier_counts(mined: Path, tmp_path: Pat
 
 def test_cli_import_folder_mine_and_filter(shared_data: Path, tmp_path: Path) -> None:
     import subprocess
-    import sys
 
     root = tmp_path / "tree"
     for folder, photos in (("North facade", ["DSC_0410.JPG"]), ("Façade sud", ["DSC_0411.JPG"])):
@@ -201,7 +165,7 @@ def test_cli_import_folder_mine_and_filter(shared_data: Path, tmp_path: Path) ->
         for name in photos:
             shutil.copy(shared_data / "lightglue" / name, root / folder / name)
     (root / "North facade" / "broken.jpg").write_bytes(b"\xff\xd8 not a jpeg")
-    run = [sys.executable, "-m", "doppel_data.cli"]
+    run = command()
     args = ["import-folder", str(root), "--scene", "own", "--out", str(tmp_path)]
     out = subprocess.run([*run, *args], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
@@ -232,12 +196,10 @@ def test_pairs_mined_elsewhere_are_adopted_and_split(mined_scene: Path, tmp_path
     hloc): adopt checks and filters it, split takes it, and a later edit of either file is
     caught."""
     import subprocess
-    import sys
 
-    from doppel_data.scene import schemas
     from doppel_data.scene.files import write_frame
 
-    cli = [sys.executable, "-m", "doppel_data.cli"]
+    cli = command()
     scene = tmp_path / "scenes" / "ext"
     scene.mkdir(parents=True)
     shutil.copytree(mined_scene / "images", scene / "images")
@@ -276,3 +238,146 @@ def test_pairs_mined_elsewhere_are_adopted_and_split(mined_scene: Path, tmp_path
     proc = subprocess.run([*cli, "adopt", str(scene)], capture_output=True, text=True)
     assert proc.returncode == 2 and "have a label their directions do not give" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+FAST_ENV = {**os.environ, **ENV}
+
+
+def test_killed_mining_is_not_taken_as_mined(dataset: Path) -> None:
+    """mine-pairs killed after it started leaves no marker: split and flip refuse the scene,
+    naming the command, even though an older pairs.parquet is still there."""
+    scene = dataset / "scenes" / "ta"
+    marker = markers.marker_path(scene, "mine-pairs")
+    assert marker.is_file() and (scene / "pairs.parquet").is_file()
+    proc = subprocess.Popen(
+        command("mine-pairs", str(scene), "--max-num-features", "1024"),
+        env=FAST_ENV,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + 60
+    while marker.exists() and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.02)
+    proc.kill()
+    proc.wait()
+    assert not marker.exists()
+    proc = cli(
+        "split", "--scenes", "scenes", "--landmarks", "landmarks.csv", "--out", "m2", cwd=dataset
+    )
+    refused(proc, 2, "ta", "mine-pairs did not finish", "doppel-data mine-pairs")
+    refused(cli("flip", scene), 2, "mine-pairs did not finish")
+    proc = cli(
+        "split",
+        "--scenes",
+        "scenes",
+        "--landmarks",
+        "landmarks.csv",
+        "--out",
+        "m3",
+        "--skip-unfinished",
+        cwd=dataset,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "ta" not in set(pd.read_parquet(dataset / "m3" / "train_flip.parquet")["scene"])
+
+
+def test_two_mine_pairs_on_one_scene(dataset: Path) -> None:
+    """The second is refused at once, naming the first; the first ends as if alone."""
+    scene = dataset / "scenes" / "te"
+    lock = scene / ".doppel" / "lock"
+    first = subprocess.Popen(
+        command("mine-pairs", str(scene), "--max-num-features", "1024"),
+        env=FAST_ENV,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 60
+    while not (lock.is_file() and lock.read_text()) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    second = cli("mine-pairs", scene, "--max-num-features", 1024)
+    refused(second, 2, f"pid {first.pid}", "mine-pairs", "--wait")
+    _, err = first.communicate(timeout=300)
+    assert first.returncode == 0, err
+    with sqlite3.connect(scene / "colmap" / "database.db") as db:
+        cameras = db.execute("SELECT COUNT(*) FROM cameras").fetchone()[0]
+        images = db.execute("SELECT COUNT(*) FROM images").fetchone()[0]
+    assert cameras <= images
+    assert markers.read(scene, "mine-pairs") is not None
+
+
+def test_block_top_k_equals_the_dense_top_k() -> None:
+    from doppel_data.stages.mine_pairs import retrieval
+
+    rng = np.random.default_rng(3)
+    v = rng.normal(size=(2500, 16)).astype(np.float32)  # more rows than one block
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    got = {tuple(p) for p in retrieval.top_k(v, 7).tolist()}
+    sim = v @ v.T
+    np.fill_diagonal(sim, -np.inf)
+    nearest = np.argsort(-sim, axis=1)[:, :7]
+    want = {(min(i, j), max(i, j)) for i in range(len(v)) for j in nearest[i]}
+    assert got == want
+
+
+def test_matching_resumes_from_the_candidates_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    import logging
+    import sqlite3
+
+    from doppel_data.scene import markers
+    from doppel_data.stages.mine_pairs import retrieval
+    from doppel_data.stages.mine_pairs import runner as mine
+    from doppel_data.stages.sources import synth
+
+    cfg = synth.SynthConfig(scene="big", seed=4, views=3, buildings=3, difficulty=0.0, width=320)
+    scene = synth.run(cfg, tmp_path)
+    config = mine.MineConfig(max_num_features=1024, exhaustive_max=10, k=5)
+    first = pd.read_parquet(mine.run(config, scene))
+    files = list((scene / "colmap").glob("candidates-*.txt"))
+    assert len(files) == 1
+    lines = files[0].read_text().splitlines()
+    assert len(lines) == markers.read(scene, "mine-pairs")["summary"]["candidate_pairs"]
+    assert len(lines) < 18 * 17 / 2  # retrieval, not every pair
+    # a crash halfway through matching: the database lost half its pairs
+    con = sqlite3.connect(scene / "colmap" / "database.db")
+    ids = [r[0] for r in con.execute("SELECT pair_id FROM matches ORDER BY pair_id")]
+    gone = ids[::2]
+    con.executemany("DELETE FROM matches WHERE pair_id = ?", [(i,) for i in gone])
+    con.executemany("DELETE FROM two_view_geometries WHERE pair_id = ?", [(i,) for i in gone])
+    con.commit()
+    con.close()
+
+    def no_retrieval(*args: object, **kwargs: object) -> None:
+        raise AssertionError("retrieval ran again: the candidates file was not used")
+
+    monkeypatch.setattr(retrieval, "candidate_pairs", no_retrieval)
+    with caplog.at_level(logging.INFO):
+        again = pd.read_parquet(mine.run(config, scene))
+    text = caplog.text
+    assert "written by an earlier run" in text
+    assert f"matching {len(gone):,}/{len(lines):,} candidate pairs" in text
+    key = ["image_a", "image_b"]
+    both = first.merge(again, on=key, suffixes=("", "_again"))
+    assert len(both) == len(first) == len(again)
+    assert (both["n_raw_matches"] == both["n_raw_matches_again"]).mean() > 0.9
+    # other settings choose other candidates: a new file replaces the old one
+    monkeypatch.undo()
+    mine.run(mine.MineConfig(max_num_features=1024, exhaustive_max=10, k=3), scene)
+    files_now = list((scene / "colmap").glob("candidates-*.txt"))
+    assert len(files_now) == 1 and files_now != files
+
+
+def test_device_cuda_without_a_cuda_build_says_how_to_install_it(tmp_path: Path) -> None:
+    import pycolmap
+
+    from doppel_data.stages.sources import synth
+
+    if pycolmap.has_cuda:
+        pytest.skip("this pycolmap is a CUDA build")
+    scene = synth.run(synth.SynthConfig(scene="s", seed=0, views=1, difficulty=0.0), tmp_path)
+    cmd = command("mine-pairs", str(scene), "--device", "cuda")
+    out = subprocess.run(cmd, capture_output=True, text=True)
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert "pycolmap-cuda12" in out.stderr and "docs/scale.md" in out.stderr

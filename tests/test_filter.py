@@ -1,10 +1,9 @@
-"""Large scenes: the sparse KNN filter against dense cosine, the filter on pairs mined
-elsewhere, streamed retrieval and resumable matching."""
+"""filter: the KNN mislabel filter, from the dense rule to a 100k-image scene."""
 
 from __future__ import annotations
 
+import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -16,8 +15,63 @@ from hypothesis import strategies as st
 
 from doppel_data.scene import schemas
 from doppel_data.scene.files import write_table
+from doppel_data.scene.folder import Scene
 from doppel_data.stages.mine_pairs import knn
+from doppel_data.stages.mine_pairs import runner as mine
 from doppel_data.stages.mine_pairs.config import FilterConfig
+from doppel_data.stages.mine_pairs.filter import run as run_filter
+from tests.helpers import command
+
+
+def test_filter_writes_only_its_own_file_and_readers_see_its_votes(
+    mined_scene: Path, tmp_path: Path
+) -> None:
+    scene = Scene(tmp_path / "c")
+    shutil.copytree(mined_scene, scene.root)
+    pairs_bytes = scene.pairs.read_bytes()
+    flagged = scene.flagged()
+    assert flagged and scene.read_pairs()["suspicious"].any()
+    run_filter(mine.MineConfig(min_neighbours=10_000), scene)  # nobody is judged
+    assert scene.pairs.read_bytes() == pairs_bytes
+    assert scene.flagged() == set() and not scene.read_pairs()["suspicious"].any()
+    assert "suspicious" not in pd.read_parquet(scene.pairs).columns
+
+
+def test_planted_mislabels_are_flagged_and_no_others(mined_scene: Path) -> None:
+    votes = pd.read_parquet(mined_scene / "suspicious.parquet").set_index("image_id")
+    images = pd.read_parquet(mined_scene / "images.parquet").set_index("image_id")
+    wrong = set(images.index[images["direction"] != images["true_direction"]])
+    assert len(wrong) == 2
+    assert set(votes.index[votes["flagged"]]) == wrong
+    pairs = Scene(mined_scene).read_pairs()
+    touches = pairs["image_a"].isin(wrong) | pairs["image_b"].isin(wrong)
+    assert (pairs["suspicious"] == touches).all()
+
+
+def test_knn_filter_scales_and_finds_planted_mislabels() -> None:
+    rng = np.random.default_rng(0)
+    n, per = 2000, 40
+    truth = np.array(["north", "south"])[rng.integers(0, 2, n)]
+    a = rng.integers(0, n, n * per)
+    b = rng.integers(0, n, n * per)
+    same = truth[a] == truth[b]
+    inliers = np.where(same, rng.integers(50, 300, a.size), rng.integers(15, 40, a.size))
+    keep = a != b
+    ids = np.array([f"i{x}" for x in range(n)])
+    pairs = pd.DataFrame(
+        {
+            "image_a": ids[a[keep]],
+            "image_b": ids[b[keep]],
+            "n_inliers": inliers[keep],
+            "verified": True,
+        }
+    )
+    labels = truth.copy()
+    planted = rng.choice(n, 20, replace=False)
+    labels[planted] = np.where(labels[planted] == "north", "south", "north")
+    votes = knn.knn_votes(list(ids), list(labels), pairs, FilterConfig())
+    flagged = set(np.flatnonzero(votes["flagged"]))
+    assert flagged == set(planted)
 
 
 def dense_votes(labels: np.ndarray, adj: np.ndarray, k: int) -> list[list[int]]:
@@ -130,7 +184,7 @@ def test_filter_runs_on_a_folder_of_two_parquet_files(tmp_path: Path) -> None:
                     }
                 )
     write_table(pa.Table.from_pylist(rows, schema=schemas.PAIRS), scene / "pairs.parquet")
-    cmd = [sys.executable, "-m", "doppel_data.cli", "filter", str(scene)]
+    cmd = command("filter", str(scene))
     out = subprocess.run(cmd, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     votes = pd.read_parquet(scene / "suspicious.parquet")
@@ -143,83 +197,6 @@ def test_filter_names_the_missing_file(tmp_path: Path, missing: str) -> None:
     test_filter_runs_on_a_folder_of_two_parquet_files(tmp_path)
     scene = tmp_path / "elsewhere"
     (scene / missing).unlink()
-    cmd = [sys.executable, "-m", "doppel_data.cli", "filter", str(scene)]
+    cmd = command("filter", str(scene))
     out = subprocess.run(cmd, capture_output=True, text=True)
     assert out.returncode == 2 and missing in out.stderr and "Traceback" not in out.stderr
-
-
-def test_block_top_k_equals_the_dense_top_k() -> None:
-    from doppel_data.stages.mine_pairs import retrieval
-
-    rng = np.random.default_rng(3)
-    v = rng.normal(size=(2500, 16)).astype(np.float32)  # more rows than one block
-    v /= np.linalg.norm(v, axis=1, keepdims=True)
-    got = {tuple(p) for p in retrieval.top_k(v, 7).tolist()}
-    sim = v @ v.T
-    np.fill_diagonal(sim, -np.inf)
-    nearest = np.argsort(-sim, axis=1)[:, :7]
-    want = {(min(i, j), max(i, j)) for i in range(len(v)) for j in nearest[i]}
-    assert got == want
-
-
-def test_matching_resumes_from_the_candidates_file(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
-) -> None:
-    import logging
-    import sqlite3
-
-    from doppel_data.scene import markers
-    from doppel_data.stages.mine_pairs import retrieval
-    from doppel_data.stages.mine_pairs import runner as mine
-    from doppel_data.stages.sources import synth
-
-    cfg = synth.SynthConfig(scene="big", seed=4, views=3, buildings=3, difficulty=0.0, width=320)
-    scene = synth.run(cfg, tmp_path)
-    config = mine.MineConfig(max_num_features=1024, exhaustive_max=10, k=5)
-    first = pd.read_parquet(mine.run(config, scene))
-    files = list((scene / "colmap").glob("candidates-*.txt"))
-    assert len(files) == 1
-    lines = files[0].read_text().splitlines()
-    assert len(lines) == markers.read(scene, "mine-pairs")["summary"]["candidate_pairs"]
-    assert len(lines) < 18 * 17 / 2  # retrieval, not every pair
-    # a crash halfway through matching: the database lost half its pairs
-    con = sqlite3.connect(scene / "colmap" / "database.db")
-    ids = [r[0] for r in con.execute("SELECT pair_id FROM matches ORDER BY pair_id")]
-    gone = ids[::2]
-    con.executemany("DELETE FROM matches WHERE pair_id = ?", [(i,) for i in gone])
-    con.executemany("DELETE FROM two_view_geometries WHERE pair_id = ?", [(i,) for i in gone])
-    con.commit()
-    con.close()
-
-    def no_retrieval(*args: object, **kwargs: object) -> None:
-        raise AssertionError("retrieval ran again: the candidates file was not used")
-
-    monkeypatch.setattr(retrieval, "candidate_pairs", no_retrieval)
-    with caplog.at_level(logging.INFO):
-        again = pd.read_parquet(mine.run(config, scene))
-    text = caplog.text
-    assert "written by an earlier run" in text
-    assert f"matching {len(gone):,}/{len(lines):,} candidate pairs" in text
-    key = ["image_a", "image_b"]
-    both = first.merge(again, on=key, suffixes=("", "_again"))
-    assert len(both) == len(first) == len(again)
-    assert (both["n_raw_matches"] == both["n_raw_matches_again"]).mean() > 0.9
-    # other settings choose other candidates: a new file replaces the old one
-    monkeypatch.undo()
-    mine.run(mine.MineConfig(max_num_features=1024, exhaustive_max=10, k=3), scene)
-    files_now = list((scene / "colmap").glob("candidates-*.txt"))
-    assert len(files_now) == 1 and files_now != files
-
-
-def test_device_cuda_without_a_cuda_build_says_how_to_install_it(tmp_path: Path) -> None:
-    import pycolmap
-
-    from doppel_data.stages.sources import synth
-
-    if pycolmap.has_cuda:
-        pytest.skip("this pycolmap is a CUDA build")
-    scene = synth.run(synth.SynthConfig(scene="s", seed=0, views=1, difficulty=0.0), tmp_path)
-    cmd = [sys.executable, "-m", "doppel_data.cli", "mine-pairs", str(scene), "--device", "cuda"]
-    out = subprocess.run(cmd, capture_output=True, text=True)
-    assert out.returncode == 2 and "Traceback" not in out.stderr
-    assert "pycolmap-cuda12" in out.stderr and "docs/scale.md" in out.stderr

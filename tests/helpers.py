@@ -1,0 +1,135 @@
+"""What several test files share: the command run as a user runs it, and what a refusal and
+an untouched folder look like."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+from PIL import Image
+
+from doppel_data.stages.split import runner as split
+
+# a hundredth of every politeness wait, wide logs (no line wrapped), hubs offline (the export
+# readers); a test that measures waits passes its own DOPPEL_DATA_SLEEP_SCALE
+ENV = {
+    "DOPPEL_DATA_SLEEP_SCALE": "0.01",
+    "COLUMNS": "200",
+    "HF_HUB_OFFLINE": "1",
+    "HF_DATASETS_OFFLINE": "1",
+}
+
+
+def command(*args: object, python: str = sys.executable) -> list[str]:
+    """``doppel-data ARGS`` as a new process of ``python``."""
+    return [python, "-m", "doppel_data.cli", *map(str, args)]
+
+
+def _env(extra: dict[str, str] | None) -> dict[str, str]:
+    return {**os.environ, **ENV, **(extra or {})}
+
+
+def cli(
+    *args: object,
+    cwd: Path | None = None,
+    env: dict[str, str] | None = None,
+    timeout: float = 900,
+    umask: int | None = None,
+    python: str = sys.executable,
+) -> subprocess.CompletedProcess[str]:
+    """Run ``doppel-data ARGS`` to its end, its output captured."""
+    pre = (lambda: os.umask(umask)) if umask is not None else None
+    return subprocess.run(
+        command(*args, python=python),
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        env=_env(env),
+        timeout=timeout,
+        preexec_fn=pre,
+    )
+
+
+def start(
+    *args: object, cwd: Path | None = None, env: dict[str, str] | None = None
+) -> subprocess.Popen[str]:
+    """Start ``doppel-data ARGS`` in the background (to kill it, or to talk to its server)."""
+    return subprocess.Popen(
+        command(*args),
+        cwd=cwd,
+        env=_env(env),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def refused(proc: subprocess.CompletedProcess[str], code: int, *names: str) -> str:
+    """The one error line of a refusal, checked: exit code, no traceback, names the offender."""
+    assert proc.returncode == code, (proc.returncode, proc.stderr[-3000:])
+    assert "Traceback" not in proc.stderr, proc.stderr[-3000:]
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    errors = [ln for ln in lines if ln.startswith("doppel-data ") and ": error: " in ln]
+    assert len(errors) == 1 and lines[-1] == errors[0], proc.stderr[-3000:]
+    for name in names:
+        assert name in errors[0], (name, errors[0])
+    return errors[0]
+
+
+def snapshot(root: Path) -> dict[str, str]:
+    """Every entry under ``root`` (links not followed) -> what it is."""
+    out = {}
+    for path in sorted(root.rglob("*")):
+        rel = str(path.relative_to(root))
+        if path.is_symlink():
+            out[rel] = "link:" + os.readlink(path)
+        elif path.is_file():
+            out[rel] = hashlib.sha1(path.read_bytes()).hexdigest()
+        elif path.is_dir():
+            out[rel] = "dir"
+        else:
+            out[rel] = "special"
+    return out
+
+
+def unchanged_outside(before: dict[str, str], after: dict[str, str], out: str) -> None:
+    """Nothing new outside ``out``; nothing that was there (anywhere) changed or went."""
+    new = [k for k in after if k not in before and not (k == out or k.startswith(out + "/"))]
+    assert not new, new
+    changed = [k for k, v in before.items() if after.get(k) != v]
+    assert not changed, changed
+
+
+def jpeg(path: Path, seed: int = 0) -> Path:
+    """A small random photo."""
+    rng = np.random.default_rng(seed)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(rng.integers(0, 255, (48, 64, 3), dtype=np.uint8)).save(path, "JPEG")
+    return path
+
+
+def landmarks(path: Path, rows: list[tuple[str, str, str]]) -> Path:
+    """A landmark list of ``(scene, category, split)`` rows."""
+    path.write_text("scene,category,split\n" + "".join(f"{a},{b},{c}\n" for a, b, c in rows))
+    return path
+
+
+def rewrite_parquet(path: Path, edit) -> None:
+    """Edit a parquet file through pandas, keeping strings as the stages write them."""
+    table = pa.Table.from_pandas(edit(pd.read_parquet(path)), preserve_index=False)
+    fields = [
+        pa.field(f.name, pa.string()) if f.type == pa.large_string() else f for f in table.schema
+    ]
+    pq.write_table(table.cast(pa.schema(fields)), path)
+
+
+def split_config(root: Path, **kw: object) -> split.SplitConfig:
+    """split's options on a folder holding ``scenes/`` and ``landmarks.csv``."""
+    return split.SplitConfig(scenes=root / "scenes", landmarks=root / "landmarks.csv", **kw)

@@ -1,0 +1,79 @@
+"""The scene folder's library: one writer per folder, files as the umask says."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.helpers import (
+    ENV,
+    cli,
+    refused,
+    snapshot,
+)
+
+FAST_ENV = {**os.environ, **ENV}
+
+
+HOLD = """
+import sys, time
+from pathlib import Path
+from doppel_data.scene.locks import hold
+with hold(Path(sys.argv[1]), "mine-pairs"):
+    print("held", flush=True)
+    time.sleep(float(sys.argv[2]))
+"""
+
+
+def test_second_writer_is_refused_then_waits(tmp_path: Path) -> None:
+    scene = tmp_path / "out" / "synth"
+    # held for 6 s: the refused command must start and end inside it, on a loaded machine too
+    holder = subprocess.Popen(
+        [sys.executable, "-c", HOLD, str(scene), "6"],
+        env=FAST_ENV,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    assert holder.stdout.readline().strip() == "held"
+    before = snapshot(tmp_path)
+    line = refused(cli("synth", "--out", tmp_path / "out", "--views", 2), 2, "--wait")
+    assert f"pid {holder.pid} on {socket.gethostname()}" in line and "mine-pairs" in line
+    assert snapshot(tmp_path) == before
+    t = time.monotonic()
+    proc = cli("synth", "--out", tmp_path / "out", "--views", 2, "--wait")
+    assert proc.returncode == 0, proc.stderr
+    assert holder.wait() == 0 and time.monotonic() - t > 0.5
+    assert (scene / "images.parquet").is_file()
+
+
+def test_stale_lock_of_a_dead_process_is_taken_over(tmp_path: Path) -> None:
+    scene = tmp_path / "out" / "synth"
+    dead = subprocess.Popen(
+        [sys.executable, "-c", HOLD, str(scene), "60"],
+        env=FAST_ENV,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    assert dead.stdout.readline().strip() == "held"
+    dead.kill()
+    dead.wait()
+    from doppel_data.scene.locks import lock_path
+
+    assert json.loads(lock_path(scene).read_text())["pid"] == dead.pid  # left behind
+    proc = cli("synth", "--out", tmp_path / "out", "--views", 2)
+    assert proc.returncode == 0, proc.stderr
+
+
+@pytest.mark.parametrize(("umask", "mode"), [(0o022, 0o644), (0o027, 0o640)])
+def test_written_files_honour_the_umask(tmp_path: Path, umask: int, mode: int) -> None:
+    assert cli("synth", "--views", 2, "--out", tmp_path, umask=umask).returncode == 0
+    scene = tmp_path / "synth"
+    for path in [scene / "images.parquet", *scene.glob("images/*"), *scene.glob(".doppel/*")]:
+        assert path.stat().st_mode & 0o777 == mode, path

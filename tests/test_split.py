@@ -1,0 +1,275 @@
+"""split: the paper's sets, caps and balance, leakage refused, licenses, seeded samples."""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from PIL import Image
+
+import doppel_data
+from doppel_data import registry
+from doppel_data.errors import UsageError
+from doppel_data.scene import markers
+from doppel_data.scene.folder import Scene, source_id
+from doppel_data.stages.report import paper
+from doppel_data.stages.split import runner as split
+from doppel_data.stages.validate import runner as validate
+from tests.helpers import (
+    cli,
+    command,
+    refused,
+    rewrite_parquet,
+    snapshot,
+    split_config,
+    unchanged_outside,
+)
+
+
+def test_split_follows_the_paper_and_is_byte_identical(synth_dataset: Path, tmp_path: Path) -> None:
+    a = split.run(split_config(synth_dataset), tmp_path / "a")
+    b = split.run(split_config(synth_dataset), tmp_path / "b")
+    for s in split.SETS:
+        assert (a / f"{s}.parquet").read_bytes() == (b / f"{s}.parquet").read_bytes(), s
+    test = doppel_data.read_manifest(a, "test")
+    assert set(test["scene"]) == {"te"} and (test["source"] == "natural").all()
+    assert (test["label"] == 1).sum() == (test["label"] == 0).sum() > 0
+    train = doppel_data.read_manifest(a, "train")
+    assert set(train["scene"]) == {"ta", "tb"} and not (train["source"] == "flip").any()
+    flips = doppel_data.read_manifest(a, "train_flip")
+    assert (flips.loc[flips["source"] == "flip", "label"] == 0).all()
+    assert ((flips["source"] == "natural") & (flips["label"] == 1)).any()  # their positives
+    for df in (test, train, flips):
+        assert all(Path(p).is_file() for p in df["abs_path_a"])
+    votes = pd.concat(
+        [
+            pd.read_parquet(synth_dataset / "scenes" / s / "suspicious.parquet")
+            for s in ("ta", "tb", "te")
+        ]
+    )
+    bad = set(votes.loc[votes["flagged"], "image_id"])
+    assert bad and not (set(train["image_a"]) | set(train["image_b"])) & bad
+    capped = split.run(split_config(synth_dataset, max_pairs=10), tmp_path / "c")
+    assert pd.read_parquet(capped / "train.parquet").groupby("scene").size().max() <= 10
+    validate.run(validate.ValidateConfig(manifest_dir=capped))
+
+
+def test_split_refuses_leakage(synth_dataset: Path, tmp_path: Path) -> None:
+    # the same photo, resized and recompressed, filed in a test and a training scene
+    scenes = tmp_path / "scenes"
+    shutil.copytree(synth_dataset / "scenes", scenes)
+    test_images = pd.read_parquet(scenes / "te" / "images.parquet")
+    train_images = pd.read_parquet(scenes / "ta" / "images.parquet")
+    pairs = Scene(scenes / "ta").read_pairs()
+    victim = pairs.loc[
+        pairs["verified"] & ~pairs["suspicious"] & pairs["label"].notna(), "image_a"
+    ].iloc[0]
+    dst = scenes / "ta" / train_images.set_index("image_id").loc[victim, "local_path"]
+    src = scenes / "te" / test_images["local_path"].iloc[0]
+    Image.open(src).resize((400, 300)).save(dst, quality=80)
+    (scenes / "ta" / "images.parquet").unlink()
+    train_images.assign(
+        sha1=np.where(train_images["image_id"] == victim, "other", train_images["sha1"])
+    ).to_parquet(scenes / "ta" / "images.parquet")
+    # as if mined and flipped on these files: the markers name the files they read
+    for stage in ("mine-pairs", "flip"):
+        markers.write(
+            scenes / "ta",
+            stage,
+            settings="test",
+            inputs=registry.inputs_of(stage, Scene(scenes / "ta")),
+        )
+    config = split.SplitConfig(scenes=scenes, landmarks=synth_dataset / "landmarks.csv")
+    with pytest.raises(UsageError, match="look like the same photo"):
+        split.run(config, tmp_path / "m")
+    lm = tmp_path / "lm.csv"
+    lm.write_text(
+        (synth_dataset / "landmarks.csv").read_text().replace("tb,synth:2,train", "tb,synth:2,test")
+    )
+    proc = subprocess.run(
+        command(
+            "split",
+            "--scenes",
+            str(synth_dataset / "scenes"),
+            "--landmarks",
+            str(lm),
+            "--out",
+            str(tmp_path / "n"),
+            "--phash-threshold",
+            "0",
+        ),
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 0, proc.stderr  # tb is now a test scene: no training use of it
+    lm.write_text("scene,category,split\nta,x,train\n")
+    proc = subprocess.run(
+        command(
+            "split",
+            "--scenes",
+            str(synth_dataset / "scenes"),
+            "--landmarks",
+            str(lm),
+            "--out",
+            str(tmp_path / "o"),
+        ),
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 2 and "not in" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_licenses_decide_which_images_may_enter_a_set(synth_dataset: Path, tmp_path: Path) -> None:
+    scenes = tmp_path / "scenes"
+    shutil.copytree(synth_dataset / "scenes", scenes)
+    pairs = Scene(scenes / "ta").read_pairs()
+    used = pairs.loc[pairs["verified"] & ~pairs["suspicious"] & pairs["label"].notna()]
+    ids = list(dict.fromkeys([*used["image_a"], *used["image_b"]]))
+    nc, none, anonymous, pd_anonymous = ids[:4]
+    images = pd.read_parquet(scenes / "ta" / "images.parquet")
+    plant = {
+        nc: ("CC BY-NC 2.0", "Someone"),
+        none: (None, "Someone"),
+        anonymous: ("CC BY-SA 4.0", None),
+        pd_anonymous: ("Public domain", None),
+    }
+    for image_id, (lic, who) in plant.items():
+        images.loc[images["image_id"] == image_id, ["license", "artist"]] = (lic, who)
+    images.to_parquet(scenes / "ta" / "images.parquet")
+    for stage in ("mine-pairs", "flip"):
+        markers.write(
+            scenes / "ta",
+            stage,
+            settings="test",
+            inputs=registry.inputs_of(stage, Scene(scenes / "ta")),
+        )
+    config = split.SplitConfig(scenes=scenes, landmarks=synth_dataset / "landmarks.csv")
+    m = split.run(config, tmp_path / "m")
+    rows = pd.concat(pd.read_parquet(m / f"{s}.parquet") for s in split.SETS)
+    everywhere = set(rows["image_a"].map(source_id)) | set(rows["image_b"].map(source_id))
+    card = json.loads((m / "card.json").read_text())["licenses"]
+    assert card["refused"] == {"license cc by-nc not allowed": 1, "no license recorded": 1}
+    assert not {nc, none} & everywhere
+    assert "CC0" in card["images_by_license"]
+    assert "| CC0 |" in (m / "README.md").read_text()
+    # a synth (local) photo needs no author; a Commons one does, unless public domain or CC0
+    with pytest.raises(UsageError, match="--licenses 'cc by-xyz'"):
+        split.run(split.SplitConfig(scenes=scenes, licenses="cc by,cc by-xyz"), tmp_path / "x")
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    ids=st.lists(st.tuples(st.integers(0, 30), st.integers(0, 30)), max_size=60, unique=True),
+    n=st.integers(0, 70),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_split_samples_the_same_pairs_whatever_order_the_file_holds(
+    ids: list[tuple[int, int]], n: int, seed: int
+) -> None:
+    """A pairs file written in another order (re-mined, merged by another tool) gives the same
+    sample, and split's arrow sample equals the pandas one flip and megadepth use."""
+    from doppel_data.sampling import sample, sample_table
+
+    frame = pd.DataFrame(
+        {
+            "image_a": [f"s:{a}" for a, _ in ids],
+            "image_b": [f"s:{b}" for _, b in ids],
+            "n": range(len(ids)),
+        }
+    )
+    shuffled = frame.sample(frac=1, random_state=seed % 1000)
+    want = sample(frame, n, np.random.default_rng(seed))
+    for df in (frame, shuffled):
+        got = sample_table(
+            pa.Table.from_pandas(df, preserve_index=False), n, np.random.default_rng(seed)
+        ).to_pandas()
+        assert (
+            got[["image_a", "image_b"]].values.tolist()
+            == want[["image_a", "image_b"]].values.tolist()
+        )
+    ordered = pa.Table.from_pandas(frame.sort_values(["image_a", "image_b"]), preserve_index=False)
+    got = sample_table(ordered, n, np.random.default_rng(seed), presorted=True).to_pandas()
+    assert got["n"].tolist() == want["n"].tolist()
+
+
+@pytest.mark.parametrize(
+    "case", ["missing column", "string labels", "truncated", "empty", "unknown image"]
+)
+def test_split_on_broken_pairs_parquet(dataset: Path, case: str) -> None:
+    pairs = dataset / "scenes" / "te" / "pairs.parquet"  # te has no flip (whose marker it feeds)
+    where = str(Path("scenes") / "te" / "pairs.parquet")
+    if case == "unknown image":  # every pair: whichever split samples names it
+        rewrite_parquet(pairs, lambda df: df.assign(image_a="synth:te:ghost"))
+        where = "image synth:te:ghost of a pair is not in images.parquet"
+    elif case == "missing column":
+        rewrite_parquet(pairs, lambda df: df.drop(columns="label"))
+    elif case == "string labels":
+        rewrite_parquet(pairs, lambda df: df.assign(label=df["label"].astype(str)))
+    elif case == "truncated":
+        pairs.write_bytes(pairs.read_bytes()[: pairs.stat().st_size // 2])
+    else:
+        pairs.write_bytes(b"")
+    before = snapshot(dataset)
+    proc = cli(
+        "split", "--scenes", "scenes", "--landmarks", "landmarks.csv", "--out", "m2", cwd=dataset
+    )
+    refused(proc, 2, where)
+    unchanged_outside(before, snapshot(dataset), "m2")
+
+
+def test_undecodable_image_in_leakage_check(dataset: Path) -> None:
+    test = pd.read_parquet(dataset / "manifest" / "test.parquet")
+    victim = dataset / test["path_a"].iloc[0]  # paths are relative to data/, beside scenes/
+    victim.write_bytes(b"not a jpeg")
+    (dataset / "scenes" / "phash.parquet").unlink(missing_ok=True)
+    proc = cli(
+        "split", "--scenes", "scenes", "--landmarks", "landmarks.csv", "--out", "m2", cwd=dataset
+    )
+    refused(proc, 2, victim.name, "leakage check")
+
+
+PAPER_TEST = [s["paper_name"] for s in paper.scenes() if s["split"] == "test"]
+
+
+@pytest.mark.slow
+def test_a_paper_shaped_build_follows_the_split_rules(tmp_path: Path) -> None:
+    """16 test scenes named after the paper's and a few training ones, synth, small caps."""
+    rows = [(f"t{i:02d}", name, f"synth:{i}", "test") for i, name in enumerate(PAPER_TEST)]
+    rows += [(f"r{i}", "", f"synth:{100 + i}", "train") for i in range(3)]
+    with open(tmp_path / "lm.csv", "w", encoding="utf-8", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["scene", "paper_name", "category", "split"])
+        writer.writerows(rows)
+    (tmp_path / "b.toml").write_text(
+        "[synth]\nviews = 5\nmislabel = 0\ndifficulty = 0.0\n"
+        "[colmap]\nmax_num_features = 1024\n[split]\n"
+        "max_pairs = 12\ntest_pairs = 120\n"
+        '[matches]\nmatcher = "colmap"\n'
+    )
+    proc = cli("build", "lm.csv", "--config", "b.toml", "--out", "out", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    m = tmp_path / "out" / "manifest"
+    test = pd.read_parquet(m / "test.parquet")
+    assert test["scene"].nunique() == 16 and set(test["source"]) == {"natural"}
+    per_scene = test.groupby(["scene", "label"]).size().unstack(fill_value=0)
+    assert (per_scene[0] == per_scene[1]).all()
+    assert len(test) <= 120 and per_scene.sum(axis=1).nunique() <= 2  # an even share each
+    for s in ("train", "train_flip"):
+        df = pd.read_parquet(m / f"{s}.parquet")
+        assert df.groupby("scene").size().max() <= 12
+        assert not set(df["scene"]) & set(test["scene"])
+    index = pd.read_parquet(m / "matches_colmap.parquet")  # the build's [matches] step
+    assert set(index.loc[index["set"] == "test", "pair_id"]) == set(test["pair_id"])
+    assert all(Path(f).is_file() for f in index["file"])
+    out = cli("compare-paper", m).stdout.splitlines()
+    assert not any(ln.startswith("test_scenes:") for ln in out)
+    assert not any("missing" in ln and ln.startswith("test scene") for ln in out)
