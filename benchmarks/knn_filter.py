@@ -9,7 +9,7 @@ verdicts are compared with brute-force cosine neighbours over the dense rows (sc
 the filter's method before the sparse product): quadratic, so keep --images small.
 
 With --command it times the whole ``doppel-data filter SCENE`` as its own process (start-up,
-reading, the product, the votes, writing) on a scene folder holding only images.parquet and
+reading, the product, the suspicious, writing) on a scene folder holding only images.parquet and
 pairs.parquet: two facades, 85% of pairs within a facade, 200 planted mislabels; a photo
 matches photos taken near it along its facade (--random: anywhere on it). Prints the
 seconds and peak RSS of the command and of each part (from a profile of one more run).
@@ -112,8 +112,8 @@ def command(args: argparse.Namespace) -> None:
         _, status, usage = os.wait4(proc.pid, 0)
         seconds = time.perf_counter() - t
         assert status == 0, "filter failed"
-        votes = pd.read_parquet(scene / "suspicious.parquet")
-        flagged = set(votes.loc[votes["flagged"], "image_id"])
+        suspicious = pd.read_parquet(scene / "suspicious.parquet")
+        flagged = set(suspicious.loc[suspicious["flagged"], "image_id"])
         print(
             f"doppel-data filter (whole command): {seconds:.1f} s, peak RSS "
             f"{usage.ru_maxrss / 1024:.0f} MiB; planted {len(planted)}, flagged {len(flagged)},"
@@ -173,10 +173,10 @@ def main() -> None:
     labels[planted] = np.where(labels[planted] == "north", "south", "north")
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     t = time.perf_counter()
-    votes = knn.knn_votes(list(ids), list(labels), pairs, FilterConfig())
+    suspicious = knn.judge(list(ids), list(labels), pairs, FilterConfig())
     seconds = time.perf_counter() - t
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    found = set(np.flatnonzero(votes["flagged"]))
+    found = set(np.flatnonzero(suspicious["flagged"]))
     print(
         f"{n:,} images, {args.pairs:,} pairs: {seconds:.1f} s, peak RSS {peak / 1024:.0f} MiB "
         f"({(peak - before) / 1024:.0f} MiB over the input); planted {len(planted)}, "
@@ -185,7 +185,7 @@ def main() -> None:
     if args.reference:
         t = time.perf_counter()
         old = reference_flags(ids, labels, pairs, FilterConfig())
-        same = (old == votes["flagged"].to_numpy()).all()
+        same = (old == suspicious["flagged"].to_numpy()).all()
         print(
             f"brute-force cosine: {time.perf_counter() - t:.1f} s; same verdicts: {same} "
             f"({int(old.sum())} flagged)"
@@ -208,9 +208,9 @@ def reference_flags(
     dist, idx = nn.fit(adj).kneighbors(adj)
     valid = (idx != np.arange(n)[:, None]) & (dist < 1 - 1e-9)
     keep = valid & (np.cumsum(valid, axis=1) <= config.knn_k)
-    votes = keep.sum(axis=1)
-    agree = (keep & (labels[idx] == labels[:, None])).sum(axis=1) / np.maximum(votes, 1)
-    return (votes >= config.min_neighbours) & (agree < config.min_agreement)
+    suspicious = keep.sum(axis=1)
+    agree = (keep & (labels[idx] == labels[:, None])).sum(axis=1) / np.maximum(suspicious, 1)
+    return (suspicious >= config.min_neighbours) & (agree < config.min_agreement)
 
 
 if __name__ == "__main__":

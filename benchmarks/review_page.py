@@ -74,7 +74,7 @@ def make(scene: Path, n: int) -> None:
     write_table(
         pa.Table.from_pandas(pairs, schemas.PAIRS, preserve_index=False), scene / "pairs.parquet"
     )
-    votes = pd.DataFrame(
+    suspicious = pd.DataFrame(
         {
             "image_id": ids,
             "direction": dirs,
@@ -88,7 +88,7 @@ def make(scene: Path, n: int) -> None:
         }
     )
     write_table(
-        pa.Table.from_pandas(votes, schemas.SUSPICIOUS, preserve_index=False),
+        pa.Table.from_pandas(suspicious, schemas.SUSPICIOUS, preserve_index=False),
         scene / "suspicious.parquet",
     )
 

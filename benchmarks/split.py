@@ -62,7 +62,7 @@ def make_scene(
     scene = root / name
     # the KNN filter's verdicts: about 1% of the images flagged (their pairs are left out)
     flagged = rng.random(n_img) < 0.01
-    votes = pd.DataFrame(
+    suspicious = pd.DataFrame(
         {
             "image_id": ids,
             "direction": dirs,
@@ -74,7 +74,7 @@ def make_scene(
         }
     )
     write_table(
-        pa.Table.from_pandas(votes, schema=schemas.SUSPICIOUS, preserve_index=False),
+        pa.Table.from_pandas(suspicious, schema=schemas.SUSPICIOUS, preserve_index=False),
         scene / "suspicious.parquet",
     )
     write_table(

@@ -38,11 +38,11 @@ def test_filter_writes_only_its_own_file_and_readers_see_its_votes(
 
 
 def test_planted_mislabels_are_flagged_and_no_others(mined_scene: Path) -> None:
-    votes = pd.read_parquet(mined_scene / "suspicious.parquet").set_index("image_id")
+    suspicious = pd.read_parquet(mined_scene / "suspicious.parquet").set_index("image_id")
     images = pd.read_parquet(mined_scene / "images.parquet").set_index("image_id")
     wrong = set(images.index[images["direction"] != images["true_direction"]])
     assert len(wrong) == 2
-    assert set(votes.index[votes["flagged"]]) == wrong
+    assert set(suspicious.index[suspicious["flagged"]]) == wrong
     pairs = Scene(mined_scene).read_pairs()
     touches = pairs["image_a"].isin(wrong) | pairs["image_b"].isin(wrong)
     assert (pairs["suspicious"] == touches).all()
@@ -69,8 +69,8 @@ def test_knn_filter_scales_and_finds_planted_mislabels() -> None:
     labels = truth.copy()
     planted = rng.choice(n, 20, replace=False)
     labels[planted] = np.where(labels[planted] == "north", "south", "north")
-    votes = knn.knn_votes(list(ids), list(labels), pairs, FilterConfig())
-    flagged = set(np.flatnonzero(votes["flagged"]))
+    suspicious = knn.judge(list(ids), list(labels), pairs, FilterConfig())
+    flagged = set(np.flatnonzero(suspicious["flagged"]))
     assert flagged == set(planted)
 
 
@@ -125,17 +125,17 @@ def test_sparse_knn_finds_the_dense_cosine_neighbours(
     ids, pairs, adj = graph(seed, n, int(density * n), weights)
     labels = np.array(["north", "south"])[np.random.default_rng(seed).integers(0, 2, n)]
     config = FilterConfig(knn_k=k)
-    votes = knn.knn_votes(ids, list(labels), pairs, config)
+    suspicious = knn.judge(ids, list(labels), pairs, config)
     want = dense_votes(labels, adj, k)
-    got = [[ids.index(x) for x in row] for row in votes["neighbours"]]
+    got = [[ids.index(x) for x in row] for row in suspicious["neighbours"]]
     assert got == want
     agree = [np.mean(labels[w] == labels[i]) if w else np.nan for i, w in enumerate(want)]
-    np.testing.assert_allclose(votes["agreement"].to_numpy(float), agree)
+    np.testing.assert_allclose(suspicious["agreement"].to_numpy(float), agree)
     flagged = [
         len(w) >= config.min_neighbours and a < config.min_agreement
         for w, a in zip(want, agree, strict=True)
     ]
-    assert votes["flagged"].tolist() == flagged
+    assert suspicious["flagged"].tolist() == flagged
 
 
 def test_filter_runs_on_a_folder_of_two_parquet_files(tmp_path: Path) -> None:
@@ -187,8 +187,8 @@ def test_filter_runs_on_a_folder_of_two_parquet_files(tmp_path: Path) -> None:
     cmd = command("filter", str(scene))
     out = subprocess.run(cmd, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
-    votes = pd.read_parquet(scene / "suspicious.parquet")
-    assert set(votes.loc[votes["flagged"], "image_id"]) == {"x:3", "x:40"}
+    suspicious = pd.read_parquet(scene / "suspicious.parquet")
+    assert set(suspicious.loc[suspicious["flagged"], "image_id"]) == {"x:3", "x:40"}
     assert "flagged 2/60 images" in out.stderr
 
 

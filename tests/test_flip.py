@@ -62,9 +62,9 @@ def test_flip_pairs_are_mirrored_negatives(synth_dataset: Path) -> None:
 def test_stale_flip_is_refused(dataset: Path) -> None:
     """A flip made before the scene was filtered again is older than its inputs."""
     scene = dataset / "scenes" / "tb"
-    votes = (scene / "suspicious.parquet").read_bytes()
+    suspicious = (scene / "suspicious.parquet").read_bytes()
     assert cli("filter", scene, "--knn-k", 2).returncode == 0
-    assert (scene / "suspicious.parquet").read_bytes() != votes
+    assert (scene / "suspicious.parquet").read_bytes() != suspicious
     proc = cli(
         "split", "--scenes", "scenes", "--landmarks", "landmarks.csv", "--out", "m2", cwd=dataset
     )

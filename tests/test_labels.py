@@ -63,12 +63,12 @@ def test_filter_never_flags_what_both_sources_agree_on(tmp_path: Path) -> None:
     flagged_plain = pd.read_parquet(scene / "suspicious.parquet")["flagged"].sum()
     geo = synth.run(SynthConfig(**{**plain.__dict__, "lat": LAT, "lon": LON}), tmp_path / "geo")
     mine.run(mine.MineConfig(), geo)
-    votes = pd.read_parquet(geo / "suspicious.parquet").set_index("image_id")
+    suspicious = pd.read_parquet(geo / "suspicious.parquet").set_index("image_id")
     both = images(geo)["label_source"] == "both"
     assert both.all()
-    assert not votes.loc[both[both].index, "flagged"].any()
+    assert not suspicious.loc[both[both].index, "flagged"].any()
     assert flagged_plain > 0  # the filter alone does flag correct images here
-    assert votes["kept_by_geometry"].sum() >= 1  # ... which geometry's agreement kept
+    assert suspicious["kept_by_geometry"].sum() >= 1  # ... which geometry's agreement kept
 
 
 def test_flat_folder_of_phone_photos_is_labelled_by_geometry(tmp_path: Path) -> None:

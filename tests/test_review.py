@@ -161,8 +161,8 @@ def test_keyboard_review_fixes_the_planted_images_and_survives_a_kill(
     assert (pairs["label"] == same.astype(int)).all()  # every label now the truth's
     key = (dropped["image_a"], dropped["image_b"])
     assert key not in set(zip(pairs["image_a"], pairs["image_b"], strict=True))
-    votes = pd.read_parquet(scene / "suspicious.parquet")
-    assert not votes["flagged"].any()
+    suspicious = pd.read_parquet(scene / "suspicious.parquet")
+    assert not suspicious["flagged"].any()
     subprocess.run(
         [
             *CLI,
@@ -209,9 +209,9 @@ def test_csv_export_import_undo_and_bad_input(scenes: Path, tmp_path: Path) -> N
     assert len(decisions(scene)) == 2
     # the filter votes on the reviewed labels, and a kept image is not flagged again
     subprocess.run([*CLI, "filter", str(scene)], check=True, capture_output=True)
-    votes = pd.read_parquet(scene / "suspicious.parquet").set_index("image_id")
-    assert not votes.loc[wrong, "flagged"].any()
-    assert votes.loc[wrong[0], "direction"] == "north"
+    suspicious = pd.read_parquet(scene / "suspicious.parquet").set_index("image_id")
+    assert not suspicious.loc[wrong, "flagged"].any()
+    assert suspicious.loc[wrong[0], "direction"] == "north"
     back = tmp_path / "back.csv"
     subprocess.run([*CLI, "review", str(scenes), "--export", str(back)], check=True)
     assert back.read_text().splitlines() == csv.read_text().splitlines()

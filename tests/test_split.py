@@ -50,13 +50,13 @@ def test_split_follows_the_paper_and_is_byte_identical(synth_dataset: Path, tmp_
     assert ((flips["source"] == "natural") & (flips["label"] == 1)).any()  # their positives
     for df in (test, train, flips):
         assert all(Path(p).is_file() for p in df["abs_path_a"])
-    votes = pd.concat(
+    suspicious = pd.concat(
         [
             pd.read_parquet(synth_dataset / "scenes" / s / "suspicious.parquet")
             for s in ("ta", "tb", "te")
         ]
     )
-    bad = set(votes.loc[votes["flagged"], "image_id"])
+    bad = set(suspicious.loc[suspicious["flagged"], "image_id"])
     assert bad and not (set(train["image_a"]) | set(train["image_b"])) & bad
     capped = split.run(split_config(synth_dataset, max_pairs=10), tmp_path / "c")
     assert pd.read_parquet(capped / "train.parquet").groupby("scene").size().max() <= 10

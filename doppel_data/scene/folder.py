@@ -8,7 +8,7 @@ A scene folder holds what the stages of one landmark hand each other::
     colmap/database.db features and matches             (mine-pairs, flip)
     colmap/candidates-<key>.txt the pairs to match, keyed by what chose them (mine-pairs)
     pairs.parquet      one row per matched pair          (mine-pairs)
-    suspicious.parquet the KNN filter's votes            (mine-pairs, filter)
+    suspicious.parquet the KNN filter's verdicts         (mine-pairs, filter)
     review.parquet     a person's decisions              (review)
     flip/images/, flip/images.parquet, flip/pairs.parquet  mirrored negatives (flip)
     .state/            a stage's resume state            (crawl)
@@ -180,14 +180,14 @@ class Scene:
 
         if not self.suspicious.is_file():
             return set()
-        votes = self._read(
+        suspicious = self._read(
             self.suspicious,
             SUSPICIOUS,
             "run doppel-data filter",
             columns=["image_id", "flagged"],
             arrow=True,
         )
-        return set(votes.filter(votes["flagged"])["image_id"].to_pylist())
+        return set(suspicious.filter(suspicious["flagged"])["image_id"].to_pylist())
 
     def read_pairs(self, path: Path | None = None) -> pd.DataFrame:
         """A pairs file with ``suspicious`` joined from the filter's own file: pairs touching a

@@ -219,7 +219,7 @@ def finish(config: BuildConfig, settings: dict[str, dict], rows: list[dict], out
 
 
 def _finish_inputs(scenes_dir: Path, md_dir: Path | None) -> dict[str, Path]:
-    """Every file split reads (images, pairs, the filter's votes, flips) and the markers."""
+    """Every file split reads (images, pairs, the filter's verdicts, flips) and the markers."""
     out: dict[str, Path] = {}
     for root in (scenes_dir, md_dir):
         if root is None:

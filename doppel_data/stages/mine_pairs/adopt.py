@@ -65,12 +65,12 @@ def run(config: AdoptConfig, scene: Scene | Path) -> Path:
     images = scene.read_images()
     pairs = scene.read_pairs().drop(columns="suspicious")  # checked against its schema
     _check(scene, images, pairs)
-    votes = write_suspicious(config, scene, pairs)
+    suspicious = write_suspicious(config, scene, pairs)
     summary = {
         "source": config.source,
         "pairs": len(pairs),
         "verified": int(pairs["verified"].sum()),
-        "flagged": int(votes["flagged"].sum()),
+        "flagged": int(suspicious["flagged"].sum()),
     }
     registry.complete("adopt", config, scene, summary)
     log.info("%s: adopted %s pairs from %s", scene.name, f"{len(pairs):,}", config.source)

@@ -19,6 +19,6 @@ def run(config: FilterConfig, scene: Scene | Path) -> Path:
             f"{scene.pairs} is missing: run `doppel-data mine-pairs {scene.root}` first"
         )
     pairs = scene.read_pair_graph()  # four columns, as arrow: no 10M Python strings
-    votes = write_suspicious(config, scene, pairs)
-    registry.complete("filter", config, scene, {"flagged": int(votes["flagged"].sum())})
+    suspicious = write_suspicious(config, scene, pairs)
+    registry.complete("filter", config, scene, {"flagged": int(suspicious["flagged"].sum())})
     return scene.suspicious

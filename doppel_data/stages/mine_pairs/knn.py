@@ -129,7 +129,7 @@ def edges(image_ids: list[str], pairs: Pairs) -> tuple[np.ndarray, np.ndarray, n
     return a, b, w
 
 
-def knn_votes(
+def judge(
     image_ids: list[str],
     directions: list[str],
     pairs: Pairs,
@@ -146,8 +146,8 @@ def knn_votes(
     labels = np.asarray(directions, dtype=object)
     idx, keep = _neighbours(adj, n, config.knn_k)
     same = keep & (labels[idx] == labels[:, None]) if idx.size else keep
-    votes = keep.sum(axis=1)
-    agreement = np.where(votes > 0, same.sum(axis=1) / np.maximum(votes, 1), np.nan)
+    voters = keep.sum(axis=1)
+    agreement = np.where(voters > 0, same.sum(axis=1) / np.maximum(voters, 1), np.nan)
     ids = np.asarray(image_ids, dtype=object)
     return pd.DataFrame(
         {
@@ -156,7 +156,7 @@ def knn_votes(
             "neighbour_directions": _lists(labels, idx, keep),
             "neighbours": _lists(ids, idx, keep),
             "agreement": agreement,
-            "flagged": (votes >= config.min_neighbours) & (agreement < config.min_agreement),
+            "flagged": (voters >= config.min_neighbours) & (agreement < config.min_agreement),
         }
     )
 
@@ -171,32 +171,32 @@ def _lists(values: np.ndarray, idx: np.ndarray, keep: np.ndarray) -> np.ndarray:
 
 
 def write_suspicious(config: FilterConfig, scene: Scene, pairs: Pairs) -> pd.DataFrame:
-    """Judge every labelled image of the scene on its mined pairs; write the votes."""
+    """Judge every labelled image of the scene on its mined pairs; write ``suspicious.parquet``."""
     review = decisions.read(scene)
     images = decisions.apply_images(scene.read_images(), review)
     images = images[(images["status"] == "ok") & images["direction"].notna()]
     images = images.drop_duplicates("local_path")
     ids = images["image_id"].tolist()
     graph = edges(ids, pairs)
-    votes = knn_votes(ids, images["direction"].tolist(), pairs, config, graph)
-    votes.loc[votes["image_id"].isin(review.kept), "flagged"] = False  # a person looked
-    sure = votes["flagged"] & votes["image_id"].isin(scene.confirmed())
+    suspicious = judge(ids, images["direction"].tolist(), pairs, config, graph)
+    suspicious.loc[suspicious["image_id"].isin(review.kept), "flagged"] = False  # a person looked
+    sure = suspicious["flagged"] & suspicious["image_id"].isin(scene.confirmed())
     if sure.any():  # category and geometry agree: out-voted by look-alikes, not wrong
         log.info(
             "kept %d images the filter would flag: category and geometry agree", int(sure.sum())
         )
-        votes.loc[sure, "flagged"] = False
-    votes["kept_by_geometry"] = sure
-    table = pa.Table.from_pandas(votes, schema=schemas.SUSPICIOUS, preserve_index=False)
+        suspicious.loc[sure, "flagged"] = False
+    suspicious["kept_by_geometry"] = sure
+    table = pa.Table.from_pandas(suspicious, schema=schemas.SUSPICIOUS, preserve_index=False)
     write_table(table, scene.suspicious)
-    flagged = np.append(votes["flagged"].to_numpy(bool), False)  # position -1: not judged
+    flagged = np.append(suspicious["flagged"].to_numpy(bool), False)  # position -1: not judged
     touching = int((flagged[graph[0]] | flagged[graph[1]]).sum())
     bad = int(flagged.sum())
     log.info(
         "flagged %d/%d images; %s/%s pairs suspicious",
         bad,
-        len(votes),
+        len(suspicious),
         f"{touching:,}",
         f"{len(pairs):,}",
     )
-    return votes
+    return suspicious

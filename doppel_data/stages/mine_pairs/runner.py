@@ -119,8 +119,8 @@ def run(config: MineConfig, scene: Scene | Path) -> Path:
     pairs = build_pairs(scene.name, decisions.apply_images(images, review), raw, config.min_inliers)
     pairs = decisions.apply_pairs(pairs, review)
     write_frame(pairs, schemas.PAIRS, scene.pairs)
-    votes = knn.write_suspicious(config, scene, pairs)
-    counts = summary(scene, pairs, len(names), n_candidates, votes)
+    suspicious = knn.write_suspicious(config, scene, pairs)
+    counts = summary(scene, pairs, len(names), n_candidates, suspicious)
     counts["review"] = review.counts()
     registry.complete("mine-pairs", config, scene, {**counts, "rejected_images": rejected})
     return scene.pairs
@@ -150,7 +150,7 @@ def build_pairs(
 
 
 def summary(
-    scene: Scene, pairs: pd.DataFrame, n_images: int, n_candidates: int, votes: pd.DataFrame
+    scene: Scene, pairs: pd.DataFrame, n_images: int, n_candidates: int, suspicious: pd.DataFrame
 ) -> dict:
     v = pairs[pairs["verified"]]
     counts = {
@@ -160,7 +160,7 @@ def summary(
         "verified": len(v),
         "positives": int((v["label"] == 1).sum()),
         "negatives": int((v["label"] == 0).sum()),
-        "flagged_images": int(votes["flagged"].sum()),
+        "flagged_images": int(suspicious["flagged"].sum()),
     }
     log.info(
         "%s: %d images, %s candidate pairs, %s verified: %s positives, %s negatives; "

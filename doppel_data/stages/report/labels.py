@@ -46,9 +46,15 @@ def _votes(scene: Scene) -> tuple[set[str], set[str]]:
         return set(), set()
     names = pq.read_schema(scene.suspicious).names
     cols = [c for c in ("image_id", "flagged", "kept_by_geometry") if c in names]
-    votes = pq.read_table(scene.suspicious, columns=cols).to_pandas()
-    kept = votes["kept_by_geometry"] if "kept_by_geometry" in votes else votes["flagged"] & False
-    return set(votes.loc[votes["flagged"], "image_id"]), set(votes.loc[kept, "image_id"])
+    suspicious = pq.read_table(scene.suspicious, columns=cols).to_pandas()
+    kept = (
+        suspicious["kept_by_geometry"]
+        if "kept_by_geometry" in suspicious
+        else suspicious["flagged"] & False
+    )
+    return set(suspicious.loc[suspicious["flagged"], "image_id"]), set(
+        suspicious.loc[kept, "image_id"]
+    )
 
 
 def labels(

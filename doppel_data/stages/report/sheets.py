@@ -57,13 +57,13 @@ def flagged_sheet(data_root: Path, scenes: list[str], out: Path, max_images: int
         scene_dir = folder.root
         if not folder.suspicious.is_file() or len(tiles) >= max_images:
             continue
-        votes = pd.read_parquet(folder.suspicious)
-        if "neighbours" not in votes:
+        suspicious = pd.read_parquet(folder.suspicious)
+        if "neighbours" not in suspicious:
             continue
         images = folder.read_images().drop_duplicates("image_id")
         local = dict(zip(images["image_id"], images["local_path"], strict=True))
-        direction = dict(zip(votes["image_id"], votes["direction"], strict=True))
-        for r in votes[votes["flagged"]].itertuples(index=False):
+        direction = dict(zip(suspicious["image_id"], suspicious["direction"], strict=True))
+        for r in suspicious[suspicious["flagged"]].itertuples(index=False):
             ids = [r.image_id, *list(r.neighbours)[:5]]
             thumbs = [thumbnail(scene_dir / local[i], 140)[0] for i in ids if i in local]
             tile = Image.new("RGB", (sum(t.width + 4 for t in thumbs), 140 + 24), "white")

@@ -23,7 +23,7 @@ class SceneData:
     scene: Scene
     images: pd.DataFrame  # indexed by image_id: local_path, direction
     pairs: pd.DataFrame  # image_a, image_b, label, n_inliers (verified only)
-    votes: pd.DataFrame  # suspicious.parquet
+    suspicious: pd.DataFrame  # suspicious.parquet, the filter's verdicts
     directions: list[str]
     counts: dict[tuple[str, str], int]  # verified matches of each pair (a < b)
 
@@ -32,7 +32,8 @@ class SceneData:
 
 
 def load(scenes_dir: Path) -> dict[str, SceneData]:
-    """Every mined scene under ``scenes_dir``; one without the filter's votes is an error."""
+    """Every mined scene under ``scenes_dir``; one without the filter's verdicts
+    (``suspicious.parquet``) is an error."""
     if not scenes_dir.is_dir():
         raise UsageError(f"{scenes_dir} is not a folder of scene folders")
     out = {}
@@ -58,7 +59,9 @@ def _scene(scene: Scene) -> SceneData:
     images = scene.read_images().drop_duplicates("image_id").set_index("image_id")
     pairs = scene.read_pairs()
     pairs = pairs[pairs["verified"]][["image_a", "image_b", "label", "n_inliers"]]
-    votes = read_checked(scene.suspicious, SUSPICIOUS, hint=f"run doppel-data filter {scene.root}")
+    suspicious = read_checked(
+        scene.suspicious, SUSPICIOUS, hint=f"run doppel-data filter {scene.root}"
+    )
     found = set(images["direction"].dropna())
     directions = [d for d in LABELS if d in found] or list(LABELS)
     keys = zip(pairs["image_a"], pairs["image_b"], strict=True)
@@ -67,7 +70,7 @@ def _scene(scene: Scene) -> SceneData:
         scene=scene,
         images=images,
         pairs=pairs.reset_index(drop=True),
-        votes=votes,
+        suspicious=suspicious,
         directions=directions,
         counts=counts,
     )
@@ -86,15 +89,15 @@ def items(data: dict[str, SceneData], n_pairs: int) -> list[dict[str, Any]]:
 
 def _image_items(name: str, d: SceneData, decided: pd.DataFrame) -> list[dict[str, Any]]:
     conflicts = d.scene.conflicts()  # category and geometry disagree: a person decides
-    ids = list(d.votes.loc[d.votes["flagged"], "image_id"])
+    ids = list(d.suspicious.loc[d.suspicious["flagged"], "image_id"])
     ids += [i for i in conflicts if i not in ids]
     ids += [i for i in decided.loc[decided["kind"] == "image", "image_id"] if i not in ids]
-    votes = d.votes.set_index("image_id")
+    suspicious = d.suspicious.set_index("image_id")
     out = []
     for image_id in ids:
         if image_id not in d.images.index:
             continue
-        nbrs = list(votes.loc[image_id, "neighbours"]) if image_id in votes.index else []
+        nbrs = list(suspicious.loc[image_id, "neighbours"]) if image_id in suspicious.index else []
         out.append(
             {
                 "key": f"image|{name}|{image_id}",

@@ -26,7 +26,7 @@ def _hash_inputs(config) -> dict[str, str]:
     for name, root in roots.items():
         if root is None:
             continue
-        # suspicious.parquet: the filter's votes decide which pairs split leaves out
+        # suspicious.parquet: the filter's verdicts decide which pairs split leaves out
         patterns = (
             "*/pairs.parquet",
             "*/flip/pairs.parquet",

@@ -15,6 +15,7 @@ import os
 import threading
 from collections import Counter
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
@@ -118,31 +119,28 @@ class Licensed:
         }
 
 
-def _natural(
-    scene: Scene, config: SplitConfig, licensed: Licensed, root: str
-) -> tuple[pa.Table, pa.Table, tuple[set[str], set[str]]]:
-    """A scene's images (:func:`rows.read_images`), the natural pairs a set may take, and
-    the images they must not touch (flagged by the KNN filter, refused by their license)."""
-    images = rows.read_images(scene)
-    flagged = set() if config.include_suspicious else scene.flagged()
-    left_out = (flagged, licensed.refusals(scene, images, root))
-    return images, _candidates(scene, scene.pairs, config, left_out), left_out
+@dataclass(frozen=True)
+class SceneIn:
+    """A scene split reads: its folder, the set family it feeds, and its dataset root."""
+
+    scene: Scene
+    split: str  # train, test (a landmark's split), or megadepth
+    root: str  # scenes or megadepth: where its images are under the manifest's data/
 
 
-def _candidates(
-    scene: Scene, path: Path, config: SplitConfig, left_out: tuple[set[str], set[str]]
-) -> pa.Table:
-    flagged, refused = left_out
-    return rows.candidates(
-        scene, path, unverified=config.include_unverified, flagged=flagged, refused=refused
-    )
+@dataclass(frozen=True)
+class Candidates:
+    """A scene's pairs a set may take: the flagged and the refused images left out, once."""
+
+    source: SceneIn
+    images: pa.Table  # rows.read_images
+    natural: pa.Table
+    flips: pa.Table | None  # mirrored pairs (flip), training scenes only
 
 
-def gather(
-    config: SplitConfig, landmarks: dict[str, str], licensed: Licensed
-) -> dict[str, list[pa.Table]]:
-    """Every set's rows, scene by scene, with the paper's caps and balance."""
-    sets: dict[str, list[pa.Table]] = {s: [] for s in SETS}
+def gather(config: SplitConfig, landmarks: dict[str, str]) -> list[SceneIn]:
+    """Every scene split reads, in order: the finished scenes of --scenes, each named in the
+    landmark list, then MegaDepth's (none a test landmark)."""
     scenes = scene_folders(config.scenes, config)
     if not scenes:
         raise UsageError(f"--scenes {config.scenes}: no scene folder with pairs.parquet")
@@ -151,66 +149,86 @@ def gather(
         raise UsageError(
             f"scene {unknown[0]} is not in {config.landmarks}: add it as train or test"
         )
-
-    def one(scene: Scene) -> list[tuple[str, pa.Table]]:
-        return _scene_sets(scene, config, landmarks[scene.name], licensed)
-
-    # scenes in threads: reading parquet and arrow's kernels run without the GIL; results
-    # come back in scene order, each scene drawn from its own generator
-    with (
-        progress_bar("reading scenes", total=len(scenes), unit="scenes") as advance,
-        ThreadPoolExecutor(WORKERS) as pool,
-    ):
-        for out in pool.map(one, scenes):
-            for set_name, table in out:
-                sets[set_name].append(table)
-            advance(1)
-    sets[TEST] = cap_test(sets[TEST], config)
-    if config.megadepth is not None:
-        sets[TRAIN_MEGADEPTH] = _megadepth(config, landmarks, licensed)
-    return sets
-
-
-def _scene_sets(
-    scene: Scene, config: SplitConfig, split: str, licensed: Licensed
-) -> list[tuple[str, pa.Table]]:
-    """A Commons (or synth, folder) scene's rows: (set, rows) for each set it enters."""
-    rng = scene_rng(config.seed, scene.name)
-    images, natural, left_out = _natural(scene, config, licensed, "scenes")
-    where = (scene, "scenes")
-    if split == "test":
-        test = rows.balanced(natural, config.max_test_pairs, rng, strict=True, presorted=True)
-        return [(TEST, rows.manifest_rows(test, images, where, TEST, "test"))]
-    out = []
-    if rows.has_negatives(natural):
-        train = rows.balanced(natural, config.max_pairs, rng, strict=False, presorted=True)
-        out.append((TRAIN, rows.manifest_rows(train, images, where, TRAIN, "train")))
-    if scene.flip_pairs.is_file():
-        flips = _candidates(scene, scene.flip_pairs, config, left_out)
-        flips = sample_table(flips, min(len(flips), config.max_pairs // 2), rng, presorted=True)
-        both = pa.concat_tables(
-            [flips, rows.flip_sources(flips, natural)], promote_options="permissive"
-        )
-        out.append((TRAIN_FLIP, rows.manifest_rows(both, images, where, TRAIN_FLIP, "train")))
-    return out
-
-
-def _megadepth(
-    config: SplitConfig, landmarks: dict[str, str], licensed: Licensed
-) -> list[pa.Table]:
-    assert config.megadepth is not None
-    out = []
+    out = [SceneIn(s, landmarks[s.name], "scenes") for s in scenes]
+    if config.megadepth is None:
+        return out
     for scene in scene_folders(config.megadepth, config, ("megadepth",)):
         if landmarks.get(scene.name) == "test":
             raise UsageError(
                 f"MegaDepth scene {scene.name} is a test landmark in "
                 f"{config.landmarks}: exclude it (megadepth --exclude)"
             )
-        rng = scene_rng(config.seed, "megadepth/" + scene.name)
-        images, natural, _ = _natural(scene, config, licensed, "megadepth")
-        md = rows.balanced(natural, config.max_megadepth_pairs, rng, strict=False, presorted=True)
-        out.append(rows.manifest_rows(md, images, (scene, "megadepth"), TRAIN_MEGADEPTH, "train"))
+        out.append(SceneIn(scene, "megadepth", "megadepth"))
     return out
+
+
+def candidates(source: SceneIn, config: SplitConfig, licensed: Licensed) -> Candidates:
+    """A scene's images and the natural (and mirrored) pairs its sets may take."""
+    scene = source.scene
+    images = rows.read_images(scene)
+    flagged = set() if config.include_suspicious else scene.flagged()
+    refused = licensed.refusals(scene, images, source.root)
+
+    def read(path: Path) -> pa.Table:
+        return rows.candidates(
+            scene, path, unverified=config.include_unverified, flagged=flagged, refused=refused
+        )
+
+    mirrored = source.split == "train" and scene.flip_pairs.is_file()
+    return Candidates(
+        source, images, read(scene.pairs), read(scene.flip_pairs) if mirrored else None
+    )
+
+
+def sample(c: Candidates, config: SplitConfig) -> dict[str, pa.Table]:
+    """The pairs each set draws from a scene, with the paper's caps and balance; each scene
+    draws from its own generator, so the result does not depend on the order of scenes."""
+    name, split = c.source.scene.name, c.source.split
+    if split == "megadepth":
+        rng = scene_rng(config.seed, "megadepth/" + name)
+        md = rows.balanced(c.natural, config.max_megadepth_pairs, rng, strict=False, presorted=True)
+        return {TRAIN_MEGADEPTH: md}
+    rng = scene_rng(config.seed, name)
+    if split == "test":
+        return {
+            TEST: rows.balanced(c.natural, config.max_test_pairs, rng, strict=True, presorted=True)
+        }
+    out = {}
+    if rows.has_negatives(c.natural):
+        out[TRAIN] = rows.balanced(c.natural, config.max_pairs, rng, strict=False, presorted=True)
+    if c.flips is not None:
+        flips = sample_table(c.flips, min(len(c.flips), config.max_pairs // 2), rng, presorted=True)
+        sources = rows.flip_sources(flips, c.natural)
+        out[TRAIN_FLIP] = pa.concat_tables([flips, sources], promote_options="permissive")
+    return out
+
+
+def scene_rows(source: SceneIn, config: SplitConfig, licensed: Licensed) -> dict[str, pa.Table]:
+    """One scene, read, sampled and made into manifest rows (set -> rows)."""
+    c = candidates(source, config, licensed)
+    split = "test" if source.split == "test" else "train"
+    where = (source.scene, source.root)
+    return {
+        set_name: rows.manifest_rows(pairs, c.images, where, set_name, split)
+        for set_name, pairs in sample(c, config).items()
+    }
+
+
+def read_scenes(
+    sources: list[SceneIn], config: SplitConfig, licensed: Licensed
+) -> dict[str, list[pa.Table]]:
+    """Every set's rows, scene by scene. Scenes are read in threads (parquet and arrow's
+    kernels run without the GIL); results come back in scene order."""
+    sets: dict[str, list[pa.Table]] = {s: [] for s in SETS}
+    with (
+        progress_bar("reading scenes", total=len(sources), unit="scenes") as advance,
+        ThreadPoolExecutor(WORKERS) as pool,
+    ):
+        for out in pool.map(lambda s: scene_rows(s, config, licensed), sources):
+            for set_name, table in out.items():
+                sets[set_name].append(table)
+            advance(1)
+    return sets
 
 
 def cap_test(frames: list[pa.Table], config: SplitConfig) -> list[pa.Table]:
@@ -252,8 +270,19 @@ def run(config: SplitConfig, out_dir: Path) -> Path:
     licensed = Licensed(config)  # an unknown --licenses entry is refused before any work
     config = dataclasses.replace(config, landmarks=landmarks_path(config.landmarks))
     landmarks = {r["scene"]: r["split"] for r in read_landmarks(config.landmarks)}
-    tables = {s: _table(frames) for s, frames in gather(config, landmarks, licensed).items()}
+    frames = read_scenes(gather(config, landmarks), config, licensed)
+    frames[TEST] = cap_test(frames[TEST], config)
+    tables = {s: _table(f) for s, f in frames.items()}
     leakage.check(tables, config, {"scenes": config.scenes, "megadepth": config.megadepth})
+    write(out_dir, tables, config, licensed)
+    registry.complete("split", config, out_dir)
+    return out_dir
+
+
+def write(
+    out_dir: Path, tables: dict[str, pa.Table], config: SplitConfig, licensed: Licensed
+) -> None:
+    """The manifests, the dataset root's links, the landmark list it read and the card."""
     out_dir.mkdir(parents=True, exist_ok=True)
     _link_roots(config, out_dir)
     with ThreadPoolExecutor(len(tables)) as pool:  # arrow writes without the GIL
@@ -270,8 +299,6 @@ def run(config: SplitConfig, out_dir: Path) -> Path:
             "left out by --licenses: %s", ", ".join(f"{k} {v:,}" for k, v in lic["refused"].items())
         )
     write_card(out_dir, tables, config, __version__, lic)
-    registry.complete("split", config, out_dir)
-    return out_dir
 
 
 def _link_roots(config: SplitConfig, out_dir: Path) -> None:
