@@ -1,4 +1,4 @@
-"""The stage registry: every command, the build and both executors read it.
+"""The stage registry: every command, the build and its backends read it.
 
 A stage is a module with a config dataclass and ``run(config, target) -> Path``. What the
 target is depends on the stage's kind:

@@ -239,21 +239,21 @@ def _peaks(gate) -> dict[tuple[str, str], int]:
 
 @pytest.mark.slow
 def test_local_pool_and_ray_gates_grant_the_same_limits_per_host(ray_cluster) -> None:
-    from doppel_data.stages.build import executors
+    from doppel_data.stages.build import backends
     from doppel_data.web.http import LocalGate
 
     want = {("api", h): 1 for h in ("a.example", "b.example")}
     want |= {("download", h): 2 for h in ("a.example", "b.example")}
     threads = _peaks(LocalGate.for_threads(2))
-    manager = executors._Manager()
+    manager = backends._Manager()
     manager.start()
     try:
         pool = _peaks(LocalGate(manager.Permits(2)))
     finally:
         manager.shutdown()
-    actor = executors.start_ray_permits(2)
+    actor = backends.start_ray_permits(2)
     try:
-        cluster = _peaks(executors.ray_gate())
+        cluster = _peaks(backends.ray_gate())
     finally:
         ray.kill(actor)
     assert threads == pool == cluster == want

@@ -26,7 +26,7 @@ from doppel_data.labels.landmarks import read_lists, write_landmarks
 from doppel_data.scene import markers
 from doppel_data.scene.files import write_json
 from doppel_data.scene.folder import MARKERS, Scene
-from doppel_data.stages.build import executors, tasks
+from doppel_data.stages.build import backends, tasks
 from doppel_data.stages.build.config import BuildConfig
 
 log = logging.getLogger(__name__)
@@ -99,10 +99,10 @@ def _backend(config: BuildConfig, settings: dict, scenes_dir: Path) -> Any:
     max_downloads = settings.get("crawl", {}).get("downloads", 2)
     if config.executor == "local":
         if config.workers <= 1:
-            return executors.Inline(settings, scenes_dir, max_downloads)
-        return executors.Pool(settings, scenes_dir, max_downloads, config.workers)
+            return backends.Inline(settings, scenes_dir, max_downloads)
+        return backends.Pool(settings, scenes_dir, max_downloads, config.workers)
     if config.executor == "ray":
-        return executors.Ray(settings, scenes_dir, max_downloads, config.address, config.mine_cpus)
+        return backends.Ray(settings, scenes_dir, max_downloads, config.address, config.mine_cpus)
     raise UsageError(f"--executor {config.executor}: use local or ray")
 
 
@@ -139,7 +139,7 @@ def run(config: BuildConfig, out_dir: Path) -> Path:
     close = getattr(backend, "close", lambda abort=False: None)
     try:
         with _terminate_as_interrupt():
-            executors.drive(rows, backend, on_result)
+            backends.drive(rows, backend, on_result)
             permits = backend.permits()
     except BaseException:
         close(abort=True)

@@ -1,4 +1,4 @@
-"""The (scene, stage) units of a build: what each runs, and one result rule for both executors.
+"""The (scene, stage) units of a build: what each runs, and one result rule for every backend.
 
 A scene's stages are ``source`` (crawl, import-folder or synth), ``mine-pairs`` (with the
 KNN filter) and, for training scenes, ``flip``. A unit is skipped when its stage's marker

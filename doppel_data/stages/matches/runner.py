@@ -21,7 +21,7 @@ from doppel_data.progress import progress_bar
 from doppel_data.publish import matcher_names
 from doppel_data.publish.manifest import read_sets, require_images
 from doppel_data.scene.files import write_table
-from doppel_data.stages.matches import cache, executors
+from doppel_data.stages.matches import cache, dispatch
 from doppel_data.stages.matches.base import Matcher
 from doppel_data.stages.matches.config import MatchesConfig
 
@@ -79,7 +79,7 @@ def run(config: MatchesConfig) -> Path:
         store,
     )
     with progress_bar(f"matching ({config.matcher})", total=len(todo), unit="pairs") as advance:
-        executors.compute(config, todo, store, advance, work, matcher)
+        dispatch.compute(config, todo, store, advance, work, matcher)
     index = rows[["set", "row", "pair_id", "key"]].assign(
         file=[str(cache.path(store, k)) for k in rows["key"]]
     )
