@@ -142,3 +142,23 @@ def test_the_layout_shows_the_plan() -> None:
         if a < b and _one_letter_apart(a, b)
     ]
     assert close == []
+
+
+def test_every_stage_runs_and_finishes_one_way() -> None:
+    """Only the registry loads a runner (callers go through ``registry.call``: options
+    checked, folder locked) and writes a done marker (``registry.complete``)."""
+    wrong = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        if path.name == "registry.py" or (
+            path.parent.name == "scene" and path.name == "markers.py"
+        ):
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute):
+                owner = node.func.value
+                name = owner.id if isinstance(owner, ast.Name) else ""
+                if (name, node.func.attr) in {("markers", "write"), ("registry", "runner")}:
+                    wrong.append(f"{path.relative_to(PACKAGE)}: {name}.{node.func.attr}")
+                if node.func.attr == "load" and not node.args and name in {"stage", "registry"}:
+                    wrong.append(f"{path.relative_to(PACKAGE)}: {name}.load()")
+    assert wrong == []

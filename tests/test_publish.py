@@ -52,9 +52,22 @@ def test_manifest_path_with_dots_is_refused(dataset: Path) -> None:
     assert not (dataset / "export" / "images").exists()
 
 
-def test_report_refuses_an_unfinished_manifest(dataset: Path) -> None:
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["report", "manifest", "--out", "r"],
+        ["compare-paper", "manifest"],
+        ["matches", "manifest", "--matcher", "colmap"],
+        ["export", "manifest", "--out", "e"],
+        ["validate", "manifest"],
+    ],
+)
+def test_every_reader_refuses_an_unfinished_manifest(dataset: Path, args: list[str]) -> None:
+    """One rule for every stage that reads a manifest: split's marker, or one line."""
     (dataset / "manifest" / ".doppel" / "split.json").unlink()
-    refused(cli("report", "manifest", "--out", "r", cwd=dataset), 2, "split did not finish")
+    before = snapshot(dataset)
+    refused(cli(*args, cwd=dataset), 2, "split did not finish", "doppel-data split --out")
+    assert snapshot(dataset) == before
 
 
 @pytest.mark.parametrize("command", ["matches", "compare-paper", "validate"])
