@@ -32,16 +32,22 @@ with hold(Path(sys.argv[1]), "mine-pairs"):
 """
 
 
-def test_second_writer_is_refused_then_waits(tmp_path: Path) -> None:
-    scene = tmp_path / "out" / "synth"
-    # held for 6 s: the refused command must start and end inside it, on a loaded machine too
+def hold(scene: Path, seconds: int) -> subprocess.Popen:
+    """Another process holding the scene's lock for ``seconds``, once it holds it."""
     holder = subprocess.Popen(
-        [sys.executable, "-c", HOLD, str(scene), "6"],
+        [sys.executable, "-c", HOLD, str(scene), str(seconds)],
         env=FAST_ENV,
         stdout=subprocess.PIPE,
         text=True,
     )
     assert holder.stdout.readline().strip() == "held"
+    return holder
+
+
+def test_second_writer_is_refused_then_waits(tmp_path: Path) -> None:
+    scene = tmp_path / "out" / "synth"
+    # held for 6 s: the refused command must start and end inside it, on a loaded machine too
+    holder = hold(scene, 6)
     before = snapshot(tmp_path)
     line = refused(cli("synth", "--out", tmp_path / "out", "--views", 2), 2, "--wait")
     assert f"pid {holder.pid} on {socket.gethostname()}" in line and "mine-pairs" in line
@@ -55,13 +61,7 @@ def test_second_writer_is_refused_then_waits(tmp_path: Path) -> None:
 
 def test_stale_lock_of_a_dead_process_is_taken_over(tmp_path: Path) -> None:
     scene = tmp_path / "out" / "synth"
-    dead = subprocess.Popen(
-        [sys.executable, "-c", HOLD, str(scene), "60"],
-        env=FAST_ENV,
-        stdout=subprocess.PIPE,
-        text=True,
-    )
-    assert dead.stdout.readline().strip() == "held"
+    dead = hold(scene, 60)
     dead.kill()
     dead.wait()
     from doppel_data.scene.locks import lock_path

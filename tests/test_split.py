@@ -63,6 +63,12 @@ def test_split_follows_the_paper_and_is_byte_identical(synth_dataset: Path, tmp_
     validate.run(validate.ValidateConfig(manifest_dir=capped))
 
 
+def mark_done(scene: Scene, *stages: str) -> None:
+    """Markers as if these stages had run on the files now in the scene."""
+    for stage in stages:
+        markers.write(scene.root, stage, settings="test", inputs=registry.inputs_of(stage, scene))
+
+
 def test_split_refuses_leakage(synth_dataset: Path, tmp_path: Path) -> None:
     # the same photo, resized and recompressed, filed in a test and a training scene
     scenes = tmp_path / "scenes"
@@ -81,13 +87,7 @@ def test_split_refuses_leakage(synth_dataset: Path, tmp_path: Path) -> None:
         sha1=np.where(train_images["image_id"] == victim, "other", train_images["sha1"])
     ).to_parquet(scenes / "ta" / "images.parquet")
     # as if mined and flipped on these files: the markers name the files they read
-    for stage in ("mine-pairs", "flip"):
-        markers.write(
-            scenes / "ta",
-            stage,
-            settings="test",
-            inputs=registry.inputs_of(stage, Scene(scenes / "ta")),
-        )
+    mark_done(Scene(scenes / "ta"), "mine-pairs", "flip")
     config = split.SplitConfig(scenes=scenes, landmarks=synth_dataset / "landmarks.csv")
     with pytest.raises(UsageError, match="look like the same photo"):
         split.run(config, tmp_path / "m")
@@ -145,13 +145,7 @@ def test_licenses_decide_which_images_may_enter_a_set(synth_dataset: Path, tmp_p
     for image_id, (lic, who) in plant.items():
         images.loc[images["image_id"] == image_id, ["license", "artist"]] = (lic, who)
     images.to_parquet(scenes / "ta" / "images.parquet")
-    for stage in ("mine-pairs", "flip"):
-        markers.write(
-            scenes / "ta",
-            stage,
-            settings="test",
-            inputs=registry.inputs_of(stage, Scene(scenes / "ta")),
-        )
+    mark_done(Scene(scenes / "ta"), "mine-pairs", "flip")
     config = split.SplitConfig(scenes=scenes, landmarks=synth_dataset / "landmarks.csv")
     m = split.run(config, tmp_path / "m")
     rows = pd.concat(pd.read_parquet(m / f"{s}.parquet") for s in split.SETS)
