@@ -197,6 +197,11 @@ def test_report_puts_every_scene_beside_the_paper(beside: dict) -> None:
     assert "<td>" + "</td><td>".join(cells) + "</td>" in page
     assert "| train | - | tb | not in paper |" in md
     assert md.count("| missing |") == 54
+    # the dataset's own sets lead; most of the paper's scenes are missing, so they are folded
+    assert page.index("<h2>Set test</h2>") < page.index("Totals beside the paper")
+    summary = "<details><summary>54 of the paper&#x27;s 56 scenes are not in this dataset"
+    folded = page[page.index(summary) : page.index("</details>")]
+    assert folded.count("<td>missing</td>") == 54 and "<td>ok</td>" not in folded
 
 
 def test_compare_paper_lists_each_difference(beside: dict) -> None:
