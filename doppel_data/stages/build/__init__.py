@@ -1,1 +1,1 @@
-"""Stage 6, `doppel-data build`: the whole dataset from one command (see :mod:`.stage`)."""
+"""Stage 6, `doppel-data build`: the whole dataset from one command (see :mod:`.runner`)."""

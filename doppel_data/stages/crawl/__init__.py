@@ -1,1 +1,1 @@
-"""Stage 1: crawl a Wikimedia Commons category tree (see :mod:`.stage`)."""
+"""Stage 1: crawl a Wikimedia Commons category tree (see :mod:`.runner`)."""

@@ -1,1 +1,1 @@
-"""Stage: `doppel-data discover` (see :mod:`.stage`)."""
+"""Stage: `doppel-data discover` (see :mod:`.runner`)."""

@@ -1,1 +1,1 @@
-"""Stage: `doppel-data export` (see :mod:`.stage`)."""
+"""Stage: `doppel-data export` (see :mod:`.runner`)."""

@@ -1,1 +1,1 @@
-"""Stage 3a: mirrored negatives (see :mod:`.stage`)."""
+"""Stage 3a: mirrored negatives (see :mod:`.runner`)."""

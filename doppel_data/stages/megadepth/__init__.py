@@ -1,1 +1,1 @@
-"""Stage 3b: MegaDepth pairs (see :mod:`.stage`)."""
+"""Stage 3b: MegaDepth pairs (see :mod:`.runner`)."""

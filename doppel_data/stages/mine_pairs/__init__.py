@@ -1,1 +1,1 @@
-"""Stage 2: mine pairs with COLMAP and filter mislabels (see :mod:`.stage`, :mod:`.knn`)."""
+"""Stage 2: mine pairs with COLMAP and filter mislabels (see :mod:`.runner`, :mod:`.knn`)."""

@@ -1,1 +1,1 @@
-"""Stage 5: the dataset report (see :mod:`.stage`)."""
+"""Stage 5: the dataset report (see :mod:`.runner`)."""

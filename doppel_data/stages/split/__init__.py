@@ -1,1 +1,1 @@
-"""Stage 4: train and test manifests (see :mod:`.stage`)."""
+"""Stage 4: train and test manifests (see :mod:`.runner`)."""

@@ -1,1 +1,1 @@
-"""Stage: `doppel-data validate` (see :mod:`.stage`)."""
+"""Stage: `doppel-data validate` (see :mod:`.runner`)."""
