@@ -20,6 +20,7 @@ from doppel_data.stages.mine_pairs import knn
 from doppel_data.stages.mine_pairs import runner as mine
 from doppel_data.stages.mine_pairs.config import FilterConfig
 from doppel_data.stages.mine_pairs.filter import run as run_filter
+from doppel_data.stages.sources import import_folder, synth
 from tests.helpers import command
 
 
@@ -124,7 +125,7 @@ def test_sparse_knn_finds_the_dense_cosine_neighbours(
 ) -> None:
     ids, pairs, adj = graph(seed, n, int(density * n), weights)
     labels = np.array(["north", "south"])[np.random.default_rng(seed).integers(0, 2, n)]
-    config = FilterConfig(knn_k=k)
+    config = FilterConfig(knn_k=k, rule="paper")
     suspicious = knn.judge(ids, list(labels), pairs, config)
     want = dense_votes(labels, adj, k)
     got = [[ids.index(x) for x in row] for row in suspicious["neighbours"]]
@@ -136,6 +137,55 @@ def test_sparse_knn_finds_the_dense_cosine_neighbours(
         for w, a in zip(want, agree, strict=True)
     ]
     assert suspicious["flagged"].tolist() == flagged
+
+
+def dense_margins(labels: np.ndarray, pairs: pd.DataFrame, ids: list[str]) -> pd.DataFrame:
+    """The margin rule's evidence, pair by pair: mean verified matches over the pairs an
+    image has with each side (unverified pairs count 0), own side against the best other."""
+    rows = []
+    for i, me in enumerate(ids):
+        mine = pairs[(pairs["image_a"] == me) | (pairs["image_b"] == me)]
+        partner = np.where(mine["image_a"] == me, mine["image_b"], mine["image_a"])
+        side = labels[[ids.index(p) for p in partner]] if len(partner) else np.array([])
+        w = np.where(mine["verified"], mine["n_inliers"], 0).astype(float)
+        means = {s: w[side == s].mean() for s in set(side)}
+        own = means.get(labels[i], 0.0)
+        others = {s: m for s, m in means.items() if s != labels[i]}
+        other = max(others.values()) if others else 0.0
+        rows.append(
+            {
+                "own": own,
+                "other": other,
+                "margin": np.log((other + 1) / (own + 1)),
+                "partners": int((w > 0).sum()),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), n=st.integers(2, 40), density=st.floats(0.0, 3.0))
+def test_margin_rule_matches_a_dense_recomputation(seed: int, n: int, density: float) -> None:
+    ids, pairs, _ = graph(seed, n, int(density * n), "spread")
+    pairs = pairs.drop_duplicates(["image_a", "image_b"])
+    labels = np.array(["north", "south", "east"])[np.random.default_rng(seed).integers(0, 3, n)]
+    config = FilterConfig()
+    got = knn.judge(ids, list(labels), pairs, config)
+    want = dense_margins(labels, pairs, ids)
+    np.testing.assert_allclose(got["own_matches"], want["own"])
+    np.testing.assert_allclose(got["other_matches"], want["other"])
+    np.testing.assert_allclose(got["margin"], want["margin"])
+    judged = (want["partners"] >= config.min_neighbours).to_numpy()
+    assert np.isnan(got["score"][~judged]).all()
+    for side in set(labels[judged]):
+        members = judged & (labels == side)
+        base = want["margin"][members if members.sum() >= knn.MIN_SIDE else judged]
+        spread = max(1.4826 * np.median(np.abs(base - np.median(base))), knn.SPREAD_FLOOR)
+        np.testing.assert_allclose(
+            got["score"][members], (want["margin"][members] - np.median(base)) / spread
+        )
+    flags = judged & (want["margin"] > 0).to_numpy() & (got["score"] > config.margin_z).to_numpy()
+    assert got["flagged"].tolist() == flags.tolist()
 
 
 def test_filter_runs_on_a_folder_of_two_parquet_files(tmp_path: Path) -> None:
@@ -200,3 +250,74 @@ def test_filter_names_the_missing_file(tmp_path: Path, missing: str) -> None:
     cmd = command("filter", str(scene))
     out = subprocess.run(cmd, capture_output=True, text=True)
     assert out.returncode == 2 and missing in out.stderr and "Traceback" not in out.stderr
+
+
+@pytest.fixture(scope="module")
+def look_alike(tmp_path_factory: pytest.TempPathFactory) -> Scene:
+    """Two facades at the default difficulty (as alike as the paper's test scenes), 12 photos
+    each, two filed under the wrong side, mined at 640 px: the case the paper's rule fails."""
+    config = synth.SynthConfig(scene="alike", seed=29, views=12, mislabel=2, difficulty=0.87)
+    scene = Scene(synth.run(config, tmp_path_factory.mktemp("alike")))
+    mine.run(mine.MineConfig(max_image_size=640), scene)
+    return scene
+
+
+def _judged(scene: Scene, rule: str, truth: bool = False) -> tuple[set[str], set[str]]:
+    """A rule's flagged images, and the planted ones (synth); with ``truth``, judged on the
+    true sides, as a scene with nothing misfiled."""
+    images = scene.read_images()
+    directions = images["true_direction" if truth else "direction"].tolist()
+    pairs = pd.read_parquet(scene.pairs)
+    out = knn.judge(images["image_id"].tolist(), directions, pairs, FilterConfig(rule=rule))
+    planted = set()
+    if "true_direction" in images and not truth:
+        planted = set(images.loc[images["direction"] != images["true_direction"], "image_id"])
+    return set(out.loc[out["flagged"], "image_id"]), planted
+
+
+def test_margin_rule_keeps_the_look_alike_sides_and_finds_the_misfiles(look_alike: Scene) -> None:
+    margin, planted = _judged(look_alike, "margin")
+    paper, _ = _judged(look_alike, "paper")
+    assert len(planted) == 2 and planted <= margin and len(margin - planted) <= 1
+    assert len(paper - planted) >= 8  # the paper's vote: correct photos out-voted by look-alikes
+    unplanted, _ = _judged(look_alike, "margin", truth=True)
+    assert len(unplanted) <= 2  # at most a tenth of the scene's 24 photos, with none misfiled
+
+
+def _real_scene(tmp_path: Path, files: dict[str, list[Path]]) -> Scene:
+    root = tmp_path / "tree"
+    for side, photos in files.items():
+        (root / side).mkdir(parents=True)
+        for photo in photos:
+            shutil.copy(photo, root / side / photo.name)
+    scene = import_folder.run(import_folder.ImportConfig(root=root, scene="real"), tmp_path)
+    mine.run(mine.MineConfig(), scene)
+    return Scene(scene)
+
+
+@pytest.mark.slow
+def test_the_real_cup_keeps_its_two_look_alike_sides(shared_data: Path, tmp_path: Path) -> None:
+    """A mug printed alike on both sides: photos 0-10 (handle left) filed north, 32-44 (handle
+    right) south; across the sides they match more than within one."""
+    cup = shared_data / "doppelgangers_cup"
+    scene = _real_scene(
+        tmp_path,
+        {
+            "north": [cup / f"{i:04d}.jpg" for i in range(0, 12, 2)],
+            "south": [cup / f"{i:04d}.jpg" for i in range(32, 46, 2)],
+        },
+    )
+    suspicious = pd.read_parquet(scene.suspicious)
+    assert len(suspicious) == 13 and suspicious["flagged"].sum() <= 2
+    assert (suspicious["rule"] == "margin").all()
+    paper, _ = _judged(scene, "paper")
+    assert len(paper) >= 8  # the paper's rule loses most of the scene
+
+
+@pytest.mark.slow
+def test_a_real_misfile_among_one_facade_is_caught_alone(shared_data: Path, tmp_path: Path) -> None:
+    photos = sorted((shared_data / "sacre_coeur").glob("*.jpg"))
+    scene = _real_scene(tmp_path, {"north": photos[:-1], "south": photos[-1:]})
+    suspicious = pd.read_parquet(scene.suspicious)
+    misfile = "folder:south/" + photos[-1].name
+    assert set(suspicious.loc[suspicious["flagged"], "image_id"]) == {misfile}

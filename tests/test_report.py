@@ -59,6 +59,14 @@ def test_numbers_equal_an_independent_recomputation(reported: tuple[Path, Path])
         assert got["baselines"]["matches"]["ap_mean"] == pytest.approx(np.mean(aps), abs=1e-3)
         assert got["baselines"]["matches"]["roc_auc_mean"] == pytest.approx(np.mean(aucs), abs=1e-3)
     assert data["paper_baselines"]["matches"]["ap"] == 83.4
+    for scene in ("ta", "tb", "te"):  # the filter's word on each scene, by rule
+        votes = pd.read_parquet(manifest / "data" / "scenes" / scene / "suspicious.parquet")
+        assert data["filter"][scene] == {
+            "judged": len(votes),
+            "flagged": int(votes["flagged"].sum()),
+            "rule": "margin",
+        }
+    assert "Images flagged by the mislabel filter, by rule" in index.read_text()
 
 
 def test_every_image_the_page_names_exists(reported: tuple[Path, Path]) -> None:

@@ -334,3 +334,23 @@ def test_strict_json_has_no_nan() -> None:
     value = {"a": float("nan"), "b": [np.float64("inf"), np.int64(3)], "c": "x", "d": None}
     assert strict(value) == {"a": None, "b": [None, 3], "c": "x", "d": None}
     json.dumps(strict(value), allow_nan=False)
+
+
+def test_flagged_photos_come_with_the_filters_reason(mined_scene: Path) -> None:
+    """The person deciding sees the evidence: the rule, the neighbours' sides, and how much
+    the photo matches the other side against its own."""
+    from doppel_data.stages.review import catalog
+
+    queue = catalog.items(catalog.load(mined_scene.parent), 2)
+    flagged = {it["image_id"]: it for it in queue if it["kind"] == "image"}
+    assert set(flagged) == planted(mined_scene)
+    votes = pd.read_parquet(mined_scene / "suspicious.parquet").set_index("image_id")
+    for image_id, it in flagged.items():
+        row = votes.loc[image_id]
+        other = row["other_direction"]
+        assert it["reason"].startswith("flagged by the margin rule; neighbours: ")
+        assert f"matches {other} {row['other_matches']:.0f} a pair vs " in it["reason"]
+        assert (
+            f"{row['direction']} {row['own_matches']:.0f} (score {row['score']:.1f})"
+            in it["reason"]
+        )

@@ -27,6 +27,7 @@ from doppel_data.stages.validate import runner as validate
 from tests.helpers import (
     cli,
     command,
+    landmarks,
     refused,
     rewrite_parquet,
     snapshot,
@@ -267,3 +268,23 @@ def test_a_paper_shaped_build_follows_the_split_rules(tmp_path: Path) -> None:
     out = cli("compare-paper", m).stdout.splitlines()
     assert not any(ln.startswith("test_scenes:") for ln in out)
     assert not any("missing" in ln and ln.startswith("test scene") for ln in out)
+
+
+def test_split_says_what_the_filter_took_from_each_scene(mined_scene: Path, tmp_path: Path) -> None:
+    """A scene that gives fewer pairs than it has says why, in the log and the card."""
+    shutil.copytree(mined_scene, tmp_path / "scenes" / "arch")
+    lm = landmarks(tmp_path / "lm.csv", [("arch", "synth:1", "test")])
+    args = ["split", "--scenes", tmp_path / "scenes", "--landmarks", lm, "--out"]
+    proc = cli(*args, tmp_path / "m")
+    assert proc.returncode == 0, proc.stderr
+    log = " ".join(proc.stderr.split())
+    assert "arch: 2/12 images flagged by the filter (margin rule): " in log
+    assert "(see the report's flagged images, or --include-suspicious)" in log
+    card = json.loads((tmp_path / "m" / "card.json").read_text())
+    taken = card["flagged"]["arch"]
+    assert (taken["images"], taken["judged"], taken["rule"]) == (2, 12, "margin")
+    assert taken["pairs_left_out"] > 0
+    assert taken["pairs_kept"] == len(pd.read_parquet(tmp_path / "m" / "test.parquet"))
+    kept = cli(*args, tmp_path / "all", "--include-suspicious")
+    assert "images flagged by the filter" not in kept.stderr
+    assert json.loads((tmp_path / "all" / "card.json").read_text())["flagged"] == {}

@@ -35,6 +35,15 @@ MANIFEST_ROOTS = ("scenes", "megadepth")  # the folders under a manifest's data/
 MARKERS = ".doppel"
 
 
+@dataclass(frozen=True)
+class Verdicts:
+    """The mislabel filter's word on a scene (``suspicious.parquet``)."""
+
+    flagged: frozenset[str]
+    judged: int  # images it judged
+    rule: str  # margin | paper; "" when it has not run
+
+
 def flip_id(image_id: str) -> str:
     """The id of the mirrored copy of an image."""
     return image_id + FLIP_SUFFIX
@@ -131,10 +140,18 @@ class Scene:
         hint: str,
         columns: list[str] | None = None,
         arrow: bool = False,
+        optional: tuple[str, ...] = (),
     ) -> Any:
         from doppel_data.scene.files import read_checked
 
-        return read_checked(path, schema, hint=f"{hint} {self.root}", columns=columns, arrow=arrow)
+        return read_checked(
+            path,
+            schema,
+            hint=f"{hint} {self.root}",
+            columns=columns,
+            arrow=arrow,
+            optional=optional,
+        )
 
     def read_images(self) -> pd.DataFrame:
         """``images.parquet``."""
@@ -174,20 +191,28 @@ class Scene:
         rows = sources[sources["label_source"] == "conflict"]
         return dict(zip(rows.index, rows["direction_rule"].fillna("conflict"), strict=True))
 
-    def flagged(self) -> set[str]:
-        """Images the KNN filter flagged (none when the filter has not run here)."""
+    def verdicts(self) -> Verdicts:
+        """What the mislabel filter said of the scene (nothing when it has not run here)."""
         from doppel_data.scene.schemas import SUSPICIOUS
 
         if not self.suspicious.is_file():
-            return set()
+            return Verdicts(frozenset(), 0, "")
         suspicious = self._read(
             self.suspicious,
             SUSPICIOUS,
             "run doppel-data filter",
             columns=["image_id", "flagged"],
             arrow=True,
+            optional=("rule",),
         )
-        return set(suspicious.filter(suspicious["flagged"])["image_id"].to_pylist())
+        flagged = suspicious.filter(suspicious["flagged"])["image_id"].to_pylist()
+        # written before the rule column: the paper's rule, the only one then
+        rule = suspicious["rule"][0].as_py() if "rule" in suspicious.column_names else "paper"
+        return Verdicts(frozenset(flagged), len(suspicious), rule if len(suspicious) else "")
+
+    def flagged(self) -> set[str]:
+        """Images the mislabel filter flagged (none when the filter has not run here)."""
+        return set(self.verdicts().flagged)
 
     def read_pairs(self, path: Path | None = None) -> pd.DataFrame:
         """A pairs file with ``suspicious`` joined from the filter's own file: pairs touching a

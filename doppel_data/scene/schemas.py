@@ -122,5 +122,18 @@ SUSPICIOUS = pa.schema(
         ("kept_by_geometry", pa.bool_()),
     ]
 )
+# the margin rule's evidence (docs/mine.md), and the rule whose verdict ``flagged`` is: files
+# written before these columns existed are still read (``optional``)
+SUSPICIOUS_EVIDENCE = pa.schema(
+    [
+        ("own_matches", pa.float64()),  # mean verified matches with its own side's photos
+        ("other_direction", pa.string()),  # the other side it matches best
+        ("other_matches", pa.float64()),  # mean verified matches with that side's photos
+        ("margin", pa.float64()),  # log((other + 1) / (own + 1))
+        ("score", pa.float64()),  # the margin in robust deviations above its side's median
+        ("rule", pa.string()),  # margin | paper
+    ]
+)
+SUSPICIOUS_WRITTEN = pa.schema([*SUSPICIOUS, *SUSPICIOUS_EVIDENCE])
 
 STATUSES = ("ok", "skipped", "failed")

@@ -10,14 +10,32 @@ from doppel_data.config import option
 
 @dataclass(kw_only=True)
 class FilterConfig:
-    """How the KNN filter decides that an image is filed under the wrong direction."""
+    """How the mislabel filter decides that an image is filed under the wrong direction."""
 
-    knn_k: int = option(5, min=1, help="Neighbours that vote on each image's label.")
+    rule: str = option(
+        "margin",
+        choices=("margin", "paper"),
+        help="margin: flag a photo that matches another side more than its own, by more "
+        "than its side's photos do (docs/mine.md); paper: the supplement's KNN vote "
+        "(--knn-k, --min-agreement).",
+    )
+    margin_z: float = option(
+        2.5,
+        min=0,
+        help="margin rule: flag a photo whose margin is this many robust deviations above "
+        "its side's median.",
+    )
+    knn_k: int = option(
+        5, min=1, help="Neighbours that vote on each image's label (paper rule; review page)."
+    )
     min_agreement: float = option(
-        0.5, min=0, max=1, help="Flag an image when fewer than this share of its neighbours agree."
+        0.5,
+        min=0,
+        max=1,
+        help="paper rule: flag an image when fewer than this share of its neighbours agree.",
     )
     min_neighbours: int = option(
-        2, min=1, help="Images with fewer matched neighbours are not judged."
+        2, min=1, help="Images with fewer verified partners are not judged."
     )
 
 

@@ -1,11 +1,21 @@
-"""The KNN mislabel filter of the Doppelgangers supplement: the one writer of
-``suspicious.parquet`` (mine-pairs runs it after matching, ``doppel-data filter`` alone).
+"""The mislabel filter: the one writer of ``suspicious.parquet`` (mine-pairs runs it after
+matching, ``doppel-data filter`` alone). Two rules judge each labelled image; ``--rule``
+picks the verdict, and both rules' evidence is written for the review page and the report.
 
-A(i, j) = verified matches between images i and j; rows scaled to unit length; similarity =
-dot product of rows (cosine). An image is flagged when, among its K most similar labelled
-images (similarity > 0), fewer than ``min_agreement`` carry its label, given at least
-``min_neighbours`` of them. Images filed under the wrong direction match the other facade's
-photos best, so their neighbours out-vote their label.
+- ``margin`` (the default): how much more a photo matches another side than its own. For a
+  photo of side L, own = its mean verified matches over the pairs it has with L's other
+  photos, other = the same with the side it matches best; margin = log((other+1)/(own+1)).
+  Where two sides look alike every photo of L has a high margin, so a photo is flagged only
+  when its margin is above 0 and stands out from its own side's: more than ``margin_z``
+  robust deviations (1.4826 x MAD, at least :data:`SPREAD_FLOOR`) above the side's median (a
+  side of fewer than :data:`MIN_SIDE` photos is compared with the whole scene). A misfiled
+  photo is connected like the other side's photos and unlike its own side's: that is what
+  stands out. docs/mine.md has the measurements that chose it.
+- ``paper`` (the Doppelgangers supplement, A.1): A(i, j) = verified matches; rows scaled to
+  unit length; similarity = dot product of rows (cosine). An image is flagged when, among its
+  K most similar labelled images (similarity > 0), fewer than ``min_agreement`` carry its
+  label, given at least ``min_neighbours`` of them. Where the two sides look alike, a correct
+  photo's neighbours come from both sides and it is out-voted.
 """
 
 from __future__ import annotations
@@ -129,6 +139,51 @@ def edges(image_ids: list[str], pairs: Pairs) -> tuple[np.ndarray, np.ndarray, n
     return a, b, w
 
 
+SPREAD_FLOOR = 0.1  # margin rule: the least spread of a side's margins (log units)
+MIN_SIDE = 3  # margin rule: a side with fewer judged photos is compared with the whole scene
+
+
+def _side_margins(
+    labels: np.ndarray, a: np.ndarray, b: np.ndarray, w: np.ndarray
+) -> dict[str, np.ndarray]:
+    """Each image's mean verified matches with its own side and with the other side it
+    matches best (over the pairs it has with them), and the margin between the two."""
+    n = len(labels)
+    names, code = np.unique(labels.astype(str), return_inverse=True)
+    k = len(names)
+    both_a, both_b, both_w = np.r_[a, b], np.r_[b, a], np.r_[w, w]
+    cell = both_a * k + code[both_b]
+    total = np.bincount(cell, weights=both_w, minlength=n * k).reshape(n, k)
+    tried = np.bincount(cell, minlength=n * k).reshape(n, k)
+    mean = total / np.maximum(tried, 1)
+    rows = np.arange(n)
+    own = mean[rows, code]
+    others = mean.copy()
+    others[rows, code] = -1.0
+    best = others.argmax(axis=1) if k > 1 else np.zeros(n, np.int64)
+    other = others[rows, best] if k > 1 else np.zeros(n)
+    return {
+        "own_matches": own,
+        "other_direction": names[best].astype(object) if k > 1 else np.full(n, None, object),
+        "other_matches": other,
+        "margin": np.log((other + 1) / (own + 1)),
+        "partners": np.bincount(both_a[both_w > 0], minlength=n),
+    }
+
+
+def _scores(margin: np.ndarray, labels: np.ndarray, judged: np.ndarray) -> np.ndarray:
+    """Each margin in robust deviations above its side's median (NaN: not judged)."""
+    score = np.full(len(margin), np.nan)
+    labels = labels.astype(str)
+    for side in np.unique(labels[judged]):
+        members = judged & (labels == side)
+        base = margin[members] if members.sum() >= MIN_SIDE else margin[judged]
+        median = np.median(base)
+        spread = max(1.4826 * np.median(np.abs(base - median)), SPREAD_FLOOR)
+        score[members] = (margin[members] - median) / spread
+    return score
+
+
 def judge(
     image_ids: list[str],
     directions: list[str],
@@ -136,18 +191,28 @@ def judge(
     config: FilterConfig,
     graph: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> pd.DataFrame:
-    """One row per image: its neighbours' labels, the share that agree, and the verdict
-    (``graph``: :func:`edges` of ``pairs``, when the caller has them already)."""
+    """One row per image: both rules' evidence (its neighbours' labels and the share that
+    agree; its matches with its own and the other side, the margin and its score) and the
+    verdict of ``config.rule`` (``graph``: :func:`edges` of ``pairs``, when the caller has
+    them already)."""
     n = len(image_ids)
     a, b, w = graph if graph is not None else edges(image_ids, pairs)
-    ok = (a >= 0) & (b >= 0) & (w > 0)
-    a, b, w = a[ok], b[ok], w[ok]
-    adj = sp.coo_matrix((np.r_[w, w], (np.r_[a, b], np.r_[b, a])), shape=(n, n)).tocsr()
+    known = (a >= 0) & (b >= 0)
+    a, b, w = a[known], b[known], w[known]
+    ok = w > 0
+    adj = sp.coo_matrix(
+        (np.r_[w[ok], w[ok]], (np.r_[a[ok], b[ok]], np.r_[b[ok], a[ok]])), shape=(n, n)
+    ).tocsr()
     labels = np.asarray(directions, dtype=object)
     idx, keep = _neighbours(adj, n, config.knn_k)
     same = keep & (labels[idx] == labels[:, None]) if idx.size else keep
     voters = keep.sum(axis=1)
     agreement = np.where(voters > 0, same.sum(axis=1) / np.maximum(voters, 1), np.nan)
+    sides = _side_margins(labels, a, b, w)
+    judged = sides.pop("partners") >= config.min_neighbours
+    score = _scores(sides["margin"], labels, judged)
+    by_margin = judged & (sides["margin"] > 0) & (score > config.margin_z)
+    by_paper = (voters >= config.min_neighbours) & (agreement < config.min_agreement)
     ids = np.asarray(image_ids, dtype=object)
     return pd.DataFrame(
         {
@@ -156,7 +221,10 @@ def judge(
             "neighbour_directions": _lists(labels, idx, keep),
             "neighbours": _lists(ids, idx, keep),
             "agreement": agreement,
-            "flagged": (voters >= config.min_neighbours) & (agreement < config.min_agreement),
+            "flagged": by_paper if config.rule == "paper" else by_margin,
+            **sides,
+            "score": score,
+            "rule": config.rule,
         }
     )
 
@@ -187,15 +255,18 @@ def write_suspicious(config: FilterConfig, scene: Scene, pairs: Pairs) -> pd.Dat
         )
         suspicious.loc[sure, "flagged"] = False
     suspicious["kept_by_geometry"] = sure
-    table = pa.Table.from_pandas(suspicious, schema=schemas.SUSPICIOUS, preserve_index=False)
+    table = pa.Table.from_pandas(
+        suspicious, schema=schemas.SUSPICIOUS_WRITTEN, preserve_index=False
+    )
     write_table(table, scene.suspicious)
     flagged = np.append(suspicious["flagged"].to_numpy(bool), False)  # position -1: not judged
     touching = int((flagged[graph[0]] | flagged[graph[1]]).sum())
     bad = int(flagged.sum())
     log.info(
-        "flagged %d/%d images; %s/%s pairs suspicious",
+        "flagged %d/%d images (%s rule); %s/%s pairs suspicious",
         bad,
         len(suspicious),
+        config.rule,
         f"{touching:,}",
         f"{len(pairs):,}",
     )

@@ -57,6 +57,20 @@ def _votes(scene: Scene) -> tuple[set[str], set[str]]:
     )
 
 
+def filtered(data_root: Path, scenes: list[str]) -> dict[str, dict[str, Any]]:
+    """Per scene the mislabel filter judged: images judged, flagged, and by which rule."""
+    out = {}
+    for name in scenes:
+        verdicts = Scene(data_root / "scenes" / name).verdicts()
+        if verdicts.judged:
+            out[name] = {
+                "judged": verdicts.judged,
+                "flagged": len(verdicts.flagged),
+                "rule": verdicts.rule,
+            }
+    return out
+
+
 def labels(
     data_root: Path, scenes: list[str], sets: dict[str, pd.DataFrame]
 ) -> dict[str, dict[str, Any]]:

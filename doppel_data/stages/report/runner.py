@@ -109,6 +109,7 @@ def run(config: ReportConfig, out_dir: Path) -> Path:
     }
     report["figures"]["flagged"] = f"sheets/{flagged}" if flagged else None
     report["labels"] = labels.labels(data_root, scenes, sets)
+    report["filter"] = labels.filtered(data_root, scenes)
     write_json(out_dir / "report.json", report)
     write_bytes_atomic(out_dir / "report.md", markdown(report).encode())
     index = out_dir / "index.html"
@@ -188,6 +189,8 @@ def tables(report: dict) -> list[Table]:
         out.append(_matchers_table(report["matchers"]))
     if report.get("labels"):
         out.append(_labels_table(report["labels"]))
+    if report.get("filter"):
+        out.append(_filter_table(report["filter"]))
     return out + _paper_tables(report["paper"])
 
 
@@ -290,6 +293,17 @@ def _matchers_table(per_matcher: dict[str, Any]) -> Table:
         "Baselines by matcher on the test set (mean over scenes; confidence > 0.8, "
         "F-matrix RANSAC 3 px)",
         head,
+        rows,
+    )
+
+
+def _filter_table(per_scene: dict[str, dict[str, Any]]) -> Table:
+    rows = [
+        [scene, _fmt(d["judged"]), _fmt(d["flagged"]), d["rule"]] for scene, d in per_scene.items()
+    ]
+    return (
+        "Images flagged by the mislabel filter, by rule (split leaves out their pairs)",
+        ["scene", "judged", "flagged", "rule"],
         rows,
     )
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -107,6 +108,9 @@ def _image_items(name: str, d: SceneData, decided: pd.DataFrame) -> list[dict[st
                 "direction": _dir(d.images.loc[image_id, "direction"]),
                 "directions": d.directions,
                 "note": conflicts.get(image_id),
+                "reason": reason(suspicious.loc[image_id])
+                if image_id in suspicious.index
+                else None,
                 "neighbours": [
                     {
                         "image_id": n,
@@ -120,6 +124,27 @@ def _image_items(name: str, d: SceneData, decided: pd.DataFrame) -> list[dict[st
             }
         )
     return out
+
+
+def reason(row: pd.Series) -> str:
+    """The filter's evidence on an image, in words, for the person deciding: "flagged by the
+    margin rule; neighbours: 4 of 5 south; matches south 312 a pair vs north 118 (score 4.1)".
+    """
+    nbrs = [d for d in row.get("neighbour_directions", []) if d is not None]
+    parts = []
+    if row.get("rule"):
+        parts.append(("flagged" if row["flagged"] else "kept") + f" by the {row['rule']} rule")
+    others = Counter(d for d in nbrs if d != row["direction"])
+    if nbrs:
+        top, n = others.most_common(1)[0] if others else (row["direction"], 0)
+        parts.append(f"neighbours: {n} of {len(nbrs)} {top}")
+    if pd.notna(row.get("own_matches")) and row.get("other_direction"):
+        score = "" if pd.isna(row.get("score")) else f" (score {row['score']:.1f})"
+        parts.append(
+            f"matches {row['other_direction']} {row['other_matches']:.0f} a pair vs "
+            f"{row['direction']} {row['own_matches']:.0f}{score}"
+        )
+    return "; ".join(parts)
 
 
 def _pair_items(name: str, d: SceneData, decided: pd.DataFrame, n: int) -> list[dict[str, Any]]:

@@ -72,7 +72,12 @@ def _counts(table: pa.Table) -> dict[str, Any]:
 
 
 def write_card(
-    out_dir: Path, tables: dict[str, pa.Table], config, version: str, licenses: dict[str, Any]
+    out_dir: Path,
+    tables: dict[str, pa.Table],
+    config,
+    version: str,
+    licenses: dict[str, Any],
+    flagged: dict[str, dict[str, Any]],
 ) -> None:
     counts = {s: _counts(table) for s, table in tables.items()}
     params = {
@@ -89,6 +94,8 @@ def write_card(
         "inputs": _hash_inputs(config),
         "review": review,
         "licenses": licenses,
+        # scenes the mislabel filter took pairs from: flagged images, pairs left out and kept
+        "flagged": flagged,
         "publish": publish,
     }
     write_json(out_dir / "card.json", card)

@@ -56,8 +56,18 @@ def candidates(
     scene: Scene, path: Path, *, unverified: bool, flagged: set[str], refused: set[str]
 ) -> pa.Table:
     """The pairs of a pairs file a set may take: labelled, verified (unless ``unverified``),
-    touching no image of ``flagged`` (the KNN filter's) nor of ``refused`` (by its license);
-    a mirror counts as its original. In :data:`PAIR_KEY` order, as samples draw them."""
+    touching no image of ``flagged`` (the mislabel filter's) nor of ``refused`` (by its
+    license); a mirror counts as its original. In :data:`PAIR_KEY` order, as samples draw
+    them."""
+    return candidates_and_loss(
+        scene, path, unverified=unverified, flagged=flagged, refused=refused
+    )[0]
+
+
+def candidates_and_loss(
+    scene: Scene, path: Path, *, unverified: bool, flagged: set[str], refused: set[str]
+) -> tuple[pa.Table, int]:
+    """:func:`candidates`, and how many pairs it left out only for touching a flagged image."""
     hint = f"run doppel-data {'flip' if path == scene.flip_pairs else 'mine-pairs'} {scene.root}"
     table = read_checked(
         path,
@@ -71,13 +81,21 @@ def candidates(
     ok = pc.is_valid(table["label"])
     if not unverified:
         ok = pc.and_(ok, pc.fill_null(table["verified"], False))
-    bad = refused | flagged
-    if bad:
-        bad |= {flip_id(i) for i in bad}
-        touch = pc.or_(_is_in(table["image_a"], bad), _is_in(table["image_b"], bad))
+    if refused:
+        ok = pc.and_(ok, pc.invert(_touches(table, refused)))
+    lost = 0
+    if flagged:
+        touch = _touches(table, flagged)
+        lost = pc.sum(pc.and_(ok, touch)).as_py() or 0
         ok = pc.and_(ok, pc.invert(touch))
     table = table.filter(ok)
-    return table.take(pc.sort_indices(table, [(c, "ascending") for c in PAIR_KEY]))
+    return table.take(pc.sort_indices(table, [(c, "ascending") for c in PAIR_KEY])), lost
+
+
+def _touches(table: pa.Table, ids: set[str]) -> pa.ChunkedArray:
+    """Pairs with an image of ``ids`` on either side (a mirror counts as its original)."""
+    bad = ids | {flip_id(i) for i in ids}
+    return pc.or_(_is_in(table["image_a"], bad), _is_in(table["image_b"], bad))
 
 
 def balanced(

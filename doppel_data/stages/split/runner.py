@@ -136,6 +136,26 @@ class Candidates:
     images: pa.Table  # rows.read_images
     natural: pa.Table
     flips: pa.Table | None  # mirrored pairs (flip), training scenes only
+    flagged: Flagged | None  # what the mislabel filter took away, when it flagged any
+
+
+@dataclass
+class Flagged:
+    """Why a scene gave fewer pairs than it had: the images the mislabel filter flagged."""
+
+    scene: str
+    images: int  # flagged
+    judged: int
+    rule: str
+    pairs_left_out: int  # candidates that touch a flagged image
+    pairs_kept: int = 0  # rows the scene gave the sets
+
+    def line(self) -> str:
+        return (
+            f"{self.scene}: {self.images}/{self.judged} images flagged by the filter "
+            f"({self.rule} rule): {self.pairs_left_out:,} pairs left out, {self.pairs_kept:,} "
+            "in the sets (see the report's flagged images, or --include-suspicious)"
+        )
 
 
 def gather(config: SplitConfig, landmarks: dict[str, str]) -> list[SceneIn]:
@@ -166,18 +186,24 @@ def candidates(source: SceneIn, config: SplitConfig, licensed: Licensed) -> Cand
     """A scene's images and the natural (and mirrored) pairs its sets may take."""
     scene = source.scene
     images = rows.read_images(scene)
-    flagged = set() if config.include_suspicious else scene.flagged()
+    verdicts = scene.verdicts()
+    flagged = set() if config.include_suspicious else set(verdicts.flagged)
     refused = licensed.refusals(scene, images, source.root)
+    lost = [0]
 
     def read(path: Path) -> pa.Table:
-        return rows.candidates(
+        table, n = rows.candidates_and_loss(
             scene, path, unverified=config.include_unverified, flagged=flagged, refused=refused
         )
+        lost[0] += n
+        return table
 
     mirrored = source.split == "train" and scene.flip_pairs.is_file()
-    return Candidates(
-        source, images, read(scene.pairs), read(scene.flip_pairs) if mirrored else None
-    )
+    natural, flips = read(scene.pairs), read(scene.flip_pairs) if mirrored else None
+    report = None
+    if flagged:
+        report = Flagged(scene.name, len(flagged), verdicts.judged, verdicts.rule, lost[0])
+    return Candidates(source, images, natural, flips, report)
 
 
 def sample(c: Candidates, config: SplitConfig) -> dict[str, pa.Table]:
@@ -203,32 +229,44 @@ def sample(c: Candidates, config: SplitConfig) -> dict[str, pa.Table]:
     return out
 
 
-def scene_rows(source: SceneIn, config: SplitConfig, licensed: Licensed) -> dict[str, pa.Table]:
-    """One scene, read, sampled and made into manifest rows (set -> rows)."""
+def scene_rows(
+    source: SceneIn, config: SplitConfig, licensed: Licensed
+) -> tuple[dict[str, pa.Table], Flagged | None]:
+    """One scene, read, sampled and made into manifest rows (set -> rows), and what the
+    filter took away from it."""
     c = candidates(source, config, licensed)
     split = "test" if source.split == "test" else "train"
     where = (source.scene, source.root)
-    return {
+    out = {
         set_name: rows.manifest_rows(pairs, c.images, where, set_name, split)
         for set_name, pairs in sample(c, config).items()
     }
+    if c.flagged is not None:
+        c.flagged.pairs_kept = sum(len(t) for t in out.values())
+    return out, c.flagged
 
 
 def read_scenes(
     sources: list[SceneIn], config: SplitConfig, licensed: Licensed
-) -> dict[str, list[pa.Table]]:
-    """Every set's rows, scene by scene. Scenes are read in threads (parquet and arrow's
-    kernels run without the GIL); results come back in scene order."""
+) -> tuple[dict[str, list[pa.Table]], list[Flagged]]:
+    """Every set's rows, scene by scene, and the scenes the filter took pairs from. Scenes
+    are read in threads (parquet and arrow's kernels run without the GIL); results come
+    back in scene order."""
     sets: dict[str, list[pa.Table]] = {s: [] for s in SETS}
+    flagged = []
     with (
         progress_bar("reading scenes", total=len(sources), unit="scenes") as advance,
         ThreadPoolExecutor(WORKERS) as pool,
     ):
-        for out in pool.map(lambda s: scene_rows(s, config, licensed), sources):
+        for out, report in pool.map(lambda s: scene_rows(s, config, licensed), sources):
             for set_name, table in out.items():
                 sets[set_name].append(table)
+            if report is not None:
+                flagged.append(report)
             advance(1)
-    return sets
+    for report in flagged:
+        (log.warning if report.pairs_kept == 0 else log.info)("%s", report.line())
+    return sets, flagged
 
 
 def cap_test(frames: list[pa.Table], config: SplitConfig) -> list[pa.Table]:
@@ -270,17 +308,21 @@ def run(config: SplitConfig, out_dir: Path) -> Path:
     licensed = Licensed(config)  # an unknown --licenses entry is refused before any work
     config = dataclasses.replace(config, landmarks=landmarks_path(config.landmarks))
     landmarks = {r["scene"]: r["split"] for r in read_landmarks(config.landmarks)}
-    frames = read_scenes(gather(config, landmarks), config, licensed)
+    frames, flagged = read_scenes(gather(config, landmarks), config, licensed)
     frames[TEST] = cap_test(frames[TEST], config)
     tables = {s: _table(f) for s, f in frames.items()}
     leakage.check(tables, config, {"scenes": config.scenes, "megadepth": config.megadepth})
-    write(out_dir, tables, config, licensed)
+    write(out_dir, tables, config, licensed, flagged)
     registry.complete("split", config, out_dir)
     return out_dir
 
 
 def write(
-    out_dir: Path, tables: dict[str, pa.Table], config: SplitConfig, licensed: Licensed
+    out_dir: Path,
+    tables: dict[str, pa.Table],
+    config: SplitConfig,
+    licensed: Licensed,
+    flagged: list[Flagged],
 ) -> None:
     """The manifests, the dataset root's links, the landmark list it read and the card."""
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -298,7 +340,10 @@ def write(
         log.info(
             "left out by --licenses: %s", ", ".join(f"{k} {v:,}" for k, v in lic["refused"].items())
         )
-    write_card(out_dir, tables, config, __version__, lic)
+    filtered = {
+        f.scene: {k: v for k, v in dataclasses.asdict(f).items() if k != "scene"} for f in flagged
+    }
+    write_card(out_dir, tables, config, __version__, lic, filtered)
 
 
 def _link_roots(config: SplitConfig, out_dir: Path) -> None:

@@ -36,6 +36,7 @@ function render() {
   document.getElementById("decision").textContent = d ?
     "decided: " + d.decision + (d.direction ? " to " + d.direction : "") : "";
   if (it.kind === "image") {
+    if (it.reason) box.appendChild(el("p", {id: "reason"}, it.reason));
     box.appendChild(thumb(it, it.image_id, 320, "main", it.note || "filed as " + it.direction));
     for (const n of it.neighbours)
       box.appendChild(thumb(it, n.image_id, 160, "", n.direction + ", " +
