@@ -116,7 +116,7 @@ STAGES: tuple[Stage, ...] = (
         "scene",
         "mine_pairs.filter",
         "mine_pairs.config:FilterConfig",
-        "Run the KNN mislabel filter again on a mined scene.",
+        "Run the mislabel filter again on a mined scene.",
         inputs=("images", "pairs", "review"),
         outputs=("suspicious",),
         target_help=SCENE_FOLDER,

@@ -1,6 +1,6 @@
 """Geometry as a second labeller, end to end: synth renders carry EXIF GPS and heading of a
 camera on their true side, import-folder reads them from a flat folder, conflicts with the
-category are caught, and the KNN filter never flags an image both sources agree on."""
+category are caught, and the mislabel filter never flags an image both sources agree on."""
 
 from __future__ import annotations
 
@@ -55,19 +55,22 @@ def test_without_a_position_geometry_is_off(tmp_path: Path) -> None:
 
 
 def test_filter_never_flags_what_both_sources_agree_on(tmp_path: Path) -> None:
-    """At the default difficulty the two facades match so well that the filter out-votes
-    correct images; geometry's agreement keeps them."""
+    """At the default difficulty the two facades match so well that the paper's vote
+    out-votes correct images (the margin rule, the default, does not); geometry's agreement
+    keeps them."""
     plain = SynthConfig(scene="p", seed=2, views=6, width=W)
     scene = synth.run(plain, tmp_path / "plain")
     mine.run(mine.MineConfig(), scene)
+    assert pd.read_parquet(scene / "suspicious.parquet")["flagged"].sum() == 0  # margin
+    mine.run(mine.MineConfig(rule="paper"), scene)
     flagged_plain = pd.read_parquet(scene / "suspicious.parquet")["flagged"].sum()
     geo = synth.run(SynthConfig(**{**plain.__dict__, "lat": LAT, "lon": LON}), tmp_path / "geo")
-    mine.run(mine.MineConfig(), geo)
+    mine.run(mine.MineConfig(rule="paper"), geo)
     suspicious = pd.read_parquet(geo / "suspicious.parquet").set_index("image_id")
     both = images(geo)["label_source"] == "both"
     assert both.all()
     assert not suspicious.loc[both[both].index, "flagged"].any()
-    assert flagged_plain > 0  # the filter alone does flag correct images here
+    assert flagged_plain > 0  # the paper's vote alone does flag correct images here
     assert suspicious["kept_by_geometry"].sum() >= 1  # ... which geometry's agreement kept
 
 

@@ -7,7 +7,7 @@ removes its row. Every later stage honours the file through :func:`read`:
 - mine-pairs: a moved image carries its new direction, so its pairs are relabelled (nothing is
   matched again); a dropped image or pair is left out of ``pairs.parquet``; a pair judged
   ``wrong`` gets the other label;
-- the KNN filter: votes use the reviewed directions, and an image the reviewer kept is not
+- the mislabel filter: it judges on the reviewed directions, and an image the reviewer kept is not
   flagged again;
 - split: its card counts what the reviews changed; validate checks the manifests agree.
 """

@@ -8,7 +8,7 @@ A scene folder holds what the stages of one landmark hand each other::
     colmap/database.db features and matches             (mine-pairs, flip)
     colmap/candidates-<key>.txt the pairs to match, keyed by what chose them (mine-pairs)
     pairs.parquet      one row per matched pair          (mine-pairs)
-    suspicious.parquet the KNN filter's verdicts         (mine-pairs, filter)
+    suspicious.parquet the mislabel filter's verdicts         (mine-pairs, filter)
     review.parquet     a person's decisions              (review)
     flip/images/, flip/images.parquet, flip/pairs.parquet  mirrored negatives (flip)
     .state/            a stage's resume state            (crawl)
@@ -228,7 +228,7 @@ class Scene:
         return pairs
 
     def read_pair_graph(self) -> Any:
-        """What the KNN filter reads of ``pairs.parquet``, as an arrow table (no pandas
+        """What the mislabel filter reads of ``pairs.parquet``, as an arrow table (no pandas
         strings): the two image ids, the verified matches and the verdict."""
         from doppel_data.scene.schemas import PAIRS
 

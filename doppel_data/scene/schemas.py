@@ -63,7 +63,7 @@ CATEGORIES = pa.schema(
 
 # SCENE_DIR/pairs.parquet, written by mine-pairs: one row per pair with a raw match. The
 # ``suspicious`` column is not stored: Scene.read_pairs joins it from suspicious.parquet, the
-# KNN filter's own file (every file has one writer).
+# mislabel filter's own file (every file has one writer).
 PAIRS = pa.schema(
     [
         ("scene", pa.string()),
@@ -109,7 +109,7 @@ MANIFEST = pa.schema(
     ]
 )
 
-# SCENE_DIR/suspicious.parquet, written by the KNN filter (mine-pairs, filter).
+# SCENE_DIR/suspicious.parquet, written by the mislabel filter (mine-pairs, filter).
 SUSPICIOUS = pa.schema(
     [
         ("image_id", pa.string()),

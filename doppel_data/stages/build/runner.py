@@ -1,6 +1,6 @@
 """``doppel-data build``: the whole dataset from a landmark list, resumable, local or on Ray.
 
-Per scene: source (crawl, import-folder or synth), mine-pairs with the KNN filter, flip
+Per scene: source (crawl, import-folder or synth), mine-pairs with the mislabel filter, flip
 (training scenes); then once: megadepth (with ``--megadepth``), split, validate, report.
 Layout: ``OUT/scenes/<scene>``, ``OUT/megadepth``, ``OUT/manifest``, ``OUT/report``,
 ``OUT/build.json`` (the summary). Every stage is reached through the registry

@@ -1,7 +1,7 @@
 """The (scene, stage) units of a build: what each runs, and one result rule for every backend.
 
 A scene's stages are ``source`` (crawl, import-folder or synth), ``mine-pairs`` (with the
-KNN filter) and, for training scenes, ``flip``. A unit is skipped when its stage's marker
+mislabel filter) and, for training scenes, ``flip``. A unit is skipped when its stage's marker
 is current (:func:`doppel_data.registry.up_to_date`: same settings, same input files), so a
 changed option or a re-mined scene redoes exactly what depends on it.
 """

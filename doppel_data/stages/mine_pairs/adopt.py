@@ -3,7 +3,7 @@ matcher) so that ``split`` accepts the scene.
 
 The folder needs ``images.parquet`` and ``pairs.parquet`` (docs/mine.md says how to write them
 from hloc). Both are checked against their schemas, every pair's images must be listed and
-its label must follow their directions; then the KNN filter votes on the adopted pairs, and
+its label must follow their directions; then the mislabel filter judges the adopted pairs, and
 the ``adopt`` marker records the source and the sha256 of both files, so that a later change
 to either is caught by ``split`` as it is for a mined scene.
 """

@@ -1,4 +1,4 @@
-"""``doppel-data filter``: the KNN mislabel filter again, alone, on a mined scene."""
+"""``doppel-data filter``: the mislabel filter again, alone, on a mined scene."""
 
 from __future__ import annotations
 

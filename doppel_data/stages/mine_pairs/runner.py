@@ -2,7 +2,7 @@
 
 Reads ``images.parquet`` (from crawl, import-folder or synth), fills the scene's COLMAP
 database (keyed by its settings: :func:`doppel_data.colmap.features.use_database`), writes
-``pairs.parquet`` (one row per pair with at least one raw match), then runs the KNN filter
+``pairs.parquet`` (one row per pair with at least one raw match), then runs the mislabel filter
 (``suspicious.parquet``). A rerun extracts no image twice and matches no pair twice: new
 images are matched against the rest.
 """

@@ -379,7 +379,7 @@ def _figures_html(report: dict) -> list[str]:
         ]
     if report["figures"].get("flagged"):
         parts += [
-            "<h2>Images flagged by the KNN filter</h2>",
+            "<h2>Images flagged by the mislabel filter</h2>",
             f"<img src='{html.escape(report['figures']['flagged'])}' alt='flagged images'>",
         ]
     return parts

@@ -50,7 +50,7 @@ def _stack(tiles: list[Image.Image], title: str, out: Path) -> str:
 
 
 def flagged_sheet(data_root: Path, scenes: list[str], out: Path, max_images: int = 8) -> str | None:
-    """Images the KNN filter flagged, each beside the neighbours that out-voted it."""
+    """Images the mislabel filter flagged, each beside the neighbours that out-voted it."""
     tiles: list[Image.Image] = []
     for scene in scenes:
         folder = Scene(data_root / "scenes" / scene)
@@ -81,5 +81,5 @@ def flagged_sheet(data_root: Path, scenes: list[str], out: Path, max_images: int
     if not tiles:
         return None
     return _stack(
-        tiles, "images flagged by the KNN filter (first) and their nearest neighbours", out
+        tiles, "images flagged by the mislabel filter (first) and their nearest neighbours", out
     )

@@ -1,6 +1,6 @@
 """``doppel-data review SCENES_DIR``: a local page to confirm or fix what mining doubted.
 
-The page (``review/page.py``) steps through two queues: images the KNN filter flagged, each
+The page (``review/page.py``) steps through two queues: images the mislabel filter flagged, each
 beside the neighbours that out-voted it, and each scene's hardest negatives and weakest
 positives with their verified matches drawn. Every decision goes at once to the scene's
 ``review.parquet`` (:mod:`doppel_data.labels.decisions`, which every later stage reads).

@@ -4,7 +4,7 @@ A building whose north and south facades share a repeated upper frieze but diffe
 the Arc de Triomphe's sculptures do), photographed several times per facade with perspective,
 scale and lighting changes. Same-facade pairs match everywhere, opposite-facade pairs match
 on the frieze only: hard negatives. ``mislabel`` files K images under the wrong direction
-(``true_direction`` keeps the truth) for the KNN filter to find. Deterministic for a seed.
+(``true_direction`` keeps the truth) for the mislabel filter to find. Deterministic for a seed.
 """
 
 from __future__ import annotations
