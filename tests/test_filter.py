@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 
 from doppel_data.scene import schemas
 from doppel_data.scene.files import write_table
-from doppel_data.scene.folder import Scene
+from doppel_data.scene.folder import Scene, Verdicts
 from doppel_data.stages.mine_pairs import knn
 from doppel_data.stages.mine_pairs import runner as mine
 from doppel_data.stages.mine_pairs.config import FilterConfig
@@ -321,3 +321,11 @@ def test_a_real_misfile_among_one_facade_is_caught_alone(shared_data: Path, tmp_
     suspicious = pd.read_parquet(scene.suspicious)
     misfile = "folder:south/" + photos[-1].name
     assert set(suspicious.loc[suspicious["flagged"], "image_id"]) == {misfile}
+
+
+def test_a_scene_the_filter_judged_no_image_of_reads_as_nothing_flagged(tmp_path: Path) -> None:
+    """Too few matched photos to judge any: an empty suspicious.parquet, read by every stage."""
+    scene = Scene(tmp_path / "few")
+    scene.root.mkdir()
+    write_table(schemas.SUSPICIOUS_WRITTEN.empty_table(), scene.suspicious)
+    assert scene.verdicts() == Verdicts(frozenset(), 0, "") and scene.flagged() == set()

@@ -206,9 +206,11 @@ class Scene:
             optional=("rule",),
         )
         flagged = suspicious.filter(suspicious["flagged"])["image_id"].to_pylist()
+        if not len(suspicious):
+            return Verdicts(frozenset(), 0, "")
         # written before the rule column: the paper's rule, the only one then
         rule = suspicious["rule"][0].as_py() if "rule" in suspicious.column_names else "paper"
-        return Verdicts(frozenset(flagged), len(suspicious), rule if len(suspicious) else "")
+        return Verdicts(frozenset(flagged), len(suspicious), rule)
 
     def flagged(self) -> set[str]:
         """Images the mislabel filter flagged (none when the filter has not run here)."""
