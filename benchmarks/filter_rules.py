@@ -7,7 +7,7 @@ them once at 640 px (kept in ``--cache``, so a second run only judges), then jud
 scene with each rule from its pairs.parquet, as the filter does, and counts against
 ``true_direction``.
 
-    python benchmarks/filter_rules.py --seeds 23-34 --cache /tmp/filter-scenes
+    python benchmarks/filter_rules.py --seeds 23-34 --cache filter-scenes
 """
 
 from __future__ import annotations
