@@ -1,6 +1,8 @@
 """doppel-data: rebuild the Doppelgangers pair dataset from Wikimedia Commons and MegaDepth."""
 
-__version__ = "0.1.0"
+from doppel_data.version import __version__
+
+__all__ = ["__version__", "read_manifest"]
 
 
 def __getattr__(name: str) -> object:  # lazy: `import doppel_data` stays cheap

@@ -16,9 +16,10 @@ from typing import Annotated, Any, get_type_hints
 
 import typer
 
-from doppel_data import __version__, registry
+from doppel_data import registry
 from doppel_data.errors import DoppelError
 from doppel_data.scene.folder import Scene
+from doppel_data.version import __version__
 
 app = typer.Typer(
     add_completion=False,

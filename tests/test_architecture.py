@@ -28,7 +28,8 @@ def _imports(path: Path) -> set[str]:
         elif isinstance(node, ast.ImportFrom) and node.module:
             found.add(node.module)
             found |= {f"{node.module}.{a.name}" for a in node.names}
-    return {m for m in found if m.startswith("doppel_data.")}
+    # ``from doppel_data import x`` runs the package's root too: it is an edge of its own
+    return {m for m in found if m == "doppel_data" or m.startswith("doppel_data.")}
 
 
 def _package(module: str) -> str | None:

@@ -13,10 +13,10 @@ import json
 from pathlib import Path
 from typing import Any
 
-from doppel_data import __version__
 from doppel_data.scene.checksums import sha256_file
 from doppel_data.scene.files import write_json
 from doppel_data.scene.folder import MARKERS
+from doppel_data.version import __version__
 
 
 def marker_path(folder: Path, stage: str) -> Path:

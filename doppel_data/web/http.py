@@ -28,8 +28,8 @@ from urllib.parse import urljoin, urlsplit
 import requests
 from requests.__version__ import __version__ as requests_version
 
-from doppel_data import __version__
 from doppel_data.errors import RemoteError, UsageError
+from doppel_data.version import __version__
 
 log = logging.getLogger(__name__)
 

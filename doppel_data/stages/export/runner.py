@@ -21,7 +21,7 @@ from pathlib import Path
 import pandas as pd
 import pyarrow as pa
 
-from doppel_data import __version__, registry
+from doppel_data import registry
 from doppel_data.config import fingerprint
 from doppel_data.errors import UsageError
 from doppel_data.publish import croissant
@@ -32,6 +32,7 @@ from doppel_data.scene.folder import MARKERS
 from doppel_data.stages.export import credits, hf, official
 from doppel_data.stages.export.common import Exported
 from doppel_data.stages.export.config import ExportConfig
+from doppel_data.version import __version__
 
 log = logging.getLogger(__name__)
 WRITERS = {

@@ -23,7 +23,7 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from doppel_data import __version__, registry
+from doppel_data import registry
 from doppel_data.errors import UsageError
 from doppel_data.labels.landmarks import landmarks_path, read_landmarks
 from doppel_data.progress import progress_bar
@@ -37,6 +37,7 @@ from doppel_data.scene.folder import Scene
 from doppel_data.stages.split import leakage, rows
 from doppel_data.stages.split.card import write_card
 from doppel_data.stages.split.config import SplitConfig
+from doppel_data.version import __version__
 
 log = logging.getLogger(__name__)
 
