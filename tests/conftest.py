@@ -11,7 +11,6 @@ from __future__ import annotations
 import fcntl
 import os
 import shutil
-import subprocess
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -20,7 +19,7 @@ import pytest
 from doppel_data.stages.flip import runner as flip
 from doppel_data.stages.mine_pairs import runner as mine
 from doppel_data.stages.sources import synth
-from tests.helpers import command, jpeg
+from tests.helpers import cli, jpeg
 from tests.mediawiki import fixture
 from tests.mediawiki.wiki import LocalWiki, available
 
@@ -167,11 +166,8 @@ def synth_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def _split(root: Path, dataset: Path) -> None:
     shutil.copytree(dataset, root, symlinks=True, dirs_exist_ok=True)
     (root / ".built").unlink()
-    proc = subprocess.run(
-        command("split", "--scenes", "scenes", "--landmarks", "landmarks.csv", "--out", "manifest"),
-        cwd=root,
-        capture_output=True,
-        text=True,
+    proc = cli(
+        "split", "--scenes", "scenes", "--landmarks", "landmarks.csv", "--out", "manifest", cwd=root
     )
     assert proc.returncode == 0, proc.stderr
 

@@ -48,12 +48,13 @@ def test_a_build_that_fails_everywhere_says_why(tmp_path: Path) -> None:
         '[crawl]\napi_url = "http://no-such-host.invalid/w/api.php"'
         '\ncontact = "tests@example.org"\n'
     )
-    proc = subprocess.run(
-        command(
-            "build", str(lm), "--config", str(tmp_path / "b.toml"), "--out", str(tmp_path / "out")
-        ),
-        capture_output=True,
-        text=True,
+    proc = cli(
+        "build",
+        str(lm),
+        "--config",
+        str(tmp_path / "b.toml"),
+        "--out",
+        str(tmp_path / "out"),
         timeout=300,
     )
     assert proc.returncode == 3, proc.stderr[-3000:]

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import csv
-import subprocess
 from pathlib import Path
 
 from doppel_data.stages.discover import runner as discover
-from tests.helpers import command
+from tests.helpers import cli
 from tests.mediawiki import fixture
 from tests.mediawiki.wiki import LocalWiki
 
@@ -42,7 +41,7 @@ def test_check_landmarks_says_what_exists(wiki: LocalWiki, tmp_path: Path) -> No
         "made,synth:1,train\n"
     )
     cmd = ["check-landmarks", str(lm), "--api-url", wiki.api_url, "--out", str(tmp_path / "c.csv")]
-    proc = subprocess.run(command(*cmd), capture_output=True, text=True)
+    proc = cli(*cmd)
     assert proc.returncode == 1
     lines = proc.stdout.splitlines()
     assert lines[0].startswith("arch: ") and f"redirects to Category:{fixture.ROOT}" in lines[0]

@@ -5,7 +5,6 @@ category are caught, and the mislabel filter never flags an image both sources a
 from __future__ import annotations
 
 import shutil
-import subprocess
 from pathlib import Path
 
 import pandas as pd
@@ -16,7 +15,7 @@ from doppel_data.stages.mine_pairs import runner as mine
 from doppel_data.stages.sources import import_folder, synth
 from doppel_data.stages.sources.config import ImportConfig, SynthConfig
 from tests.conftest import W
-from tests.helpers import command
+from tests.helpers import cli
 
 LAT, LON = 48.8738, 2.2950
 
@@ -112,12 +111,7 @@ def test_flat_folder_of_phone_photos_is_labelled_by_geometry(tmp_path: Path) -> 
 def test_lat_without_lon_is_one_line(tmp_path: Path) -> None:
     with pytest.raises(UsageError, match="--lat without --lon"):
         SynthConfig(lat=1.0).check()
-    out = subprocess.run(
-        command("synth", "--lat", "1", "--out", "out"),
-        capture_output=True,
-        text=True,
-        cwd=tmp_path,
-    )
+    out = cli("synth", "--lat", "1", "--out", "out", cwd=tmp_path)
     assert out.returncode == 2 and "Traceback" not in out.stderr
     assert "--lat without --lon" in out.stderr and not (tmp_path / "out").exists()
 
@@ -152,11 +146,7 @@ def test_conflicts_are_reviewed_counted_and_kept_out_of_manifests(tmp_path: Path
         "scene,kind,image_id,image_a,image_b,decision,direction\n"
         f"g,image,{settled},,,move,{df.loc[settled, 'true_direction']}\n"
     )
-    out = subprocess.run(
-        command("review", str(scenes), "--import", str(csv)),
-        capture_output=True,
-        text=True,
-    )
+    out = cli("review", str(scenes), "--import", str(csv))
     assert out.returncode == 0, out.stderr
     mine.run(mine.MineConfig(), scene)
     lm = tmp_path / "lm.csv"

@@ -5,7 +5,6 @@ from __future__ import annotations
 import csv
 import json
 import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +25,6 @@ from doppel_data.stages.split import runner as split
 from doppel_data.stages.validate import runner as validate
 from tests.helpers import (
     cli,
-    command,
     landmarks,
     refused,
     rewrite_parquet,
@@ -96,35 +94,27 @@ def test_split_refuses_leakage(synth_dataset: Path, tmp_path: Path) -> None:
     lm.write_text(
         (synth_dataset / "landmarks.csv").read_text().replace("tb,synth:2,train", "tb,synth:2,test")
     )
-    proc = subprocess.run(
-        command(
-            "split",
-            "--scenes",
-            str(synth_dataset / "scenes"),
-            "--landmarks",
-            str(lm),
-            "--out",
-            str(tmp_path / "n"),
-            "--phash-threshold",
-            "0",
-        ),
-        capture_output=True,
-        text=True,
+    proc = cli(
+        "split",
+        "--scenes",
+        str(synth_dataset / "scenes"),
+        "--landmarks",
+        str(lm),
+        "--out",
+        str(tmp_path / "n"),
+        "--phash-threshold",
+        "0",
     )
     assert proc.returncode == 0, proc.stderr  # tb is now a test scene: no training use of it
     lm.write_text("scene,category,split\nta,x,train\n")
-    proc = subprocess.run(
-        command(
-            "split",
-            "--scenes",
-            str(synth_dataset / "scenes"),
-            "--landmarks",
-            str(lm),
-            "--out",
-            str(tmp_path / "o"),
-        ),
-        capture_output=True,
-        text=True,
+    proc = cli(
+        "split",
+        "--scenes",
+        str(synth_dataset / "scenes"),
+        "--landmarks",
+        str(lm),
+        "--out",
+        str(tmp_path / "o"),
     )
     assert proc.returncode == 2 and "not in" in proc.stderr and "Traceback" not in proc.stderr
 
