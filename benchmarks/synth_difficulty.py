@@ -28,7 +28,7 @@ from doppel_data.stages.split import rows
 
 
 def test_pairs(scene: Scene) -> pd.DataFrame:
-    pairs = rows.candidates(
+    pairs, _ = rows.candidates(
         scene, scene.pairs, unverified=False, flagged=scene.flagged(), refused=set()
     )
     return rows.balanced(

@@ -54,20 +54,11 @@ def _is_in(values: pa.ChunkedArray, ids: set[str]) -> pa.ChunkedArray:
 
 def candidates(
     scene: Scene, path: Path, *, unverified: bool, flagged: set[str], refused: set[str]
-) -> pa.Table:
+) -> tuple[pa.Table, int]:
     """The pairs of a pairs file a set may take: labelled, verified (unless ``unverified``),
     touching no image of ``flagged`` (the mislabel filter's) nor of ``refused`` (by its
     license); a mirror counts as its original. In :data:`PAIR_KEY` order, as samples draw
-    them."""
-    return candidates_and_loss(
-        scene, path, unverified=unverified, flagged=flagged, refused=refused
-    )[0]
-
-
-def candidates_and_loss(
-    scene: Scene, path: Path, *, unverified: bool, flagged: set[str], refused: set[str]
-) -> tuple[pa.Table, int]:
-    """:func:`candidates`, and how many pairs it left out only for touching a flagged image."""
+    them. And how many pairs it left out only for touching a flagged image."""
     hint = f"run doppel-data {'flip' if path == scene.flip_pairs else 'mine-pairs'} {scene.root}"
     table = read_checked(
         path,

@@ -190,20 +190,20 @@ def candidates(source: SceneIn, config: SplitConfig, licensed: Licensed) -> Cand
     verdicts = scene.verdicts()
     flagged = set() if config.include_suspicious else set(verdicts.flagged)
     refused = licensed.refusals(scene, images, source.root)
-    lost = [0]
 
-    def read(path: Path) -> pa.Table:
-        table, n = rows.candidates_and_loss(
+    def read(path: Path) -> tuple[pa.Table, int]:
+        return rows.candidates(
             scene, path, unverified=config.include_unverified, flagged=flagged, refused=refused
         )
-        lost[0] += n
-        return table
 
-    mirrored = source.split == "train" and scene.flip_pairs.is_file()
-    natural, flips = read(scene.pairs), read(scene.flip_pairs) if mirrored else None
+    natural, lost = read(scene.pairs)
+    flips = None
+    if source.split == "train" and scene.flip_pairs.is_file():
+        flips, lost_flips = read(scene.flip_pairs)
+        lost += lost_flips
     report = None
     if flagged:
-        report = Flagged(scene.name, len(flagged), verdicts.judged, verdicts.rule, lost[0])
+        report = Flagged(scene.name, len(flagged), verdicts.judged, verdicts.rule, lost)
     return Candidates(source, images, natural, flips, report)
 
 
