@@ -102,6 +102,16 @@ STAGES: tuple[Stage, ...] = (
         target_help="Dataset folder; scenes go in OUT/<scene>.",
     ),
     _stage(
+        "megascenes",
+        "source",
+        "megascenes.runner",
+        "megascenes.config:MegaScenesConfig",
+        "Import a MegaScenes scene: labelled photos and the verified pairs of its database.",
+        inputs=("images", "pairs", "review"),
+        outputs=("images_dir", "images", "categories", "megascenes_database", "pairs", "state_dir"),
+        target_help="Dataset folder; scenes go in OUT/<scene>.",
+    ),
+    _stage(
         "mine-pairs",
         "scene",
         "mine_pairs.runner",
@@ -235,6 +245,9 @@ STAGES: tuple[Stage, ...] = (
     ),
 )
 REGISTRY: dict[str, Stage] = {s.name: s for s in STAGES}
+# the stages whose marker says a scene's pairs.parquet is done: matched here, adopted from
+# another pipeline, or imported with a published database
+PAIR_MAKERS = ("mine-pairs", "adopt", "megascenes")
 
 
 def get(name: str) -> Stage:
@@ -294,18 +307,36 @@ def written_folder(stage: Stage, config: Any, target: Any) -> Path | None:
     return target if stage.writes_folder and target is not None else None
 
 
-def call(name: str, config: Any, target: Any = None, *, wait: bool = False, **extra: Any) -> Path:
+def call(
+    name: str,
+    config: Any,
+    target: Any = None,
+    *,
+    wait: bool = False,
+    nested: bool = False,
+    **extra: Any,
+) -> Path:
     """Run a stage as every caller must: options checked, its folder locked, its old marker
-    dropped first (so that a run killed half-way leaves no marker that says done)."""
+    dropped first (so that a run killed half-way leaves no marker that says done). A stage
+    that runs another on the folder it holds passes ``nested`` (the lock is its own)."""
     stage = get(name)
     check(config)
     folder = written_folder(stage, config, target)
-    hold = locks.hold(folder, name, wait=wait) if folder else contextlib.nullcontext()
+    held = folder is None or nested
+    hold = contextlib.nullcontext() if held else locks.hold(folder, name, wait=wait)
     with hold:
         if folder is not None and stage.kind != "dataset":
             markers.clear(folder, name)
         args = () if target is None else (target,)
         return stage.load()(config, *args, **extra)
+
+
+def require_pairs(scene: Scene, made_by: tuple[str, ...] = PAIR_MAKERS) -> str:
+    """Refuse a scene whose pairs no finished stage of ``made_by`` made; the name of the
+    one that did (the first whose marker is there)."""
+    made = next((m for m in made_by if markers.read(scene.root, m)), made_by[0])
+    require(made, scene)
+    return made
 
 
 def require(name: str, scene: Scene, *, hint: str | None = None) -> None:

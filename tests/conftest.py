@@ -105,6 +105,16 @@ def shared_data() -> Path:
     return SHARED_DATA
 
 
+@pytest.fixture(scope="session")
+def megascenes_bucket(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A MegaScenes-shaped bucket of the shared photos (tests/bucket.py), built once."""
+    if not SHARED_DATA.is_dir():
+        pytest.skip("../shared/data is not there")
+    from tests import bucket
+
+    return _built_once(tmp_path_factory, "megascenes", lambda root: bucket.build(root, SHARED_DATA))
+
+
 def _mine_arch(root: Path) -> None:
     scene = synth.run(
         synth.SynthConfig(scene="arch", seed=1, views=6, mislabel=2, difficulty=0.0, width=W),

@@ -94,6 +94,11 @@ class Scene:
         return self.colmap_dir / "database.db"
 
     @property
+    def megascenes_database(self) -> Path:
+        """The published database of an imported MegaScenes scene (no descriptors)."""
+        return self.colmap_dir / "megascenes.db"
+
+    @property
     def pairs(self) -> Path:
         return self.root / "pairs.parquet"
 

@@ -22,6 +22,7 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import AbstractContextManager
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Protocol
 from urllib.parse import urljoin, urlsplit
 
@@ -314,12 +315,124 @@ class PoliteClient:
             method = "GET" if resp.status_code in (301, 302, 303) else method
         raise RemoteError(f"more than {MAX_REDIRECTS} redirects from {url}")
 
+    def save(self, url: str, dest: Path, *, validators: dict[str, str] | None = None) -> Saved:
+        """Stream ``url`` into ``dest`` through ``dest.partial``, renamed at the end; a partial
+        file left by a dropped connection or a killed run is resumed with a Range request
+        where the server allows. With the ``validators`` of an earlier copy (its ETag and
+        Last-Modified), a 304 keeps that copy. The same retries, pauses and permits as
+        :meth:`request`; a missing file (404, 403) raises :class:`NotFound`."""
+        partial = dest.with_name(dest.name + ".partial")
+        last, refused = "no attempt", False
+        for attempt in range(self.politeness.max_retries + 1):
+            self._wait_pause(url)
+            try:
+                with self.download_permit(url):
+                    saved = self._stream(url, dest, partial, validators)
+            except TransientError as e:
+                refused = "refused" in str(e).lower()
+                last = "connection refused" if refused else str(e)
+                self._sleep(self._backoff(attempt))
+                continue
+            if isinstance(saved, Saved):
+                return saved
+            status, retry_after = saved
+            last, refused = f"HTTP {status}", False
+            if status in (429, 503):
+                wait = parse_retry_after(retry_after, default=5.0)
+                self.pause(wait * self.scale, f"{last} with Retry-After {wait:g} s from {url}", url)
+            else:
+                self._sleep(self._backoff(attempt))
+        if refused:
+            where = f"{urlsplit(url).scheme}://{urlsplit(url).netloc}/"
+            raise UsageError(f"nothing answers at {where} ({last}); check the address")
+        raise RemoteError(
+            f"{url} still failing after {self.politeness.max_retries} retries ({last}); "
+            "the server may be down or rate-limiting, try again later"
+        )
+
+    def _stream(
+        self, url: str, dest: Path, partial: Path, validators: dict[str, str] | None
+    ) -> Saved | tuple[int, str | None]:
+        """One attempt: the saved file, or the status worth another try."""
+        have = partial.stat().st_size if partial.exists() else 0
+        headers: dict[str, str] = {}
+        if have:
+            headers["Range"] = f"bytes={have}-"
+        elif validators and dest.exists():
+            if validators.get("etag"):
+                headers["If-None-Match"] = validators["etag"]
+            if validators.get("last_modified"):
+                headers["If-Modified-Since"] = validators["last_modified"]
+        try:
+            self.requests_sent += 1
+            with self._session.get(
+                url,
+                headers=headers,
+                stream=True,
+                timeout=self.politeness.timeout_s,
+                allow_redirects=False,
+            ) as resp:
+                if resp.status_code == 304:
+                    return Saved(dest, 0, dict(validators or {}), fetched=False)
+                if resp.status_code == 416 and have:  # the partial file is stale: start again
+                    partial.unlink()
+                    return 416, None
+                if resp.status_code in (403, 404, 410):
+                    raise NotFound(f"{url}: HTTP {resp.status_code}, no such file")
+                if resp.status_code in (429, 503) or resp.status_code >= 500:
+                    return resp.status_code, resp.headers.get("Retry-After")
+                if resp.status_code not in (200, 206):
+                    raise RemoteError(f"{url}: unexpected HTTP {resp.status_code}")
+                written = _write_body(resp, partial, append=resp.status_code == 206)
+                found = {
+                    "etag": resp.headers.get("ETag", ""),
+                    "last_modified": resp.headers.get("Last-Modified", ""),
+                }
+        except (requests.ConnectionError, requests.Timeout) as e:
+            if unresolvable(e):
+                host = urlsplit(url).hostname
+                raise UsageError(f"{host}: the host name does not resolve; check the URL") from None
+            raise TransientError(f"{type(e).__name__}: {e}") from e
+        except requests.exceptions.ChunkedEncodingError as e:
+            raise TransientError(f"truncated body: {e}") from e
+        partial.replace(dest)
+        return Saved(dest, written, found, fetched=True)
+
     def _check_redirect(self, source: str, target: str) -> None:
         src, dst = urlsplit(source), urlsplit(target)
         if dst.scheme != src.scheme:
             raise RemoteError(f"refusing redirect from {source} to another scheme: {target}")
         if (dst.hostname or "").lower() not in self.allowed_hosts:
             raise RemoteError(f"refusing redirect from {source} to an unknown host: {target}")
+
+
+class NotFound(UsageError):
+    """The server has no such file (404, 403 or 410)."""
+
+
+@dataclass(frozen=True)
+class Saved:
+    """A file :meth:`PoliteClient.save` put in place: its bytes this time, its validators."""
+
+    path: Path
+    bytes: int
+    validators: dict[str, str]
+    fetched: bool
+
+
+def _write_body(resp: requests.Response, partial: Path, *, append: bool) -> int:
+    """Stream a body to the partial file; a body shorter than its Content-Length (a dropped
+    connection) is kept for the next attempt to resume."""
+    partial.parent.mkdir(parents=True, exist_ok=True)
+    expected = resp.headers.get("Content-Length")
+    written = 0
+    with open(partial, "ab" if append else "wb") as f:
+        for chunk in resp.iter_content(1 << 16):
+            f.write(chunk)
+            written += len(chunk)
+    if expected is not None and written < int(expected):
+        raise TransientError(f"body cut short: {written:,} of {int(expected):,} bytes")
+    return written
 
 
 def unresolvable(error: BaseException) -> bool:

@@ -1,9 +1,12 @@
-"""Names on a wiki: Commons' API address, category titles, scene folder slugs."""
+"""Names and text on a wiki: Commons' API address, category titles, scene folder slugs,
+metadata values as plain text."""
 
 from __future__ import annotations
 
+import html
 import re
 import unicodedata
+from typing import Any
 
 COMMONS_API = "https://commons.wikimedia.org/w/api.php"
 
@@ -22,3 +25,13 @@ def slug(text: str) -> str:
     text = category_title(text).removeprefix("Category:")
     text = unicodedata.normalize("NFKD", text).encode("ascii", "ignore").decode()
     return re.sub(r"[^a-z0-9]+", "_", text.lower()).strip("_") or "scene"
+
+
+def plain_text(value: Any) -> str | None:
+    """An extmetadata value (an HTML fragment, or ``{"value": ...}``) as its text."""
+    if isinstance(value, dict):
+        value = value.get("value")
+    if value is None:
+        return None
+    text = html.unescape(re.sub(r"<[^>]+>", "", str(value)))
+    return re.sub(r"\s+", " ", text).strip() or None

@@ -16,6 +16,7 @@ from typing import Any
 from doppel_data.errors import UsageError
 from doppel_data.labels.directions import Detection, detect
 from doppel_data.labels.location import object_location
+from doppel_data.labels.subjects import excluded
 from doppel_data.web.api import MediaWikiAPI, category_page, page_text, subcategory_listing
 from doppel_data.web.names import category_title
 
@@ -159,7 +160,9 @@ def walk(
 def label_tree(
     nodes: list[CategoryNode], edges: list[tuple[int, int]], overrides: dict[str, str | None]
 ) -> None:
-    """Own labels from names (or overrides), then inheritance from shallower parents."""
+    """Own labels from names (or overrides; none for the categories
+    :func:`doppel_data.labels.subjects.excluded` names), then inheritance from shallower
+    parents."""
     by_id = {n.page_id: n for n in nodes}
     parents: dict[int, list[int]] = {}
     for parent, child in edges:
@@ -169,6 +172,8 @@ def label_tree(
         if key in overrides:
             label = overrides[key]
             node.own = Detection(label=label, rule=f"override: {label or 'none'}")
+        elif why := excluded(key):
+            node.own = Detection(label=None, rule=f"excluded: {why}")
         else:
             node.own = detect(key)
         if node.own.label or node.own.rule:

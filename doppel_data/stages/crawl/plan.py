@@ -7,8 +7,6 @@ Each photo is downloaded once per sha1: a page whose bytes equal an earlier page
 from __future__ import annotations
 
 import dataclasses
-import html
-import re
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -22,6 +20,7 @@ from doppel_data.stages.crawl.download import DownloadJob
 from doppel_data.stages.crawl.labels import image_labels, imageinfo
 from doppel_data.stages.crawl.state import CrawlState
 from doppel_data.web.api import page_text
+from doppel_data.web.names import plain_text
 
 
 @dataclass(kw_only=True)
@@ -66,16 +65,6 @@ class FileRow:
         return {k: data[k] for k in schemas.IMAGES.names}
 
 
-def _plain(value: Any) -> str | None:
-    """extmetadata values are HTML fragments: keep the text."""
-    if isinstance(value, dict):
-        value = value.get("value")
-    if value is None:
-        return None
-    text = html.unescape(re.sub(r"<[^>]+>", "", str(value)))
-    return re.sub(r"\s+", " ", text).strip() or None
-
-
 def _row(
     config: CrawlConfig,
     scene: str,
@@ -102,9 +91,9 @@ def _row(
         categories=categories,
         direction=label[0],
         direction_rule=label[1],
-        license=_plain(meta.get("LicenseShortName")),
-        license_url=_plain(meta.get("LicenseUrl")),
-        artist=_plain(meta.get("Artist")),
+        license=plain_text(meta.get("LicenseShortName")),
+        license_url=plain_text(meta.get("LicenseUrl")),
+        artist=plain_text(meta.get("Artist")),
         **(_camera(info) if config.landmark() else {}),
     )
 

@@ -30,7 +30,7 @@ log = logging.getLogger(__name__)
 def run(config: FlipConfig, scene: Scene | Path) -> Path:
     """Mirror and match one mined scene; returns ``flip/pairs.parquet``."""
     scene = Scene.of(scene)
-    registry.require("mine-pairs", scene)
+    registry.require_pairs(scene)
     config = stamped(config, scene.database)
     use_database(config, scene.database, owner=False)
     pairs = scene.read_pairs()

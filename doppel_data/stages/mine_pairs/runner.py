@@ -28,10 +28,10 @@ from doppel_data.colmap.features import (
 from doppel_data.config import digest
 from doppel_data.errors import UsageError
 from doppel_data.labels import decisions
-from doppel_data.labels.directions import pair_label
 from doppel_data.scene import schemas
 from doppel_data.scene.files import write_frame
 from doppel_data.scene.folder import Scene
+from doppel_data.scene.pairs import label_pairs
 from doppel_data.stages.mine_pairs import knn, retrieval
 from doppel_data.stages.mine_pairs.config import MineConfig
 
@@ -130,23 +130,7 @@ def build_pairs(
     scene: str, images: pd.DataFrame, raw: pd.DataFrame, min_inliers: int
 ) -> pd.DataFrame:
     by_name = images.set_index("local_path")
-    ids, dirs = (
-        by_name["image_id"],
-        by_name["direction"].astype(object).where(by_name["direction"].notna(), None),
-    )
-    raw = raw[raw["name_a"].isin(ids.index) & raw["name_b"].isin(ids.index)].copy()
-    raw["image_a"], raw["image_b"] = raw["name_a"].map(ids), raw["name_b"].map(ids)
-    swap = raw["image_a"] > raw["image_b"]
-    for x, y in (("image_a", "image_b"), ("n_kp_a", "n_kp_b"), ("name_a", "name_b")):
-        raw.loc[swap, [x, y]] = raw.loc[swap, [y, x]].to_numpy()
-    raw["direction_a"], raw["direction_b"] = raw["name_a"].map(dirs), raw["name_b"].map(dirs)
-    raw["label"] = [
-        pair_label(a, b) for a, b in zip(raw["direction_a"], raw["direction_b"], strict=True)
-    ]
-    raw["label"] = raw["label"].astype("Int8")
-    raw["verified"] = raw["n_inliers"] >= min_inliers
-    raw["scene"] = scene
-    return raw.sort_values(["image_a", "image_b"])[schemas.PAIRS.names].reset_index(drop=True)
+    return label_pairs(scene, raw, by_name["image_id"], by_name["direction"], min_inliers)
 
 
 def summary(

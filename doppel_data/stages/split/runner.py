@@ -31,7 +31,7 @@ from doppel_data.publish import licenses
 from doppel_data.publish.licenses import allowed_families
 from doppel_data.publish.manifest import SETS, TEST, TRAIN, TRAIN_FLIP, TRAIN_MEGADEPTH
 from doppel_data.sampling import sample_table, scene_rng
-from doppel_data.scene import markers, schemas
+from doppel_data.scene import schemas
 from doppel_data.scene.files import write_bytes_atomic, write_table
 from doppel_data.scene.folder import Scene
 from doppel_data.stages.split import leakage, rows
@@ -47,9 +47,9 @@ LANDMARKS = "landmarks.csv"
 
 
 def scene_folders(
-    root: Path, config: SplitConfig, made_by: tuple[str, ...] = ("mine-pairs", "adopt")
+    root: Path, config: SplitConfig, made_by: tuple[str, ...] = registry.PAIR_MAKERS
 ) -> list[Scene]:
-    """The scenes with pairs whose stages (one of ``made_by``) finished on the files now
+    """The scenes with pairs whose stage (one of ``made_by``) finished on the files now
     there (see :func:`doppel_data.registry.require`); an unfinished one is refused, or left
     out with ``--skip-unfinished``."""
     if not root.is_dir():
@@ -59,9 +59,7 @@ def scene_folders(
         if not scene.pairs.is_file():
             continue
         try:
-            # the first of the stages that make pairs whose marker is here (or the first)
-            made = next((m for m in made_by if markers.read(scene.root, m)), made_by[0])
-            registry.require(made, scene)
+            registry.require_pairs(scene, made_by)
             if scene.flip_pairs.is_file():
                 registry.require("flip", scene)
         except UsageError as e:

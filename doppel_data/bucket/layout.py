@@ -1,0 +1,70 @@
+"""Where things are in the MegaScenes bucket, and how its image paths name a photo.
+
+A scene id N lives in the folder ``AAA/BBB`` of its zero-padded six digits. The index's
+``image`` column and a database's image names are relative paths whose prefix is not
+documented: ``commons/<subcat>/0/pictures/<file>``, ``<subcat>/0/pictures/<file>`` and
+``0/pictures/<file>`` all occur in what is described, so a photo is matched by its
+subcategory (when the path carries one) and its file name, whatever the prefix.
+"""
+
+from __future__ import annotations
+
+from pathlib import PurePosixPath
+
+HTTPS_ROOT = "https://megascenes.s3.us-west-2.amazonaws.com/"
+S3_REGION = "us-west-2"
+CATEGORIES = "metadata/categories.json"
+INDEX = "metadata/images_index.parquet"
+INDEX_COLUMNS = (
+    "cat",
+    "subcat",
+    "image",
+    "image_name",
+    "width",
+    "height",
+    "license_id",
+    "license_url",
+    "license_short_name",
+    "usage_terms",
+)
+COMMONS_FILE = "https://commons.wikimedia.org/wiki/File:"
+
+
+def scene_folder(scene_id: int) -> str:
+    """``1234`` -> ``001/234``."""
+    digits = f"{scene_id:06d}"
+    return f"{digits[:3]}/{digits[3:]}"
+
+
+def subcats_key(scene_id: int) -> str:
+    return f"metadata/subcat/{scene_folder(scene_id)}/subcats.json"
+
+
+def raw_metadata_key(scene_id: int, subcat: str) -> str:
+    return f"images/{scene_folder(scene_id)}/commons/{subcat}/raw_metadata.json"
+
+
+def picture_key(scene_id: int, subcat: str, file: str) -> str:
+    return f"images/{scene_folder(scene_id)}/commons/{subcat}/0/pictures/{file}"
+
+
+def database_key(scene_id: int) -> str:
+    """The database without descriptors; ``databases/descriptors/`` is never read."""
+    return f"databases/main/{scene_folder(scene_id)}/database.db"
+
+
+def photo(path: str) -> tuple[str | None, str]:
+    """(subcategory or None, file name) of an image path, whatever its prefix."""
+    parts = PurePosixPath(path.replace("\\", "/")).parts
+    if len(parts) >= 4 and parts[-3:-1] == ("0", "pictures"):
+        return parts[-4], parts[-1]
+    return None, parts[-1] if parts else ""
+
+
+def category_key(name: str) -> str:
+    """A category name as the bucket spells it: underscores, no ``Category:``."""
+    name = name.strip()
+    if name.lower().startswith("category:"):
+        name = name[len("category:") :]
+    name = name.strip().replace(" ", "_")
+    return name[:1].upper() + name[1:]

@@ -1,0 +1,312 @@
+"""A MegaScenes-shaped bucket made of the photos in ../shared/data, and an HTTP server for it.
+
+The bucket has the published layout (README of MegaScenes/dataset): ``metadata/``
+(``categories.json``, ``images_index.parquet``, ``subcat/AAA/BBB/subcats.json``), ``images/``
+with ``raw_metadata.json`` and ``0/pictures/`` per subcategory, and ``databases/main/AAA/BBB/
+database.db``: a real pycolmap database of the scene's pictures with its descriptors table
+dropped, as published. ``databases/descriptors/`` holds a file no test may ever fetch.
+
+The server serves a folder as S3 does: ETag and Last-Modified, 304 to a matching
+If-None-Match, 206 to ``Range: bytes=N-``; it logs every request and can be told to fail
+(503 with Retry-After, or a body cut short) for the paths of a rule.
+"""
+
+from __future__ import annotations
+
+import email.utils
+import hashlib
+import json
+import shutil
+import sqlite3
+import threading
+from dataclasses import dataclass, field
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
+from urllib.parse import unquote, urlsplit
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+SCENE_ID = 7
+CATEGORY = "Test_Basilica"
+NO_SIDES_ID = 8
+NO_SIDES = "Plain_Tower"
+NORTH = "North_facade_of_Test_Basilica"
+SOUTH = "South_facade_of_Test_Basilica"
+PORTAL = "Main_portal_of_Test_Basilica"  # no direction word of its own: inherits north
+ART = "North_facade_of_Test_Basilica_in_art"  # excluded: not photos
+DETAILS = "Details_of_Test_Basilica"  # no direction
+LICENSES = {"CC BY-SA 4.0": "https://creativecommons.org/licenses/by-sa/4.0"}
+
+
+@dataclass(frozen=True)
+class Photo:
+    file: str
+    source: str  # path under ../shared/data
+    subcats: tuple[str, ...]
+    page_id: int
+    license: str = "CC BY-SA 4.0"
+
+
+def photos() -> list[Photo]:
+    sc = [f"sacre_coeur/{n}" for n in _sacre_coeur()]
+    return [
+        *(Photo(f"North_{k}.jpg", sc[k], (NORTH,), 100 + k) for k in range(4)),
+        Photo("Portal_0.jpg", sc[4], (PORTAL,), 110),
+        *(Photo(f"South_{k}.jpg", sc[5 + k], (SOUTH,), 120 + k) for k in range(4)),
+        Photo("Both_sides.jpg", sc[9], (NORTH, SOUTH), 130),  # two labels: none
+        Photo("Painting.jpg", "loftr_phototourism/london_bridge_19481797_2295892421.jpg",
+              (ART,), 140),
+        Photo("Detail.jpg", "loftr_phototourism/london_bridge_49190386_5209386933.jpg",
+              (DETAILS,), 150, license="All rights reserved"),
+    ]
+
+
+def _sacre_coeur() -> list[str]:
+    from tests.conftest import SHARED_DATA
+
+    return sorted(p.name for p in (SHARED_DATA / "sacre_coeur").glob("*.jpg"))[:10]
+
+
+def folder(scene_id: int) -> str:
+    digits = f"{scene_id:06d}"
+    return f"{digits[:3]}/{digits[3:]}"
+
+
+def build(root: Path, shared: Path) -> None:
+    """The whole bucket under ``root``."""
+    scene = root / "images" / folder(SCENE_ID) / "commons"
+    index = []
+    for p in photos():
+        for sub in p.subcats:
+            dest = scene / sub / "0" / "pictures" / p.file
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(shared / p.source, dest)
+            index.append(_index_row(CATEGORY, sub, p))
+    _raw_metadata(scene)
+    tower = root / "images" / folder(NO_SIDES_ID) / "commons" / "Plain_Tower_at_night"
+    (tower / "0" / "pictures").mkdir(parents=True)
+    lonely = Photo("Tower.jpg", photos()[0].source, ("Plain_Tower_at_night",), 900)
+    shutil.copyfile(shared / lonely.source, tower / "0" / "pictures" / lonely.file)
+    index.append(_index_row(NO_SIDES, "Plain_Tower_at_night", lonely))
+    meta = root / "metadata"
+    meta.mkdir(parents=True)
+    categories = {CATEGORY: SCENE_ID, NO_SIDES: NO_SIDES_ID, "Somewhere_else": 1234}
+    (meta / "categories.json").write_text(json.dumps(categories))
+    pq.write_table(pa.Table.from_pylist(index), meta / "images_index.parquet")
+    graph = {
+        CATEGORY: [NORTH, SOUTH, DETAILS, ART],
+        NORTH: [PORTAL, ART],
+        SOUTH: [],
+        DETAILS: [],
+        ART: [],
+        PORTAL: [],
+    }
+    _write_json(meta / "subcat" / folder(SCENE_ID) / "subcats.json",
+                {"main_category": CATEGORY, "graph": graph, "frontier": []})
+    _write_json(meta / "subcat" / folder(NO_SIDES_ID) / "subcats.json",
+                {"main_category": NO_SIDES, "graph": {NO_SIDES: ["Plain_Tower_at_night"]},
+                 "frontier": []})
+    _database(root, scene)
+    secret = root / "databases" / "descriptors" / folder(SCENE_ID) / "descriptors.db.gz"
+    secret.parent.mkdir(parents=True)
+    secret.write_bytes(b"never fetch me")
+
+
+def _index_row(cat: str, sub: str, p: Photo) -> dict:
+    from PIL import Image
+
+    from tests.conftest import SHARED_DATA
+
+    with Image.open(SHARED_DATA / p.source) as im:
+        width, height = im.size
+    return {
+        "cat": cat,
+        "subcat": sub,
+        "image": f"0/pictures/{p.file}",
+        "image_name": p.file,
+        "width": width,
+        "height": height,
+        "license_id": p.license.lower().replace(" ", "-"),
+        "license_url": LICENSES.get(p.license),
+        "license_short_name": p.license,
+        "usage_terms": f"{p.license} license",
+    }
+
+
+def _raw_metadata(scene: Path) -> None:
+    """One file per subcategory, shaped as the Commons API's imageinfo: the pageid, the
+    extmetadata (an HTML author) and, for one photo, the EXIF position and heading."""
+    by_sub: dict[str, dict] = {}
+    for p in photos():
+        for sub in p.subcats:
+            entry = {
+                "pageid": p.page_id,
+                "imageinfo": [
+                    {
+                        "extmetadata": {
+                            "Artist": {"value": f'<a href="//x">Author {p.page_id}</a>'},
+                            "LicenseShortName": {"value": p.license},
+                        },
+                        "commonmetadata": [
+                            {"name": "GPSLatitude", "value": 48.88},
+                            {"name": "GPSLongitude", "value": 2.343},
+                            {"name": "GPSImgDirection", "value": 180.0},
+                        ]
+                        if p.file == "North_0.jpg"
+                        else [],
+                    }
+                ],
+            }
+            by_sub.setdefault(sub, {})[p.file] = entry
+    for sub, data in by_sub.items():
+        _write_json(scene / sub / "raw_metadata.json", data)
+    (scene / DETAILS / "raw_metadata.json").write_text("{not json")  # read leniently
+
+
+def _write_json(path: Path, data: object) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(data))
+
+
+def _database(root: Path, scene: Path) -> None:
+    """A real pycolmap database of every picture, named as in the bucket, descriptors
+    dropped."""
+    import pycolmap
+
+    db = root / "databases" / "main" / folder(SCENE_ID) / "database.db"
+    db.parent.mkdir(parents=True)
+    base = scene.parent  # images/AAA/BBB: names start with commons/
+    names = sorted(p.relative_to(base).as_posix() for p in base.rglob("pictures/*.jpg"))
+    extraction = pycolmap.FeatureExtractionOptions()
+    extraction.sift.max_num_features = 2048
+    extraction.max_image_size = 640
+    pycolmap.extract_features(
+        db, base, image_names=names, camera_mode=pycolmap.CameraMode.PER_IMAGE,
+        extraction_options=extraction, device=pycolmap.Device.cpu,
+    )
+    pycolmap.match_exhaustive(db, device=pycolmap.Device.cpu)
+    con = sqlite3.connect(db)
+    con.execute("DROP TABLE descriptors")
+    con.commit()
+    con.execute("VACUUM")
+    con.close()
+
+
+def rename_database(db: Path, style: str) -> None:
+    """Rewrite the database's image names with another documented prefix."""
+    con = sqlite3.connect(db)
+    rows = con.execute("SELECT image_id, name FROM images").fetchall()
+    seen = set()
+    for iid, name in rows:
+        parts = name.split("/")  # commons/<subcat>/0/pictures/<file>
+        new = {"commons": name, "subcat": "/".join(parts[1:]), "bare": "/".join(parts[2:])}
+        if new[style] in seen:  # the same file under two subcategories: one name left
+            con.execute("DELETE FROM images WHERE image_id = ?", (iid,))
+            continue
+        seen.add(new[style])
+        con.execute("UPDATE images SET name = ? WHERE image_id = ?", (new[style], iid))
+    con.commit()
+    con.close()
+
+
+# --- the server ------------------------------------------------------------------------------
+
+
+@dataclass
+class Rule:
+    """Fail requests whose path contains ``part``: ``times`` of them, as ``kind``."""
+
+    part: str
+    kind: str  # "503" | "cut"
+    times: int = 1
+
+
+@dataclass
+class BucketServer:
+    root: Path
+    log: list[tuple[str, int, int]] = field(default_factory=list)  # path, status, bytes
+    rules: list[Rule] = field(default_factory=list)
+    _server: ThreadingHTTPServer | None = None
+
+    @property
+    def url(self) -> str:
+        assert self._server is not None
+        return f"http://127.0.0.1:{self._server.server_address[1]}/"
+
+    def start(self) -> None:
+        self._server = ThreadingHTTPServer(("127.0.0.1", 0), _handler(self))
+        threading.Thread(target=self._server.serve_forever, daemon=True).start()
+
+    def stop(self) -> None:
+        if self._server is not None:
+            self._server.shutdown()
+            self._server.server_close()
+
+    def fetched(self) -> list[str]:
+        """Paths whose body was sent (200 or 206)."""
+        return [p for p, status, _ in self.log if status in (200, 206)]
+
+    def rule_for(self, path: str) -> Rule | None:
+        for rule in self.rules:
+            if rule.part in path and rule.times > 0:
+                rule.times -= 1
+                return rule
+        return None
+
+
+def _handler(server: BucketServer) -> type[BaseHTTPRequestHandler]:
+    class Handler(BaseHTTPRequestHandler):
+        def log_message(self, *args: object) -> None:
+            pass
+
+        def do_GET(self) -> None:  # noqa: N802 (http.server's name)
+            path = unquote(urlsplit(self.path).path).lstrip("/")
+            target = (server.root / path).resolve()
+            if server.root.resolve() not in target.parents or not target.is_file():
+                return self._send(path, 404, b"")
+            rule = server.rule_for(path)
+            if rule is not None and rule.kind == "503":
+                return self._send(path, 503, b"busy", {"Retry-After": "1"})
+            data = target.read_bytes()
+            stat = target.stat()
+            etag = '"' + hashlib.md5(data).hexdigest() + '"'
+            headers = {
+                "ETag": etag,
+                "Last-Modified": email.utils.formatdate(stat.st_mtime, usegmt=True),
+            }
+            if self.headers.get("If-None-Match") == etag:
+                return self._send(path, 304, b"", headers)
+            status, body = 200, data
+            want = self.headers.get("Range", "")
+            if want.startswith("bytes=") and want.endswith("-"):
+                start = int(want[6:-1])
+                if start >= len(data):
+                    return self._send(path, 416, b"")
+                status, body = 206, data[start:]
+                headers["Content-Range"] = f"bytes {start}-{len(data) - 1}/{len(data)}"
+            if rule is not None and rule.kind == "cut":
+                headers["Content-Length"] = str(len(body))
+                self._send(path, status, body[: len(body) // 2], headers, length=False)
+                self.close_connection = True
+                return None
+            return self._send(path, status, body, headers)
+
+        def _send(
+            self,
+            path: str,
+            status: int,
+            body: bytes,
+            headers: dict[str, str] | None = None,
+            length: bool = True,
+        ) -> None:
+            server.log.append((path, status, len(body)))
+            self.send_response(status)
+            for k, v in (headers or {}).items():
+                self.send_header(k, v)
+            if length:
+                self.send_header("Content-Length", str(len(body)))
+            self.end_headers()
+            self.wfile.write(body)
+
+    return Handler

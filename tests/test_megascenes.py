@@ -1,0 +1,230 @@
+"""``megascenes``: a MegaScenes-shaped bucket of real photos and a real pycolmap database
+(descriptors dropped, as published), served over HTTP on 127.0.0.1 and read from a folder."""
+
+from __future__ import annotations
+
+import hashlib
+import shutil
+import sqlite3
+from pathlib import Path
+
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+
+from doppel_data.bucket.layout import photo
+from doppel_data.scene import markers
+from tests import bucket
+from tests.bucket import BucketServer, Rule
+from tests.helpers import cli, refused, rewrite_parquet
+
+pytestmark = pytest.mark.slow
+DB = f"databases/main/{bucket.folder(bucket.SCENE_ID)}/database.db"
+LABELLED = {f"North_{k}.jpg" for k in range(4)} | {"Portal_0.jpg"}
+LABELLED |= {f"South_{k}.jpg" for k in range(4)}
+
+
+def _import(root: str | Path, out: Path, *extra: object, ref: object = bucket.SCENE_ID):
+    return cli(
+        "megascenes", ref, "--root", root, "--out", out, "--cache", out.parent / "cache", *extra
+    )
+
+
+@pytest.fixture
+def server(megascenes_bucket: Path) -> BucketServer:
+    s = BucketServer(megascenes_bucket)
+    s.start()
+    yield s
+    s.stop()
+
+
+@pytest.fixture
+def copy(megascenes_bucket: Path, tmp_path: Path) -> Path:
+    """A copy of the bucket, free to break."""
+    root = tmp_path / "bucket"
+    shutil.copytree(megascenes_bucket, root)
+    return root
+
+
+def _database_pairs(db: Path) -> dict[tuple[str, str], tuple[int, int]]:
+    """(file, file) -> (raw matches, inliers) of the database's pairs with matches, straight
+    from SQLite."""
+    con = sqlite3.connect(db)
+    names = dict(con.execute("SELECT image_id, name FROM images"))
+    inliers = dict(con.execute("SELECT pair_id, rows FROM two_view_geometries"))
+    out = {}
+    for pid, rows in con.execute("SELECT pair_id, rows FROM matches WHERE rows > 0"):
+        a, b = names.get(pid // 2147483647), names.get(pid % 2147483647)
+        if a is None or b is None:
+            continue  # an image deleted from the names (rename_database)
+        key = tuple(sorted((photo(a)[1], photo(b)[1])))
+        out[key] = (rows, inliers.get(pid, 0))
+    con.close()
+    return out
+
+
+def _pairs_by_file(scene: Path) -> dict[tuple[str, str], tuple[int, int]]:
+    images = pd.read_parquet(scene / "images.parquet").set_index("image_id")
+    file = images["title"].str.removeprefix("File:").str.replace(" ", "_")
+    pairs = pd.read_parquet(scene / "pairs.parquet")
+    return {
+        tuple(sorted((file[a], file[b]))): (n, i)
+        for a, b, n, i in pairs[["image_a", "image_b", "n_raw_matches", "n_inliers"]].itertuples(
+            index=False
+        )
+    }
+
+
+def test_import_over_http(server: BucketServer, megascenes_bucket: Path, tmp_path: Path) -> None:
+    out = tmp_path / "scenes"
+    proc = _import(server.url, out, "--scene", "basilica")
+    assert proc.returncode == 0, proc.stderr
+    scene = out / "basilica"
+    images = pd.read_parquet(scene / "images.parquet")
+    by_file = images.assign(file=images["title"].str[5:].str.replace(" ", "_")).set_index("file")
+    # labels by subcategory: own names, inherited from the north facade, none for a photo
+    # in both sides, none for art (excluded) and for a subcategory without a direction
+    assert set(by_file.index[by_file["direction"] == "north"]) == {
+        *(f"North_{k}.jpg" for k in range(4)),
+        "Portal_0.jpg",
+    }
+    assert set(by_file.index[by_file["direction"] == "south"]) == {f"South_{k}.jpg" for k in range(4)}
+    assert by_file.loc["Portal_0.jpg", "direction_rule"].startswith(
+        f"Category:{bucket.PORTAL.replace('_', ' ')}: inherited"
+    )
+    assert "conflicting labels" in by_file.loc["Both_sides.jpg", "direction_rule"]
+    assert pd.isna(by_file.loc["Painting.jpg", "direction"])
+    cats = pd.read_parquet(scene / "categories.parquet").set_index("title")
+    art = cats.loc["Category:" + bucket.ART.replace("_", " ")]
+    assert art["rule"].startswith("excluded: not photos") and pd.isna(art["label"])
+    assert pd.isna(by_file.loc["Detail.jpg", "direction"])
+    # licenses from the index, authors from raw_metadata.json without markup
+    north = by_file.loc["North_0.jpg"]
+    assert north["license"] == "CC BY-SA 4.0"
+    assert north["license_url"] == bucket.LICENSES["CC BY-SA 4.0"]
+    assert north["artist"] == "Author 100" and north["image_id"] == "commons:100"
+    assert north["description_url"].endswith("File:North_0.jpg")
+    local = (scene / north["local_path"]).read_bytes()
+    assert north["sha1"] == hashlib.sha1(local).hexdigest() and north["size_bytes"] == len(local)
+    # only the labelled pictures were fetched, and never the descriptors
+    pictures = {Path(p).name for p in server.fetched() if "/pictures/" in p}
+    assert pictures == LABELLED
+    assert not [p for p, *_ in server.log if "descriptors" in p]
+    # pairs: exactly the database's, between kept photos, labelled, verified at 15
+    db = _database_pairs(megascenes_bucket / DB)
+    mine = _pairs_by_file(scene)
+    kept = {k: v for k, v in db.items() if set(k) <= LABELLED}
+    assert mine == kept and len(mine) > 20
+    pairs = pd.read_parquet(scene / "pairs.parquet")
+    assert (pairs["verified"] == (pairs["n_inliers"] >= 15)).all()
+    assert set(pairs["label"].dropna()) == {0, 1}
+    assert (scene / "suspicious.parquet").is_file() and markers.read(scene, "megascenes")
+    # run twice: the second run fetches nothing, asks nothing
+    before = len(server.log)
+    again = _import(server.url, out, "--scene", "basilica")
+    assert again.returncode == 0, again.stderr
+    assert len(server.log) == before
+    assert pd.read_parquet(scene / "pairs.parquet").equals(pairs)
+
+
+@pytest.mark.parametrize("style", ["commons", "subcat", "bare"])
+def test_a_local_mirror_with_any_documented_prefix(copy: Path, tmp_path: Path, style: str) -> None:
+    """Database names with or without ``commons/<subcat>/``: the same pairs."""
+    bucket.rename_database(copy / DB, style)
+    out = tmp_path / "scenes"
+    proc = _import(copy, out)
+    assert proc.returncode == 0, proc.stderr
+    scene = out / f"megascenes_{bucket.SCENE_ID}"
+    want = {k: v for k, v in _database_pairs(copy / DB).items() if set(k) <= LABELLED}
+    assert _pairs_by_file(scene) == want and want
+    assert len(list((scene / "images").iterdir())) == len(LABELLED)
+
+
+def test_downloads_resume_and_wait_out_a_busy_server(server: BucketServer, tmp_path: Path) -> None:
+    server.rules = [Rule("North_1.jpg", "cut"), Rule("database.db", "503", times=2)]
+    out = tmp_path / "scenes"
+    proc = _import(server.url, out, "--scene", "b")
+    assert proc.returncode == 0, proc.stderr
+    north = [s for p, s, _ in server.log if p.endswith("North_1.jpg")]
+    assert north == [200, 206]  # cut short, then resumed where it stopped
+    assert [s for p, s, _ in server.log if p.endswith("database.db")] == [503, 503, 200]
+    images = pd.read_parquet(out / "b" / "images.parquet").set_index("title")
+    row = images.loc["File:North 1.jpg"]
+    source = server.root / "images/000/007/commons" / bucket.NORTH / "0/pictures/North_1.jpg"
+    assert row["sha1"] == hashlib.sha1(source.read_bytes()).hexdigest()
+
+
+def _drop_column(path: Path) -> None:
+    rewrite_parquet(path, lambda df: df.drop(columns="license_url"))
+
+
+def _truncate(path: Path) -> None:
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+
+
+BAD = {
+    "unknown id": (lambda root: None, 99, 2, "99"),
+    "unknown name": (lambda root: None, "No_such_place", 2, "No_such_place"),
+    "no direction subcategory": (lambda root: None, bucket.NO_SIDES, 2, "direction"),
+    "index columns": (
+        lambda root: _drop_column(root / "metadata/images_index.parquet"),
+        7,
+        2,
+        "license_url",
+    ),
+    "database not sqlite": (lambda root: (root / DB).write_bytes(b"<html>oops"), 7, 2, "SQLite"),
+    "database cut short": (lambda root: _truncate(root / DB), 7, 2, "cut short"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD))
+def test_bad_input_is_one_line(case: str, copy: Path, tmp_path: Path) -> None:
+    spoil, ref, code, word = BAD[case]
+    spoil(copy)
+    out = tmp_path / "scenes"
+    proc = _import(copy, out, "--scene", "s", ref=ref)
+    refused(proc, code, word)
+    assert not (out / "s" / ".doppel" / "megascenes.json").exists()
+
+
+def test_unreachable_root_and_a_failing_server(server: BucketServer, tmp_path: Path) -> None:
+    out = tmp_path / "scenes"
+    refused(_import("http://127.0.0.1:9/", out, "--retries", "1"), 2, "nothing answers")
+    server.rules = [Rule("categories.json", "503", times=100)]
+    refused(_import(server.url, out, "--retries", "2"), 3, "still failing")
+    refused(_import(tmp_path / "nowhere", out), 2, "no such folder")
+
+
+def test_an_imported_scene_goes_through_the_pipeline(
+    server: BucketServer, synth_dataset: Path, tmp_path: Path
+) -> None:
+    """filter, flip, split, validate, export and report take it like a mined scene."""
+    root = tmp_path / "ds"
+    shutil.copytree(synth_dataset, root, symlinks=True)
+    proc = _import(server.url, root / "scenes", "--scene", "basilica")
+    assert proc.returncode == 0, proc.stderr
+    scene = root / "scenes" / "basilica"
+    for args in (
+        ("filter", scene),
+        ("flip", scene, "--max-pairs", "6", "--max-num-features", "2048"),
+    ):
+        proc = cli(*args)
+        assert proc.returncode == 0, proc.stderr
+    lm = root / "landmarks.csv"
+    lm.write_text(lm.read_text() + "basilica,Test_Basilica,train\n")
+    steps = [
+        ("split", "--scenes", "scenes", "--landmarks", "landmarks.csv", "--out", "manifest"),
+        ("validate", "manifest"),
+        ("export", "manifest", "--out", "export"),
+        ("validate", "--export", "export"),
+        ("report", "manifest", "--out", "report"),
+    ]
+    for args in steps:
+        proc = cli(*args, cwd=root)
+        assert proc.returncode == 0, (args, proc.stderr[-2000:])
+    train = pq.read_table(root / "manifest" / "train.parquet").to_pandas()
+    flip = pq.read_table(root / "manifest" / "train_flip.parquet").to_pandas()
+    assert (train["scene"] == "basilica").sum() > 0
+    assert ((flip["scene"] == "basilica") & (flip["source"] == "flip")).sum() > 0
+    assert (root / "report" / "index.html").is_file()
