@@ -322,8 +322,9 @@ def call(
     stage = get(name)
     check(config)
     folder = written_folder(stage, config, target)
-    held = folder is None or nested
-    hold = contextlib.nullcontext() if held else locks.hold(folder, name, wait=wait)
+    hold: contextlib.AbstractContextManager[None] = contextlib.nullcontext()
+    if folder is not None and not nested:
+        hold = locks.hold(folder, name, wait=wait)
     with hold:
         if folder is not None and stage.kind != "dataset":
             markers.clear(folder, name)

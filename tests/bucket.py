@@ -36,6 +36,7 @@ SOUTH = "South_facade_of_Test_Basilica"
 PORTAL = "Main_portal_of_Test_Basilica"  # no direction word of its own: inherits north
 ART = "North_facade_of_Test_Basilica_in_art"  # excluded: not photos
 DETAILS = "Details_of_Test_Basilica"  # no direction
+COLLECTION = "Media_from_the_north_facade_walk"  # a collection: not a side
 LICENSES = {"CC BY-SA 4.0": "https://creativecommons.org/licenses/by-sa/4.0"}
 
 
@@ -55,10 +56,22 @@ def photos() -> list[Photo]:
         Photo("Portal_0.jpg", sc[4], (PORTAL,), 110),
         *(Photo(f"South_{k}.jpg", sc[5 + k], (SOUTH,), 120 + k) for k in range(4)),
         Photo("Both_sides.jpg", sc[9], (NORTH, SOUTH), 130),  # two labels: none
-        Photo("Painting.jpg", "loftr_phototourism/london_bridge_19481797_2295892421.jpg",
-              (ART,), 140),
-        Photo("Detail.jpg", "loftr_phototourism/london_bridge_49190386_5209386933.jpg",
-              (DETAILS,), 150, license="All rights reserved"),
+        Photo(
+            "Painting.jpg", "loftr_phototourism/london_bridge_19481797_2295892421.jpg", (ART,), 140
+        ),
+        Photo(
+            "Detail.jpg",
+            "loftr_phototourism/london_bridge_49190386_5209386933.jpg",
+            (DETAILS,),
+            150,
+            license="All rights reserved",
+        ),
+        Photo(
+            "Walk.jpg",
+            "loftr_phototourism/london_bridge_78916675_4568141288.jpg",
+            (COLLECTION,),
+            160,
+        ),
     ]
 
 
@@ -102,11 +115,14 @@ def build(root: Path, shared: Path) -> None:
         ART: [],
         PORTAL: [],
     }
-    _write_json(meta / "subcat" / folder(SCENE_ID) / "subcats.json",
-                {"main_category": CATEGORY, "graph": graph, "frontier": []})
-    _write_json(meta / "subcat" / folder(NO_SIDES_ID) / "subcats.json",
-                {"main_category": NO_SIDES, "graph": {NO_SIDES: ["Plain_Tower_at_night"]},
-                 "frontier": []})
+    _write_json(
+        meta / "subcat" / folder(SCENE_ID) / "subcats.json",
+        {"main_category": CATEGORY, "graph": graph, "frontier": []},
+    )
+    _write_json(
+        meta / "subcat" / folder(NO_SIDES_ID) / "subcats.json",
+        {"main_category": NO_SIDES, "graph": {NO_SIDES: ["Plain_Tower_at_night"]}, "frontier": []},
+    )
     _database(root, scene)
     secret = root / "databases" / "descriptors" / folder(SCENE_ID) / "descriptors.db.gz"
     secret.parent.mkdir(parents=True)
@@ -182,8 +198,12 @@ def _database(root: Path, scene: Path) -> None:
     extraction.sift.max_num_features = 2048
     extraction.max_image_size = 640
     pycolmap.extract_features(
-        db, base, image_names=names, camera_mode=pycolmap.CameraMode.PER_IMAGE,
-        extraction_options=extraction, device=pycolmap.Device.cpu,
+        db,
+        base,
+        image_names=names,
+        camera_mode=pycolmap.CameraMode.PER_IMAGE,
+        extraction_options=extraction,
+        device=pycolmap.Device.cpu,
     )
     pycolmap.match_exhaustive(db, device=pycolmap.Device.cpu)
     con = sqlite3.connect(db)
@@ -260,7 +280,7 @@ def _handler(server: BucketServer) -> type[BaseHTTPRequestHandler]:
         def log_message(self, *args: object) -> None:
             pass
 
-        def do_GET(self) -> None:  # noqa: N802 (http.server's name)
+        def do_GET(self) -> None:
             path = unquote(urlsplit(self.path).path).lstrip("/")
             target = (server.root / path).resolve()
             if server.root.resolve() not in target.parents or not target.is_file():

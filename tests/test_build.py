@@ -331,5 +331,5 @@ def test_killed_build_leaves_no_worker_and_resumes(tmp_path: Path) -> None:
 def test_build_help_names_its_sections() -> None:
     proc = cli("build", "--help")
     text = "".join(proc.stdout.split())  # wrapped anywhere, "mine-pairs" too
-    assert "colmap,crawl,synth,mine-pairs,flip,megadepth,split,report" in text
+    assert "colmap,crawl,megascenes,synth,mine-pairs,flip,megadepth,split,report" in text
     assert "(overrides[crawl])" in text

@@ -3,7 +3,9 @@
 
 from __future__ import annotations
 
+import csv
 import hashlib
+import json
 import shutil
 import sqlite3
 from pathlib import Path
@@ -13,6 +15,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from doppel_data.bucket.layout import photo
+from doppel_data.labels.landmarks import read_landmarks
 from doppel_data.scene import markers
 from tests import bucket
 from tests.bucket import BucketServer, Rule
@@ -88,7 +91,8 @@ def test_import_over_http(server: BucketServer, megascenes_bucket: Path, tmp_pat
         *(f"North_{k}.jpg" for k in range(4)),
         "Portal_0.jpg",
     }
-    assert set(by_file.index[by_file["direction"] == "south"]) == {f"South_{k}.jpg" for k in range(4)}
+    south = {f"South_{k}.jpg" for k in range(4)}
+    assert set(by_file.index[by_file["direction"] == "south"]) == south
     assert by_file.loc["Portal_0.jpg", "direction_rule"].startswith(
         f"Category:{bucket.PORTAL.replace('_', ' ')}: inherited"
     )
@@ -228,3 +232,58 @@ def test_an_imported_scene_goes_through_the_pipeline(
     assert (train["scene"] == "basilica").sum() > 0
     assert ((flip["scene"] == "basilica") & (flip["source"] == "flip")).sum() > 0
     assert (root / "report" / "index.html").is_file()
+
+
+@pytest.mark.parametrize("over", ["http", "folder"])
+def test_discover_ranks_scenes_from_the_index_alone(
+    over: str, server: BucketServer, megascenes_bucket: Path, tmp_path: Path
+) -> None:
+    root = server.url if over == "http" else megascenes_bucket
+    out = tmp_path / "candidates.csv"
+    proc = cli("discover", "--megascenes", "--root", root, "--cache", tmp_path, "--out", out)
+    assert proc.returncode == 0, proc.stderr
+    rows = list(csv.DictReader(out.open()))
+    assert len(rows) == 1  # the tower's one subcategory has no direction
+    row = rows[0]
+    # north and south facades (the photo in both counts in each); the portal has no word of
+    # its own, the art and the collection are not sides
+    assert row["files_per_direction"] == "north:5;south:5"
+    assert row["labelled_subcategories"] == "2" and row["has_opposite"] == "True"
+    assert (row["source"], row["megascenes_id"], row["category"]) == (
+        "megascenes",
+        str(bucket.SCENE_ID),
+        bucket.CATEGORY,
+    )
+    assert row["opposite_files"] == "5" and row["images"] == "14"
+    assert float(row["license_ok_share"]) == pytest.approx(13 / 14, abs=1e-3)
+    if over == "http":
+        assert {p.split("/")[0] for p in server.fetched()} == {"metadata"}
+    # once each row has a split, the CSV is a landmark list
+    out.write_text(out.read_text().replace(",,megascenes,", ",train,megascenes,"))
+    assert read_landmarks(out)[0]["source"] == "megascenes"
+
+
+def test_a_build_imports_megascenes_rows(server: BucketServer, tmp_path: Path) -> None:
+    """A list row with source megascenes is a source unit, and no mine-pairs."""
+    lm = tmp_path / "lm.csv"
+    lm.write_text(
+        "scene,category,split,source,megascenes_id\n"
+        f"basilica,{bucket.CATEGORY},train,megascenes,{bucket.SCENE_ID}\n"
+        "sc,synth:3,test,,\n"
+    )
+    (tmp_path / "b.toml").write_text(
+        f'[megascenes]\nroot = "{server.url}"\ncache = "{tmp_path / "cache"}"\n\n'
+        "[synth]\nviews = 4\ndifficulty = 0.0\nwidth = 320\n\n"
+        "[colmap]\nmax_num_features = 1024\n\n[flip]\nmax_pairs = 4\n"
+    )
+    out = tmp_path / "out"
+    args = ("build", lm, "--config", tmp_path / "b.toml", "--out", out)
+    proc = cli(*args)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    summary = json.loads((out / "build.json").read_text())
+    assert [r["stage"] for r in summary["scenes"]["basilica"]] == ["source", "flip"]
+    train = pd.read_parquet(out / "manifest" / "train_flip.parquet")
+    assert set(train["scene"]) >= {"basilica"}
+    before = len(server.log)
+    assert cli(*args).returncode == 0
+    assert len(server.log) == before  # up to date: nothing asked

@@ -20,6 +20,7 @@ from typing import Any, Protocol
 from urllib.parse import quote, urlsplit
 
 from doppel_data.bucket.layout import S3_REGION
+from doppel_data.bucket.options import BucketConfig
 from doppel_data.errors import RemoteError, UsageError
 from doppel_data.scene.files import write_bytes_atomic
 from doppel_data.web.http import NotFound, PoliteClient, Politeness
@@ -41,6 +42,17 @@ class Root(Protocol):
     def fetch(self, key: str, dest: Path) -> int: ...
 
     def cached(self, key: str) -> Path: ...
+
+
+def open_bucket(config: BucketConfig) -> Root:
+    """The root of ``--root``, with the politeness the options set."""
+    politeness = Politeness(
+        contact=config.contact,
+        timeout_s=config.timeout,
+        max_retries=config.retries,
+        max_downloads=config.downloads,
+    )
+    return open_root(config.root, politeness, Path(config.cache))  # a TOML value is a str
 
 
 def open_root(spec: str, politeness: Politeness, cache_dir: Path) -> Root:

@@ -335,6 +335,13 @@ def detect(name: str) -> Detection:
     return Detection(label=labels[0], rule=hits[0][1])
 
 
+def direction_words() -> list[str]:
+    """Every word a label can start from (folded, as :func:`tokenize` makes them): a name
+    with no word that starts with one of these gets no label, which lets a vectorised
+    filter skip most names before :func:`detect` runs (discover --megascenes)."""
+    return sorted(set(_DIRECTIONS) | set(_DE_PREFIX))
+
+
 def pair_label(a: str | None, b: str | None) -> int | None:
     """1 same direction, 0 opposite, None otherwise (unlabelled, or e.g. north vs east)."""
     if a is None or b is None or a not in LABELS or b not in LABELS:

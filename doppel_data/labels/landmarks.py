@@ -1,5 +1,9 @@
 """The landmark list: ``scene, category, split``, read once here.
 
+Optional columns: ``lat`` and ``lon`` (the landmark's position), ``source`` (``commons``, the
+default, or ``megascenes``) and ``megascenes_id`` (the scene id; without it ``category`` names
+the MegaScenes scene).
+
 The list the package ships (``landmarks/landmarks.csv`` at the top of the project, carried
 in the wheel as ``doppel_data/labels/lists/``) is the default wherever the tool runs from.
 """
@@ -19,6 +23,7 @@ from doppel_data.scene.paths import scene_name
 PACKAGED = "landmarks.csv"
 PACKAGED_FLIP = "landmarks_flip.csv"  # training scenes beyond the paper's named ones
 SPLITS = ("train", "test")
+SOURCES = ("commons", "megascenes")
 
 
 def landmarks_path(path: Path | None, packaged: str = PACKAGED) -> Path:
@@ -95,6 +100,7 @@ def read_landmarks(path: Path | None) -> list[dict[str, str]]:
             )
         seen[row["scene"]] = line
         _check_position(row, f"{path}:{line}")
+        _check_source(row, f"{path}:{line}")
         out.append(row)
     return out
 
@@ -113,6 +119,17 @@ def _check_position(row: dict[str, str], where: str) -> None:
             f"{where}: lat {lat!r}, lon {lon!r}: give both, in degrees "
             "(-90..90, -180..180), or neither"
         )
+
+
+def _check_source(row: dict[str, str], where: str) -> None:
+    source = row.get("source", "")
+    if source and source not in SOURCES:
+        raise UsageError(f"{where}: source {source!r}: use {' or '.join(SOURCES)}")
+    sid = row.get("megascenes_id", "")
+    if sid and not sid.isdigit():
+        raise UsageError(f"{where}: megascenes_id {sid!r}: a MegaScenes scene id is a number")
+    if sid and source != "megascenes":
+        raise UsageError(f"{where}: megascenes_id {sid} needs source megascenes")
 
 
 def position(row: dict[str, str]) -> dict[str, float]:

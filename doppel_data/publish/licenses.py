@@ -14,11 +14,17 @@ from typing import Any
 
 from doppel_data.errors import UsageError
 
-SOURCES = {"commons": "commons", "megadepth": "megadepth", "synth": "synth", "folder": "folder"}
+SOURCES = {
+    "commons": "commons",
+    "megascenes": "megascenes",  # a Commons photo of MegaScenes whose page id is unknown
+    "megadepth": "megadepth",
+    "synth": "synth",
+    "folder": "folder",
+}
 
 
 def source_of(image_id: str) -> str:
-    """commons, megadepth, synth or folder, from an image id's prefix."""
+    """commons, megascenes, megadepth, synth or folder, from an image id's prefix."""
     return SOURCES.get(image_id.split(":", 1)[0], "unknown")
 
 

@@ -26,9 +26,9 @@ class BuildConfig:
     )
     config: Path | None = option(
         None,
-        help="TOML with sections colmap, crawl, synth, mine-pairs, flip, megadepth, split, report, "
-        "matches (each [name] holds that stage's options; [matches] turns on per-pair match "
-        "files); flags override it.",
+        help="TOML with sections colmap, crawl, megascenes, synth, mine-pairs, flip, megadepth, "
+        "split, report, matches (each [name] holds that stage's options; [matches] turns on "
+        "per-pair match files); flags override it.",
     )
     api_url: str | None = option(None, help="api.php for Commons categories (overrides [crawl]).")
     contact: str | None = option(

@@ -1,7 +1,8 @@
 """The (scene, stage) units of a build: what each runs, and one result rule for every backend.
 
-A scene's stages are ``source`` (crawl, import-folder or synth), ``mine-pairs`` (with the
-mislabel filter) and, for training scenes, ``flip``. A unit is skipped when its stage's marker
+A scene's stages are ``source`` (crawl, megascenes, import-folder or synth), ``mine-pairs``
+(with the mislabel filter; not for a MegaScenes scene, which comes with its pairs) and, for
+training scenes, ``flip``. A unit is skipped when its stage's marker
 is current (:func:`doppel_data.registry.up_to_date`: same settings, same input files), so a
 changed option or a re-mined scene redoes exactly what depends on it.
 """
@@ -28,6 +29,7 @@ log = logging.getLogger(__name__)
 SECTIONS = (
     "colmap",
     "crawl",
+    "megascenes",
     "synth",
     "mine-pairs",
     "flip",
@@ -76,8 +78,13 @@ def stage_options(section: str, settings: dict[str, dict]) -> dict[str, Any]:
 
 
 def source_stage(row: dict, settings: dict[str, dict]) -> tuple[str, Any]:
-    """What makes the scene: a Commons crawl, a local folder, or a synth scene."""
+    """What makes the scene: a Commons crawl, a MegaScenes import, a local folder, or a
+    synth scene."""
     category, scene, where = row["category"], row["scene"], position(row)
+    if row.get("source") == "megascenes":
+        ref = row.get("megascenes_id") or category
+        opts = {**settings.get("megascenes", {}), "scene_ref": ref, "scene": scene, **where}
+        return "megascenes", registry.get("megascenes").config_class()(**opts)
     if category.startswith("synth:"):
         opts = {**settings.get("synth", {}), "scene": scene, "seed": int(category[6:]), **where}
         return "synth", registry.get("synth").config_class()(**opts)
@@ -90,9 +97,12 @@ def source_stage(row: dict, settings: dict[str, dict]) -> tuple[str, Any]:
 
 
 def scene_stages(row: dict) -> list[str]:
-    """The build's names for a scene's units, in order."""
+    """The build's names for a scene's units, in order; a MegaScenes scene comes with its
+    pairs (no mine-pairs)."""
     units = ["source", "mine-pairs", "flip"]
-    return units if row["split"] == "train" else units[:2]
+    if row.get("source") == "megascenes":
+        units.remove("mine-pairs")
+    return units if row["split"] == "train" else units[:-1]
 
 
 def unit_stage(row: dict, unit: str, settings: dict[str, dict]) -> tuple[str, Any]:

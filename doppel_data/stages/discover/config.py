@@ -5,15 +5,22 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from doppel_data.bucket.options import BucketConfig
 from doppel_data.config import option
 from doppel_data.scene.paths import http_url
 from doppel_data.web.names import COMMONS_API
 
 
 @dataclass(kw_only=True)
-class DiscoverConfig:
-    """Where to look for landmarks."""
+class DiscoverConfig(BucketConfig):
+    """Where to look for landmarks: a wiki (seeds and search), or with --megascenes the
+    MegaScenes index at --root."""
 
+    megascenes: bool = option(
+        False,
+        help="Rank the MegaScenes scenes with direction subcategories, from its index at "
+        "--root (no wiki; writes a landmark list once each row has a split).",
+    )
     seed: list[str] = option([], help="Category to walk for landmarks (repeatable).")
     search: list[str] = option(
         [],

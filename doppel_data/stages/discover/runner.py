@@ -15,6 +15,7 @@ import io
 import logging
 from collections import deque
 from pathlib import Path
+from typing import Any
 
 from doppel_data.errors import DoppelError, UsageError
 from doppel_data.labels.directions import detect, opposite
@@ -115,6 +116,10 @@ def _parents(api: MediaWikiAPI, titles: list[str]) -> dict[str, int]:
 
 def run(config: DiscoverConfig, out: Path) -> Path:
     """Write the candidates CSV; returns its path."""
+    if config.megascenes:
+        from doppel_data.stages.discover import megascenes
+
+        return megascenes.run(config, out)
     api = _api(config.api_url, config.contact)
     walker = Walker(api)
     candidates: dict[str, int] = {}
@@ -175,9 +180,14 @@ def check(config: CheckConfig) -> Path:
     rows = read_landmarks(config.landmarks)
     api = None
     problems = []
-    results = []
+    results: list[dict[str, Any]] = []
     for row in rows:
         category = row["category"]
+        if row.get("source") == "megascenes":
+            ref = row.get("megascenes_id") or category
+            print(f"{row['scene']}: MegaScenes scene {ref}: not a wiki category; not checked")
+            results.append({**row})
+            continue
         if category.startswith(("synth:", "folder:")):
             ok = category.startswith("synth:") or Path(category[7:]).is_dir()
             print(f"{row['scene']}: {category}: {'ok' if ok else 'folder missing'}")

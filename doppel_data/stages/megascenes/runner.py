@@ -25,7 +25,7 @@ import pyarrow.parquet as pq
 
 from doppel_data import registry
 from doppel_data.bucket import layout, metadata
-from doppel_data.bucket.roots import Missing, Root, open_root
+from doppel_data.bucket.roots import Missing, Root, open_bucket
 from doppel_data.errors import UsageError
 from doppel_data.images.decode import decode
 from doppel_data.labels import decisions
@@ -37,7 +37,6 @@ from doppel_data.scene.folder import Scene
 from doppel_data.stages.megascenes.config import MegaScenesConfig
 from doppel_data.stages.megascenes.labels import category_nodes, image_row, photo_label
 from doppel_data.stages.megascenes.pairs import check_database, scene_pairs
-from doppel_data.web.http import Politeness
 from doppel_data.web.walk import CategoryNode
 
 log = logging.getLogger(__name__)
@@ -45,22 +44,11 @@ log = logging.getLogger(__name__)
 STAGE = "megascenes"
 
 
-def bucket(config: Any) -> Root:
-    """The bucket root of a config with :class:`BucketConfig`'s fields."""
-    politeness = Politeness(
-        contact=config.contact,
-        timeout_s=config.timeout,
-        max_retries=config.retries,
-        max_downloads=config.downloads,
-    )
-    return open_root(config.root, politeness, config.cache)
-
-
 def run(config: MegaScenesConfig, out_dir: Path) -> Path:
     """Import one scene into ``out_dir/<scene>``; returns the scene folder."""
     scene = Scene(registry.source_folder(config, out_dir))
     state = scene.state_dir / "megascenes"
-    root = bucket(config)
+    root = open_bucket(config)
     scene_id, category, index = _snapshot(config, root, state)
     subcats = metadata.read_subcats(_optional(root, layout.subcats_key(scene_id), state), category)
     nodes = category_nodes(subcats, set(index["subcat"]))
