@@ -209,3 +209,12 @@ def test_any_text_is_handled(text: str) -> None:
     got = detect(text)
     assert got.label is None or got.label in LABELS
     assert all(t == t.casefold() for t in tokenize(text))
+
+
+@given(st.text(alphabet=st.characters(codec="utf-8", categories=("L", "N", "Zs")), max_size=40))
+def test_exclusion_ignores_case_underscores_and_what_is_around_it(text: str) -> None:
+    from doppel_data.labels.subjects import excluded
+
+    assert excluded(text.upper()) == excluded(text) == excluded(text.replace(" ", "_"))
+    assert excluded(f"North facade {text} in art") is not None
+    assert excluded(f"Media from {text}") is not None

@@ -11,6 +11,8 @@ import time
 from pathlib import Path
 
 import pytest
+from hypothesis import assume, given
+from hypothesis import strategies as st
 
 from tests.helpers import (
     ENV,
@@ -77,3 +79,17 @@ def test_written_files_honour_the_umask(tmp_path: Path, umask: int, mode: int) -
     scene = tmp_path / "synth"
     for path in [scene / "images.parquet", *scene.glob("images/*"), *scene.glob(".doppel/*")]:
         assert path.stat().st_mode & 0o777 == mode, path
+
+
+@given(
+    st.text(alphabet=st.characters(blacklist_characters="/\\\x00"), min_size=1, max_size=30),
+    st.text(alphabet=st.characters(blacklist_characters="/\\\x00"), min_size=1, max_size=30),
+)
+def test_a_bucket_photo_is_named_alike_whatever_its_prefix(subcat: str, file: str) -> None:
+    """The index and a database may carry any documented prefix: one photo, one name."""
+    from doppel_data.bucket.layout import photo
+
+    assume(file not in (".", "..") and subcat not in (".", ".."))
+    assert photo(f"commons/{subcat}/0/pictures/{file}") == (subcat, file)
+    assert photo(f"{subcat}/0/pictures/{file}") == (subcat, file)
+    assert photo(f"0/pictures/{file}") == (None, file)

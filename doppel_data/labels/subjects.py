@@ -9,6 +9,8 @@ this one rule. Names are compared as words, accents and case folded
 
 from __future__ import annotations
 
+import re
+
 from doppel_data.labels.directions import tokenize
 
 # word sequences anywhere in the name: art, maps and plans, insides, objects
@@ -67,14 +69,15 @@ COLLECTIONS = tuple(
 )
 
 
+_COLLECTION = re.compile("^ (" + "|".join(re.escape(" ".join(w)) for w in COLLECTIONS) + ") ")
+_NOT_PHOTOS = re.compile(" (" + "|".join(re.escape(" ".join(w)) for w in NOT_PHOTOS) + ") ")
+
+
 def excluded(name: str) -> str | None:
     """Why a category's photos are not of a building's outside, or None."""
-    tokens = tokenize(name)
-    for words in COLLECTIONS:
-        if tuple(tokens[: len(words)]) == words:
-            return f"a collection ('{' '.join(words)} ...'), not a side"
-    for words in NOT_PHOTOS:
-        n = len(words)
-        if any(tuple(tokens[i : i + n]) == words for i in range(len(tokens) - n + 1)):
-            return f"not photos of the outside ('{' '.join(words)}')"
+    text = " " + " ".join(tokenize(name)) + " "
+    if m := _COLLECTION.search(text):
+        return f"a collection ('{m.group(1)} ...'), not a side"
+    if m := _NOT_PHOTOS.search(text):
+        return f"not photos of the outside ('{m.group(1)}')"
     return None

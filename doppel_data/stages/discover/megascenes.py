@@ -68,15 +68,25 @@ def subcategory_labels(names: list[str]) -> dict[str, str]:
     return out
 
 
-def _licensed(frame: Any) -> dict[str, float]:
-    """Scene -> share of its photos whose license the default rule allows."""
+def _codes(frame: Any, column: str) -> tuple[Any, list[Any]]:
+    """A categorical column as integer codes (-1: null) and its categories. pandas unifies
+    the chunks' dictionaries faster than arrow's ``unify_dictionaries`` (3 s against 40 on
+    an index whose row groups each hold most subcategories)."""
+    import numpy as np
+
+    values = frame[column]
+    return values.cat.codes.to_numpy().astype(np.int64), values.cat.categories.tolist()
+
+
+def _licensed(cat: Any, lic: Any, names: list[Any], n_cats: int) -> Any:
+    """Per scene code: the share of its photos whose license the default rule allows."""
+    import numpy as np
+
     allowed = allowed_families(DEFAULT_LICENSES)
-    counts = frame.groupby(["cat", "license_short_name"], observed=True).size()
-    names = counts.index.get_level_values(1)
-    ok = [license_family(n) in allowed for n in names]
-    good = counts[ok].groupby(level=0, observed=True).sum()
-    total = counts.groupby(level=0, observed=True).sum()
-    return (good.reindex(total.index, fill_value=0) / total).to_dict()
+    ok = np.array([license_family(n) in allowed for n in names] + [False], bool)
+    lic = np.where(lic < 0, len(names), lic)  # a null license: not allowed
+    good = np.bincount(cat, weights=ok[lic], minlength=n_cats)
+    return good / np.maximum(np.bincount(cat, minlength=n_cats), 1)
 
 
 def describe(cat: str, files: dict[str, int], n_subcats: int) -> dict[str, Any]:
@@ -95,37 +105,55 @@ def describe(cat: str, files: dict[str, int], n_subcats: int) -> dict[str, Any]:
     }
 
 
+def _scenes(
+    cat: Any, cats: list[str], sub: Any, subs: list[str], ids: dict[str, int]
+) -> list[dict[str, Any]]:
+    """The scenes with two or more direction subcategories, described (and their code)."""
+    import numpy as np
+
+    labels = subcategory_labels([str(n) for n in subs])
+    labelled = np.array([str(n) in labels for n in subs] + [False], bool)
+    keep = labelled[np.where(sub < 0, len(subs), sub)]
+    pairs, counts = np.unique(cat[keep] * len(subs) + sub[keep], return_counts=True)
+    files: dict[int, dict[str, int]] = {}
+    n_subcats: dict[int, int] = {}
+    for key, n in zip(pairs.tolist(), counts.tolist(), strict=True):
+        c, s = divmod(key, len(subs))
+        if subs[s] == cats[c]:
+            continue  # the main category is not a side
+        label = labels[str(subs[s])]
+        files.setdefault(c, {})[label] = files.get(c, {}).get(label, 0) + n
+        n_subcats[c] = n_subcats.get(c, 0) + 1
+    return [
+        {**describe(cats[c], f, n_subcats[c]), "megascenes_id": ids.get(cats[c], ""), "code": c}
+        for c, f in files.items()
+        if n_subcats[c] >= 2
+    ]
+
+
 def run(config: DiscoverConfig, out: Path) -> Path:
     """Write the candidates CSV; returns its path."""
+    import numpy as np
     import pyarrow.parquet as pq
 
     root = open_bucket(config)
     ids = metadata.read_categories(root.cached(layout.CATEGORIES))
     index = root.cached(layout.INDEX)
     metadata.check_index(index, READ)
-    frame = pq.read_table(index, columns=list(READ), read_dictionary=list(READ)).to_pandas()
-    per_sub = frame.groupby(["cat", "subcat"], observed=True).size()
-    labels = subcategory_labels([str(n) for n in frame["subcat"].cat.categories])
-    images = frame.groupby("cat", observed=True).size().to_dict()
-    licensed = _licensed(frame)
-    scenes: dict[str, dict[str, int]] = {}
-    n_subcats: dict[str, int] = {}
-    cats, subs = (per_sub.index.get_level_values(k).astype(str) for k in (0, 1))
-    keep = subs.isin(list(labels)) & (subs != cats)  # the main category is not a side
-    for cat, sub, n in zip(cats[keep], subs[keep], per_sub.to_numpy()[keep], strict=True):
-        files = scenes.setdefault(cat, {})
-        files[labels[sub]] = files.get(labels[sub], 0) + int(n)
-        n_subcats[cat] = n_subcats.get(cat, 0) + 1
-    rows = [
-        {
-            **describe(cat, files, n_subcats[cat]),
-            "megascenes_id": ids.get(cat, ""),
-            "images": int(images[cat]),
-            "license_ok_share": round(float(licensed.get(cat, 0.0)), 3),
-        }
-        for cat, files in scenes.items()
-        if n_subcats[cat] >= 2
-    ]
+    table = pq.read_table(index, columns=list(READ), read_dictionary=list(READ))
+    frame = table.to_pandas()
+    cat, cats = _codes(frame, "cat")
+    sub, subs = _codes(frame, "subcat")
+    lic, lics = _codes(frame, "license_short_name")
+    del frame
+    named = cat >= 0  # a row without a scene name counts nowhere
+    cat, sub, lic = cat[named], sub[named], lic[named]
+    rows = _scenes(cat, cats, sub, subs, ids)
+    images = np.bincount(cat, minlength=len(cats))
+    licensed = _licensed(cat, lic, lics, len(cats))
+    for row in rows:
+        k = row.pop("code")
+        row.update(images=int(images[k]), license_ok_share=round(float(licensed[k]), 3))
     rows.sort(key=lambda r: (-r["opposite_files"], -r["images"], r["category"]))
     _unique_scenes(rows)
     buf = io.StringIO()
@@ -138,7 +166,7 @@ def run(config: DiscoverConfig, out: Path) -> Path:
         "sides), of %s photos in the index",
         f"{len(rows):,}",
         f"{sum(r['has_opposite'] for r in rows):,}",
-        f"{len(frame):,}",
+        f"{table.num_rows:,}",
     )
     return out
 

@@ -1,0 +1,219 @@
+"""MegaScenes at its real size, on generated input: the whole command, seconds and peak RSS.
+
+    python benchmarks/megascenes.py discover [--rows 8800000] [--scenes 430000]
+    python benchmarks/megascenes.py import [--images 2000] [--geometries 200000]
+
+``discover``: an index of 8.8M rows over 430,000 scenes and about 1.5M subcategories (3% of
+the scenes with north and south facades; names with "est", "ost" and "sur" inside words, which
+the vectorised filter must let through to the rules and the rules must refuse), then
+``doppel-data discover --megascenes`` on it. ``import``: a local mirror of one scene with
+2,000 pictures (small JPEGs, so that copying them is not the figure) and a COLMAP database of
+200,000 two-view geometries (blobs of 64 matches: the reader never opens them), then
+``doppel-data megascenes``: labels, the copy of the database and pictures, pairs, the filter.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import resource
+import sqlite3
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+LICENSES = ["CC BY-SA 4.0", "CC BY 2.0", "Public domain", "CC0", "All rights reserved", ""]
+
+
+def _run(args: list[str]) -> tuple[float, float]:
+    """Seconds and peak RSS (GB) of ``doppel-data ARGS`` as a new process."""
+    t = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "doppel_data.cli", *args], capture_output=True)
+    seconds = time.perf_counter() - t
+    if proc.returncode != 0:
+        sys.exit(proc.stderr.decode()[-3000:])
+    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1e6  # kB -> GB
+    return seconds, peak
+
+
+def make_index(root: Path, rows: int, scenes: int, rng: np.random.Generator) -> None:
+    meta = root / "metadata"
+    meta.mkdir(parents=True)
+    cats = [f"Scene_{k}" for k in range(scenes)]
+    kinds = [
+        "{}_at_night",
+        "Interior_of_{}",
+        "Details_of_{}",
+        "Forest_near_{}",
+        "Post_office_of_{}",
+        "Views_of_{}_from_the_surroundings",
+    ]
+    names, owner = list(cats), list(range(scenes))  # the main category holds photos too
+    for k, cat in enumerate(cats):
+        sides = ("North_facade_of_{}", "South_facade_of_{}") if k % 33 == 0 else ()
+        for pattern in (*sides, *kinds[: 1 + k % 4]):
+            names.append(pattern.format(cat))
+            owner.append(k)
+    owner_arr = np.array(owner)
+    sub_codes = np.sort(rng.integers(0, len(names), rows))  # scene by scene, as published
+    cat_codes = owner_arr[sub_codes]
+    table = pa.table(
+        {
+            "cat": pa.DictionaryArray.from_arrays(pa.array(cat_codes, pa.int32()), pa.array(cats)),
+            "subcat": pa.DictionaryArray.from_arrays(
+                pa.array(sub_codes, pa.int32()), pa.array(names)
+            ),
+            "image": pa.array([f"0/pictures/{k}.jpg" for k in range(rows)]),
+            "image_name": pa.array([f"{k}.jpg" for k in range(rows)]),
+            "width": pa.array(rng.integers(600, 4000, rows)),
+            "height": pa.array(rng.integers(600, 4000, rows)),
+            "license_id": pa.DictionaryArray.from_arrays(
+                pa.array(rng.integers(0, len(LICENSES), rows), pa.int32()),
+                pa.array([str(x) for x in LICENSES]),
+            ),
+            "license_url": pa.nulls(rows, pa.string()),
+            "license_short_name": pa.DictionaryArray.from_arrays(
+                pa.array(rng.integers(0, len(LICENSES), rows), pa.int32()), pa.array(LICENSES)
+            ),
+            "usage_terms": pa.nulls(rows, pa.string()),
+        }
+    )
+    pq.write_table(table, meta / "images_index.parquet", row_group_size=1_000_000)
+    (meta / "categories.json").write_text(json.dumps({c: k for k, c in enumerate(cats)}))
+    print(
+        f"index: {rows:,} rows, {scenes:,} scenes, {len(names):,} subcategories, "
+        f"{(meta / 'images_index.parquet').stat().st_size / 1e6:.0f} MB"
+    )
+
+
+def discover(args: argparse.Namespace) -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp) / "bucket"
+        make_index(root, args.rows, args.scenes, np.random.default_rng(0))
+        out = Path(tmp) / "candidates.csv"
+        seconds, peak = _run(["discover", "--megascenes", "--root", str(root), "--out", str(out)])
+        found = out.read_text().count("\n") - 1
+        print(f"discover --megascenes: {seconds:.1f} s, peak RSS {peak:.2f} GB, {found:,} scenes")
+
+
+def make_scene(root: Path, images: int, geometries: int, rng: np.random.Generator) -> None:
+    """A mirror of scene 1: index rows, subcats.json, pictures and the database."""
+    from PIL import Image
+
+    subs = ["North_facade_of_Big_Scene", "South_facade_of_Big_Scene"]
+    pictures = root / "images" / "000" / "001" / "commons"
+    buf = io.BytesIO()
+    Image.fromarray(rng.integers(0, 255, (48, 64, 3), dtype=np.uint8)).save(buf, "JPEG")
+    rows, names = [], []
+    for k in range(images):
+        sub, file = subs[k % 2], f"Photo_{k}.jpg"
+        dest = pictures / sub / "0" / "pictures" / file
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        dest.write_bytes(buf.getvalue())
+        names.append(f"commons/{sub}/0/pictures/{file}")
+        rows.append(
+            {
+                "cat": "Big_Scene",
+                "subcat": sub,
+                "image": f"0/pictures/{file}",
+                "image_name": file,
+                "width": 64,
+                "height": 48,
+                "license_id": "cc-by-4.0",
+                "license_url": None,
+                "license_short_name": "CC BY 4.0",
+                "usage_terms": None,
+            }
+        )
+    meta = root / "metadata"
+    (meta / "subcat" / "000" / "001").mkdir(parents=True)
+    pq.write_table(pa.Table.from_pylist(rows), meta / "images_index.parquet")
+    (meta / "categories.json").write_text(json.dumps({"Big_Scene": 1}))
+    graph = {"Big_Scene": subs, subs[0]: [], subs[1]: []}
+    (meta / "subcat" / "000" / "001" / "subcats.json").write_text(
+        json.dumps({"main_category": "Big_Scene", "graph": graph, "frontier": []})
+    )
+    make_database(
+        root / "databases" / "main" / "000" / "001" / "database.db", names, geometries, rng
+    )
+
+
+def make_database(db: Path, names: list[str], geometries: int, rng: np.random.Generator) -> None:
+    import pycolmap
+
+    db.parent.mkdir(parents=True)
+    pycolmap.Database.open(db).close()  # COLMAP's own schema
+    con = sqlite3.connect(db)
+    con.execute("INSERT INTO cameras VALUES (1, 1, 64, 48, ?, 0)", (np.zeros(3).tobytes(),))
+    kp = np.zeros((1000, 6), np.float32).tobytes()
+    con.executemany(
+        "INSERT INTO images (image_id, name, camera_id) VALUES (?, ?, 1)",
+        [(k + 1, n) for k, n in enumerate(names)],
+    )
+    con.executemany(
+        "INSERT INTO keypoints VALUES (?, 1000, 6, ?)", [(k + 1, kp) for k in range(len(names))]
+    )
+    n = len(names)
+    a = rng.integers(1, n + 1, geometries * 2)
+    b = rng.integers(1, n + 1, geometries * 2)
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    ids = np.unique((lo * 2147483647 + hi)[lo != hi])[:geometries]
+    blob = np.zeros((64, 2), np.uint32).tobytes()
+    con.executemany("INSERT INTO matches VALUES (?, 64, 2, ?)", [(int(i), blob) for i in ids])
+    inliers = rng.integers(0, 64, len(ids))
+    con.executemany(
+        "INSERT INTO two_view_geometries (pair_id, rows, cols, data, config) "
+        "VALUES (?, ?, 2, ?, 3)",
+        [(int(i), int(r), blob[: int(r) * 8]) for i, r in zip(ids, inliers, strict=True)],
+    )
+    con.commit()
+    con.close()
+    print(
+        f"database: {n:,} images, {len(ids):,} two-view geometries, "
+        f"{db.stat().st_size / 1e6:.0f} MB"
+    )
+
+
+def import_scene(args: argparse.Namespace) -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp) / "bucket"
+        make_scene(root, args.images, args.geometries, np.random.default_rng(0))
+        out = Path(tmp) / "scenes"
+        seconds, peak = _run(
+            [
+                "megascenes",
+                "1",
+                "--root",
+                str(root),
+                "--out",
+                str(out),
+                "--cache",
+                str(Path(tmp) / "cache"),
+            ]
+        )
+        pairs = pq.read_metadata(out / "megascenes_1" / "pairs.parquet").num_rows
+        print(f"megascenes import: {seconds:.1f} s, peak RSS {peak:.2f} GB, {pairs:,} pairs")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    sub = parser.add_subparsers(dest="what", required=True)
+    d = sub.add_parser("discover")
+    d.add_argument("--rows", type=int, default=8_800_000)
+    d.add_argument("--scenes", type=int, default=430_000)
+    i = sub.add_parser("import")
+    i.add_argument("--images", type=int, default=2000)
+    i.add_argument("--geometries", type=int, default=200_000)
+    args = parser.parse_args()
+    (discover if args.what == "discover" else import_scene)(args)
+
+
+if __name__ == "__main__":
+    main()
