@@ -108,7 +108,15 @@ STAGES: tuple[Stage, ...] = (
         "megascenes.config:MegaScenesConfig",
         "Import a MegaScenes scene: labelled photos and the verified pairs of its database.",
         inputs=("images", "pairs", "review"),
-        outputs=("images_dir", "images", "categories", "megascenes_database", "pairs", "state_dir"),
+        outputs=(
+            "images_dir",
+            "images",
+            "categories",
+            "megascenes_database",
+            "megascenes_names",
+            "pairs",
+            "state_dir",
+        ),
         target_help="Dataset folder; scenes go in OUT/<scene>.",
     ),
     _stage(

@@ -10,6 +10,7 @@ import shutil
 import sqlite3
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
@@ -223,6 +224,7 @@ def test_an_imported_scene_goes_through_the_pipeline(
         ("export", "manifest", "--out", "export"),
         ("validate", "--export", "export"),
         ("report", "manifest", "--out", "report"),
+        ("matches", "manifest", "--matcher", "colmap", "--cache", "cache"),
     ]
     for args in steps:
         proc = cli(*args, cwd=root)
@@ -232,6 +234,15 @@ def test_an_imported_scene_goes_through_the_pipeline(
     assert (train["scene"] == "basilica").sum() > 0
     assert ((flip["scene"] == "basilica") & (flip["source"] == "flip")).sum() > 0
     assert (root / "report" / "index.html").is_file()
+    # the colmap matcher reads natural pairs from the published database, flips from flip's
+    index = pd.read_parquet(root / "manifest" / "matches_colmap.parquet")
+    for set_name, rows in (("train", train), ("train_flip", flip)):
+        ours = rows.reset_index(drop=True)
+        for k in ours.index[ours["scene"] == "basilica"][:6]:
+            file = index.loc[(index["set"] == set_name) & (index["row"] == k), "file"].iloc[0]
+            got = np.load(root / file, allow_pickle=True).item()  # relative to where it ran
+            assert len(got["conf"]) == ours.loc[k, "n_raw_matches"]
+            assert int((got["conf"] > 0.8).sum()) == ours.loc[k, "n_inliers"]
 
 
 @pytest.mark.parametrize("over", ["http", "folder"])

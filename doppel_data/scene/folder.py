@@ -99,6 +99,11 @@ class Scene:
         return self.colmap_dir / "megascenes.db"
 
     @property
+    def megascenes_names(self) -> Path:
+        """Local path -> image name in the published database (an imported scene)."""
+        return self.colmap_dir / "megascenes_names.parquet"
+
+    @property
     def pairs(self) -> Path:
         return self.root / "pairs.parquet"
 

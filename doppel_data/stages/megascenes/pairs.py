@@ -69,7 +69,14 @@ def database_names(db: Path, images: pd.DataFrame) -> tuple[pd.Series, pd.Series
     return pd.Series(ids, dtype=object), pd.Series(dirs, dtype=object)
 
 
-def scene_pairs(scene: str, db: Path, images: pd.DataFrame, min_inliers: int) -> pd.DataFrame:
-    """pairs.parquet rows: every pair of kept photos with raw matches in the database."""
+def scene_pairs(
+    scene: str, db: Path, images: pd.DataFrame, min_inliers: int
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """pairs.parquet rows: every pair of kept photos with raw matches in the database; and
+    each kept photo's local path beside its database name (what ``matches`` reads)."""
     ids, dirs = database_names(db, images)
-    return label_pairs(scene, Database(db).pairs(), ids, dirs, min_inliers)
+    local = dict(zip(images["image_id"], images["local_path"], strict=True))
+    names = pd.DataFrame({"local_path": ids.map(local), "name": ids.index})
+    names = names.drop_duplicates("local_path").sort_values("local_path")
+    pairs = label_pairs(scene, Database(db).pairs(), ids, dirs, min_inliers)
+    return pairs, names.reset_index(drop=True)

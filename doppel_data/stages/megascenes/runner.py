@@ -243,7 +243,8 @@ def _write(
     review = decisions.read(scene)
     images = decisions.apply_images(pd.DataFrame(rows).assign(files=files), review)
     kept = images[(images["status"] == "ok") & images["direction"].notna()]
-    pairs = scene_pairs(scene.name, db, kept.reset_index(drop=True), config.min_inliers)
+    pairs, names = scene_pairs(scene.name, db, kept.reset_index(drop=True), config.min_inliers)
+    write_table(pa.Table.from_pandas(names, preserve_index=False), scene.megascenes_names)
     write_frame(decisions.apply_pairs(pairs, review), schemas.PAIRS, scene.pairs)
     judge = registry.get("filter")
     registry.call("filter", judge.config_class()(), scene, nested=True)
