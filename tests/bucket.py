@@ -165,7 +165,7 @@ def _raw_metadata(scene: Path) -> None:
                             "LicenseShortName": {"value": p.license},
                         },
                         "commonmetadata": [
-                            {"name": "GPSLatitude", "value": 48.88},
+                            {"name": "GPSLatitude", "value": 48.888},
                             {"name": "GPSLongitude", "value": 2.343},
                             {"name": "GPSImgDirection", "value": 180.0},
                         ]

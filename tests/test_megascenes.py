@@ -298,3 +298,42 @@ def test_a_build_imports_megascenes_rows(server: BucketServer, tmp_path: Path) -
     before = len(server.log)
     assert cli(*args).returncode == 0
     assert len(server.log) == before  # up to date: nothing asked
+
+
+def test_geometry_labels_from_raw_metadata(megascenes_bucket: Path, tmp_path: Path) -> None:
+    """With the landmark's position, raw_metadata.json's EXIF position and heading label too:
+    a camera 150 m north of it, looking south, sees the north facade."""
+    out = tmp_path / "scenes"
+    proc = _import(megascenes_bucket, out, "--lat", "48.8867", "--lon", "2.3431", "--scene", "g")
+    assert proc.returncode == 0, proc.stderr
+    images = pd.read_parquet(out / "g" / "images.parquet").set_index("title")
+    north = images.loc["File:North 0.jpg"]
+    assert (north["camera_lat"], north["camera_heading"]) == (48.888, 180.0)
+    assert (north["geo_direction"], north["label_source"]) == ("north", "both")
+    assert images.loc["File:North 1.jpg", "geo_reason"] == "no position"
+
+
+def test_an_s3_root_caches_and_revalidates(tmp_path: Path) -> None:
+    """The S3 root's code on pyarrow's local filesystem: fetched once into the cache, not
+    again while size and time hold, again when the file changes; a file resumes."""
+    from pyarrow import fs
+
+    from doppel_data.bucket.roots import ArrowRoot, Missing
+
+    base = tmp_path / "bucket"
+    (base / "metadata").mkdir(parents=True)
+    (base / "metadata" / "categories.json").write_text('{"A": 1}')
+    root = ArrowRoot(fs.LocalFileSystem(), str(base), "s3://test/", tmp_path / "cache")
+    first = root.cached("metadata/categories.json")
+    assert first.read_text() == '{"A": 1}' and root.transferred == 8
+    again = ArrowRoot(fs.LocalFileSystem(), str(base), "s3://test/", tmp_path / "cache")
+    assert again.cached("metadata/categories.json") == first and again.transferred == 0
+    (base / "metadata" / "categories.json").write_text('{"A": 1, "B": 2}')
+    third = ArrowRoot(fs.LocalFileSystem(), str(base), "s3://test/", tmp_path / "cache")
+    assert third.cached("metadata/categories.json").read_text() == '{"A": 1, "B": 2}'
+    dest = tmp_path / "x.json"
+    dest.with_name("x.json.partial").write_text('{"A": 1, ')  # a copy killed half-way
+    assert third.fetch("metadata/categories.json", dest) == 7  # only the rest
+    assert dest.read_text() == '{"A": 1, "B": 2}'
+    with pytest.raises(Missing):
+        third.fetch("metadata/nothing.json", tmp_path / "y")

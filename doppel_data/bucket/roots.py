@@ -122,7 +122,7 @@ class ArrowRoot:
 
     def __init__(self, filesystem: Any, base: str, where: str, cache_dir: Path | None) -> None:
         self.fs, self.base, self.where = filesystem, base, where
-        self.cache = cache_dir / "s3" / base if cache_dir is not None else None
+        self.cache = cache_dir / "s3" / base.strip("/") if cache_dir is not None else None
         self.transferred = 0
         self._fresh: set[str] = set()
         self._lock = threading.Lock()
@@ -182,6 +182,7 @@ class ArrowRoot:
         meta = dest.with_name(dest.name + ".validators.json")
         if not (dest.exists() and meta.exists() and json.loads(meta.read_text()) == stamp):
             dest.unlink(missing_ok=True)
+            dest.with_name(dest.name + ".partial").unlink(missing_ok=True)  # of the old file
             self.fetch(key, dest)
             write_bytes_atomic(meta, json.dumps(stamp).encode())
         self._fresh.add(key)
