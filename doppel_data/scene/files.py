@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import csv
 import functools
+import io
 import json
 import os
 import tempfile
@@ -175,3 +177,15 @@ def read_checked(
     if wanted is not None and (absent := [c for c in wanted if c not in table.schema.names]):
         raise UsageError(f"{path}: no column {absent[0]}; {hint}")
     return table if arrow else table.to_pandas()
+
+
+def write_csv(path: Path, rows: list[dict[str, Any]], columns: list[str]) -> Path:
+    """Rows as CSV (columns in this order, missing values empty, extra keys left out)."""
+    buf = io.StringIO()
+    writer = csv.DictWriter(
+        buf, fieldnames=columns, lineterminator="\n", restval="", extrasaction="ignore"
+    )
+    writer.writeheader()
+    writer.writerows(rows)
+    write_bytes_atomic(path, buf.getvalue().encode())
+    return path

@@ -12,8 +12,6 @@ candidate, ranked by the smaller of its two largest opposite sides: the negative
 
 from __future__ import annotations
 
-import csv
-import io
 import logging
 import re
 from pathlib import Path
@@ -24,7 +22,7 @@ from doppel_data.bucket.roots import open_bucket
 from doppel_data.labels.directions import detect, direction_words, opposite
 from doppel_data.labels.subjects import excluded
 from doppel_data.publish.licenses import DEFAULT_LICENSES, allowed_families, license_family
-from doppel_data.scene.files import write_bytes_atomic
+from doppel_data.scene.files import write_csv
 from doppel_data.stages.discover.config import DiscoverConfig
 from doppel_data.web.names import slug
 
@@ -156,11 +154,7 @@ def run(config: DiscoverConfig, out: Path) -> Path:
         row.update(images=int(images[k]), license_ok_share=round(float(licensed[k]), 3))
     rows.sort(key=lambda r: (-r["opposite_files"], -r["images"], r["category"]))
     _unique_scenes(rows)
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(rows)
-    write_bytes_atomic(out, buf.getvalue().encode())
+    write_csv(out, rows, COLUMNS)
     log.info(
         "%s MegaScenes scenes with two or more direction subcategories (%s with opposite "
         "sides), of %s photos in the index",

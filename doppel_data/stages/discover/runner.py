@@ -10,8 +10,6 @@ them face each other (a natural source of negatives).
 
 from __future__ import annotations
 
-import csv
-import io
 import logging
 from collections import deque
 from pathlib import Path
@@ -20,7 +18,7 @@ from typing import Any
 from doppel_data.errors import DoppelError, UsageError
 from doppel_data.labels.directions import detect, opposite
 from doppel_data.labels.landmarks import read_landmarks
-from doppel_data.scene.files import write_bytes_atomic
+from doppel_data.scene.files import write_csv
 from doppel_data.stages.discover.config import CheckConfig, DiscoverConfig
 from doppel_data.web.api import MediaWikiAPI, connect
 from doppel_data.web.http import Politeness, require_contact
@@ -144,11 +142,7 @@ def run(config: DiscoverConfig, out: Path) -> Path:
         log.info("'%s': %d direction categories", phrase, len(hits))
     rows = [describe(walker, pid, title) for title, pid in sorted(candidates.items())]
     rows = [r for r in rows if r["labelled_subcategories"] > 0]
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(rows)
-    write_bytes_atomic(out, buf.getvalue().encode())
+    write_csv(out, rows, COLUMNS)
     log.info(
         "%d candidate landmarks (%d with opposite directions), %d API requests",
         len(rows),
@@ -209,7 +203,7 @@ def check(config: CheckConfig) -> Path:
             f"{found['has_opposite']}"
         )
     if config.out is not None:
-        _write_csv(config.out, results, [*rows[0].keys(), *CHECK_COLUMNS] if rows else [])
+        write_csv(config.out, results, [*rows[0].keys(), *CHECK_COLUMNS] if rows else [])
     if problems:
         raise CheckFailed(f"{len(problems)}/{len(rows)} landmarks missing: {', '.join(problems)}")
     return config.out or config.landmarks
@@ -230,13 +224,3 @@ def _check_category(walker: Walker, category: str) -> dict:
         "files_per_direction": d["files_per_direction"],
         "has_opposite": d["has_opposite"],
     }
-
-
-def _write_csv(path: Path, rows: list[dict], columns: list[str]) -> None:
-    buf = io.StringIO()
-    writer = csv.DictWriter(
-        buf, fieldnames=columns, lineterminator="\n", restval="", extrasaction="ignore"
-    )
-    writer.writeheader()
-    writer.writerows(rows)
-    write_bytes_atomic(path, buf.getvalue().encode())
