@@ -186,6 +186,14 @@ STAGES: tuple[Stage, ...] = (
         writes_folder=False,
     ),
     _stage(
+        "remove",
+        "dataset",
+        "remove.runner",
+        "remove.config:RemoveConfig",
+        "Take photos out of a manifest folder with every pair that uses them (a takedown).",
+        writes_folder=False,
+    ),
+    _stage(
         "export",
         "dataset",
         "export.runner",

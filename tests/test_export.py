@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import logging
 import os
 import shutil
 import subprocess
@@ -85,7 +86,15 @@ def test_hf_export_loads_with_datasets_and_its_card_parses(
     from huggingface_hub import DatasetCard
 
     out = exports["hf"]
-    loaded = datasets.load_dataset(str(out), cache_dir=str(tmp_path / "cache"))
+    warned: list[str] = []
+    catch = logging.Handler(logging.WARNING)
+    catch.emit = lambda record: warned.append(record.getMessage())  # type: ignore[method-assign]
+    logging.getLogger("datasets").addHandler(catch)
+    try:
+        loaded = datasets.load_dataset(str(out), cache_dir=str(tmp_path / "cache"))
+    finally:
+        logging.getLogger("datasets").removeHandler(catch)
+    assert warned == []  # the card's splits give name, num_examples and num_bytes
     nonempty = [s for s in SETS if rows(manifest, s)]
     assert sorted(loaded) == sorted(nonempty)
     credited = set(pd.read_csv(out / "credits.csv")["path"])

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 
@@ -91,3 +92,19 @@ def require_images(manifest_dir: str | Path, sets: dict[str, pd.DataFrame]) -> N
                         f"{root / path}: missing, an image of scene {scene} in the {name} "
                         "set; crawl or mine the scene again, then split"
                     )
+
+
+def set_counts(table: Any) -> dict[str, Any]:
+    """What card.json says of a set (a pyarrow table of it): pairs, labels, scenes."""
+    import pyarrow.compute as pc
+
+    per_scene = pc.value_counts(table["scene"]).to_pylist()
+    return {
+        "pairs": len(table),
+        "positives": pc.sum(pc.equal(table["label"], 1)).as_py() or 0,
+        "negatives": pc.sum(pc.equal(table["label"], 0)).as_py() or 0,
+        "scenes": len(per_scene),
+        "per_scene": {
+            r["values"]: r["counts"] for r in sorted(per_scene, key=lambda r: r["values"])
+        },
+    }

@@ -159,7 +159,9 @@ def _size_category(n: int) -> str:
     return "10M<n<100M"
 
 
-def _yaml(manifests: dict[str, pd.DataFrame], shards: dict[str, int], ids: list[str]) -> str:
+def _yaml(
+    manifests: dict[str, pd.DataFrame], shards: dict[str, int], ids: list[str], data: Path
+) -> str:
     features = [(f.name, str(f.type)) for f in schemas.MANIFEST] + [
         ("img_a", "image"),
         ("img_b", "image"),
@@ -185,8 +187,16 @@ def _yaml(manifests: dict[str, pd.DataFrame], shards: dict[str, int], ids: list[
         lines += [f"  - split: {name}", f"    path: data/{name}-*.parquet"]
     lines += ["dataset_info:", "  features:"]
     lines += [f"  - name: {n}\n    dtype: {t}" for n, t in features]
+    # each split's name, rows and bytes: datasets warns that the field is malformed without all
+    # three
+    sizes = {n: sum(p.stat().st_size for p in data.glob(f"{n}-*.parquet")) for n in shards}
     lines += ["  splits:"]
-    lines += [f"  - name: {n}\n    num_examples: {len(manifests[n])}" for n in shards]
+    lines += [
+        f"  - name: {n}\n    num_examples: {len(manifests[n])}\n    num_bytes: {sizes[n]}"
+        for n in shards
+    ]
+    total = sum(sizes.values())
+    lines += [f"  download_size: {total}", f"  dataset_size: {total}"]
     return "\n".join([*lines, "---"])
 
 
@@ -214,5 +224,5 @@ def write_card(
         'ds = load_dataset("path/or/hub-id", split="test")',
         "```",
     ]
-    text = _yaml(manifests, shards, ids) + "\n" + "\n".join(body) + "\n"
+    text = _yaml(manifests, shards, ids, out / "data") + "\n" + "\n".join(body) + "\n"
     (out / "README.md").write_text(text)

@@ -8,11 +8,10 @@ from pathlib import Path
 from typing import Any
 
 import pyarrow as pa
-import pyarrow.compute as pc
 
 from doppel_data.labels import decisions
 from doppel_data.publish import croissant
-from doppel_data.publish.manifest import TEST, TRAIN, TRAIN_FLIP, TRAIN_MEGADEPTH
+from doppel_data.publish.manifest import TEST, TRAIN, TRAIN_FLIP, TRAIN_MEGADEPTH, set_counts
 from doppel_data.scene.files import write_bytes_atomic, write_json
 from doppel_data.scene.folder import Scene
 
@@ -58,19 +57,6 @@ def publish_fields(config, out_dir: Path) -> dict[str, Any]:
     }
 
 
-def _counts(table: pa.Table) -> dict[str, Any]:
-    per_scene = pc.value_counts(table["scene"]).to_pylist()
-    return {
-        "pairs": len(table),
-        "positives": pc.sum(pc.equal(table["label"], 1)).as_py() or 0,
-        "negatives": pc.sum(pc.equal(table["label"], 0)).as_py() or 0,
-        "scenes": len(per_scene),
-        "per_scene": {
-            r["values"]: r["counts"] for r in sorted(per_scene, key=lambda r: r["values"])
-        },
-    }
-
-
 def write_card(
     out_dir: Path,
     tables: dict[str, pa.Table],
@@ -79,7 +65,7 @@ def write_card(
     licenses: dict[str, Any],
     flagged: dict[str, dict[str, Any]],
 ) -> None:
-    counts = {s: _counts(table) for s, table in tables.items()}
+    counts = {s: set_counts(table) for s, table in tables.items()}
     params = {
         k: str(v) if isinstance(v, Path) else v for k, v in dataclasses.asdict(config).items()
     }

@@ -56,6 +56,7 @@ def problems(folder: Path) -> list[str]:
     found += _caps(folder, tables)
     found += _review_problems(folder, tables)
     found += _conflict_problems(folder, tables)
+    found += _removed_problems(folder, tables)
     return found
 
 
@@ -80,6 +81,21 @@ def _conflict_problems(folder: Path, tables: dict[str, pd.DataFrame]) -> list[st
                         "the scene again with --on-conflict category|geometry"
                     )
     return out[:MAX_LISTED]
+
+
+def _removed_problems(folder: Path, tables: dict[str, pd.DataFrame]) -> list[str]:
+    """No photo a takedown removed (card.json's ``removed_images``) is back in a set."""
+    card = folder / "card.json"
+    try:
+        removed = set(json.loads(card.read_text()).get("removed_images", []))
+    except (OSError, ValueError):
+        return []  # _caps names an unreadable card
+    out = []
+    for s, df in tables.items():
+        for side in ("a", "b"):
+            back = df.loc[df[f"image_{side}"].map(source_id).isin(removed), f"image_{side}"]
+            out += [f"{s}: removed photo {i} is back (doppel-data remove)" for i in back.unique()]
+    return out
 
 
 def _schema_problems(name: str, schema: pa.Schema) -> list[str]:

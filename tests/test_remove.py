@@ -1,0 +1,68 @@
+"""``remove``: a takedown leaves no pair of the removed photos in any set, the folder valid."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+
+from doppel_data.publish.manifest import SETS
+from doppel_data.scene.folder import source_id
+from tests.helpers import cli, refused, rewrite_parquet
+
+
+def _sets(manifest: Path) -> dict[str, pd.DataFrame]:
+    return {s: pd.read_parquet(manifest / f"{s}.parquet") for s in SETS}
+
+
+def _uses(df: pd.DataFrame, ids: set[str]) -> pd.Series:
+    return df["image_a"].map(source_id).isin(ids) | df["image_b"].map(source_id).isin(ids)
+
+
+def test_a_takedown_removes_every_pair_of_the_photos(split_dir: Path, tmp_path: Path) -> None:
+    before = _sets(split_dir)
+    test, flip = before["test"], before["train_flip"]
+    in_test = test["image_a"].iloc[0]
+    mirrored = source_id(flip.loc[flip["source"] == "flip", "image_a"].iloc[0])
+    scene = flip.loc[flip["image_a"].map(source_id) == mirrored, "scene"].iloc[0]
+    images = pd.read_parquet(split_dir / "data" / "scenes" / scene / "images.parquet")
+    title = images.set_index("image_id").loc[mirrored, "title"]
+    names = tmp_path / "takedown.txt"
+    names.write_text(f"# request of 2026-12-18\n{in_test}\n{title.replace(' ', '_')}\n")
+    proc = cli("remove", split_dir, "--titles", names, "--note", "request 42")
+    assert proc.returncode == 0, proc.stderr
+    after = _sets(split_dir)
+    gone = {in_test, mirrored}
+    card = json.loads((split_dir / "card.json").read_text())
+    entry = card["removals"][-1]
+    assert set(entry["image_ids"]) == gone and entry["note"] == "request 42"
+    for s in SETS:
+        assert not _uses(after[s], gone).any(), s  # mirrors of a removed photo included
+        removed = entry["pairs_removed"][s] + entry["pairs_removed_to_balance"].get(s, 0)
+        assert len(before[s]) - len(after[s]) == removed
+        assert entry["pairs_removed"][s] == int(_uses(before[s], gone).sum())
+        assert card["counts"][s]["pairs"] == len(after[s])
+    assert entry["pairs_removed"]["train_flip"] > 0 and entry["pairs_removed"]["test"] > 0
+    labels = after["test"].groupby(["scene", "label"]).size().unstack(fill_value=0)
+    assert (labels[0] == labels[1]).all()  # test stays balanced
+    assert cli("validate", split_dir).returncode == 0
+    out = tmp_path / "export"
+    assert cli("export", split_dir, "--out", out).returncode == 0
+    credits = pd.read_csv(out / "credits.csv")
+    scenes = split_dir / "data" / "scenes"
+    every = pd.concat(pd.read_parquet(p) for p in scenes.glob("*/images.parquet"))
+    sha1 = set(every.loc[every["image_id"].isin(gone), "sha1"])
+    assert len(sha1) == 2 and not credits["sha1"].isin(sha1).any()  # mirrors carry it too
+    # a removed photo put back is a problem validate names
+    row = before["test"][_uses(before["test"], {in_test})].head(1)
+    rewrite_parquet(split_dir / "test.parquet", lambda df: pd.concat([df, row]))
+    proc = cli("validate", split_dir)
+    assert proc.returncode == 1 and f"removed photo {in_test} is back" in proc.stdout + proc.stderr
+
+
+def test_remove_refuses_what_names_nothing(split_dir: Path, tmp_path: Path) -> None:
+    refused(cli("remove", split_dir, "--titles", tmp_path / "none.txt"), 2, "no such file")
+    other = tmp_path / "other.txt"
+    other.write_text("File:Not in this release.jpg\n")
+    refused(cli("remove", split_dir, "--titles", other), 2, "none of its photos")
