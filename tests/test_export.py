@@ -37,7 +37,7 @@ def exports(manifest: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[st
     """One export of each format, made once for this module (hf in shards of 1 MB)."""
     root = tmp_path_factory.mktemp("exports")
     out = {}
-    for fmt in ("doppelgangers", "doppelgangers-plusplus", "hf"):
+    for fmt in ("doppelgangers", "doppelgangers-plusplus", "hf", "ids"):
         extra = ("--shard-mb", "1") if fmt == "hf" else ()
         proc = cli("export", manifest, "--format", fmt, "--out", root / fmt, *extra)
         assert proc.returncode == 0, proc.stderr
@@ -273,3 +273,32 @@ def test_export_without_matches_says_what_to_run(split_dir: Path, tmp_path: Path
     proc = cli("export", split_dir, "--matches", "colmap", "--out", tmp_path / "e")
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert "run doppel-data matches" in proc.stderr
+
+
+def test_an_ids_release_names_every_photo_and_ships_none(
+    manifest: Path, exports: dict[str, Path]
+) -> None:
+    from doppel_data.images.hashes import dhash
+
+    out = exports["ids"]
+    photos = pd.read_parquet(out / "images.parquet").set_index("path")
+    used = set()
+    for s in SETS:
+        df = pd.read_parquet(out / "manifest" / f"{s}.parquet")
+        assert (df["file_a"] == df["path_a"]).all() and (df["file_b"] == df["path_b"]).all()
+        used |= set(df["path_a"]) | set(df["path_b"])
+    assert used <= set(photos.index)
+    mirrors = photos[photos["source"] == "mirror"]
+    assert len(mirrors) > 0 and mirrors["mirror_of"].isin(photos.index).all()
+    for path, row in photos.head(12).iterrows():
+        file = manifest / "data" / path
+        assert row["dhash"] == f"{dhash(file):016x}"
+        assert row["file_sha1"] == hashlib.sha1(file.read_bytes()).hexdigest()
+        if row["source"] == "synth":
+            assert row["sha1"] == row["file_sha1"]  # a local photo: the copy's own sum
+    shipped = [p for p in out.rglob("*") if p.suffix.lower() in (".jpg", ".jpeg", ".png")]
+    assert shipped == []
+    assert {"credits.csv", "CREDITS.md", "card.json", "croissant.json", "SHA256SUMS"} <= {
+        p.name for p in out.iterdir()
+    }
+    assert "doppel-data hydrate" in (out / "README.md").read_text()

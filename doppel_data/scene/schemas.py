@@ -37,6 +37,9 @@ IMAGES = pa.schema(
         ("geo_direction", pa.string()),
         ("geo_reason", pa.string()),  # why geometry gave no side: no position, too far, ...
         ("label_source", pa.string()),  # category | geometry | both | conflict | review
+        # when the version we have was uploaded (Commons' imageinfo timestamp): a release
+        # names the version, so that hydrate fetches this one (docs/publish.md)
+        ("timestamp", pa.string()),
     ]
 )
 

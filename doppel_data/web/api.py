@@ -194,7 +194,7 @@ def file_listing(page_id: int, width: int | None, geometry: bool = False) -> dic
         "gcmtype": "file",
         "gcmlimit": LIST_BATCH if width else "max",
         "prop": "imageinfo",
-        "iiprop": "url|sha1|size|mime|extmetadata",
+        "iiprop": "url|sha1|size|mime|timestamp|extmetadata",
         "iiextmetadatafilter": "LicenseShortName|LicenseUrl|Artist",
     }
     if width:

@@ -57,6 +57,7 @@ class FileRow:
     geo_direction: str | None = None
     geo_reason: str | None = None
     label_source: str | None = None
+    timestamp: str | None = None
     file_sha1: str | None = field(default=None, repr=False)
     """The sha1 whose download fills this row (its own, or the first page with its bytes)."""
 
@@ -94,6 +95,7 @@ def _row(
         license=plain_text(meta.get("LicenseShortName")),
         license_url=plain_text(meta.get("LicenseUrl")),
         artist=plain_text(meta.get("Artist")),
+        timestamp=ii.get("timestamp"),
         **(_camera(info) if config.landmark() else {}),
     )
 

@@ -8,7 +8,7 @@ from pathlib import Path
 from doppel_data.config import option
 from doppel_data.publish.matcher_names import MATCHERS
 
-FORMATS = ("doppelgangers", "doppelgangers-plusplus", "hf")
+FORMATS = ("doppelgangers", "doppelgangers-plusplus", "hf", "ids")
 
 
 @dataclass(kw_only=True)
@@ -21,7 +21,8 @@ class ExportConfig:
         choices=FORMATS,
         help="doppelgangers: the official training code's layout; doppelgangers-plusplus: "
         "the layout Doppelgangers++ reads (ROOT/pairs_metadata, ROOT/doppelgangers/images); "
-        "hf: Hugging Face parquet shards with the images embedded (docs/publish.md).",
+        "hf: Hugging Face parquet shards with the images embedded; ids: every photo named "
+        "exactly and none shipped, for doppel-data hydrate (docs/publish.md).",
     )
     copy: bool = option(
         False, help="Copy images (and match files) instead of linking them (not for hf)."

@@ -29,7 +29,7 @@ from doppel_data.publish.manifest import SETS, read_sets, require_images
 from doppel_data.scene import checksums, markers, schemas
 from doppel_data.scene.files import write_table
 from doppel_data.scene.folder import MARKERS
-from doppel_data.stages.export import credits, hf, official
+from doppel_data.stages.export import credits, hf, ids, official
 from doppel_data.stages.export.common import Exported
 from doppel_data.stages.export.config import ExportConfig
 from doppel_data.version import __version__
@@ -39,6 +39,7 @@ WRITERS = {
     "doppelgangers": official.write,
     "doppelgangers-plusplus": official.write,
     "hf": hf.write,
+    "ids": ids.write,
 }
 MANIFEST = "manifest"
 MANIFEST_SCHEMA = pa.schema([*schemas.MANIFEST, ("file_a", pa.string()), ("file_b", pa.string())])

@@ -16,11 +16,12 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from doppel_data.errors import UsageError
+from doppel_data.images.hashes import dhash
 from doppel_data.progress import progress_bar
 from doppel_data.publish.manifest import TEST, TRAIN_SETS
 from doppel_data.scene.files import write_table
 from doppel_data.scene.folder import parse_manifest_path
-from doppel_data.stages.split.phash import close_pairs, dhash
+from doppel_data.stages.split.phash import close_pairs
 
 log = logging.getLogger(__name__)
 

@@ -1,4 +1,5 @@
-"""Perceptual hashes: the same photo at another size or re-encoded hashes (nearly) the same.
+"""Perceptual hashes compared (:func:`doppel_data.images.hashes.dhash` makes them): the same
+photo at another size or re-encoded hashes (nearly) the same.
 
 Commons files one photo under several categories, often as another file (resized, recompressed,
 lightly cropped); sha1 misses those, a 64-bit difference hash (dHash) with a Hamming threshold
@@ -7,23 +8,7 @@ catches resizes and recompression (a heavy crop still escapes it).
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
-from PIL import Image
-
-
-def dhash(path: Path) -> int:
-    """64-bit dHash: brightness gradients of a 9x8 grey thumbnail; ValueError when the file
-    does not decode."""
-    try:
-        with Image.open(path) as im:
-            grey = im.convert("L").resize((9, 8), Image.Resampling.LANCZOS)
-    except (OSError, SyntaxError, Image.DecompressionBombError) as e:
-        raise ValueError(f"does not decode: {e}") from e
-    small = np.asarray(grey, np.int16)
-    bits = (small[:, 1:] > small[:, :-1]).ravel()
-    return int(np.packbits(bits).view(">u8")[0])
 
 
 def close_pairs(

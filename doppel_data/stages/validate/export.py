@@ -49,7 +49,8 @@ def problems(folder: Path) -> list[str]:
     credited, found_c = _credited(out)
     files, found_f = _exported_files(out)
     found += found_c + found_f
-    embedded = marker.get("summary", {}).get("format") == "hf"
+    # hf embeds the photos in its shards; an ids release names them for hydrate
+    embedded = marker.get("summary", {}).get("format") in ("hf", "ids")
     found += [
         f"{f}: an exported image with no row in credits.csv" for f in sorted(files - credited)
     ]
