@@ -186,6 +186,15 @@ STAGES: tuple[Stage, ...] = (
         writes_folder=False,
     ),
     _stage(
+        "hydrate",
+        "dataset",
+        "hydrate.runner",
+        "hydrate.config:HydrateConfig",
+        "Rebuild an ids release: every photo at its recorded version, checked, as a "
+        "manifest folder; what is missing is reported.",
+        target_help="Manifest folder to write.",
+    ),
+    _stage(
         "remove",
         "dataset",
         "remove.runner",

@@ -52,12 +52,12 @@ def read_manifest(
 
 
 def require_split(manifest_dir: str | Path) -> None:
-    """Refuse (one line, exit 2) a folder split did not finish writing: its sets may be
-    half-written or from an older run."""
+    """Refuse (one line, exit 2) a folder split (or hydrate, for a release) did not finish
+    writing: its sets may be half-written or from an older run."""
     folder = Path(manifest_dir)
     if not folder.is_dir():
         raise UsageError(f"{folder} is not a folder; run doppel-data split --out {folder}")
-    if markers.read(folder, "split") is None:
+    if markers.read(folder, "split") is None and markers.read(folder, "hydrate") is None:
         raise UsageError(
             f"{folder}: split did not finish here (no done marker); run "
             f"doppel-data split --out {folder}"

@@ -1,0 +1,429 @@
+"""``doppel-data hydrate RELEASE --out DIR``: an ids release (export --format ids) made whole.
+
+Every photo is fetched at the version the release names and checked before it is kept:
+Commons photos by title (:mod:`.commons`: the current version when its sha1 is the
+recorded one, else the older version with that sha1), at the recorded thumbnail width, the
+thumbnail's dHash within the release's threshold of the recorded one (thumbnails are
+re-rendered: their bytes may differ); MegaScenes photos from their bucket address; local and
+MegaDepth photos from ``--local`` and ``--megadepth``, by sha1; mirrors mirrored again from
+their hydrated original. DIR is a manifest folder in the project's layout (the sets, the
+card, each scene's ``images.parquet`` from the credits), and ``hydration.json`` says what was
+fetched, fetched at an older version, missing (with the pairs that need it) or refused.
+Photos are written to their final path atomically: a killed run resumes and fetches nothing
+twice.
+"""
+
+from __future__ import annotations
+
+import datetime
+import hashlib
+import io
+import json
+import logging
+import os
+import shutil
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+import pyarrow as pa
+
+from doppel_data import registry
+from doppel_data.errors import DoppelError, RemoteError, UsageError
+from doppel_data.images.hashes import dhash
+from doppel_data.progress import progress_bar
+from doppel_data.publish import croissant
+from doppel_data.publish.manifest import SETS
+from doppel_data.scene import schemas
+from doppel_data.scene.files import read_table, write_json, write_table
+from doppel_data.scene.folder import parse_manifest_path
+from doppel_data.stages.hydrate import commons
+from doppel_data.stages.hydrate.config import HydrateConfig
+from doppel_data.version import __version__
+from doppel_data.web.api import MediaWikiAPI, connect
+from doppel_data.web.http import PoliteClient, Politeness, is_wikimedia, require_contact
+
+log = logging.getLogger(__name__)
+
+REPORT = "hydration.json"
+DEFAULT_THRESHOLD = 6
+
+
+class Incomplete(DoppelError):
+    """Photos missing or refused, and no --drop-missing: exit 1 with the counts."""
+
+    exit_code = 1
+
+
+def _release(folder: Path) -> tuple[pd.DataFrame, dict[str, pd.DataFrame], dict[str, Any]]:
+    """The release's photos, sets and card, checked to be an ids release."""
+    photos = folder / "images.parquet"
+    if not folder.is_dir() or not photos.is_file() or not (folder / "manifest").is_dir():
+        raise UsageError(f"{folder}: not an ids release (export --format ids writes one)")
+    sets = {
+        s: read_table(folder / "manifest" / f"{s}.parquet").to_pandas()
+        for s in SETS
+        if (folder / "manifest" / f"{s}.parquet").is_file()
+    }
+    card = (
+        json.loads((folder / "card.json").read_text()) if (folder / "card.json").is_file() else {}
+    )
+    return read_table(photos).to_pandas(), sets, card
+
+
+def _politeness(config: HydrateConfig) -> Politeness:
+    return Politeness(
+        contact=config.contact,
+        timeout_s=config.timeout,
+        max_retries=config.retries,
+        max_downloads=config.downloads,
+    )
+
+
+def _check(config: HydrateConfig) -> None:
+    if is_wikimedia(config.api_url) and config.downloads > 2:
+        raise UsageError("--downloads must be 1 or 2 on Wikimedia hosts (their policy)")
+    require_contact(config.api_url, config.contact)
+
+
+def run(config: HydrateConfig, out: Path) -> Path:
+    """Fetch, check and lay out every photo of the release; returns ``out``."""
+    _check(config)
+    photos, sets, card = _release(config.release)
+    threshold = int(card.get("parameters", {}).get("phash_threshold", DEFAULT_THRESHOLD))
+    out.mkdir(parents=True, exist_ok=True)
+    results: dict[str, dict[str, Any]] = {}
+    originals = photos[photos["source"] != "mirror"]
+    commons_rows = originals[originals["source"] == "commons"]
+    if len(commons_rows):
+        api = connect(config.api_url, _politeness(config))
+        results |= _commons(config, api, commons_rows, out, threshold)
+        client: PoliteClient | None = api.client
+    else:
+        api, client = None, None
+    others = originals[originals["source"] != "commons"]
+    results |= _others(config, others, out, threshold, client)
+    results |= _mirrors(photos[photos["source"] == "mirror"], results, out, threshold)
+    report = _report(photos, sets, results, api)
+    write_json(out / REPORT, report)
+    _say(report)
+    bad = {p for p, r in results.items() if r["status"] in ("missing", "refused")}
+    if bad and not config.drop_missing:
+        raise Incomplete(
+            f"{report['counts']['missing']} photos missing, {report['counts']['refused']} "
+            f"refused ({out / REPORT}); pass --drop-missing to write the manifests without "
+            "their pairs"
+        )
+    _write(config, out, photos, sets, card, bad, report)
+    registry.complete("hydrate", config, out, report["counts"])
+    return out
+
+
+def _place(out: Path, path: str, data: bytes, recorded: str, threshold: int) -> str | None:
+    """Write a photo to its manifest path if its dHash is within ``threshold`` of the
+    recorded one; None, or why it was refused."""
+    dest = out / "data" / path
+    tmp = dest.with_name(f".tmp-{os.getpid()}-{dest.name}")
+    tmp.parent.mkdir(parents=True, exist_ok=True)
+    tmp.write_bytes(data)
+    try:
+        distance = (dhash(tmp) ^ int(recorded, 16)).bit_count()
+    except ValueError as e:
+        tmp.unlink()
+        return f"the file fetched does not decode ({e})"
+    if distance > threshold:
+        tmp.unlink()
+        return f"dHash {distance} bits from the recorded one (threshold {threshold})"
+    tmp.replace(dest)
+    return None
+
+
+def _have(out: Path, path: str) -> bool:
+    return (out / "data" / path).is_file()
+
+
+def _commons(
+    config: HydrateConfig, api: MediaWikiAPI, rows: pd.DataFrame, out: Path, threshold: int
+) -> dict[str, dict[str, Any]]:
+    todo = rows[[not _have(out, p) for p in rows["path"]]]
+    results = {p: {"status": "fetched", "resumed": True} for p in rows["path"] if _have(out, p)}
+    found = commons.locate(api, todo.to_dict("records"), out / ".state" / "hydrate")
+    for f in found.values():
+        if f.url:
+            api.client.allow_host(f.url)
+    jobs = [(r, found[r["title"]]) for r in todo.to_dict("records")]
+    with (
+        progress_bar("downloading", total=len(jobs)) as advance,
+        ThreadPoolExecutor(max_workers=config.downloads) as pool,
+    ):
+        futures = [pool.submit(_fetch_commons, api.client, r, f, out, threshold) for r, f in jobs]
+        for fut in as_completed(futures):
+            path, result = fut.result()
+            results[path] = result
+            advance(1)
+    return results
+
+
+def _fetch_commons(
+    client: PoliteClient, row: dict[str, Any], found: commons.Found, out: Path, threshold: int
+) -> tuple[str, dict[str, Any]]:
+    if found.url is None:
+        return row["path"], {"status": "missing", "reason": found.reason}
+    try:
+        with client.download_permit(found.url):
+            resp = client.get(found.url)
+    except RemoteError as e:
+        return row["path"], {"status": "missing", "reason": str(e)}
+    if resp.status_code != 200:
+        return row["path"], {"status": "missing", "reason": f"HTTP {resp.status_code}"}
+    refused = _place(out, row["path"], resp.content, row["dhash"], threshold)
+    if refused:
+        return row["path"], {"status": "refused", "reason": refused}
+    return row["path"], {"status": "older" if found.older else "fetched"}
+
+
+def _by_sha1(root: Path | None) -> dict[str, Path]:
+    """Every file under ``root`` by its sha1 (links not followed)."""
+    out: dict[str, Path] = {}
+    if root is None:
+        return out
+    if not root.is_dir():
+        raise UsageError(f"{root} is not a folder")
+    for folder, _, files in os.walk(root):
+        for name in files:
+            path = Path(folder) / name
+            out.setdefault(hashlib.sha1(path.read_bytes()).hexdigest(), path)
+    return out
+
+
+def _others(
+    config: HydrateConfig,
+    rows: pd.DataFrame,
+    out: Path,
+    threshold: int,
+    client: PoliteClient | None,
+) -> dict[str, dict[str, Any]]:
+    """Local, synth and MegaDepth photos by sha1 from their folders; MegaScenes ones from
+    the bucket."""
+    results: dict[str, dict[str, Any]] = {}
+    local = _by_sha1(config.local) if (rows["source"] != "megadepth").any() else {}
+    megadepth = _by_sha1(config.megadepth) if (rows["source"] == "megadepth").any() else {}
+    for row in rows.to_dict("records"):
+        if _have(out, row["path"]):
+            results[row["path"]] = {"status": "fetched", "resumed": True}
+            continue
+        if row["source"] == "megascenes" and row.get("url"):
+            results[row["path"]] = _megascenes(config, row, out, threshold, client)
+            continue
+        pool = megadepth if row["source"] == "megadepth" else local
+        flag = "--megadepth" if row["source"] == "megadepth" else "--local"
+        source = pool.get(row["sha1"])
+        if source is None:
+            why = f"no file with sha1 {row['sha1']} under {flag}"
+            results[row["path"]] = {"status": "missing", "reason": why}
+            continue
+        dest = out / "data" / row["path"]
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(source, dest)
+        results[row["path"]] = {"status": "fetched"}
+    return results
+
+
+def _megascenes(
+    config: HydrateConfig,
+    row: dict[str, Any],
+    out: Path,
+    threshold: int,
+    client: PoliteClient | None,
+) -> dict[str, Any]:
+    from urllib.parse import urlsplit
+
+    url = str(row["url"])
+    if not url.startswith(("http://", "https://")):
+        return {"status": "missing", "reason": f"{url}: not a bucket address to fetch"}
+    client = client or PoliteClient(_politeness(config), allowed_hosts=set())
+    client.allow_host(url)
+    try:
+        resp = client.get(url)
+    except RemoteError as e:
+        return {"status": "missing", "reason": str(e)}
+    if resp.status_code != 200:
+        return {
+            "status": "missing",
+            "reason": f"HTTP {resp.status_code} from {urlsplit(url).netloc}",
+        }
+    refused = _place(out, row["path"], resp.content, row["dhash"], threshold)
+    return {"status": "refused", "reason": refused} if refused else {"status": "fetched"}
+
+
+def _mirrors(
+    rows: pd.DataFrame, results: dict[str, dict[str, Any]], out: Path, threshold: int
+) -> dict[str, dict[str, Any]]:
+    """Each mirror made again from its hydrated original, checked like a download."""
+    from PIL import Image, ImageOps
+
+    done: dict[str, dict[str, Any]] = {}
+    for row in rows.to_dict("records"):
+        original = row["mirror_of"]
+        if _have(out, row["path"]):
+            done[row["path"]] = {"status": "fetched", "resumed": True}
+            continue
+        if results.get(original, {}).get("status") not in ("fetched", "older"):
+            done[row["path"]] = {"status": "missing", "reason": f"its original {original} is"}
+            continue
+        with Image.open(out / "data" / original) as im:
+            flipped = ImageOps.mirror(im.convert("RGB"))
+        buf = io.BytesIO()
+        flipped.save(buf, "JPEG", quality=95)
+        refused = _place(out, row["path"], buf.getvalue(), row["dhash"], threshold)
+        done[row["path"]] = (
+            {"status": "refused", "reason": refused} if refused else {"status": "fetched"}
+        )
+    return done
+
+
+def _report(
+    photos: pd.DataFrame,
+    sets: dict[str, pd.DataFrame],
+    results: dict[str, dict[str, Any]],
+    api: MediaWikiAPI | None,
+) -> dict[str, Any]:
+    """Counts, and each photo that is not there with the pairs that need it."""
+    counts = {k: 0 for k in ("fetched", "older", "missing", "refused")}
+    for r in results.values():
+        counts[r["status"]] += 1
+    titles = photos.set_index("path")["title"].to_dict()
+    problems = []
+    for path, r in sorted(results.items()):
+        if r["status"] in ("missing", "refused"):
+            pairs = {
+                s: df.loc[(df["path_a"] == path) | (df["path_b"] == path), "pair_id"].tolist()
+                for s, df in sets.items()
+            }
+            problems.append(
+                {
+                    "path": path,
+                    "title": titles.get(path),
+                    **r,
+                    "pairs": {k: v for k, v in pairs.items() if v},
+                }
+            )
+    older = sorted(p for p, r in results.items() if r["status"] == "older")
+    return {
+        "counts": counts,
+        "api_requests": api.requests if api is not None else 0,
+        "older_versions": older,
+        "problems": problems,
+    }
+
+
+def _say(report: dict[str, Any]) -> None:
+    c = report["counts"]
+    log.info(
+        "hydrated: %s fetched, %s at an older version (re-uploaded since), %s missing, "
+        "%s refused; %s API requests",
+        f"{c['fetched']:,}",
+        f"{c['older']:,}",
+        f"{c['missing']:,}",
+        f"{c['refused']:,}",
+        f"{report['api_requests']:,}",
+    )
+    for p in report["problems"][:10]:
+        n = sum(len(v) for v in p["pairs"].values())
+        log.warning(
+            "%s %s (%s): %s; %d pairs need it",
+            p["status"],
+            p["path"],
+            p["title"],
+            p.get("reason"),
+            n,
+        )
+
+
+def _write(
+    config: HydrateConfig,
+    out: Path,
+    photos: pd.DataFrame,
+    sets: dict[str, pd.DataFrame],
+    card: dict[str, Any],
+    bad: set[str],
+    report: dict[str, Any],
+) -> None:
+    """The manifest folder: sets (without the pairs of ``bad`` photos), scenes' images
+    tables from the credits, the card with the hydration and what was dropped, Croissant."""
+    dropped: dict[str, int] = {}
+    for name, df in sets.items():
+        gone = df["path_a"].isin(bad) | df["path_b"].isin(bad)
+        dropped[name] = int(gone.sum())
+        kept = df[~gone][list(schemas.MANIFEST.names)]
+        write_table(
+            pa.Table.from_pandas(kept, schema=schemas.MANIFEST, preserve_index=False),
+            out / f"{name}.parquet",
+        )
+    _scene_tables(config.release, out, photos, bad)
+    card = dict(card)
+    card["hydration"] = {
+        "release": str(config.release),
+        "when": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "counts": report["counts"],
+        "older_versions": report["older_versions"],
+        "dropped": {"photos": sorted(bad), "pairs": dropped} if bad else None,
+        "version": __version__,
+    }
+    write_json(out / "card.json", card)
+    publish = card.get("publish", {})
+    metadata = croissant.describe(
+        out,
+        {s: f"{s}.parquet" for s in sets},
+        name=publish.get("name") or out.resolve().name,
+        description=publish.get("description") or croissant.DESCRIPTION,
+        licenses=card.get("licenses", {}).get("images_by_license", {}),
+        creators=publish.get("creators", []),
+        version=__version__,
+    )
+    croissant.write(out, metadata)
+    if bad:
+        log.warning(
+            "dropped %s pairs of %d photos that are not there: %s",
+            f"{sum(dropped.values()):,}",
+            len(bad),
+            ", ".join(f"{k} {v:,}" for k, v in dropped.items() if v),
+        )
+
+
+def _scene_tables(release: Path, out: Path, photos: pd.DataFrame, bad: set[str]) -> None:
+    """Each scene's images.parquet (and flip/images.parquet for mirrors), from the release's
+    photos and credits: what credits, export and report read of a scene."""
+    credits = pd.read_csv(release / "credits.csv", keep_default_na=False).set_index("path")
+    rows: dict[tuple[str, str, bool], list[dict[str, Any]]] = {}
+    for p in photos.to_dict("records"):
+        if p["path"] in bad:
+            continue
+        root, scene, local = parse_manifest_path(p["path"])
+        credit = credits.loc[p["path"]] if p["path"] in credits.index else {}
+        row: dict[str, Any] = {name: None for name in schemas.IMAGES.names}
+        row.update(
+            scene=scene,
+            image_id=p["image_id"],
+            page_id=p["page_id"] if pd.notna(p["page_id"]) else None,
+            title=p["title"],
+            sha1=p["sha1"],
+            width=p["width"],
+            height=p["height"],
+            local_path=local,
+            local_width=p["width"],
+            local_height=p["height"],
+            description_url=p["description_url"],
+            license=credit.get("license") or None,
+            license_url=credit.get("license_url") or None,
+            artist=credit.get("author") or None,
+            status="ok",
+            timestamp=p["timestamp"],
+            direction_rule="hydrated from an ids release",
+        )
+        rows.setdefault((root, scene, p["source"] == "mirror"), []).append(row)
+    for (root, scene, mirror), items in rows.items():
+        folder = out / "data" / root / scene
+        target = folder / "flip" / "images.parquet" if mirror else folder / "images.parquet"
+        write_table(pa.Table.from_pylist(items, schema=schemas.IMAGES), target)
