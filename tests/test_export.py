@@ -63,7 +63,15 @@ def test_croissant_validates_and_yields_every_manifest_row(
             assert len(records) == rows(tables, s), (folder, s)
             if records:
                 assert records[0][f"{s}/label"] in (0, 1)
+        if (folder / "images").is_dir():  # a record's photo is reachable: its path is a file's
+            photos = list(dataset.records(record_set="images"))
+            paths = {str(r["images/path"].decode()) for r in photos}
+            exported = pd.read_parquet(tables / "test.parquet")["file_a"]
+            assert set(exported) <= paths and len(photos) == len(paths)
+            assert photos[0]["images/image"].size[0] > 0  # decoded by mlcroissant
         for f in meta["distribution"]:  # the sha256 it states is the file's
+            if f["@type"] == "cr:FileSet":
+                continue
             digest = hashlib.sha256((folder / f["contentUrl"]).read_bytes()).hexdigest()
             assert f["sha256"] == digest
     validate = [

@@ -101,9 +101,7 @@ def release(hall: LocalWiki, tmp_path_factory: pytest.TempPathFactory) -> Path:
         assert proc.returncode == 0, (args, proc.stderr[-2000:])
     again = root / "again"
     _photos(again, 990, [REUPLOADED])
-    hall.php(
-        "importImages.php", "--comment-ext=txt", "--user=Admin", "--overwrite", str(again)
-    )
+    hall.php("importImages.php", "--comment-ext=txt", "--user=Admin", "--overwrite", str(again))
     return root / "release"
 
 
@@ -170,7 +168,9 @@ def test_a_deleted_photo_is_missing_and_its_pairs_can_be_dropped(
 ) -> None:
     listing = tmp_path / "delete.txt"
     listing.write_text(f"File:{DELETED}\n")
-    hall.php("deleteBatch.php", "-u", "Admin", "-r", "test: deleted after the release", str(listing))
+    hall.php(
+        "deleteBatch.php", "-u", "Admin", "-r", "test: deleted after the release", str(listing)
+    )
     out = tmp_path / "hydrated"
     proc = _hydrate(hall, release, out)
     assert proc.returncode == 1, proc.stderr[-3000:]

@@ -131,6 +131,31 @@ def _record_set(name: str, file_id: str, schema: pa.Schema) -> dict[str, Any]:
     }
 
 
+def _image_records() -> dict[str, Any]:
+    """One record per image file: its path in the export and its content."""
+
+    def field(name: str, what: str, data_type: str, prop: str) -> dict[str, Any]:
+        return {
+            "@type": "cr:Field",
+            "@id": f"images/{name}",
+            "name": name,
+            "description": what,
+            "dataType": data_type,
+            "source": {"fileSet": {"@id": "image-files"}, "extract": {"fileProperty": prop}},
+        }
+
+    return {
+        "@type": "cr:RecordSet",
+        "@id": "images",
+        "name": "images",
+        "description": "The image files; a pair's file_a and file_b are an image's path.",
+        "field": [
+            field("path", "The file's path in the export.", "sc:Text", "fullpath"),
+            field("image", "The photo.", "sc:ImageObject", "content"),
+        ],
+    }
+
+
 def describe(
     folder: Path,
     sets: Mapping[str, str],
@@ -141,8 +166,12 @@ def describe(
     creators: Iterable[str],
     version: str,
     extra_files: Iterable[str] = (),
+    images: str | None = None,
 ) -> dict[str, Any]:
-    """The metadata of ``folder``: ``sets`` maps each set to its parquet file (relative)."""
+    """The metadata of ``folder``: ``sets`` maps each set to its parquet file (relative);
+    ``images``, a folder of the image files, adds them as a FileSet and a record set
+    ``images`` (``images/path``, ``images/image``), whose paths are the sets' ``file_a`` and
+    ``file_b``."""
     distribution, record_sets = [], []
     for rel in [*sets.values(), *extra_files]:
         fmt = "application/x-parquet" if rel.endswith(".parquet") else "text/csv"
@@ -158,6 +187,18 @@ def describe(
         )
     for set_name, rel in sets.items():
         record_sets.append(_record_set(set_name, rel, pq.read_schema(folder / rel)))
+    if images is not None:
+        distribution.append(
+            {
+                "@type": "cr:FileSet",
+                "@id": "image-files",
+                "name": "image-files",
+                "description": "The photos (and mirrors) the pairs name.",
+                "encodingFormat": "image/jpeg",
+                "includes": f"{images}/**/*",
+            }
+        )
+        record_sets.append(_image_records())
     return {
         "@context": CONTEXT,
         "@type": "sc:Dataset",

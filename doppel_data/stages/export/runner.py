@@ -118,6 +118,7 @@ def _croissant(config: ExportConfig, out: Path, done: Exported) -> None:
         creators=meta.get("creators", []),
         version=__version__,
         extra_files=["credits.csv"],
+        images=official.IMAGES.get(config.format),  # hf embeds them, an ids release has none
     )
     croissant.write(out, metadata)
 
