@@ -22,11 +22,14 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
 from PIL import Image
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.crawl import build
+from doppel_data.scene import schemas
 from tests.mediawiki.wiki import LocalWiki, available
 
 
@@ -41,6 +44,9 @@ def cli(*args: object, cwd: Path) -> float:
 
 def all_pairs(scene: Path, limit: int) -> None:
     images = pd.read_parquet(scene / "images.parquet")
+    images["license"], images["artist"] = "CC BY-SA 4.0", "A. Photographer"  # split keeps them
+    table = pa.Table.from_pandas(images, schema=schemas.IMAGES, preserve_index=False)
+    pq.write_table(table, scene / "images.parquet")
     ok = images[(images["status"] == "ok") & images["direction"].notna()]
     ok = ok.sort_values("image_id").reset_index(drop=True)
     i, j = np.triu_indices(len(ok), 1)
@@ -63,7 +69,9 @@ def all_pairs(scene: Path, limit: int) -> None:
             "label": same.astype("int8"),
         }
     )
-    pairs.sort_values(["image_a", "image_b"]).to_parquet(scene / "pairs.parquet", index=False)
+    pairs = pairs.sort_values(["image_a", "image_b"])
+    table = pa.Table.from_pandas(pairs, schema=schemas.PAIRS, preserve_index=False)
+    pq.write_table(table, scene / "pairs.parquet")
 
 
 def reupload(wiki: LocalWiki, work: Path, n: int) -> None:

@@ -135,7 +135,11 @@ def test_hydrate_rebuilds_the_release(hall: LocalWiki, release: Path, tmp_path: 
     assert report["api_requests"] <= 25 * len(photos) / 1000 + 2  # one batch, one history
     thumbs = [r["uri"] for r in hall.requests_seen() if "/thumb/" in r["uri"]]
     assert len(thumbs) == len(set(thumbs)) == len(photos)
-    for args in (("validate", out), ("export", out, "--out", tmp_path / "export")):
+    for args in (
+        ("validate", out),
+        ("export", out, "--out", tmp_path / "export"),
+        ("report", out, "--out", tmp_path / "report"),
+    ):
         proc = cli(*args)
         assert proc.returncode == 0, (args, proc.stderr[-2000:])
 
@@ -189,3 +193,24 @@ def test_a_deleted_photo_is_missing_and_its_pairs_can_be_dropped(
     card = json.loads((out / "card.json").read_text())
     assert card["hydration"]["dropped"]["photos"] == [path]
     assert card["hydration"]["dropped"]["pairs"]["test"] == len(problem["pairs"]["test"]) > 0
+
+
+def test_local_photos_and_mirrors_hydrate_from_your_copies(
+    split_dataset: Path, tmp_path: Path
+) -> None:
+    """Synth photos (a local source) found by sha1 under --local; mirrors made again."""
+    release = tmp_path / "release"
+    proc = cli("export", split_dataset / "manifest", "--format", "ids", "--out", release)
+    assert proc.returncode == 0, proc.stderr
+    photos = pd.read_parquet(release / "images.parquet")
+    assert (photos["source"] == "mirror").sum() > 0
+    out = tmp_path / "hydrated"
+    proc = cli("hydrate", release, "--out", out)  # no Commons photo: no wiki asked
+    assert proc.returncode == 1 and "missing" in proc.stderr  # where are your copies?
+    proc = cli("hydrate", release, "--out", out, "--local", split_dataset / "scenes")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    for s in SETS:
+        assert _manifest(out, s).equals(_manifest(split_dataset / "manifest", s)), s
+    for row in photos.itertuples():
+        assert (dhash(out / "data" / row.path) ^ int(row.dhash, 16)).bit_count() <= 6
+    assert cli("validate", out).returncode == 0

@@ -81,7 +81,10 @@ def _politeness(config: HydrateConfig) -> Politeness:
     )
 
 
-def _check(config: HydrateConfig) -> None:
+def _check(config: HydrateConfig, photos: pd.DataFrame) -> None:
+    """The crawl's manners, where the release has Commons photos to ask the wiki for."""
+    if not (photos["source"] == "commons").any():
+        return
     if is_wikimedia(config.api_url) and config.downloads > 2:
         raise UsageError("--downloads must be 1 or 2 on Wikimedia hosts (their policy)")
     require_contact(config.api_url, config.contact)
@@ -89,8 +92,8 @@ def _check(config: HydrateConfig) -> None:
 
 def run(config: HydrateConfig, out: Path) -> Path:
     """Fetch, check and lay out every photo of the release; returns ``out``."""
-    _check(config)
     photos, sets, card = _release(config.release)
+    _check(config, photos)
     threshold = int(card.get("parameters", {}).get("phash_threshold", DEFAULT_THRESHOLD))
     out.mkdir(parents=True, exist_ok=True)
     results: dict[str, dict[str, Any]] = {}
@@ -397,7 +400,8 @@ def _scene_tables(release: Path, out: Path, photos: pd.DataFrame, bad: set[str])
     photos and credits: what credits, export and report read of a scene."""
     credits = pd.read_csv(release / "credits.csv", keep_default_na=False).set_index("path")
     rows: dict[tuple[str, str, bool], list[dict[str, Any]]] = {}
-    for p in photos.to_dict("records"):
+    for record in photos.to_dict("records"):
+        p = {k: None if not isinstance(v, str) and pd.isna(v) else v for k, v in record.items()}
         if p["path"] in bad:
             continue
         root, scene, local = parse_manifest_path(p["path"])
@@ -406,7 +410,7 @@ def _scene_tables(release: Path, out: Path, photos: pd.DataFrame, bad: set[str])
         row.update(
             scene=scene,
             image_id=p["image_id"],
-            page_id=p["page_id"] if pd.notna(p["page_id"]) else None,
+            page_id=p["page_id"],
             title=p["title"],
             sha1=p["sha1"],
             width=p["width"],
