@@ -401,10 +401,12 @@ def _scene_tables(release: Path, out: Path, photos: pd.DataFrame, bad: set[str])
     credits = pd.read_csv(release / "credits.csv", keep_default_na=False).set_index("path")
     rows: dict[tuple[str, str, bool], list[dict[str, Any]]] = {}
     for record in photos.to_dict("records"):
-        p = {k: None if not isinstance(v, str) and pd.isna(v) else v for k, v in record.items()}
+        p: dict[str, Any] = {
+            k: None if not isinstance(v, str) and pd.isna(v) else v for k, v in record.items()
+        }
         if p["path"] in bad:
             continue
-        root, scene, local = parse_manifest_path(p["path"])
+        root, scene, local = parse_manifest_path(str(p["path"]))
         credit = credits.loc[p["path"]] if p["path"] in credits.index else {}
         row: dict[str, Any] = {name: None for name in schemas.IMAGES.names}
         row.update(
