@@ -225,6 +225,7 @@ def test_an_imported_scene_goes_through_the_pipeline(
         ("validate", "--export", "export"),
         ("report", "manifest", "--out", "report"),
         ("matches", "manifest", "--matcher", "colmap", "--cache", "cache"),
+        ("export", "manifest", "--format", "ids", "--out", "ids"),
     ]
     for args in steps:
         proc = cli(*args, cwd=root)
@@ -234,6 +235,15 @@ def test_an_imported_scene_goes_through_the_pipeline(
     assert (train["scene"] == "basilica").sum() > 0
     assert ((flip["scene"] == "basilica") & (flip["source"] == "flip")).sum() > 0
     assert (root / "report" / "index.html").is_file()
+    # an ids release names the imported photos by their bucket address: hydrate fetches them
+    photos = pd.read_parquet(root / "ids" / "images.parquet")
+    imported = photos[photos["source"] == "megascenes"]
+    assert len(imported) > 0 and imported["url"].str.startswith(server.url).all()
+    before = len(server.log)
+    proc = cli("hydrate", "ids", "--out", "hydrated", "--local", "scenes", cwd=root)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert len([p for p, *_ in server.log[before:] if "/pictures/" in p]) == len(imported)
+    assert pq.read_table(root / "hydrated" / "train.parquet").num_rows == len(train)
     # the colmap matcher reads natural pairs from the published database, flips from flip's
     index = pd.read_parquet(root / "manifest" / "matches_colmap.parquet")
     for set_name, rows in (("train", train), ("train_flip", flip)):

@@ -24,6 +24,7 @@ from doppel_data.errors import UsageError
 from doppel_data.images.hashes import dhash
 from doppel_data.progress import progress_bar
 from doppel_data.publish.licenses import source_of
+from doppel_data.scene import markers
 from doppel_data.scene.files import read_columns, write_bytes_atomic, write_table
 from doppel_data.scene.folder import is_flip, manifest_path, parse_manifest_path, source_id
 from doppel_data.stages.export import credits
@@ -47,7 +48,7 @@ SCHEMA = pa.schema(
         ("width", pa.int64()),  # the thumbnail width used (Commons)
         ("height", pa.int64()),
         ("dhash", pa.string()),  # 16 hex digits of the photo as it was built
-        ("url", pa.string()),  # a MegaScenes photo's bucket address
+        ("url", pa.string()),  # a MegaScenes photo's address: a URL, or its key in the bucket
         ("description_url", pa.string()),
     ]
 )
@@ -77,8 +78,11 @@ def _scene_images(folder: Path) -> pd.DataFrame:
     return frame.drop_duplicates("image_id").set_index("image_id")
 
 
-def _row(path: str, image_id: str, file: Path, known: pd.DataFrame) -> dict[str, Any]:
-    """What the release says of one photo."""
+def _row(
+    path: str, image_id: str, file: Path, known: pd.DataFrame, imported: bool = False
+) -> dict[str, Any]:
+    """What the release says of one photo (``imported``: of a MegaScenes scene, whose copy
+    comes from the bucket, not from Commons)."""
     from PIL import Image
 
     data = file.read_bytes()
@@ -86,7 +90,7 @@ def _row(path: str, image_id: str, file: Path, known: pd.DataFrame) -> dict[str,
         width, height = im.size
     own = known.loc[image_id] if image_id in known.index else pd.Series(dtype=object)
     flipped = is_flip(image_id)
-    source = "mirror" if flipped else source_of(image_id)
+    source = "mirror" if flipped else "megascenes" if imported else source_of(image_id)
 
     def value(name: str) -> Any:
         v = own.get(name)
@@ -117,19 +121,22 @@ class Photos:
     def __init__(self, data: Path) -> None:
         self.data = data
         self.rows: dict[str, dict[str, Any]] = {}
-        self._scenes: dict[tuple[str, str], pd.DataFrame] = {}
+        self._scenes: dict[tuple[str, str], tuple[pd.DataFrame, bool]] = {}
 
-    def _known(self, root: str, scene: str) -> pd.DataFrame:
+    def _known(self, root: str, scene: str) -> tuple[pd.DataFrame, bool]:
+        """The scene's images, and whether it was imported from MegaScenes."""
         if (root, scene) not in self._scenes:
-            self._scenes[(root, scene)] = _scene_images(self.data / root / scene)
+            folder = self.data / root / scene
+            imported = markers.read(folder, "megascenes") is not None
+            self._scenes[(root, scene)] = (_scene_images(folder), imported)
         return self._scenes[(root, scene)]
 
     def add(self, path: str, image_id: str) -> None:
         if path in self.rows:
             return
         root, scene, _ = parse_manifest_path(path)
-        known = self._known(root, scene)
-        self.rows[path] = _row(path, image_id, self.data / path, known)
+        known, imported = self._known(root, scene)
+        self.rows[path] = _row(path, image_id, self.data / path, known, imported)
         if is_flip(image_id):
             original = source_id(image_id)
             local = known.loc[original, "local_path"] if original in known.index else None

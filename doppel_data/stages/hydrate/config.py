@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from doppel_data.bucket.layout import HTTPS_ROOT
 from doppel_data.config import option
 from doppel_data.scene.paths import http_url
 from doppel_data.web.names import COMMONS_API
@@ -27,6 +28,12 @@ class HydrateConfig:
     )
     megadepth: Path | None = option(
         None, help="Folder holding your MegaDepth photos (found by sha1)."
+    )
+    megascenes: str = option(
+        HTTPS_ROOT,
+        help="The MegaScenes bucket for photos the release names by key: its HTTPS address "
+        "or a local mirror.",
+        key=False,
     )
     drop_missing: bool = option(
         False,

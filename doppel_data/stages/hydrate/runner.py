@@ -25,6 +25,7 @@ import shutil
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
+from urllib.parse import quote
 
 import pandas as pd
 import pyarrow as pa
@@ -240,11 +241,19 @@ def _megascenes(
     threshold: int,
     client: PoliteClient | None,
 ) -> dict[str, Any]:
-    from urllib.parse import urlsplit
-
+    """A MegaScenes photo from its URL, or its key under ``--megascenes`` (a URL or a
+    mirror folder)."""
     url = str(row["url"])
     if not url.startswith(("http://", "https://")):
-        return {"status": "missing", "reason": f"{url}: not a bucket address to fetch"}
+        base = config.megascenes
+        if not base.startswith(("http://", "https://")):
+            source = Path(base) / url
+            if not source.is_file():
+                return {"status": "missing", "reason": f"{url}: not in the mirror {base}"}
+            data = source.read_bytes()
+            refused = _place(out, row["path"], data, row["dhash"], threshold)
+            return {"status": "refused", "reason": refused} if refused else {"status": "fetched"}
+        url = base.rstrip("/") + "/" + quote(url, safe="/")
     client = client or PoliteClient(_politeness(config), allowed_hosts=set())
     client.allow_host(url)
     try:
@@ -252,10 +261,7 @@ def _megascenes(
     except RemoteError as e:
         return {"status": "missing", "reason": str(e)}
     if resp.status_code != 200:
-        return {
-            "status": "missing",
-            "reason": f"HTTP {resp.status_code} from {urlsplit(url).netloc}",
-        }
+        return {"status": "missing", "reason": f"HTTP {resp.status_code} for {url}"}
     refused = _place(out, row["path"], resp.content, row["dhash"], threshold)
     return {"status": "refused", "reason": refused} if refused else {"status": "fetched"}
 
