@@ -146,6 +146,13 @@ def main() -> None:
             f"ids release: {pairs:,} pairs, {photos:,} photos, {release / 1e6:.2f} MB "
             f"({release / pairs:.1f} bytes a pair), exported in {t_export:.1f} s"
         )
+        per_photo = sum(
+            (root / "release" / f).stat().st_size
+            for f in ("images.parquet", "credits.csv", "CREDITS.md")
+        )
+        print(
+            f"per photo: {per_photo / photos:.0f} bytes (images.parquet, credits.csv, CREDITS.md)"
+        )
         per = 1000 * report["api_requests"] / photos
         print(
             f"hydrate: {report['counts']}, {report['api_requests']} API requests "
