@@ -1,7 +1,7 @@
 """``doppel-data hydrate RELEASE --out DIR``: an ids release (export --format ids) made whole.
 
 Every photo is fetched at the version the release names and checked before it is kept:
-Commons photos by title (:mod:`.commons`: the current version when its sha1 is the
+Commons photos by title (:mod:`.lookup`: the current version when its sha1 is the
 recorded one, else the older version with that sha1), at the recorded thumbnail width, the
 thumbnail's dHash within the release's threshold of the recorded one (thumbnails are
 re-rendered: their bytes may differ); MegaScenes photos from their bucket address; local and
@@ -39,7 +39,7 @@ from doppel_data.publish.manifest import SETS
 from doppel_data.scene import schemas
 from doppel_data.scene.files import read_table, write_json, write_table
 from doppel_data.scene.folder import parse_manifest_path
-from doppel_data.stages.hydrate import commons
+from doppel_data.stages.hydrate import lookup
 from doppel_data.stages.hydrate.config import HydrateConfig
 from doppel_data.version import __version__
 from doppel_data.web.api import MediaWikiAPI, connect
@@ -152,7 +152,7 @@ def _commons(
 ) -> dict[str, dict[str, Any]]:
     todo = rows[[not _have(out, p) for p in rows["path"]]]
     results = {p: {"status": "fetched", "resumed": True} for p in rows["path"] if _have(out, p)}
-    found = commons.locate(api, todo.to_dict("records"), out / ".state" / "hydrate")
+    found = lookup.locate(api, todo.to_dict("records"), out / ".state" / "hydrate")
     for f in found.values():
         if f.url:
             api.client.allow_host(f.url)
@@ -170,7 +170,7 @@ def _commons(
 
 
 def _fetch_commons(
-    client: PoliteClient, row: dict[str, Any], found: commons.Found, out: Path, threshold: int
+    client: PoliteClient, row: dict[str, Any], found: lookup.Found, out: Path, threshold: int
 ) -> tuple[str, dict[str, Any]]:
     if found.url is None:
         return row["path"], {"status": "missing", "reason": found.reason}

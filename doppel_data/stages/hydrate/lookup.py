@@ -4,8 +4,8 @@ by title in batches, or why there is none.
 One ``imageinfo`` request answers 50 titles at one thumbnail width (the crawl's batch: at most
 25 requests per 1,000 files). A file whose current version has another sha1 was re-uploaded
 since the release: its history gives the older version with the recorded sha1, asked for 50
-re-uploaded titles a request too. Answers are kept in the output's state folder, so a resumed run asks again
-only what it never got an answer to.
+re-uploaded titles a request too. Answers are kept in the output's state folder, so a resumed
+run asks again only what it never got an answer to.
 """
 
 from __future__ import annotations
