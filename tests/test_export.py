@@ -69,6 +69,10 @@ def test_croissant_validates_and_yields_every_manifest_row(
             exported = pd.read_parquet(tables / "test.parquet")["file_a"]
             assert set(exported) <= paths and len(photos) == len(paths)
             assert photos[0]["images/image"].size[0] > 0  # decoded by mlcroissant
+        if (folder / "data").is_dir() and folder != manifest:  # hf: the photos in the shards
+            pairs = list(dataset.records(record_set="photos"))
+            assert len(pairs) == sum(rows(tables, s) for s in SETS)
+            assert pairs[0]["photos/img_a"].size[0] > 0 and pairs[0]["photos/img_b"].size[0] > 0
         for f in meta["distribution"]:  # the sha256 it states is the file's
             if f["@type"] == "cr:FileSet":
                 continue

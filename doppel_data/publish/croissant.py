@@ -156,6 +156,35 @@ def _image_records() -> dict[str, Any]:
     }
 
 
+def _shard_records() -> dict[str, Any]:
+    """One record per pair of the shards: its id and both photos (their ``bytes``)."""
+
+    def field(name: str, what: str, data_type: str, bytes_of: bool) -> dict[str, Any]:
+        source: dict[str, Any] = {"fileSet": {"@id": "shards"}, "extract": {"column": name}}
+        if bytes_of:
+            source["transform"] = {"jsonPath": "bytes"}
+        return {
+            "@type": "cr:Field",
+            "@id": f"photos/{name}",
+            "name": name,
+            "description": what,
+            "dataType": data_type,
+            "source": source,
+        }
+
+    return {
+        "@type": "cr:RecordSet",
+        "@id": "photos",
+        "name": "photos",
+        "description": "The pairs of the shards with both photos; pair_id joins the sets.",
+        "field": [
+            field("pair_id", "The pair's id, as in the sets.", "sc:Text", False),
+            field("img_a", "The first photo.", "sc:ImageObject", True),
+            field("img_b", "The second photo.", "sc:ImageObject", True),
+        ],
+    }
+
+
 def describe(
     folder: Path,
     sets: Mapping[str, str],
@@ -167,11 +196,13 @@ def describe(
     version: str,
     extra_files: Iterable[str] = (),
     images: str | None = None,
+    shards: str | None = None,
 ) -> dict[str, Any]:
     """The metadata of ``folder``: ``sets`` maps each set to its parquet file (relative);
     ``images``, a folder of the image files, adds them as a FileSet and a record set
     ``images`` (``images/path``, ``images/image``), whose paths are the sets' ``file_a`` and
-    ``file_b``."""
+    ``file_b``; ``shards``, a glob of parquet shards with the photos embedded (hf), adds them
+    and a record set ``photos`` (``photos/pair_id``, ``photos/img_a``, ``photos/img_b``)."""
     distribution, record_sets = [], []
     for rel in [*sets.values(), *extra_files]:
         fmt = "application/x-parquet" if rel.endswith(".parquet") else "text/csv"
@@ -199,6 +230,18 @@ def describe(
             }
         )
         record_sets.append(_image_records())
+    if shards is not None:
+        distribution.append(
+            {
+                "@type": "cr:FileSet",
+                "@id": "shards",
+                "name": "shards",
+                "description": "Every pair with both photos embedded.",
+                "encodingFormat": "application/x-parquet",
+                "includes": shards,
+            }
+        )
+        record_sets.append(_shard_records())
     return {
         "@context": CONTEXT,
         "@type": "sc:Dataset",

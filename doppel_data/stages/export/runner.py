@@ -118,7 +118,8 @@ def _croissant(config: ExportConfig, out: Path, done: Exported) -> None:
         creators=meta.get("creators", []),
         version=__version__,
         extra_files=["credits.csv"],
-        images=official.IMAGES.get(config.format),  # hf embeds them, an ids release has none
+        images=official.IMAGES.get(config.format),  # an ids release has none
+        shards="data/*.parquet" if config.format == "hf" else None,
     )
     croissant.write(out, metadata)
 
