@@ -23,7 +23,7 @@ from doppel_data.bucket.layout import S3_REGION
 from doppel_data.bucket.options import BucketConfig
 from doppel_data.errors import RemoteError, UsageError
 from doppel_data.scene.files import write_bytes_atomic
-from doppel_data.web.http import NotFound, PoliteClient, Politeness
+from doppel_data.web.http import NotFound, PoliteClient, Politeness, politeness_of
 
 log = logging.getLogger(__name__)
 
@@ -46,13 +46,9 @@ class Root(Protocol):
 
 def open_bucket(config: BucketConfig) -> Root:
     """The root of ``--root``, with the politeness the options set."""
-    politeness = Politeness(
-        contact=config.contact,
-        timeout_s=config.timeout,
-        max_retries=config.retries,
-        max_downloads=config.downloads,
-    )
-    return open_root(config.root, politeness, Path(config.cache))  # a TOML value is a str
+    return open_root(
+        config.root, politeness_of(config), Path(config.cache)
+    )  # a TOML value is a str
 
 
 def open_root(spec: str, politeness: Politeness, cache_dir: Path) -> Root:

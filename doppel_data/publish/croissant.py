@@ -259,5 +259,23 @@ def describe(
     }
 
 
+def write_for_manifest(
+    folder: Path, sets: Iterable[str], card: dict[str, Any], version: str
+) -> Path:
+    """croissant.json of a manifest folder whose sets were rewritten (remove, hydrate): the
+    name, creators and licenses its card gives."""
+    publish = card.get("publish", {})
+    metadata = describe(
+        folder,
+        {s: f"{s}.parquet" for s in sets},
+        name=publish.get("name") or folder.resolve().name,
+        description=publish.get("description") or DESCRIPTION,
+        licenses=card.get("licenses", {}).get("images_by_license", {}),
+        creators=publish.get("creators", []),
+        version=version,
+    )
+    return write(folder, metadata)
+
+
 def write(folder: Path, metadata: dict[str, Any]) -> Path:
     return write_json(folder / FILE, metadata)

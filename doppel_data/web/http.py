@@ -72,6 +72,17 @@ class Politeness:
     max_downloads: int = 2
 
 
+def politeness_of(config: Any) -> Politeness:
+    """The politeness of a stage's options: ``contact``, ``timeout``, ``retries`` and
+    ``downloads`` (crawl, hydrate, megascenes share their names)."""
+    return Politeness(
+        contact=config.contact,
+        timeout_s=config.timeout,
+        max_retries=config.retries,
+        max_downloads=config.downloads,
+    )
+
+
 class Gate(Protocol):
     """Politeness permits, keyed by host: one API request at a time and at most
     ``max_downloads`` downloads to a host, and a pause (Retry-After) that holds every request

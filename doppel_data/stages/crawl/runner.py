@@ -30,7 +30,7 @@ from doppel_data.stages.crawl.plan import finish_rows, plan
 from doppel_data.stages.crawl.state import CrawlState
 from doppel_data.stages.crawl.summary import categories_table, print_tree, summarize
 from doppel_data.web.api import MediaWikiAPI, connect
-from doppel_data.web.http import Gate, Politeness, is_wikimedia, require_contact
+from doppel_data.web.http import Gate, is_wikimedia, politeness_of, require_contact
 from doppel_data.web.walk import walk
 
 log = logging.getLogger(__name__)
@@ -71,7 +71,7 @@ def run(config: CrawlConfig, out_dir: Path, *, gate: Gate | None = None) -> Path
     scene = Scene(registry.source_folder(config, out_dir))
     api = connect(
         config.api_url,
-        _politeness(config),
+        politeness_of(config),
         gate=gate,
         user=config.bot_user,
         password=config.bot_password,
@@ -103,15 +103,6 @@ def _with_position(config: CrawlConfig, state: CrawlState) -> CrawlConfig:
         return config
     log.info("the landmark is at %.6f, %.6f ({{Object location}} of %s)", *found, config.category)
     return dataclasses.replace(config, lat=found[0], lon=found[1])
-
-
-def _politeness(config: CrawlConfig) -> Politeness:
-    return Politeness(
-        contact=config.contact,
-        timeout_s=config.timeout,
-        max_retries=config.retries,
-        max_downloads=config.downloads,
-    )
 
 
 def _walk(config: CrawlConfig, api: MediaWikiAPI, overrides: dict[str, str | None]):

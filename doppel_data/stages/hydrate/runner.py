@@ -43,7 +43,12 @@ from doppel_data.stages.hydrate import lookup
 from doppel_data.stages.hydrate.config import HydrateConfig
 from doppel_data.version import __version__
 from doppel_data.web.api import MediaWikiAPI, connect
-from doppel_data.web.http import PoliteClient, Politeness, is_wikimedia, require_contact
+from doppel_data.web.http import (
+    PoliteClient,
+    is_wikimedia,
+    politeness_of,
+    require_contact,
+)
 
 log = logging.getLogger(__name__)
 
@@ -73,15 +78,6 @@ def _release(folder: Path) -> tuple[pd.DataFrame, dict[str, pd.DataFrame], dict[
     return read_table(photos).to_pandas(), sets, card
 
 
-def _politeness(config: HydrateConfig) -> Politeness:
-    return Politeness(
-        contact=config.contact,
-        timeout_s=config.timeout,
-        max_retries=config.retries,
-        max_downloads=config.downloads,
-    )
-
-
 def _check(config: HydrateConfig, photos: pd.DataFrame) -> None:
     """The crawl's manners, where the release has Commons photos to ask the wiki for."""
     if not (photos["source"] == "commons").any():
@@ -101,7 +97,7 @@ def run(config: HydrateConfig, out: Path) -> Path:
     originals = photos[photos["source"] != "mirror"]
     commons_rows = originals[originals["source"] == "commons"]
     if len(commons_rows):
-        api = connect(config.api_url, _politeness(config))
+        api = connect(config.api_url, politeness_of(config))
         results |= _commons(config, api, commons_rows, out, threshold)
         client: PoliteClient | None = api.client
     else:
@@ -254,7 +250,7 @@ def _megascenes(
             refused = _place(out, row["path"], data, row["dhash"], threshold)
             return {"status": "refused", "reason": refused} if refused else {"status": "fetched"}
         url = base.rstrip("/") + "/" + quote(url, safe="/")
-    client = client or PoliteClient(_politeness(config), allowed_hosts=set())
+    client = client or PoliteClient(politeness_of(config), allowed_hosts=set())
     client.allow_host(url)
     try:
         resp = client.get(url)
@@ -381,17 +377,7 @@ def _write(
         "version": __version__,
     }
     write_json(out / "card.json", card)
-    publish = card.get("publish", {})
-    metadata = croissant.describe(
-        out,
-        {s: f"{s}.parquet" for s in sets},
-        name=publish.get("name") or out.resolve().name,
-        description=publish.get("description") or croissant.DESCRIPTION,
-        licenses=card.get("licenses", {}).get("images_by_license", {}),
-        creators=publish.get("creators", []),
-        version=__version__,
-    )
-    croissant.write(out, metadata)
+    croissant.write_for_manifest(out, sets, card, __version__)
     if bad:
         log.warning(
             "dropped %s pairs of %d photos that are not there: %s",

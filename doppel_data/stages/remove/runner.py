@@ -144,14 +144,4 @@ def _record(
         table = pa.Table.from_pandas(df, schema=schemas.MANIFEST, preserve_index=False)
         card.setdefault("counts", {})[name] = set_counts(table)
     write_json(path, card)
-    publish = card.get("publish", {})
-    metadata = croissant.describe(
-        manifest,
-        {s: f"{s}.parquet" for s in sets},
-        name=publish.get("name") or manifest.resolve().name,
-        description=publish.get("description") or croissant.DESCRIPTION,
-        licenses=card.get("licenses", {}).get("images_by_license", {}),
-        creators=publish.get("creators", []),
-        version=__version__,
-    )
-    croissant.write(manifest, metadata)
+    croissant.write_for_manifest(manifest, sets, card, __version__)
