@@ -286,3 +286,16 @@ def test_disk_features_and_the_official_loader_reads_the_export(
             for pts, n in ((kpt0, name0), (kpt1, name1)):
                 w, h = frame_size(*Image.open(out / "images" / images / n).size)
                 assert pts.min() >= 0 and (pts.max(0) <= [w, h]).all()
+
+
+def test_lightglue_matches_exported_as_hloc_files(
+    small: Path, weights: dict[str, Path], tmp_path: Path
+) -> None:
+    from tests.test_hloc import check_hloc_export
+
+    args = ("--weights", weights["official"], "--cache", tmp_path / "c", "--device", "cpu")
+    assert cli("matches", small, "--matcher", "lightglue", *args).returncode == 0
+    out = tmp_path / "hloc"
+    proc = cli("export", small, "--format", "hloc", "--matches", "lightglue", "--out", out)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert check_hloc_export(small, out, "lightglue") == 4

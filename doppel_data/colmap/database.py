@@ -175,6 +175,17 @@ class Database:
         ka, kb = self.keypoints(ia), self.keypoints(ib)
         return ka[matches[:, 0], :2], kb[matches[:, 1], :2]
 
+    def match_indices(self, name_a: str, name_b: str) -> tuple[np.ndarray, np.ndarray] | None:
+        """Every raw match of two images as keypoint index pairs (columns in (a, b) order),
+        and whether geometric verification kept it; None when the pair was never matched."""
+        found = self._pair_matches("matches", name_a, name_b)
+        if found is None:
+            return None
+        ia, ib, raw = found
+        inliers = self._match_rows("two_view_geometries", ia, ib)
+        kept = set(map(tuple, inliers.tolist())) if inliers is not None else set()
+        return raw.astype(np.int64), np.array([tuple(m) in kept for m in raw.tolist()], bool)
+
     def match_points(
         self, name_a: str, name_b: str
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:

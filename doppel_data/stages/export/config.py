@@ -8,7 +8,7 @@ from pathlib import Path
 from doppel_data.config import option
 from doppel_data.publish.matcher_names import MATCHERS
 
-FORMATS = ("doppelgangers", "doppelgangers-plusplus", "hf", "ids")
+FORMATS = ("doppelgangers", "doppelgangers-plusplus", "hf", "ids", "hloc")
 
 
 @dataclass(kw_only=True)
@@ -22,7 +22,8 @@ class ExportConfig:
         help="doppelgangers: the official training code's layout; doppelgangers-plusplus: "
         "the layout Doppelgangers++ reads (ROOT/pairs_metadata, ROOT/doppelgangers/images); "
         "hf: Hugging Face parquet shards with the images embedded; ids: every photo named "
-        "exactly and none shipped, for doppel-data hydrate (docs/publish.md).",
+        "exactly and none shipped, for doppel-data hydrate; hloc: hloc's pairs, features.h5 "
+        "and matches.h5 from --matches (docs/publish.md, docs/matches.md).",
     )
     copy: bool = option(
         False, help="Copy images (and match files) instead of linking them (not for hf)."
@@ -31,7 +32,8 @@ class ExportConfig:
         None,
         choices=tuple(MATCHERS),
         help="Also write loftr_matches/<set folder>/<idx>.npy from the match files that "
-        "`doppel-data matches M --matcher ...` computed (doppelgangers formats).",
+        "`doppel-data matches M --matcher ...` computed (doppelgangers formats); the "
+        "matches hloc's files hold (hloc).",
     )
     shard_mb: int = option(
         500, min=1, help="hf: a parquet shard holds at most about this many MB of images."

@@ -29,7 +29,7 @@ from doppel_data.publish.manifest import SETS, read_sets, require_images
 from doppel_data.scene import checksums, markers, schemas
 from doppel_data.scene.files import write_table
 from doppel_data.scene.folder import MARKERS
-from doppel_data.stages.export import credits, hf, ids, official
+from doppel_data.stages.export import credits, hf, hloc_files, ids, official
 from doppel_data.stages.export.common import Exported
 from doppel_data.stages.export.config import ExportConfig
 from doppel_data.version import __version__
@@ -40,8 +40,10 @@ WRITERS = {
     "doppelgangers-plusplus": official.write,
     "hf": hf.write,
     "ids": ids.write,
+    "hloc": hloc_files.write,
 }
 MANIFEST = "manifest"
+IMAGE_FOLDERS = {**official.IMAGES, "hloc": hloc_files.IMAGES}  # where a format's photos are
 MANIFEST_SCHEMA = pa.schema([*schemas.MANIFEST, ("file_a", pa.string()), ("file_b", pa.string())])
 
 
@@ -118,7 +120,7 @@ def _croissant(config: ExportConfig, out: Path, done: Exported) -> None:
         creators=meta.get("creators", []),
         version=__version__,
         extra_files=["credits.csv"],
-        images=official.IMAGES.get(config.format),  # an ids release has none
+        images=IMAGE_FOLDERS.get(config.format),  # an ids release has none
         shards="data/*.parquet" if config.format == "hf" else None,
     )
     croissant.write(out, metadata)

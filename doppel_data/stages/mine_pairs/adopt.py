@@ -57,6 +57,10 @@ def _check(scene: Scene, images: pd.DataFrame, pairs: pd.DataFrame) -> None:
 def run(config: AdoptConfig, scene: Scene | Path) -> Path:
     """Check, filter and mark the scene; returns ``suspicious.parquet``."""
     scene = Scene.of(scene)
+    if config.from_hloc is not None:
+        from doppel_data.stages.mine_pairs.from_hloc import write_pairs
+
+        write_pairs(scene, config.from_hloc, config.min_inliers)
     for path, what in ((scene.images, "images.parquet"), (scene.pairs, "pairs.parquet")):
         if not path.is_file():
             raise UsageError(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 from doppel_data.colmap.options import ColmapConfig
 from doppel_data.config import option
@@ -56,4 +57,13 @@ class AdoptConfig(FilterConfig):
     source: str = option(
         "external",
         help="Where the pairs came from (say 'hloc superpoint+lightglue'), kept in the marker.",
+    )
+    from_hloc: Path | None = option(
+        None,
+        help="A folder of hloc's files for this scene (a pairs .txt, features and matches "
+        ".h5): each pair is verified here with pycolmap, as mine-pairs verifies, into "
+        "pairs.parquet (docs/matches.md).",
+    )
+    min_inliers: int = option(
+        15, min=1, help="--from-hloc: a pair is verified with at least this many inliers."
     )
