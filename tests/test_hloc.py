@@ -13,9 +13,9 @@ import pandas as pd
 import pytest
 from PIL import Image
 
+from doppel_data.images.frame import frame_size
 from doppel_data.publish.manifest import SETS
 from doppel_data.scene import markers
-from doppel_data.stages.matches.frame import frame_size
 from tests.helpers import cli, refused
 
 pytestmark = pytest.mark.slow

@@ -16,8 +16,8 @@ import pytest
 from PIL import Image
 
 from doppel_data.colmap.database import Database
+from doppel_data.images.frame import frame_size, to_frame
 from doppel_data.scene.folder import parse_manifest_path
-from doppel_data.stages.matches.frame import frame_size, to_frame
 from tests.test_matches import cli, to_compute
 
 pytestmark = [pytest.mark.torch, pytest.mark.xdist_group("lightglue")]

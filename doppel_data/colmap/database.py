@@ -191,14 +191,12 @@ class Database:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """Every raw match of two images: coordinates in each (original pixels) and whether
         geometric verification kept it; None when the pair was never matched."""
-        found = self._pair_matches("matches", name_a, name_b)
+        found = self.match_indices(name_a, name_b)
         if found is None:
             return None
-        ia, ib, raw = found
-        inliers = self._match_rows("two_view_geometries", ia, ib)
-        kept = set(map(tuple, inliers.tolist())) if inliers is not None else set()
-        verified = np.array([tuple(m) in kept for m in raw.tolist()], bool)
-        ka, kb = self.keypoints(ia), self.keypoints(ib)
+        raw, verified = found
+        ids = self.image_ids()
+        ka, kb = self.keypoints(ids[name_a]), self.keypoints(ids[name_b])
         return ka[raw[:, 0], :2], kb[raw[:, 1], :2], verified
 
     def _pair_matches(

@@ -19,10 +19,10 @@ from PIL import Image
 
 from doppel_data.colmap.database import Database
 from doppel_data.config import digest
+from doppel_data.images.frame import to_frame
 from doppel_data.scene.folder import Scene
 from doppel_data.stages.matches.base import scene_file
 from doppel_data.stages.matches.config import MatchesConfig
-from doppel_data.stages.matches.frame import to_frame
 
 VERIFIED, RAW = 1.0, 0.5
 

@@ -22,10 +22,10 @@ from PIL import Image
 from doppel_data.colmap.database import Database
 from doppel_data.config import digest
 from doppel_data.errors import UsageError
+from doppel_data.images.frame import DIVISOR, LONG_EDGE, frame_size, to_frame
 from doppel_data.stages.matches import torch_common as tc
 from doppel_data.stages.matches.base import scene_file
 from doppel_data.stages.matches.config import LIGHTGLUE_HELP, MatchesConfig
-from doppel_data.stages.matches.frame import DIVISOR, LONG_EDGE, frame_size, to_frame
 
 # kornia's presets, less the weights' name (which would make it download them)
 PRESETS = {

@@ -8,10 +8,10 @@ import numpy as np
 import pandas as pd
 
 from doppel_data.config import digest
+from doppel_data.images.frame import DIVISOR, LONG_EDGE, prepare
 from doppel_data.stages.matches import torch_common as tc
 from doppel_data.stages.matches.base import image_path
 from doppel_data.stages.matches.config import WEIGHTS_HELP, MatchesConfig
-from doppel_data.stages.matches.frame import DIVISOR, LONG_EDGE, prepare
 
 
 class LoFTRMatcher:
