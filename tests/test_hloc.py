@@ -46,7 +46,7 @@ def check_hloc_export(manifest: Path, out: Path, matcher: str) -> int:
             rows = pd.read_parquet(manifest / f"{s}.parquet")
             assert len(lines) == len(labels) == len(rows)
             assert (labels["label"].to_numpy() == rows["label"].to_numpy()).all()
-            for k, line in enumerate(lines[:40]):
+            for k, line in enumerate(lines):  # every pair
                 a, b = line.split()
                 m, scores = _pair(mh, a, b)
                 file = index.loc[(index["set"] == s) & (index["row"] == k), "file"].iloc[0]
@@ -78,7 +78,9 @@ def test_export_hloc_with_colmap_matches(split_dir: Path, tmp_path: Path) -> Non
     out = tmp_path / "hloc"
     proc = cli("export", split_dir, "--format", "hloc", "--matches", "colmap", "--out", out)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert check_hloc_export(split_dir, out, "colmap") > 40
+    assert check_hloc_export(split_dir, out, "colmap") == sum(
+        len(pd.read_parquet(split_dir / f"{s}.parquet")) for s in SETS
+    )
     with h5py.File(out / "features.h5", "r") as feats:
         name = (out / "pairs-test.txt").read_text().split()[0]
         group = feats[name]
