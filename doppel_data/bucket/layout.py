@@ -9,6 +9,7 @@ subcategory (when the path carries one) and its file name, whatever the prefix.
 
 from __future__ import annotations
 
+import re
 from pathlib import PurePosixPath
 
 HTTPS_ROOT = "https://megascenes.s3.us-west-2.amazonaws.com/"
@@ -59,6 +60,15 @@ def photo(path: str) -> tuple[str | None, str]:
     if len(parts) >= 4 and parts[-3:-1] == ("0", "pictures"):
         return parts[-4], parts[-1]
     return None, parts[-1] if parts else ""
+
+
+_KEY = re.compile(r"images/\d{3}/\d{3}/.+$")
+
+
+def bucket_key(address: str) -> str:
+    """The key of a bucket file from its address (a URL of any root, or the key itself)."""
+    found = _KEY.search(address)
+    return found.group(0) if found else address
 
 
 def category_key(name: str) -> str:

@@ -108,3 +108,22 @@ def set_counts(table: Any) -> dict[str, Any]:
             r["values"]: r["counts"] for r in sorted(per_scene, key=lambda r: r["values"])
         },
     }
+
+
+def rewrite_sets(folder: Path, sets: dict[str, pd.DataFrame], card: dict[str, Any]) -> None:
+    """The sets of a manifest folder a stage changed after split (remove, hydrate), the card
+    with their counts, and croissant.json over the new files."""
+    import pyarrow as pa
+
+    from doppel_data.publish import croissant
+    from doppel_data.scene.files import write_json, write_table
+    from doppel_data.version import __version__
+
+    for name, df in sets.items():
+        table = pa.Table.from_pandas(
+            df[list(MANIFEST.names)], schema=MANIFEST, preserve_index=False
+        )
+        write_table(table, folder / f"{name}.parquet")
+        card.setdefault("counts", {})[name] = set_counts(table)
+    write_json(folder / "card.json", card)
+    croissant.write_for_manifest(folder, sets, card, __version__)

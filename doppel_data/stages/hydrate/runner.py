@@ -25,17 +25,18 @@ import shutil
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
-from urllib.parse import quote
+from urllib.parse import unquote
 
 import pandas as pd
 import pyarrow as pa
 
 from doppel_data import registry
+from doppel_data.bucket import layout
+from doppel_data.bucket.roots import Root, open_root
 from doppel_data.errors import DoppelError, RemoteError, UsageError
 from doppel_data.images.hashes import dhash
 from doppel_data.progress import progress_bar
-from doppel_data.publish import croissant
-from doppel_data.publish.manifest import SETS
+from doppel_data.publish.manifest import SETS, rewrite_sets
 from doppel_data.scene import schemas
 from doppel_data.scene.files import read_table, write_json, write_table
 from doppel_data.scene.folder import parse_manifest_path
@@ -99,11 +100,10 @@ def run(config: HydrateConfig, out: Path) -> Path:
     if len(commons_rows):
         api = connect(config.api_url, politeness_of(config))
         results |= _commons(config, api, commons_rows, out, threshold)
-        client: PoliteClient | None = api.client
     else:
-        api, client = None, None
+        api = None
     others = originals[originals["source"] != "commons"]
-    results |= _others(config, others, out, threshold, client)
+    results |= _others(config, others, out, threshold)
     results |= _mirrors(photos[photos["source"] == "mirror"], results, out, threshold)
     report = _report(photos, sets, results, api)
     write_json(out / REPORT, report)
@@ -202,11 +202,11 @@ def _others(
     rows: pd.DataFrame,
     out: Path,
     threshold: int,
-    client: PoliteClient | None,
 ) -> dict[str, dict[str, Any]]:
     """Local, synth and MegaDepth photos by sha1 from their folders; MegaScenes ones from
     the bucket."""
     results: dict[str, dict[str, Any]] = {}
+    roots: dict[str, Root] = {}
     local = _by_sha1(config.local) if (rows["source"] != "megadepth").any() else {}
     megadepth = _by_sha1(config.megadepth) if (rows["source"] == "megadepth").any() else {}
     for row in rows.to_dict("records"):
@@ -214,7 +214,7 @@ def _others(
             results[row["path"]] = {"status": "fetched", "resumed": True}
             continue
         if row["source"] == "megascenes" and row.get("url"):
-            results[row["path"]] = _megascenes(config, row, out, threshold, client)
+            results[row["path"]] = _megascenes(config, row, out, threshold, roots)
             continue
         pool = megadepth if row["source"] == "megadepth" else local
         flag = "--megadepth" if row["source"] == "megadepth" else "--local"
@@ -231,34 +231,23 @@ def _others(
 
 
 def _megascenes(
-    config: HydrateConfig,
-    row: dict[str, Any],
-    out: Path,
-    threshold: int,
-    client: PoliteClient | None,
+    config: HydrateConfig, row: dict[str, Any], out: Path, threshold: int, roots: dict[str, Root]
 ) -> dict[str, Any]:
-    """A MegaScenes photo from its URL, or its key under ``--megascenes`` (a URL or a
-    mirror folder)."""
-    url = str(row["url"])
-    if not url.startswith(("http://", "https://")):
-        base = config.megascenes
-        if not base.startswith(("http://", "https://")):
-            source = Path(base) / url
-            if not source.is_file():
-                return {"status": "missing", "reason": f"{url}: not in the mirror {base}"}
-            data = source.read_bytes()
-            refused = _place(out, row["path"], data, row["dhash"], threshold)
-            return {"status": "refused", "reason": refused} if refused else {"status": "fetched"}
-        url = base.rstrip("/") + "/" + quote(url, safe="/")
-    client = client or PoliteClient(politeness_of(config), allowed_hosts=set())
-    client.allow_host(url)
+    """A MegaScenes photo through the bucket's roots (retried and resumed as an import
+    fetches it): from the root its address names, or for a bare key from ``--megascenes``."""
+    address = unquote(str(row["url"]))
+    key = layout.bucket_key(address)
+    base = address[: len(address) - len(key)] if address != key else config.megascenes
+    state = out / ".state" / "hydrate"
+    tmp = state / "pictures" / f"{hashlib.sha1(key.encode()).hexdigest()[:20]}{Path(key).suffix}"
     try:
-        resp = client.get(url)
-    except RemoteError as e:
+        if base not in roots:
+            roots[base] = open_root(base, politeness_of(config), state / "bucket")
+        roots[base].fetch(key, tmp)
+    except DoppelError as e:  # not in the bucket, a root that is not there, a failing server
         return {"status": "missing", "reason": str(e)}
-    if resp.status_code != 200:
-        return {"status": "missing", "reason": f"HTTP {resp.status_code} for {url}"}
-    refused = _place(out, row["path"], resp.content, row["dhash"], threshold)
+    refused = _place(out, row["path"], tmp.read_bytes(), row["dhash"], threshold)
+    tmp.unlink()
     return {"status": "refused", "reason": refused} if refused else {"status": "fetched"}
 
 
@@ -358,14 +347,11 @@ def _write(
     """The manifest folder: sets (without the pairs of ``bad`` photos), scenes' images
     tables from the credits, the card with the hydration and what was dropped, Croissant."""
     dropped: dict[str, int] = {}
+    kept: dict[str, pd.DataFrame] = {}
     for name, df in sets.items():
         gone = df["path_a"].isin(bad) | df["path_b"].isin(bad)
         dropped[name] = int(gone.sum())
-        kept = df[~gone][list(schemas.MANIFEST.names)]
-        write_table(
-            pa.Table.from_pandas(kept, schema=schemas.MANIFEST, preserve_index=False),
-            out / f"{name}.parquet",
-        )
+        kept[name] = df[~gone]
     _scene_tables(config.release, out, photos, bad)
     card = dict(card)
     card["hydration"] = {
@@ -376,8 +362,7 @@ def _write(
         "dropped": {"photos": sorted(bad), "pairs": dropped} if bad else None,
         "version": __version__,
     }
-    write_json(out / "card.json", card)
-    croissant.write_for_manifest(out, sets, card, __version__)
+    rewrite_sets(out, kept, card)  # the card's counts are of what is there
     if bad:
         log.warning(
             "dropped %s pairs of %d photos that are not there: %s",

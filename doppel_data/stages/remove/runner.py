@@ -17,14 +17,12 @@ from pathlib import Path
 from typing import Any
 
 import pandas as pd
-import pyarrow as pa
 
 from doppel_data import registry
 from doppel_data.errors import UsageError
-from doppel_data.publish import croissant
-from doppel_data.publish.manifest import TEST, read_sets, set_counts
-from doppel_data.scene import locks, schemas
-from doppel_data.scene.files import read_columns, write_json, write_table
+from doppel_data.publish.manifest import TEST, read_sets, rewrite_sets
+from doppel_data.scene import locks
+from doppel_data.scene.files import read_columns
 from doppel_data.scene.folder import parse_manifest_path, source_id
 from doppel_data.stages.remove.config import RemoveConfig
 from doppel_data.version import __version__
@@ -100,8 +98,6 @@ def run(config: RemoveConfig) -> Path:
             if name == TEST:
                 kept, balancing[name] = _balanced(kept)
             sets[name] = kept
-            table = pa.Table.from_pandas(kept, schema=schemas.MANIFEST, preserve_index=False)
-            write_table(table, manifest / f"{name}.parquet")
         requested = {ln.split("#", 1)[0].strip() for ln in config.titles.read_text().splitlines()}
         _record(manifest, config, removed, requested - {""}, pairs, balancing, sets)
     total = sum(pairs.values()) + sum(balancing.values())
@@ -126,7 +122,7 @@ def _record(
     balancing: dict[str, int],
     sets: dict[str, pd.DataFrame],
 ) -> None:
-    """card.json's record of the removal, its counts, and croissant.json over the new sets."""
+    """The new sets, with card.json's record of the removal (and croissant.json)."""
     path = manifest / "card.json"
     card: dict[str, Any] = json.loads(path.read_text())
     entry = {
@@ -140,8 +136,4 @@ def _record(
     }
     card.setdefault("removals", []).append(entry)
     card["removed_images"] = sorted(set(card.get("removed_images", [])) | removed)
-    for name, df in sets.items():
-        table = pa.Table.from_pandas(df, schema=schemas.MANIFEST, preserve_index=False)
-        card.setdefault("counts", {})[name] = set_counts(table)
-    write_json(path, card)
-    croissant.write_for_manifest(manifest, sets, card, __version__)
+    rewrite_sets(manifest, sets, card)
