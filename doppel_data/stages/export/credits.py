@@ -32,10 +32,18 @@ COLUMNS = (
 _WANTED = ("image_id", "title", "description_url", "license", "license_url", "artist", "sha1")
 
 
-def _table(path: Path) -> pd.DataFrame:
-    if not path.is_file():
-        return pd.DataFrame(columns=list(_WANTED)).set_index("image_id")
-    return read_columns(path, list(_WANTED)).drop_duplicates("image_id").set_index("image_id")
+def scene_images(folder: Path, columns: tuple[str, ...]) -> pd.DataFrame:
+    """Those columns of a scene's images and mirrors (the ones a file has: older files lack
+    the newer columns), by image id; the credits and the ids release read them."""
+    import pyarrow.parquet as pq
+
+    tables = []
+    for path in (folder / "images.parquet", folder / "flip" / "images.parquet"):
+        if path.is_file():
+            have = set(pq.read_schema(path).names)
+            tables.append(read_columns(path, [c for c in columns if c in have]))
+    frame = pd.concat(tables) if tables else pd.DataFrame(columns=list(columns))
+    return frame.drop_duplicates("image_id").set_index("image_id")
 
 
 class Catalog:
@@ -48,10 +56,7 @@ class Catalog:
     def _scene(self, root: str, scene: str) -> pd.DataFrame:
         key = (root, scene)
         if key not in self._scenes:
-            folder = self.data_root / root / scene
-            self._scenes[key] = pd.concat(
-                [_table(folder / "images.parquet"), _table(folder / "flip" / "images.parquet")]
-            )
+            self._scenes[key] = scene_images(self.data_root / root / scene, _WANTED)
         return self._scenes[key]
 
     def row(self, export_path: str, manifest_path: str, image_id: str) -> dict[str, object]:

@@ -25,7 +25,7 @@ from doppel_data.images.hashes import dhash
 from doppel_data.progress import progress_bar
 from doppel_data.publish.licenses import source_of
 from doppel_data.scene import markers
-from doppel_data.scene.files import read_columns, write_bytes_atomic, write_table
+from doppel_data.scene.files import write_bytes_atomic, write_table
 from doppel_data.scene.folder import is_flip, manifest_path, parse_manifest_path, source_id
 from doppel_data.stages.export import credits
 from doppel_data.stages.export.common import Exported
@@ -52,7 +52,7 @@ SCHEMA = pa.schema(
         ("description_url", pa.string()),
     ]
 )
-COLUMNS = [
+COLUMNS = (
     "image_id",
     "local_path",
     "title",
@@ -61,21 +61,8 @@ COLUMNS = [
     "sha1",
     "url",
     "description_url",
-]
+)
 ASSETS = Path(__file__).parent / "assets"
-
-
-def _scene_images(folder: Path) -> pd.DataFrame:
-    """The identity columns of a scene's images and mirrors, by image id."""
-    import pyarrow.parquet as pq
-
-    tables = []
-    for path in (folder / "images.parquet", folder / "flip" / "images.parquet"):
-        if path.is_file():
-            have = set(pq.read_schema(path).names)  # older files have no timestamp
-            tables.append(read_columns(path, [c for c in COLUMNS if c in have]))
-    frame = pd.concat(tables) if tables else pd.DataFrame(columns=COLUMNS)
-    return frame.drop_duplicates("image_id").set_index("image_id")
 
 
 def _row(
@@ -128,7 +115,7 @@ class Photos:
         if (root, scene) not in self._scenes:
             folder = self.data / root / scene
             imported = markers.read(folder, "megascenes") is not None
-            self._scenes[(root, scene)] = (_scene_images(folder), imported)
+            self._scenes[(root, scene)] = (credits.scene_images(folder, COLUMNS), imported)
         return self._scenes[(root, scene)]
 
     def add(self, path: str, image_id: str) -> None:
