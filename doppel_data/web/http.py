@@ -23,7 +23,7 @@ from collections.abc import Callable, Iterator
 from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, TypeVar
 from urllib.parse import urljoin, urlsplit
 
 import requests
@@ -259,32 +259,48 @@ class PoliteClient:
     ) -> requests.Response:
         """A request with retries; returns the last response (maybe 4xx), body fully read.
         Retry-After on 429, 503 and database lag (maxlag) pauses every request to the host."""
-        last = "no attempt"
+
+        def once() -> requests.Response | Again:
+            resp = self._following(method, url, params, data, headers)
+            if "X-Database-Lag" in resp.headers:
+                return Again("maxlag", pause=True, retry_after=resp.headers.get("Retry-After"))
+            return _again(resp.status_code, resp.headers.get("Retry-After")) or resp
+
+        return self._retrying(url, once)
+
+    def _retrying(
+        self, url: str, once: Callable[[], T | Again], *, refused_is_usage: bool = False
+    ) -> T:
+        """``once`` until it gives a result: every failure waited out as the policy says (a
+        backoff, or a pause of every request to the host for Retry-After), at most
+        ``max_retries`` times. With ``refused_is_usage``, a host that refused every connection
+        is bad input (exit 2), not a failing server."""
+        last = Again("no attempt")
         for attempt in range(self.politeness.max_retries + 1):
             self._wait_pause(url)
             try:
-                resp = self._following(method, url, params, data, headers)
+                got = once()
             except TransientError as e:
-                last = str(e)
+                got = Again(str(e), refused="refused" in str(e).lower())
+            if not isinstance(got, Again):
+                return got
+            last = got
+            if got.pause:
+                wait = parse_retry_after(got.retry_after, default=5.0)
+                self.pause(
+                    wait * self.scale, f"{got.why} with Retry-After {wait:g} s from {url}", url
+                )
+            else:
                 wait = self._backoff(attempt)
-                log.info("retrying %s in %.1f s (%s)", url, wait, last)
+                log.info("retrying %s in %.1f s (%s)", url, wait, got.why)
                 self._sleep(wait)
-                continue
-            lagged = "X-Database-Lag" in resp.headers
-            if resp.status_code in (429, 503) or lagged:
-                wait = parse_retry_after(resp.headers.get("Retry-After"), default=5.0)
-                last = "maxlag" if lagged else f"HTTP {resp.status_code}"
-                self.pause(wait * self.scale, f"{last} with Retry-After {wait:g} s from {url}", url)
-                continue
-            if resp.status_code >= 500:
-                last = f"HTTP {resp.status_code}"
-                self._sleep(self._backoff(attempt))
-                continue
-            return resp
-        if last == "maxlag":
+        if last.why == "maxlag":
             raise RemoteError(f"{url} stayed lagged (maxlag) after every retry; try later")
+        if last.refused and refused_is_usage:
+            where = f"{urlsplit(url).scheme}://{urlsplit(url).netloc}/"
+            raise UsageError(f"nothing answers at {where} (connection refused); check the address")
         raise RemoteError(
-            f"{url} still failing after {self.politeness.max_retries} retries ({last}); "
+            f"{url} still failing after {self.politeness.max_retries} retries ({last.why}); "
             "the server may be down or rate-limiting, try again later"
         )
 
@@ -333,38 +349,17 @@ class PoliteClient:
         Last-Modified), a 304 keeps that copy. The same retries, pauses and permits as
         :meth:`request`; a missing file (404, 403) raises :class:`NotFound`."""
         partial = dest.with_name(dest.name + ".partial")
-        last, refused = "no attempt", False
-        for attempt in range(self.politeness.max_retries + 1):
-            self._wait_pause(url)
-            try:
-                with self.download_permit(url):
-                    saved = self._stream(url, dest, partial, validators)
-            except TransientError as e:
-                refused = "refused" in str(e).lower()
-                last = "connection refused" if refused else str(e)
-                self._sleep(self._backoff(attempt))
-                continue
-            if isinstance(saved, Saved):
-                return saved
-            status, retry_after = saved
-            last, refused = f"HTTP {status}", False
-            if status in (429, 503):
-                wait = parse_retry_after(retry_after, default=5.0)
-                self.pause(wait * self.scale, f"{last} with Retry-After {wait:g} s from {url}", url)
-            else:
-                self._sleep(self._backoff(attempt))
-        if refused:
-            where = f"{urlsplit(url).scheme}://{urlsplit(url).netloc}/"
-            raise UsageError(f"nothing answers at {where} ({last}); check the address")
-        raise RemoteError(
-            f"{url} still failing after {self.politeness.max_retries} retries ({last}); "
-            "the server may be down or rate-limiting, try again later"
-        )
+
+        def once() -> Saved | Again:
+            with self.download_permit(url):
+                return self._stream(url, dest, partial, validators)
+
+        return self._retrying(url, once, refused_is_usage=True)
 
     def _stream(
         self, url: str, dest: Path, partial: Path, validators: dict[str, str] | None
-    ) -> Saved | tuple[int, str | None]:
-        """One attempt: the saved file, or the status worth another try."""
+    ) -> Saved | Again:
+        """One attempt: the saved file, or why another is worth it."""
         have = partial.stat().st_size if partial.exists() else 0
         headers: dict[str, str] = {}
         if have:
@@ -387,11 +382,12 @@ class PoliteClient:
                     return Saved(dest, 0, dict(validators or {}), fetched=False)
                 if resp.status_code == 416 and have:  # the partial file is stale: start again
                     partial.unlink()
-                    return 416, None
+                    return Again("HTTP 416")
                 if resp.status_code in (403, 404, 410):
                     raise NotFound(f"{url}: HTTP {resp.status_code}, no such file")
-                if resp.status_code in (429, 503) or resp.status_code >= 500:
-                    return resp.status_code, resp.headers.get("Retry-After")
+                again = _again(resp.status_code, resp.headers.get("Retry-After"))
+                if again is not None:
+                    return again
                 if resp.status_code not in (200, 206):
                     raise RemoteError(f"{url}: unexpected HTTP {resp.status_code}")
                 written = _write_body(resp, partial, append=resp.status_code == 206)
@@ -415,6 +411,29 @@ class PoliteClient:
             raise RemoteError(f"refusing redirect from {source} to another scheme: {target}")
         if (dst.hostname or "").lower() not in self.allowed_hosts:
             raise RemoteError(f"refusing redirect from {source} to an unknown host: {target}")
+
+
+T = TypeVar("T")
+
+
+@dataclass(frozen=True)
+class Again:
+    """Why an attempt is worth another: a pause for the host (429, 503, maxlag: Retry-After)
+    or a backoff (5xx, a dropped connection)."""
+
+    why: str
+    pause: bool = False
+    retry_after: str | None = None
+    refused: bool = False  # the connection was refused
+
+
+def _again(status: int, retry_after: str | None) -> Again | None:
+    """The retry a response status asks for, or None for a final answer."""
+    if status in (429, 503):
+        return Again(f"HTTP {status}", pause=True, retry_after=retry_after)
+    if status >= 500:
+        return Again(f"HTTP {status}")
+    return None
 
 
 class NotFound(UsageError):
