@@ -9,12 +9,13 @@ from doppel_data.config import option
 from doppel_data.labels.geo import GeoConfig
 from doppel_data.scene.paths import http_url
 from doppel_data.web.names import COMMONS_API, slug
+from doppel_data.web.options import Manners
 
 THUMB_STEPS = (250, 330, 500, 960, 1280, 1920, 3840)
 
 
 @dataclass(kw_only=True)
-class CrawlConfig(GeoConfig):
+class CrawlConfig(GeoConfig, Manners):
     """What to crawl and how politely. Without --lat and --lon, the landmark's position is
     the root category's {{Object location}}, if it has one (docs/labels.md)."""
 
@@ -22,12 +23,6 @@ class CrawlConfig(GeoConfig):
         help="Commons category to crawl, with or without 'Category:'.", argument=True
     )
     api_url: str = option(COMMONS_API, help="api.php of the wiki to crawl.")
-    contact: str | None = option(
-        None,
-        envvar="DOPPEL_DATA_CONTACT",
-        help="E-mail or URL for the User-Agent; required on Wikimedia hosts.",
-        key=False,
-    )
     bot_user: str | None = option(
         None,
         envvar="DOPPEL_DATA_BOT_USER",
@@ -54,16 +49,7 @@ class CrawlConfig(GeoConfig):
     dry_run: bool = option(
         False, help="Print the category tree with labels and counts; no files.", key=False
     )
-    downloads: int = option(
-        2, min=1, max=16, help="Downloads at once (at most 2 on Wikimedia hosts).", key=False
-    )
     max_pixels: int = option(60_000_000, min=1, help="Refuse images with more pixels (bomb guard).")
-    timeout: float = option(
-        30.0, min=0.1, max=3600, help="Seconds before one request times out.", key=False
-    )
-    retries: int = option(
-        5, min=0, max=100, help="Retries of a request that failed transiently.", key=False
-    )
     retry_failed: bool = option(False, help="Fetch again downloads recorded as failed.", key=False)
     force: bool = option(
         False, help="List the categories again even if a finished crawl exists.", key=False

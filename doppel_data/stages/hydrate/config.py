@@ -9,20 +9,15 @@ from doppel_data.bucket.layout import HTTPS_ROOT
 from doppel_data.config import option
 from doppel_data.scene.paths import http_url
 from doppel_data.web.names import COMMONS_API
+from doppel_data.web.options import Manners
 
 
 @dataclass(kw_only=True)
-class HydrateConfig:
+class HydrateConfig(Manners):
     """Which ids release to rebuild, and from where."""
 
     release: Path = option(help="An ids release (export --format ids).", argument=True)
     api_url: str = option(COMMONS_API, help="api.php of the wiki the Commons photos are on.")
-    contact: str | None = option(
-        None,
-        envvar="DOPPEL_DATA_CONTACT",
-        help="E-mail or URL for the User-Agent; required on Wikimedia hosts.",
-        key=False,
-    )
     local: Path | None = option(
         None, help="Folder holding your copies of the release's local photos (found by sha1)."
     )
@@ -39,15 +34,6 @@ class HydrateConfig:
         False,
         help="Write the manifests without the pairs of photos that are missing or refused "
         "(recorded in card.json), instead of exit 1.",
-    )
-    downloads: int = option(
-        2, min=1, max=16, help="Downloads at once (at most 2 on Wikimedia hosts).", key=False
-    )
-    timeout: float = option(
-        30.0, min=0.1, max=3600, help="Seconds before one request times out.", key=False
-    )
-    retries: int = option(
-        5, min=0, max=100, help="Retries of a request that failed transiently.", key=False
     )
 
     def check(self) -> None:
