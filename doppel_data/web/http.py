@@ -30,6 +30,7 @@ import requests
 from requests.__version__ import __version__ as requests_version
 
 from doppel_data.errors import RemoteError, UsageError
+from doppel_data.progress import progress_bar
 from doppel_data.version import __version__
 
 log = logging.getLogger(__name__)
@@ -47,6 +48,7 @@ WIKIMEDIA_DOMAINS = (
     "mediawiki.org",
 )
 MAX_REDIRECTS = 5
+BAR_BYTES = 8 << 20  # a download this large shows its progress
 
 
 def is_wikimedia(url: str) -> bool:
@@ -455,11 +457,16 @@ def _write_body(resp: requests.Response, partial: Path, *, append: bool) -> int:
     connection) is kept for the next attempt to resume."""
     partial.parent.mkdir(parents=True, exist_ok=True)
     expected = resp.headers.get("Content-Length")
+    size = int(expected) if expected is not None else 0
     written = 0
-    with open(partial, "ab" if append else "wb") as f:
+    name = partial.name.removesuffix(".partial")
+    # a large file (the MegaScenes index, a scene's database) gets a progress bar
+    bar = progress_bar(f"downloading {name}", total=size if size >= BAR_BYTES else 0, unit="B")
+    with bar as advance, open(partial, "ab" if append else "wb") as f:
         for chunk in resp.iter_content(1 << 16):
             f.write(chunk)
             written += len(chunk)
+            advance(len(chunk))
     if expected is not None and written < int(expected):
         raise TransientError(f"body cut short: {written:,} of {int(expected):,} bytes")
     return written

@@ -15,12 +15,13 @@ from urllib.parse import quote
 
 from doppel_data.bucket.layout import COMMONS_FILE, photo
 from doppel_data.bucket.metadata import PhotoMetadata, Subcategories
+from doppel_data.images.decode import RASTER_MIMES
 from doppel_data.labels.exif import camera_columns, from_mediawiki
 from doppel_data.scene import schemas
 from doppel_data.web.names import plain_text
 from doppel_data.web.walk import CategoryNode, label_tree
 
-MIMES = {".jpg": "image/jpeg", ".jpeg": "image/jpeg", ".png": "image/png", ".webp": "image/webp"}
+MIMES = {f".{ext}": mime for mime, ext in RASTER_MIMES.items()} | {".jpeg": "image/jpeg"}
 
 
 def category_nodes(subcats: Subcategories, present: set[str]) -> list[CategoryNode]:

@@ -57,15 +57,16 @@ def _check(scene: Scene, images: pd.DataFrame, pairs: pd.DataFrame) -> None:
 def run(config: AdoptConfig, scene: Scene | Path) -> Path:
     """Check, filter and mark the scene; returns ``suspicious.parquet``."""
     scene = Scene.of(scene)
+    hloc = config.from_hloc is not None  # its pairs.parquet is written here, from hloc's files
+    for path, what in ((scene.images, "images.parquet"), (scene.pairs, "pairs.parquet")):
+        if not path.is_file() and not (hloc and path == scene.pairs):
+            raise UsageError(
+                f"{scene.root}: no {what} to adopt (docs/mine.md: pairs from another pipeline)"
+            )
     if config.from_hloc is not None:
         from doppel_data.stages.mine_pairs.from_hloc import write_pairs
 
         write_pairs(scene, config.from_hloc, config.min_inliers)
-    for path, what in ((scene.images, "images.parquet"), (scene.pairs, "pairs.parquet")):
-        if not path.is_file():
-            raise UsageError(
-                f"{scene.root}: no {what} to adopt (docs/mine.md: pairs from another pipeline)"
-            )
     images = scene.read_images()
     pairs = scene.read_pairs().drop(columns="suspicious")  # checked against its schema
     _check(scene, images, pairs)
