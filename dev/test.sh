@@ -43,9 +43,19 @@ if [ "$(cat "$STAMP" 2>/dev/null)" != "$WANT" ]; then
     echo "$WANT" >"$STAMP"
 fi
 
-.venv/bin/python -m ruff check .
-.venv/bin/python -m ruff format --check .
-.venv/bin/python -m mypy
+# the judges (ruff, mypy and what mypy reads), pinned in dev/lint.txt, in a venv of their own
+# that sees nothing of the interpreter's packages: the verdict is the same on every machine
+LINT_STAMP=.venv-lint/.doppel-installed
+LINT_WANT="$(sha1sum dev/lint.txt | cut -d' ' -f1)"
+if [ "$(cat "$LINT_STAMP" 2>/dev/null)" != "$LINT_WANT" ]; then
+    rm -rf .venv-lint
+    "$PY" -m venv .venv-lint
+    .venv-lint/bin/python -m pip install -q --disable-pip-version-check -r dev/lint.txt
+    echo "$LINT_WANT" >"$LINT_STAMP"
+fi
+.venv-lint/bin/python -m ruff check .
+.venv-lint/bin/python -m ruff format --check .
+.venv-lint/bin/python -m mypy
 
 # in parallel, a worker a core (DOPPEL_TEST_WORKERS=0: in this process); tests of one server
 # share a worker (tests/conftest.py)

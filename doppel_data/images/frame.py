@@ -26,7 +26,8 @@ def frame_size(width: int, height: int) -> tuple[int, int]:
 def to_frame(points: np.ndarray, width: int, height: int) -> np.ndarray:
     """Pixel coordinates of the original image, in the frame (x and y scaled apart)."""
     w, h = frame_size(width, height)
-    return (points * np.array([w / width, h / height], np.float32)).astype(np.float32)
+    scaled: np.ndarray = points * np.array([w / width, h / height], np.float32)
+    return scaled.astype(np.float32)
 
 
 def prepare(path: Path) -> tuple[np.ndarray, np.ndarray]:

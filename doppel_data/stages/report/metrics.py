@@ -30,6 +30,12 @@ def _num(x: float) -> float | None:
     return None if x is None or (isinstance(x, float) and math.isnan(x)) else round(float(x), 4)
 
 
+def _mean(values: list[float | None]) -> float | None:
+    """The mean of per-scene figures (none when no scene has one), rounded as _num rounds."""
+    defined = [v for v in values if v is not None]
+    return _num(float(np.mean(np.asarray(defined, dtype=float)))) if defined else None
+
+
 def table(df: pd.DataFrame) -> dict:
     """images, pairs, positives, negatives, mean and 95th-percentile verified matches."""
     inl = df["n_inliers"].to_numpy(float)
@@ -82,10 +88,8 @@ def baseline(df: pd.DataFrame) -> dict:
         pooled = len(np.unique(y)) == 2
         out[name] = {
             "per_scene": per_scene,
-            "ap_mean": _num(float(np.mean([v["ap"] for v in defined]))) if defined else None,
-            "roc_auc_mean": _num(float(np.mean([v["roc_auc"] for v in defined])))
-            if defined
-            else None,
+            "ap_mean": _mean([v["ap"] for v in defined]),
+            "roc_auc_mean": _mean([v["roc_auc"] for v in defined]),
             "ap_pooled": _num(100 * average_precision_score(y, scores(df)[name]))
             if pooled
             else None,
