@@ -55,7 +55,7 @@ def _target(stage: registry.Stage) -> dict[str, tuple[type, Any]]:
     return {}
 
 
-def _invoke(stage: registry.Stage, config: Any, paths: dict[str, Any], wait: bool) -> Path:
+def _invoke(stage: registry.Stage, config: Any, paths: dict[str, Any], wait: bool) -> Path | None:
     if "scene_dirs" in paths:  # a stage that takes several scene folders (flip)
         runs = [registry.call(stage.name, config, Scene(p), wait=wait) for p in paths["scene_dirs"]]
         return runs[-1]
@@ -99,7 +99,11 @@ def stage_command(stage: registry.Stage) -> None:
                 pname, inspect.Parameter.KEYWORD_ONLY, annotation=Annotated[ptype, info]
             )
         )
-    if stage.kind != "dataset" or (stage.writes_folder and stage.target_help):
+    if (
+        stage.kind != "dataset"
+        or stage.folder_option
+        or (stage.writes_folder and stage.target_help)
+    ):
         wait = typer.Option("--wait", help="If another process writes the folder, wait for it.")
         params.append(
             inspect.Parameter(

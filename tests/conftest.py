@@ -19,7 +19,7 @@ import pytest
 from doppel_data.stages.flip import runner as flip
 from doppel_data.stages.mine_pairs import runner as mine
 from doppel_data.stages.sources import synth
-from tests.helpers import cli, jpeg
+from tests.helpers import cli, jpeg, run_stage
 from tests.mediawiki import fixture
 from tests.mediawiki.wiki import LocalWiki, available
 
@@ -116,11 +116,12 @@ def megascenes_bucket(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def _mine_arch(root: Path) -> None:
-    scene = synth.run(
+    scene = run_stage(
+        "synth",
         synth.SynthConfig(scene="arch", seed=1, views=6, mislabel=2, difficulty=0.0, width=W),
         root / "scenes",
     )
-    mine.run(mine.MineConfig(), scene)
+    run_stage("mine-pairs", mine.MineConfig(), scene)
 
 
 @pytest.fixture(scope="session")
@@ -131,10 +132,10 @@ def mined_scene(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def _mine_2048(root: Path) -> None:
-    scene = synth.run(
-        synth.SynthConfig(scene="c", seed=2, views=3, mislabel=1, difficulty=0.0), root
+    scene = run_stage(
+        "synth", synth.SynthConfig(scene="c", seed=2, views=3, mislabel=1, difficulty=0.0), root
     )
-    mine.run(mine.MineConfig(max_num_features=2048), scene)
+    run_stage("mine-pairs", mine.MineConfig(max_num_features=2048), scene)
 
 
 @pytest.fixture(scope="session")
@@ -151,15 +152,16 @@ def _mine_dataset(root: Path) -> None:
     scenes = root / "scenes"
     for name, (split, seed) in SCENES.items():
         width = W if split == "test" else 640  # flips (training scenes only) need 640 px
-        scene = synth.run(
+        scene = run_stage(
+            "synth",
             synth.SynthConfig(
                 scene=name, seed=seed, views=5, mislabel=1, difficulty=0.0, width=width
             ),
             scenes,
         )
-        mine.run(mine.MineConfig(max_num_features=2048), scene)
+        run_stage("mine-pairs", mine.MineConfig(max_num_features=2048), scene)
     for name in ("ta", "tb"):
-        flip.run(flip.FlipConfig(max_pairs=10, max_num_features=2048), scenes / name)
+        run_stage("flip", flip.FlipConfig(max_pairs=10, max_num_features=2048), scenes / name)
     lm = root / "landmarks.csv"
     lm.write_text(
         "scene,category,split\n" + "".join(f"{n},synth:{s},{sp}\n" for n, (sp, s) in SCENES.items())

@@ -15,6 +15,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from PIL import Image
 
+from doppel_data import registry
 from doppel_data.stages.split import runner as split
 
 # a hundredth of every politeness wait, wide logs (no line wrapped), hubs offline (the export
@@ -25,6 +26,14 @@ ENV = {
     "HF_HUB_OFFLINE": "1",
     "HF_DATASETS_OFFLINE": "1",
 }
+
+
+def run_stage(name: str, config: object, target: object = None, **extra: object) -> Path:
+    """A stage run in this process as every caller runs it (``registry.call``: its folder
+    locked, its old marker set aside, its marker written last); what the command prints."""
+    out = registry.call(name, config, target, **extra)
+    assert out is not None
+    return out
 
 
 def command(*args: object, python: str = sys.executable) -> list[str]:

@@ -145,21 +145,66 @@ def test_the_layout_shows_the_plan() -> None:
     assert close == []
 
 
-def test_every_stage_runs_and_finishes_one_way() -> None:
-    """Only the registry loads a runner (callers go through ``registry.call``: options
-    checked, folder locked) and writes a done marker (``registry.complete``)."""
+REGISTRY_DIR = PACKAGE / "registry"
+# what only the registry may call: the lock, and every writer of a done marker
+LIFECYCLE_CALLS = {
+    ("locks", "hold"),
+    ("markers", "write"),
+    ("markers", "clear"),
+    ("markers", "retire"),
+    ("markers", "drop_previous"),
+    ("registry", "complete"),
+    ("registry", "runner"),
+}
+LIFECYCLE_IMPORTS = {
+    "doppel_data.scene.locks",
+    "doppel_data.scene.markers.write",
+    "doppel_data.scene.markers.clear",
+    "doppel_data.scene.markers.retire",
+    "doppel_data.registry.complete",
+    "doppel_data.registry.lifecycle.complete",
+}
+
+
+def lifecycle_breaches(path: Path) -> list[str]:
+    """Where a module locks a folder, writes a marker or loads a runner itself."""
+    wrong = [f"imports {m}" for m in sorted(_imports(path) & LIFECYCLE_IMPORTS)]
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute):
+            owner = node.func.value
+            name = owner.id if isinstance(owner, ast.Name) else ""
+            if (name, node.func.attr) in LIFECYCLE_CALLS:
+                wrong.append(f"{name}.{node.func.attr}()")
+            if node.func.attr == "load" and not node.args and name in {"stage", "registry"}:
+                wrong.append(f"{name}.load()")
+    return wrong
+
+
+def test_only_the_registry_locks_and_marks() -> None:
+    """Only the registry takes a folder's lock, writes or drops a done marker and loads a
+    runner: every caller goes through ``registry.call`` (options checked, folder locked, old
+    marker set aside, marker written last), and no runner finishes itself."""
     wrong = []
     for path in sorted(PACKAGE.rglob("*.py")):
-        if path.name == "registry.py" or (
-            path.parent.name == "scene" and path.name == "markers.py"
-        ):
+        if REGISTRY_DIR in path.parents or path.relative_to(PACKAGE).as_posix() in {
+            "scene/markers.py",
+            "scene/locks.py",
+        }:
             continue
-        for node in ast.walk(ast.parse(path.read_text())):
-            if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute):
-                owner = node.func.value
-                name = owner.id if isinstance(owner, ast.Name) else ""
-                if (name, node.func.attr) in {("markers", "write"), ("registry", "runner")}:
-                    wrong.append(f"{path.relative_to(PACKAGE)}: {name}.{node.func.attr}")
-                if node.func.attr == "load" and not node.args and name in {"stage", "registry"}:
-                    wrong.append(f"{path.relative_to(PACKAGE)}: {name}.load()")
+        wrong += [f"{path.relative_to(PACKAGE)}: {w}" for w in lifecycle_breaches(path)]
     assert wrong == []
+
+
+def test_the_lifecycle_check_finds_a_breach(tmp_path: Path) -> None:
+    """The check above can fail: a runner that locks and marks by itself is found."""
+    runner = tmp_path / "runner.py"
+    runner.write_text(
+        "from doppel_data import registry\nfrom doppel_data.scene import locks\n"
+        "def run(config, out):\n    with locks.hold(out, 'x'):\n"
+        "        registry.complete('x', config, out)\n"
+    )
+    assert lifecycle_breaches(runner) == [
+        "imports doppel_data.scene.locks",
+        "locks.hold()",
+        "registry.complete()",
+    ]

@@ -20,6 +20,7 @@ from tests.helpers import (
     command,
     landmarks,
     refused,
+    run_stage,
     snapshot,
     unchanged_outside,
 )
@@ -150,7 +151,7 @@ def test_ray_build_writes_the_same_files_as_local(ray_cluster, tmp_path: Path) -
         cfg = build.BuildConfig(
             landmarks=lm, config=tmp_path / "b.toml", executor=executor, mine_cpus=1
         )
-        build.run(cfg, tmp_path / executor)
+        run_stage("build", cfg, tmp_path / executor)
         outs[executor] = tmp_path / executor
     local, remote = outs["local"], outs["ray"]
     assert names(local) == names(remote)
@@ -194,7 +195,7 @@ def test_ray_crawls_keep_politeness_cluster_wide(
     )
     # east has one image (mining needs two); the crawled photos make no pairs to report
     with pytest.raises(DoppelError):
-        build.run(cfg, tmp_path / "out")
+        run_stage("build", cfg, tmp_path / "out")
     summary = json.loads((tmp_path / "out" / "build.json").read_text())
     assert summary["failed"] == ["east"]
     assert summary["permits"]["api"] <= 1 and 1 <= summary["permits"]["downloads"] <= 2

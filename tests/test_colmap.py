@@ -10,6 +10,7 @@ import numpy as np
 from doppel_data.colmap.database import Database, pair_id
 from doppel_data.scene.folder import Scene
 from doppel_data.stages.mine_pairs import runner as mine
+from tests.helpers import run_stage
 
 
 def test_other_settings_extract_again_into_a_database_of_their_own(
@@ -18,7 +19,7 @@ def test_other_settings_extract_again_into_a_database_of_their_own(
     scene = Scene(tmp_path / "c")
     shutil.copytree(mined_2048, scene.root)
     before = Database(scene.database).keypoint_counts()
-    mine.run(mine.MineConfig(max_num_features=256), scene)
+    run_stage("mine-pairs", mine.MineConfig(max_num_features=256), scene)
     after = Database(scene.database).keypoint_counts()
     # extracted again: no image has more features (SIFT may exceed the cap a little, as
     # one keypoint can carry two orientations)
@@ -28,7 +29,7 @@ def test_other_settings_extract_again_into_a_database_of_their_own(
     kept = list(scene.colmap_dir.glob("database-*.db"))
     assert len(kept) == 1  # the 2048 one, kept aside
     # going back takes the old database back: nothing is extracted twice
-    mine.run(mine.MineConfig(max_num_features=2048), scene)
+    run_stage("mine-pairs", mine.MineConfig(max_num_features=2048), scene)
     assert Database(scene.database).keypoint_counts() == before
 
 

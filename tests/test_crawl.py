@@ -21,6 +21,7 @@ from doppel_data.stages.crawl import runner as crawl
 from tests.helpers import (
     cli,
     refused,
+    run_stage,
     start,
 )
 from tests.mediawiki import fixture
@@ -49,7 +50,7 @@ def image_gets(wiki: LocalWiki) -> Counter:
 
 
 def test_every_image_gets_its_label_and_status(wiki: LocalWiki, tmp_path: Path) -> None:
-    scene_dir = crawl.run(config(wiki), tmp_path)
+    scene_dir = run_stage("crawl", config(wiki), tmp_path)
     df = images(scene_dir)
     for title, (_, direction, status) in fixture.FILES.items():
         if status == "absent":
@@ -69,7 +70,7 @@ def test_every_image_gets_its_label_and_status(wiki: LocalWiki, tmp_path: Path) 
 
 
 def test_files_on_disk_match_the_manifest(wiki: LocalWiki, tmp_path: Path) -> None:
-    scene_dir = crawl.run(config(wiki), tmp_path)
+    scene_dir = run_stage("crawl", config(wiki), tmp_path)
     df = images(scene_dir)
     ok = df[df["status"] == "ok"]
     assert len(ok) == sum(1 for *_, s in fixture.FILES.values() if s == "ok")
@@ -90,7 +91,7 @@ def test_files_on_disk_match_the_manifest(wiki: LocalWiki, tmp_path: Path) -> No
 def test_walk_follows_redirects_ends_on_cycles_and_stops_at_depth(
     wiki: LocalWiki, tmp_path: Path
 ) -> None:
-    scene_dir = crawl.run(config(wiki, category=f"{fixture.ROOT} (old name)"), tmp_path)
+    scene_dir = run_stage("crawl", config(wiki, category=f"{fixture.ROOT} (old name)"), tmp_path)
     cats = pd.read_parquet(scene_dir / "categories.parquet").set_index("title")
     titles = {t.removeprefix("Category:") for t in cats.index}
     assert fixture.WEST in titles  # only reachable through the soft redirect
@@ -106,7 +107,7 @@ def test_walk_follows_redirects_ends_on_cycles_and_stops_at_depth(
 
 
 def test_user_agent_and_maxlag_on_every_request(wiki: LocalWiki, tmp_path: Path) -> None:
-    crawl.run(config(wiki), tmp_path)
+    run_stage("crawl", config(wiki), tmp_path)
     seen = wiki.requests_seen()
     assert seen
     ua = re.compile(r"doppel-data/\S+ \(tests@example\.org\) requests/\S+")
@@ -192,7 +193,7 @@ def test_corrupt_and_truncated_downloads(wiki: LocalWiki, tmp_path: Path) -> Non
     )
     os.environ["DOPPEL_DATA_SLEEP_SCALE"] = "0.01"
     try:
-        df = images(crawl.run(config(wiki), tmp_path))
+        df = images(run_stage("crawl", config(wiki), tmp_path))
     finally:
         del os.environ["DOPPEL_DATA_SLEEP_SCALE"]
     assert df.loc["East 1.jpg", "status"] == "ok"
@@ -219,7 +220,7 @@ def test_redirects_only_to_hosts_the_api_named(wiki: LocalWiki, tmp_path: Path) 
             },
         ]
     )
-    df = images(crawl.run(config(wiki, original=True), tmp_path))
+    df = images(run_stage("crawl", config(wiki, original=True), tmp_path))
     assert df.loc["East 1.jpg", "status"] == "failed"
     assert "unknown host" in df.loc["East 1.jpg", "reason"]
     assert df.loc["South 2.png", "status"] == "ok"  # same host: followed
@@ -227,7 +228,7 @@ def test_redirects_only_to_hosts_the_api_named(wiki: LocalWiki, tmp_path: Path) 
 
 
 def test_originals_match_their_sha1(wiki: LocalWiki, tmp_path: Path) -> None:
-    scene_dir = crawl.run(config(wiki, original=True, max_images=5), tmp_path)
+    scene_dir = run_stage("crawl", config(wiki, original=True, max_images=5), tmp_path)
     df = images(scene_dir)
     ok = df[df["status"] == "ok"]
     assert len(ok) == 5
@@ -241,10 +242,10 @@ def test_originals_match_their_sha1(wiki: LocalWiki, tmp_path: Path) -> None:
 def test_all_images_and_direction_overrides(wiki: LocalWiki, tmp_path: Path) -> None:
     csv = tmp_path / "directions.csv"
     csv.write_text(f"category,direction\n{fixture.NIGHT},back\n{fixture.EAST},\n")
-    df = images(crawl.run(config(wiki, directions=csv), tmp_path / "a"))
+    df = images(run_stage("crawl", config(wiki, directions=csv), tmp_path / "a"))
     assert df.loc["Night 1.jpg", "direction"] == "back"
     assert none_if_na(df.loc["East 1.jpg", "direction"]) is None
-    df = images(crawl.run(config(wiki, all_images=True), tmp_path / "b"))
+    df = images(run_stage("crawl", config(wiki, all_images=True), tmp_path / "b"))
     assert df.loc["Carolina 1.jpg", "status"] == "ok"
     assert pd.isna(df.loc["Carolina 1.jpg", "direction"])
 
@@ -290,7 +291,7 @@ def test_expected_failures_exit_2_with_one_line(
 def test_wikimedia_host_needs_a_contact(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delenv("DOPPEL_DATA_CONTACT", raising=False)
     with pytest.raises(UsageError, match="contact"):
-        crawl.run(crawl.CrawlConfig(category="Arc de Triomphe"), tmp_path)
+        run_stage("crawl", crawl.CrawlConfig(category="Arc de Triomphe"), tmp_path)
 
 
 @pytest.mark.slow
@@ -358,7 +359,9 @@ def test_bot_password_login_through_mwclient(wiki: LocalWiki, tmp_path: Path) ->
             wiki.api_url, Politeness(contact=CONTACT), user="Admin@crawler", password="wrong" * 7
         )
     # a crawl logged in gets the same files
-    df = images(crawl.run(config(wiki, bot_user="Admin@crawler", bot_password=password), tmp_path))
+    df = images(
+        run_stage("crawl", config(wiki, bot_user="Admin@crawler", bot_password=password), tmp_path)
+    )
     assert (df["status"] == "ok").sum() > 0
 
 
@@ -368,7 +371,7 @@ def test_geometry_labels_photos_outside_direction_categories(
     """The root's {{Object location}} places the landmark; EXIF (read by the wiki) and
     {{Location}} templates place the cameras; conflicts are caught, unlabelled, and downloaded
     for the review page."""
-    df = images(crawl.run(config(wiki, category=fixture.GEO_ROOT), tmp_path))
+    df = images(run_stage("crawl", config(wiki, category=fixture.GEO_ROOT), tmp_path))
     for title, (_, camera, how, direction, source, reason) in fixture.GEO_FILES.items():
         row = df.loc[title]
         assert none_if_na(row["direction"]) == direction, title
@@ -389,7 +392,7 @@ def test_geometry_costs_no_extra_request(wiki: LocalWiki, tmp_path: Path) -> Non
     counts = []
     for k, extra in enumerate(({}, {"lat": 48.0, "lon": 2.0})):
         wiki.clear_log()
-        crawl.run(config(wiki, **extra), tmp_path / str(k))
+        run_stage("crawl", config(wiki, **extra), tmp_path / str(k))
         counts.append(sum(r["uri"].startswith("/api.php") for r in wiki.requests_seen()))
     assert counts[0] == counts[1] > 0
 
@@ -403,7 +406,7 @@ def test_license_rule_judges_the_license_records_commons_gives(
     from doppel_data.publish.licenses import DEFAULT_LICENSES, allowed_families, refusals
     from doppel_data.stages.export.credits import Catalog
 
-    scene_dir = crawl.run(config(wiki, category=fixture.LIC_ROOT), tmp_path / "scenes")
+    scene_dir = run_stage("crawl", config(wiki, category=fixture.LIC_ROOT), tmp_path / "scenes")
     df = images(scene_dir)
     assert set(fixture.LICENSE_FILES) <= set(df.index)
     refused = refusals(df.itertuples(index=False), allowed_families(DEFAULT_LICENSES))

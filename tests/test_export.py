@@ -21,8 +21,7 @@ from PIL import Image
 from doppel_data.errors import UsageError
 from doppel_data.publish.manifest import SETS
 from doppel_data.stages.export import runner as export
-from doppel_data.stages.split import runner as split
-from tests.helpers import cli, split_config
+from tests.helpers import cli, run_stage, split_config
 
 pytestmark = pytest.mark.xdist_group("publish")
 
@@ -241,8 +240,8 @@ def test_hf_packing_stops_on_an_image_gone_midway(split_dataset: Path, tmp_path:
 
 
 def test_export_reads_like_the_official_loader(synth_dataset: Path, tmp_path: Path) -> None:
-    manifest = split.run(split_config(synth_dataset), tmp_path / "m")
-    out = export.run(export.ExportConfig(manifest_dir=manifest), tmp_path / "export")
+    manifest = run_stage("split", split_config(synth_dataset), tmp_path / "m")
+    out = run_stage("export", export.ExportConfig(manifest_dir=manifest), tmp_path / "export")
     train = pd.read_parquet(manifest / "train.parquet")
     flips = pd.read_parquet(manifest / "train_flip.parquet")
     sets = [("train_pairs_noflip", "train_set_noflip"), ("train_pairs_flip", "train_set_flip")]
@@ -264,8 +263,8 @@ def test_export_reads_like_the_official_loader(synth_dataset: Path, tmp_path: Pa
 
 
 def test_export_credits_every_image_file(synth_dataset: Path, tmp_path: Path) -> None:
-    manifest = split.run(split_config(synth_dataset), tmp_path / "m")
-    out = export.run(export.ExportConfig(manifest_dir=manifest), tmp_path / "export")
+    manifest = run_stage("split", split_config(synth_dataset), tmp_path / "m")
+    out = run_stage("export", export.ExportConfig(manifest_dir=manifest), tmp_path / "export")
     credits = pd.read_csv(out / "credits.csv", keep_default_na=False)
     files = sorted(str(p.relative_to(out)) for p in (out / "images").rglob("*.jpg"))
     assert sorted(credits["path"]) == files and credits["path"].is_unique

@@ -19,9 +19,8 @@ from doppel_data.scene.folder import Scene, Verdicts
 from doppel_data.stages.mine_pairs import knn
 from doppel_data.stages.mine_pairs import runner as mine
 from doppel_data.stages.mine_pairs.config import FilterConfig
-from doppel_data.stages.mine_pairs.filter import run as run_filter
 from doppel_data.stages.sources import import_folder, synth
-from tests.helpers import command
+from tests.helpers import command, run_stage
 
 
 def test_filter_writes_only_its_own_file_and_readers_see_its_votes(
@@ -32,7 +31,7 @@ def test_filter_writes_only_its_own_file_and_readers_see_its_votes(
     pairs_bytes = scene.pairs.read_bytes()
     flagged = scene.flagged()
     assert flagged and scene.read_pairs()["suspicious"].any()
-    run_filter(mine.MineConfig(min_neighbours=10_000), scene)  # nobody is judged
+    run_stage("filter", mine.MineConfig(min_neighbours=10_000), scene)  # nobody is judged
     assert scene.pairs.read_bytes() == pairs_bytes
     assert scene.flagged() == set() and not scene.read_pairs()["suspicious"].any()
     assert "suspicious" not in pd.read_parquet(scene.pairs).columns
@@ -257,8 +256,8 @@ def look_alike(tmp_path_factory: pytest.TempPathFactory) -> Scene:
     """Two facades at the default difficulty (as alike as the paper's test scenes), 12 photos
     each, two filed under the wrong side, mined at 640 px: the case the paper's rule fails."""
     config = synth.SynthConfig(scene="alike", seed=29, views=12, mislabel=2, difficulty=0.87)
-    scene = Scene(synth.run(config, tmp_path_factory.mktemp("alike")))
-    mine.run(mine.MineConfig(max_image_size=640), scene)
+    scene = Scene(run_stage("synth", config, tmp_path_factory.mktemp("alike")))
+    run_stage("mine-pairs", mine.MineConfig(max_image_size=640), scene)
     return scene
 
 
@@ -290,8 +289,10 @@ def _real_scene(tmp_path: Path, files: dict[str, list[Path]]) -> Scene:
         (root / side).mkdir(parents=True)
         for photo in photos:
             shutil.copy(photo, root / side / photo.name)
-    scene = import_folder.run(import_folder.ImportConfig(root=root, scene="real"), tmp_path)
-    mine.run(mine.MineConfig(), scene)
+    scene = run_stage(
+        "import-folder", import_folder.ImportConfig(root=root, scene="real"), tmp_path
+    )
+    run_stage("mine-pairs", mine.MineConfig(), scene)
     return Scene(scene)
 
 

@@ -15,6 +15,7 @@ from doppel_data.stages.flip import runner as flip
 from tests.helpers import (
     cli,
     refused,
+    run_stage,
 )
 
 
@@ -26,18 +27,20 @@ def test_flip_follows_the_databases_settings_and_refuses_an_explicit_other(
     plain, repeated = tmp_path / "plain" / "c", tmp_path / "repeated" / "c"
     shutil.copytree(mined_2048, plain)
     shutil.copytree(mined_2048, repeated)
-    a = pd.read_parquet(flip.run(flip.FlipConfig(max_pairs=2), plain))
+    a = pd.read_parquet(run_stage("flip", flip.FlipConfig(max_pairs=2), plain))
     b = pd.read_parquet(
-        flip.run(flip.FlipConfig(max_pairs=2, max_num_features=2048, min_inliers=15), repeated)
+        run_stage(
+            "flip", flip.FlipConfig(max_pairs=2, max_num_features=2048, min_inliers=15), repeated
+        )
     )
     assert len(a) > 0
     cols = ["image_a", "image_b", "flipped", "label", "verified"]
     pd.testing.assert_frame_equal(a[cols], b[cols])
     assert (abs(a["n_inliers"] - b["n_inliers"]) <= 2).all()  # RANSAC: seeded, a tolerance
     with pytest.raises(UsageError, match="--max-num-features 2048 \\(database\\) vs 8192"):
-        flip.run(flip.FlipConfig(max_pairs=2, max_num_features=8192), plain)
+        run_stage("flip", flip.FlipConfig(max_pairs=2, max_num_features=8192), plain)
     with pytest.raises(UsageError, match="--min-inliers 15 \\(database\\) vs 30"):
-        flip.run(flip.FlipConfig(max_pairs=2, min_inliers=30), plain)
+        run_stage("flip", flip.FlipConfig(max_pairs=2, min_inliers=30), plain)
 
 
 def test_flip_pairs_are_mirrored_negatives(synth_dataset: Path) -> None:

@@ -12,10 +12,9 @@ import pytest
 
 from doppel_data.errors import UsageError
 from doppel_data.stages.mine_pairs import runner as mine
-from doppel_data.stages.sources import import_folder, synth
 from doppel_data.stages.sources.config import ImportConfig, SynthConfig
 from tests.conftest import W
-from tests.helpers import cli
+from tests.helpers import cli, run_stage
 
 LAT, LON = 48.8738, 2.2950
 
@@ -28,7 +27,7 @@ def test_geometry_labels_every_render_with_its_true_side(tmp_path: Path) -> None
     config = SynthConfig(
         scene="g", seed=4, views=6, mislabel=3, difficulty=0.0, width=W, lat=LAT, lon=LON
     )
-    df = images(synth.run(config, tmp_path))
+    df = images(run_stage("synth", config, tmp_path))
     assert df["geo_source"].eq("exif").all() and df["camera_heading"].between(0, 360).all()
     assert (df["geo_direction"] == df["true_direction"]).all()
     wrong = df["direction_rule"].str.contains("planted")
@@ -39,8 +38,10 @@ def test_geometry_labels_every_render_with_its_true_side(tmp_path: Path) -> None
     assert (df.loc[~wrong, "label_source"] == "both").all()
     assert (df.loc[~wrong, "direction"] == df.loc[~wrong, "true_direction"]).all()
     # trusting geometry settles every conflict on the truth
-    trust = synth.run(
-        SynthConfig(**{**config.__dict__, "scene": "h", "on_conflict": "geometry"}), tmp_path
+    trust = run_stage(
+        "synth",
+        SynthConfig(**{**config.__dict__, "scene": "h", "on_conflict": "geometry"}),
+        tmp_path,
     )
     got = images(trust)
     assert (got["direction"] == got["true_direction"]).all()
@@ -48,7 +49,9 @@ def test_geometry_labels_every_render_with_its_true_side(tmp_path: Path) -> None
 
 def test_without_a_position_geometry_is_off(tmp_path: Path) -> None:
     df = images(
-        synth.run(SynthConfig(scene="n", seed=1, views=2, difficulty=0.0, width=W), tmp_path)
+        run_stage(
+            "synth", SynthConfig(scene="n", seed=1, views=2, difficulty=0.0, width=W), tmp_path
+        )
     )
     assert df["camera_lat"].isna().all() and (df["label_source"] == "category").all()
 
@@ -58,13 +61,15 @@ def test_filter_never_flags_what_both_sources_agree_on(tmp_path: Path) -> None:
     out-votes correct images (the margin rule, the default, does not); geometry's agreement
     keeps them."""
     plain = SynthConfig(scene="p", seed=2, views=6, width=W)
-    scene = synth.run(plain, tmp_path / "plain")
-    mine.run(mine.MineConfig(), scene)
+    scene = run_stage("synth", plain, tmp_path / "plain")
+    run_stage("mine-pairs", mine.MineConfig(), scene)
     assert pd.read_parquet(scene / "suspicious.parquet")["flagged"].sum() == 0  # margin
-    mine.run(mine.MineConfig(rule="paper"), scene)
+    run_stage("mine-pairs", mine.MineConfig(rule="paper"), scene)
     flagged_plain = pd.read_parquet(scene / "suspicious.parquet")["flagged"].sum()
-    geo = synth.run(SynthConfig(**{**plain.__dict__, "lat": LAT, "lon": LON}), tmp_path / "geo")
-    mine.run(mine.MineConfig(rule="paper"), geo)
+    geo = run_stage(
+        "synth", SynthConfig(**{**plain.__dict__, "lat": LAT, "lon": LON}), tmp_path / "geo"
+    )
+    run_stage("mine-pairs", mine.MineConfig(rule="paper"), geo)
     suspicious = pd.read_parquet(geo / "suspicious.parquet").set_index("image_id")
     both = images(geo)["label_source"] == "both"
     assert both.all()
@@ -74,7 +79,8 @@ def test_filter_never_flags_what_both_sources_agree_on(tmp_path: Path) -> None:
 
 
 def test_flat_folder_of_phone_photos_is_labelled_by_geometry(tmp_path: Path) -> None:
-    made = synth.run(
+    made = run_stage(
+        "synth",
         SynthConfig(scene="s", seed=5, views=4, difficulty=0.0, width=W, lat=LAT, lon=LON),
         tmp_path / "made",
     )
@@ -90,7 +96,9 @@ def test_flat_folder_of_phone_photos_is_labelled_by_geometry(tmp_path: Path) -> 
         else:
             dest = root / f"{k}.jpg"
         shutil.copy(made / row.local_path, dest or root / f"{k}.jpg")
-    scene = import_folder.run(ImportConfig(root=root, scene="phone", lat=LAT, lon=LON), tmp_path)
+    scene = run_stage(
+        "import-folder", ImportConfig(root=root, scene="phone", lat=LAT, lon=LON), tmp_path
+    )
     df = pd.read_parquet(scene / "images.parquet").set_index("title")
     by_name = {f"{k}.jpg": t for k, t in enumerate(truth["true_direction"])}
     for title, row in df.iterrows():
@@ -103,7 +111,7 @@ def test_flat_folder_of_phone_photos_is_labelled_by_geometry(tmp_path: Path) -> 
         else:
             assert row["label_source"] == "geometry" and row["direction"] == want
     # the geometry-only photos enter mining
-    pairs = pd.read_parquet(mine.run(mine.MineConfig(), scene))
+    pairs = pd.read_parquet(run_stage("mine-pairs", mine.MineConfig(), scene))
     flat = set(df.index[df["label_source"] == "geometry"].map(lambda t: f"folder:{t}"))
     assert flat <= set(pairs["image_a"]) | set(pairs["image_b"])
 
@@ -126,8 +134,8 @@ def test_conflicts_are_reviewed_counted_and_kept_out_of_manifests(tmp_path: Path
     config = SynthConfig(
         scene="g", seed=4, views=6, mislabel=3, difficulty=0.0, width=W, lat=LAT, lon=LON
     )
-    scene = synth.run(config, scenes)
-    mine.run(mine.MineConfig(), scene)
+    scene = run_stage("synth", config, scenes)
+    run_stage("mine-pairs", mine.MineConfig(), scene)
     df = images(scene)
     conflicts = set(df.index[df["label_source"] == "conflict"])
     assert len(conflicts) == 3
@@ -148,15 +156,15 @@ def test_conflicts_are_reviewed_counted_and_kept_out_of_manifests(tmp_path: Path
     )
     out = cli("review", str(scenes), "--import", str(csv))
     assert out.returncode == 0, out.stderr
-    mine.run(mine.MineConfig(), scene)
+    run_stage("mine-pairs", mine.MineConfig(), scene)
     lm = tmp_path / "lm.csv"
     lm.write_text("scene,category,split\ng,synth:4,train\n")
-    manifest = split.run(split.SplitConfig(scenes=scenes, landmarks=lm), tmp_path / "m")
-    validate.run(validate.ValidateConfig(manifest_dir=manifest))
+    manifest = run_stage("split", split.SplitConfig(scenes=scenes, landmarks=lm), tmp_path / "m")
+    run_stage("validate", validate.ValidateConfig(manifest_dir=manifest))
     train = pd.concat(pd.read_parquet(manifest / f"{s}.parquet") for s in split.SETS)
     used = set(train["image_a"]) | set(train["image_b"])
     assert not (conflicts - {settled}) & used  # the unreviewed conflicts are in no set
-    index = report.run(report.ReportConfig(manifest_dir=manifest), tmp_path / "r")
+    index = run_stage("report", report.ReportConfig(manifest_dir=manifest), tmp_path / "r")
     import json
 
     got = json.loads((index.parent / "report.json").read_text())["labels"]["g"]

@@ -13,6 +13,7 @@ import pytest
 from doppel_data.colmap import options as colmap
 from doppel_data.errors import UsageError
 from doppel_data.stages.megadepth import runner as megadepth
+from tests.helpers import run_stage
 
 
 def _set_overlap(rec: pycolmap.Reconstruction, a: str, b: str) -> float:
@@ -69,7 +70,7 @@ def test_megadepth_pairs_from_a_real_reconstruction(megadepth_root: Path, tmp_pa
     assert rec.num_images() >= 8
     check_overlaps(rec)
     config = megadepth.MegaDepthConfig(root=megadepth_root, overlap=(0.05, 0.9), max_pairs=8)
-    megadepth.run(config, tmp_path)
+    run_stage("megadepth", config, tmp_path)
     pairs = pd.read_parquet(tmp_path / "sacre_coeur" / "pairs.parquet")
     pos, neg = pairs[pairs["label"] == 1], pairs[pairs["label"] == 0]
     assert len(pos) == len(neg) == 8 and (pairs["source"] == "megadepth").all()
@@ -78,15 +79,17 @@ def test_megadepth_pairs_from_a_real_reconstruction(megadepth_root: Path, tmp_pa
     assert (neg["image_a"].str.endswith(":flip") | neg["image_b"].str.endswith(":flip")).all()
     assert pos["n_inliers"].median() > neg["n_inliers"].median()
     # a test landmark is left out on request
-    megadepth.run(
-        megadepth.MegaDepthConfig(root=megadepth_root, exclude=["sacre_coeur"]), tmp_path / "x"
+    run_stage(
+        "megadepth",
+        megadepth.MegaDepthConfig(root=megadepth_root, exclude=["sacre_coeur"]),
+        tmp_path / "x",
     )
     assert not (tmp_path / "x" / "sacre_coeur").exists()
 
 
 def test_no_model_is_a_clear_error(tmp_path: Path) -> None:
     with pytest.raises(UsageError, match="no COLMAP model"):
-        megadepth.run(megadepth.MegaDepthConfig(root=tmp_path), tmp_path / "out")
+        run_stage("megadepth", megadepth.MegaDepthConfig(root=tmp_path), tmp_path / "out")
 
 
 def test_layouts_are_found(tmp_path: Path) -> None:

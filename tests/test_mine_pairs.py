@@ -26,6 +26,7 @@ from tests.helpers import (
     cli,
     command,
     refused,
+    run_stage,
 )
 
 
@@ -72,12 +73,12 @@ def test_rerun_extracts_and_matches_nothing_new_images_only_once(
         lambda db, pairs, *a: (calls["match"].append(pairs), real_match(db, pairs, *a)),
     )
     before = pd.read_parquet(scene / "pairs.parquet")
-    mine.run(mine.MineConfig(), scene)
+    run_stage("mine-pairs", mine.MineConfig(), scene)
     assert calls == {"extract": [[]], "match": [[]]}
     pd.testing.assert_frame_equal(before, pd.read_parquet(scene / "pairs.parquet"))
     # a later crawl adds two images: only they are extracted, only their pairs matched
-    extra = synth.run(
-        synth.SynthConfig(scene="more", seed=1, views=1, difficulty=0.0, width=W), tmp_path
+    extra = run_stage(
+        "synth", synth.SynthConfig(scene="more", seed=1, views=1, difficulty=0.0, width=W), tmp_path
     )
     images = pd.read_parquet(scene / "images.parquet")
     new = pd.read_parquet(extra / "images.parquet")
@@ -86,7 +87,7 @@ def test_rerun_extracts_and_matches_nothing_new_images_only_once(
     pd.concat([images, new]).to_parquet(scene / "images.parquet")
     calls["extract"].clear()
     calls["match"].clear()
-    mine.run(mine.MineConfig(), scene)
+    run_stage("mine-pairs", mine.MineConfig(), scene)
     assert sorted(calls["extract"][0]) == sorted(new["local_path"])
     assert len(calls["match"][0]) == 2 * 12 + 1
     assert all(set(p) & set(new["local_path"]) for p in calls["match"][0])
@@ -98,7 +99,7 @@ def test_corrupt_image_is_recorded_not_fatal(mined: Path, tmp_path: Path) -> Non
     images = pd.read_parquet(scene / "images.parquet")
     bad = scene / images["local_path"].iloc[0]
     bad.write_bytes(bad.read_bytes()[:500])
-    mine.run(mine.MineConfig(), scene)
+    run_stage("mine-pairs", mine.MineConfig(), scene)
     done = markers.read(scene, "mine-pairs")["summary"]
     assert done["rejected_images"][0]["image_id"] == images["image_id"].iloc[0]
     pairs = pd.read_parquet(scene / "pairs.parquet")
@@ -106,11 +107,13 @@ def test_corrupt_image_is_recorded_not_fatal(mined: Path, tmp_path: Path) -> Non
 
 
 def test_empty_scene_is_a_clear_error(tmp_path: Path) -> None:
-    scene = synth.run(synth.SynthConfig(scene="s", seed=0, views=1, difficulty=0.0), tmp_path)
+    scene = run_stage(
+        "synth", synth.SynthConfig(scene="s", seed=0, views=1, difficulty=0.0), tmp_path
+    )
     images = pd.read_parquet(scene / "images.parquet")
     images.iloc[:0].to_parquet(scene / "images.parquet")
     with pytest.raises(UsageError, match="usable images"):
-        mine.run(mine.MineConfig(), scene)
+        run_stage("mine-pairs", mine.MineConfig(), scene)
 
 
 @pytest.mark.slow
@@ -119,8 +122,8 @@ def test_real_photos_of_one_building_verify(shared_data: Path, tmp_path: Path) -
     (root / "front").mkdir(parents=True)
     for photo in sorted((shared_data / "sacre_coeur").glob("*.jpg")):
         shutil.copy(photo, root / "front" / photo.name)
-    scene = import_folder.run(import_folder.ImportConfig(root=root, scene="sc"), tmp_path)
-    pairs = pd.read_parquet(mine.run(mine.MineConfig(), scene))
+    scene = run_stage("import-folder", import_folder.ImportConfig(root=root, scene="sc"), tmp_path)
+    pairs = pd.read_parquet(run_stage("mine-pairs", mine.MineConfig(), scene))
     assert len(pairs) >= 40 and pairs["verified"].sum() >= 40  # about 44/45 seen at 1024 px
     assert (pairs.loc[pairs["verified"], "label"] == 1).all()
 
@@ -129,13 +132,15 @@ def test_real_photos_of_one_building_verify(shared_data: Path, tmp_path: Path) -
 def test_retrieval_recovers_most_verified_pairs(tmp_path: Path) -> None:
     # four unrelated buildings: each image overlaps 7 others, as in a sparse real scene
     cfg = synth.SynthConfig(scene="big", seed=4, views=4, buildings=4, difficulty=0.0, width=W)
-    scene = synth.run(cfg, tmp_path / "x")
-    exhaustive = pd.read_parquet(mine.run(mine.MineConfig(max_num_features=2048), scene))
+    scene = run_stage("synth", cfg, tmp_path / "x")
+    exhaustive = pd.read_parquet(
+        run_stage("mine-pairs", mine.MineConfig(max_num_features=2048), scene)
+    )
     other = tmp_path / "y" / "big"
     shutil.copytree(scene, other, ignore=shutil.ignore_patterns("colmap", "*.parquet"))
     shutil.copy(scene / "images.parquet", other / "images.parquet")
     config = mine.MineConfig(max_num_features=2048, exhaustive_max=10, k=8)
-    retrieved = pd.read_parquet(mine.run(config, other))
+    retrieved = pd.read_parquet(run_stage("mine-pairs", config, other))
     n = 32
     assert len(retrieved) < 0.5 * n * (n - 1) / 2  # far fewer pairs matched than exhaustive
     key = ["image_a", "image_b"]
@@ -147,7 +152,9 @@ def test_retrieval_recovers_most_verified_pairs(tmp_path: Path) -> None:
 def test_fixed_ransac_seed_gives_stable_inlier_counts(mined: Path, tmp_path: Path) -> None:
     scene = tmp_path / "arch"
     shutil.copytree(mined, scene, ignore=shutil.ignore_patterns("colmap"))
-    again = pd.read_parquet(mine.run(mine.MineConfig(), scene)).set_index(["image_a", "image_b"])
+    again = pd.read_parquet(run_stage("mine-pairs", mine.MineConfig(), scene)).set_index(
+        ["image_a", "image_b"]
+    )
     first = pd.read_parquet(mined / "pairs.parquet").set_index(["image_a", "image_b"])
     diff = (again["n_inliers"] - first["n_inliers"]).abs()
     # COLMAP's verifier threads draw from per-thread generators, so now and then one pair lands
@@ -332,9 +339,9 @@ def test_matching_resumes_from_the_candidates_file(
     from doppel_data.stages.sources import synth
 
     cfg = synth.SynthConfig(scene="big", seed=4, views=3, buildings=3, difficulty=0.0, width=320)
-    scene = synth.run(cfg, tmp_path)
+    scene = run_stage("synth", cfg, tmp_path)
     config = mine.MineConfig(max_num_features=1024, exhaustive_max=10, k=5)
-    first = pd.read_parquet(mine.run(config, scene))
+    first = pd.read_parquet(run_stage("mine-pairs", config, scene))
     files = list((scene / "colmap").glob("candidates-*.txt"))
     assert len(files) == 1
     lines = files[0].read_text().splitlines()
@@ -354,7 +361,7 @@ def test_matching_resumes_from_the_candidates_file(
 
     monkeypatch.setattr(retrieval, "candidate_pairs", no_retrieval)
     with caplog.at_level(logging.INFO):
-        again = pd.read_parquet(mine.run(config, scene))
+        again = pd.read_parquet(run_stage("mine-pairs", config, scene))
     text = caplog.text
     assert "written by an earlier run" in text
     assert f"matching {len(gone):,}/{len(lines):,} candidate pairs" in text
@@ -364,7 +371,7 @@ def test_matching_resumes_from_the_candidates_file(
     assert (both["n_raw_matches"] == both["n_raw_matches_again"]).mean() > 0.9
     # other settings choose other candidates: a new file replaces the old one
     monkeypatch.undo()
-    mine.run(mine.MineConfig(max_num_features=1024, exhaustive_max=10, k=3), scene)
+    run_stage("mine-pairs", mine.MineConfig(max_num_features=1024, exhaustive_max=10, k=3), scene)
     files_now = list((scene / "colmap").glob("candidates-*.txt"))
     assert len(files_now) == 1 and files_now != files
 
@@ -376,7 +383,9 @@ def test_device_cuda_without_a_cuda_build_says_how_to_install_it(tmp_path: Path)
 
     if pycolmap.has_cuda:
         pytest.skip("this pycolmap is a CUDA build")
-    scene = synth.run(synth.SynthConfig(scene="s", seed=0, views=1, difficulty=0.0), tmp_path)
+    scene = run_stage(
+        "synth", synth.SynthConfig(scene="s", seed=0, views=1, difficulty=0.0), tmp_path
+    )
     cmd = command("mine-pairs", str(scene), "--device", "cuda")
     out = subprocess.run(cmd, capture_output=True, text=True)
     assert out.returncode == 2 and "Traceback" not in out.stderr

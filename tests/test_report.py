@@ -15,7 +15,7 @@ from sklearn.metrics import average_precision_score, roc_auc_score
 from doppel_data.stages.report import runner as report
 from doppel_data.stages.split import runner as split
 from tests.browser import chromium
-from tests.helpers import cli
+from tests.helpers import cli, run_stage
 
 
 @pytest.fixture(scope="module")
@@ -24,8 +24,10 @@ def reported(synth_dataset: Path, tmp_path_factory: pytest.TempPathFactory) -> t
     config = split.SplitConfig(
         scenes=synth_dataset / "scenes", landmarks=synth_dataset / "landmarks.csv"
     )
-    manifest = split.run(config, root / "manifest")
-    index = report.run(report.ReportConfig(manifest_dir=manifest, sheet_pairs=3), root / "report")
+    manifest = run_stage("split", config, root / "manifest")
+    index = run_stage(
+        "report", report.ReportConfig(manifest_dir=manifest, sheet_pairs=3), root / "report"
+    )
     return manifest, index
 
 
@@ -88,7 +90,7 @@ def test_a_single_label_manifest_reports_undefined_ap(
     for s in split.SETS:
         df = pd.read_parquet(one / f"{s}.parquet")
         df[df["label"] == 1].to_parquet(one / f"{s}.parquet")
-    index = report.run(report.ReportConfig(manifest_dir=one), tmp_path / "report")
+    index = run_stage("report", report.ReportConfig(manifest_dir=one), tmp_path / "report")
     data = json.loads((index.parent / "report.json").read_text())
     assert data["sets"]["test"]["baselines"]["matches"]["ap_mean"] is None
     assert "undefined (one label)" in index.read_text()

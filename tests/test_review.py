@@ -240,7 +240,7 @@ def test_csv_export_import_undo_and_bad_input(scenes: Path, tmp_path: Path) -> N
     server, address = serve(scenes)
     try:
         out = subprocess.run([*CLI, "review", str(scenes)], capture_output=True, text=True)
-        assert out.returncode == 2 and "another review runs there" in out.stderr
+        assert out.returncode == 2 and "being written by review" in out.stderr
         session, base = client(address)
         body = {"scene": "arch", "kind": "image", "image_id": wrong[1]}
         answer = session.post(base + "api/undo", json=body, timeout=10).json()

@@ -16,6 +16,7 @@ from tests.helpers import (
     cli,
     jpeg,
     refused,
+    run_stage,
     snapshot,
     unchanged_outside,
 )
@@ -92,6 +93,10 @@ def test_webp_is_converted_on_import(box: Path) -> None:
 
 
 def test_synth_is_deterministic(tmp_path: Path) -> None:
-    a = synth.run(synth.SynthConfig(scene="s", seed=5, views=2, difficulty=0.0), tmp_path / "a")
-    b = synth.run(synth.SynthConfig(scene="s", seed=5, views=2, difficulty=0.0), tmp_path / "b")
+    a = run_stage(
+        "synth", synth.SynthConfig(scene="s", seed=5, views=2, difficulty=0.0), tmp_path / "a"
+    )
+    b = run_stage(
+        "synth", synth.SynthConfig(scene="s", seed=5, views=2, difficulty=0.0), tmp_path / "b"
+    )
     assert (a / "images.parquet").read_bytes() == (b / "images.parquet").read_bytes()

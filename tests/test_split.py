@@ -28,6 +28,7 @@ from tests.helpers import (
     landmarks,
     refused,
     rewrite_parquet,
+    run_stage,
     snapshot,
     split_config,
     unchanged_outside,
@@ -35,8 +36,8 @@ from tests.helpers import (
 
 
 def test_split_follows_the_paper_and_is_byte_identical(synth_dataset: Path, tmp_path: Path) -> None:
-    a = split.run(split_config(synth_dataset), tmp_path / "a")
-    b = split.run(split_config(synth_dataset), tmp_path / "b")
+    a = run_stage("split", split_config(synth_dataset), tmp_path / "a")
+    b = run_stage("split", split_config(synth_dataset), tmp_path / "b")
     for s in split.SETS:
         assert (a / f"{s}.parquet").read_bytes() == (b / f"{s}.parquet").read_bytes(), s
     test = doppel_data.read_manifest(a, "test")
@@ -57,9 +58,9 @@ def test_split_follows_the_paper_and_is_byte_identical(synth_dataset: Path, tmp_
     )
     bad = set(suspicious.loc[suspicious["flagged"], "image_id"])
     assert bad and not (set(train["image_a"]) | set(train["image_b"])) & bad
-    capped = split.run(split_config(synth_dataset, max_pairs=10), tmp_path / "c")
+    capped = run_stage("split", split_config(synth_dataset, max_pairs=10), tmp_path / "c")
     assert pd.read_parquet(capped / "train.parquet").groupby("scene").size().max() <= 10
-    validate.run(validate.ValidateConfig(manifest_dir=capped))
+    run_stage("validate", validate.ValidateConfig(manifest_dir=capped))
 
 
 def mark_done(scene: Scene, *stages: str) -> None:
@@ -89,7 +90,7 @@ def test_split_refuses_leakage(synth_dataset: Path, tmp_path: Path) -> None:
     mark_done(Scene(scenes / "ta"), "mine-pairs", "flip")
     config = split.SplitConfig(scenes=scenes, landmarks=synth_dataset / "landmarks.csv")
     with pytest.raises(UsageError, match="look like the same photo"):
-        split.run(config, tmp_path / "m")
+        run_stage("split", config, tmp_path / "m")
     lm = tmp_path / "lm.csv"
     lm.write_text(
         (synth_dataset / "landmarks.csv").read_text().replace("tb,synth:2,train", "tb,synth:2,test")
@@ -138,7 +139,7 @@ def test_licenses_decide_which_images_may_enter_a_set(synth_dataset: Path, tmp_p
     images.to_parquet(scenes / "ta" / "images.parquet")
     mark_done(Scene(scenes / "ta"), "mine-pairs", "flip")
     config = split.SplitConfig(scenes=scenes, landmarks=synth_dataset / "landmarks.csv")
-    m = split.run(config, tmp_path / "m")
+    m = run_stage("split", config, tmp_path / "m")
     rows = pd.concat(pd.read_parquet(m / f"{s}.parquet") for s in split.SETS)
     everywhere = set(rows["image_a"].map(source_id)) | set(rows["image_b"].map(source_id))
     card = json.loads((m / "card.json").read_text())["licenses"]
@@ -148,7 +149,9 @@ def test_licenses_decide_which_images_may_enter_a_set(synth_dataset: Path, tmp_p
     assert "| CC0 |" in (m / "README.md").read_text()
     # a synth (local) photo needs no author; a Commons one does, unless public domain or CC0
     with pytest.raises(UsageError, match="--licenses 'cc by-xyz'"):
-        split.run(split.SplitConfig(scenes=scenes, licenses="cc by,cc by-xyz"), tmp_path / "x")
+        run_stage(
+            "split", split.SplitConfig(scenes=scenes, licenses="cc by,cc by-xyz"), tmp_path / "x"
+        )
 
 
 @settings(max_examples=60, deadline=None)
@@ -215,7 +218,6 @@ def test_undecodable_image_in_leakage_check(dataset: Path) -> None:
     test = pd.read_parquet(dataset / "manifest" / "test.parquet")
     victim = dataset / test["path_a"].iloc[0]  # paths are relative to data/, beside scenes/
     victim.write_bytes(b"not a jpeg")
-    (dataset / "scenes" / "phash.parquet").unlink(missing_ok=True)
     proc = cli(
         "split", "--scenes", "scenes", "--landmarks", "landmarks.csv", "--out", "m2", cwd=dataset
     )

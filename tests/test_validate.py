@@ -7,17 +7,17 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from doppel_data.stages.split import runner as split
 from doppel_data.stages.validate import runner as validate
 from tests.helpers import (
     cli,
     rewrite_parquet,
+    run_stage,
     split_config,
 )
 
 
 def test_validate_names_each_problem(synth_dataset: Path, tmp_path: Path) -> None:
-    out = split.run(split_config(synth_dataset), tmp_path / "m")
+    out = run_stage("split", split_config(synth_dataset), tmp_path / "m")
     test = pd.read_parquet(out / "test.parquet")
     test.loc[0, "label"] = 1 - test.loc[0, "label"]
     test.to_parquet(out / "test.parquet")
@@ -26,7 +26,7 @@ def test_validate_names_each_problem(synth_dataset: Path, tmp_path: Path) -> Non
     (out / "data" / "scenes").mkdir()
     pd.concat([train, train.iloc[:1]]).to_parquet(out / "train.parquet")
     with pytest.raises(validate.InvalidManifest) as e:
-        validate.run(validate.ValidateConfig(manifest_dir=out))
+        run_stage("validate", validate.ValidateConfig(manifest_dir=out))
     text = str(e.value)
     assert "test: scene te has" in text and "(must be balanced)" in text
     assert f"train: pair {train['pair_id'].iloc[0]} is listed twice" in text

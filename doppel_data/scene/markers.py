@@ -71,3 +71,39 @@ def is_current(folder: Path, stage: str, *, settings: str, inputs: dict[str, Pat
 def clear(folder: Path, stage: str) -> None:
     """Forget that a stage is done (before it starts rewriting its outputs)."""
     marker_path(folder, stage).unlink(missing_ok=True)
+
+
+def previous_path(folder: Path, stage: str) -> Path:
+    return folder / MARKERS / f"{stage}.json.previous"
+
+
+def retire(folder: Path, stage: str) -> None:
+    """Set a stage's marker aside before it runs again: no reader takes it as done any more
+    (:func:`read` does not see it), but the run can still ask what it did last
+    (:func:`previous`); the registry removes it once the run ends."""
+    path = marker_path(folder, stage)
+    if path.is_file():
+        path.replace(previous_path(folder, stage))
+
+
+def previous(folder: Path, stage: str) -> dict[str, Any] | None:
+    """The marker the run now under way set aside (see :func:`retire`), or None."""
+    try:
+        data = json.loads(previous_path(folder, stage).read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def previous_is_current(
+    folder: Path, stage: str, *, settings: str, inputs: dict[str, Path]
+) -> bool:
+    """The last run, set aside by this one, had these settings and read these very files."""
+    data = previous(folder, stage)
+    if data is None or data.get("settings") != settings:
+        return False
+    return data.get("inputs") == hash_inputs(inputs)
+
+
+def drop_previous(folder: Path, stage: str) -> None:
+    previous_path(folder, stage).unlink(missing_ok=True)

@@ -106,7 +106,7 @@ def _backend(config: BuildConfig, settings: dict, scenes_dir: Path) -> Any:
     raise UsageError(f"--executor {config.executor}: use local or ray")
 
 
-def run(config: BuildConfig, out_dir: Path) -> Path:
+def run(config: BuildConfig, out_dir: Path) -> registry.Made:
     """Build everything; returns the report's index.html (exit 1 when any scene failed)."""
     settings = settings_from(config)
     rows = read_lists(
@@ -184,7 +184,9 @@ def _config(name: str, **opts: Any) -> Any:
     return registry.get(name).config_class()(**opts)
 
 
-def finish(config: BuildConfig, settings: dict[str, dict], rows: list[dict], out_dir: Path) -> Path:
+def finish(
+    config: BuildConfig, settings: dict[str, dict], rows: list[dict], out_dir: Path
+) -> registry.Made:
     """The once-per-build stages, skipped when their inputs and options did not change."""
     scenes_dir = out_dir / "scenes"
     md_dir = None
@@ -204,18 +206,29 @@ def finish(config: BuildConfig, settings: dict[str, dict], rows: list[dict], out
     inputs["landmarks"] = listed
     key = digest(settings)
     index = out_dir / "report" / "index.html"
-    if markers.is_current(out_dir, "build", settings=key, inputs=inputs) and index.is_file():
+    if _finished(out_dir, key, inputs, manifest, index):
         log.info("split, validate and report are up to date")
-        return index
+        return registry.Made(index, settings=key, inputs=inputs)
     registry.call("split", split_cfg, manifest)
     registry.call("validate", _config("validate", manifest_dir=manifest))
     if "matches" in settings:  # off unless the TOML has a [matches] section
         opts = {**settings["matches"], "manifest_dir": manifest}
         registry.call("matches", _config("matches", **opts))
     rep = {**settings.get("report", {}), "manifest_dir": manifest}
-    index = registry.call("report", _config("report", **rep), out_dir / "report")
-    registry.complete("build", config, out_dir, settings=key, inputs=inputs)
-    return index
+    page = registry.call("report", _config("report", **rep), out_dir / "report")
+    return registry.Made(page, settings=key, inputs=inputs)
+
+
+def _finished(
+    out_dir: Path, key: str, inputs: dict[str, Path], manifest: Path, index: Path
+) -> bool:
+    """The last build (whose marker this run set aside) had these settings and inputs, and
+    its split and report finished (a build killed inside either left no marker there)."""
+    if not index.is_file():
+        return False
+    if not markers.previous_is_current(out_dir, "build", settings=key, inputs=inputs):
+        return False
+    return all(markers.read(d, s) for d, s in ((manifest, "split"), (index.parent, "report")))
 
 
 def _finish_inputs(scenes_dir: Path, md_dir: Path | None) -> dict[str, Path]:

@@ -19,7 +19,7 @@ import pyarrow as pa
 from doppel_data import registry
 from doppel_data.config import digest, fingerprint
 from doppel_data.errors import UsageError
-from doppel_data.scene import markers, schemas
+from doppel_data.scene import schemas
 from doppel_data.scene.files import write_table
 from doppel_data.scene.folder import Scene
 from doppel_data.stages.crawl.config import THUMB_STEPS, CrawlConfig
@@ -63,12 +63,11 @@ def validate(config: CrawlConfig) -> None:
     require_contact(config.api_url, config.contact)
 
 
-def run(config: CrawlConfig, out_dir: Path, *, gate: Gate | None = None) -> Path:
-    """Crawl one category into ``out_dir/<scene>``; returns the scene folder. ``gate`` shares
-    the politeness permits with other crawls (a build; see doppel_data.stages.build)."""
+def run(config: CrawlConfig, scene: Scene, *, gate: Gate | None = None) -> Path | registry.Made:
+    """Crawl one category into its scene folder ``out/<scene>``; returns the folder. ``gate``
+    shares the politeness permits with other crawls (a build; see doppel_data.stages.build)."""
     validate(config)
     overrides = read_overrides(config.directions)
-    scene = Scene(registry.source_folder(config, out_dir))
     api = connect(
         config.api_url,
         politeness_of(config),
@@ -81,16 +80,12 @@ def run(config: CrawlConfig, out_dir: Path, *, gate: Gate | None = None) -> Path
         print_tree(nodes)
         return scene.root
     params = _params(config, overrides)
-    done = markers.read(scene.root, STAGE)
-    if done and not config.force and done["summary"].get("params") == params:
-        log.info("%s already crawled with these settings (use --force to list again)", scene.name)
-        return scene.root
     state = CrawlState(scene.state_dir / "crawl.sqlite")
     try:
-        _crawl(config, scene, state, api, overrides, params)
+        summary = _crawl(config, scene, state, api, overrides, params)
     finally:
         state.close()
-    return scene.root
+    return registry.Made(scene.root, summary)
 
 
 def _with_position(config: CrawlConfig, state: CrawlState) -> CrawlConfig:
@@ -131,8 +126,8 @@ def _crawl(
     api: MediaWikiAPI,
     overrides: dict[str, str | None],
     params: dict[str, Any],
-) -> None:
-    markers.clear(scene.root, STAGE)
+) -> dict[str, Any]:
+    """List, plan and download; the summary its marker records."""
     for tmp in scene.images_dir.glob(".tmp-*"):
         tmp.unlink()  # partial downloads of a killed run
     listing_key = f"{params['listing']}:{params['overrides']}"
@@ -151,5 +146,4 @@ def _crawl(
     write_table(pa.Table.from_pylist(records, schema=schemas.IMAGES), scene.images)
     write_table(categories_table(scene.name, state), scene.categories)
     counts = summarize(records, api.requests)
-    summary = {"params": params, "counts": counts, "api_requests": api.requests}
-    registry.complete(STAGE, config, scene, summary)
+    return {"params": params, "counts": counts, "api_requests": api.requests}

@@ -12,10 +12,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
-import shutil
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
 import pandas as pd
@@ -79,24 +75,6 @@ def _check_target(config: ExportConfig, out_dir: Path) -> bool:
     return markers.is_current(out_dir, "export", settings=_settings(config), inputs=_inputs(config))
 
 
-@contextmanager
-def _staging(out_dir: Path) -> Iterator[Path]:
-    """A temporary folder beside ``out_dir``, renamed over it when the block completes."""
-    tmp = out_dir.parent / f".{out_dir.name}.partial-{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    try:
-        yield tmp
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    old = out_dir.parent / f".{out_dir.name}.old-{os.getpid()}"
-    if out_dir.exists():
-        out_dir.rename(old)
-    tmp.rename(out_dir)
-    shutil.rmtree(old, ignore_errors=True)
-
-
 def _write_manifests(out: Path, manifests: dict[str, pd.DataFrame], done: Exported) -> None:
     (out / MANIFEST).mkdir()
     for s, df in manifests.items():
@@ -126,34 +104,32 @@ def _croissant(config: ExportConfig, out: Path, done: Exported) -> None:
     croissant.write(out, metadata)
 
 
-def run(config: ExportConfig, out_dir: Path) -> Path:
-    """Write the export to ``out_dir`` (replacing an older one of the same format)."""
+def run(config: ExportConfig, out_dir: Path, *, staging: Path) -> registry.Made:
+    """Write the export of ``out_dir`` into ``staging``, which the registry swaps in whole
+    (replacing an older one of the same format)."""
     missing = [s for s in SETS if not (config.manifest_dir / f"{s}.parquet").is_file()]
     if missing:
         raise UsageError(f"{config.manifest_dir}: no {missing[0]}.parquet; run `doppel-data split`")
     if _check_target(config, out_dir):
         log.info("%s: already exported with these settings", out_dir)
-        return out_dir
+        return registry.Made(out_dir, unchanged=True)
     manifests = read_sets(config.manifest_dir, every=True)  # all checked first
     require_images(config.manifest_dir, manifests)  # before anything is written
-    with _staging(out_dir) as tmp:
-        done = WRITERS[config.format](config, manifests, tmp)
-        _write_manifests(tmp, manifests, done)
-        credits.write(tmp, list(done.credited.values()))
-        _croissant(config, tmp, done)
-        checksums.write(tmp, checksums.files_under(tmp, skip=(checksums.FILE, f"{MARKERS}/")))
-        summary = {
-            "format": config.format,
-            "images": len(done.credited),
-            "pairs": {s: len(df) for s, df in manifests.items()},
-        }
-        registry.complete(
-            "export", config, tmp, summary, settings=_settings(config), inputs=_inputs(config)
-        )
+    tmp = staging
+    done = WRITERS[config.format](config, manifests, tmp)
+    _write_manifests(tmp, manifests, done)
+    credits.write(tmp, list(done.credited.values()))
+    _croissant(config, tmp, done)
+    checksums.write(tmp, checksums.files_under(tmp, skip=(checksums.FILE, f"{MARKERS}/")))
+    summary = {
+        "format": config.format,
+        "images": len(done.credited),
+        "pairs": {s: len(df) for s, df in manifests.items()},
+    }
     unknown = sum(1 for r in done.credited.values() if not r["license"])
     log.info(
         "credits.csv: %s image files (%d without a license recorded)",
         f"{len(done.credited):,}",
         unknown,
     )
-    return out_dir
+    return registry.Made(out_dir, summary, settings=_settings(config), inputs=_inputs(config))

@@ -18,6 +18,7 @@ import pyarrow as pa
 from doppel_data import registry
 from doppel_data.colmap.features import stamped, use_database
 from doppel_data.colmap.mirror import match_id_pairs, mirror_pairs, with_counts
+from doppel_data.config import fingerprint
 from doppel_data.sampling import sample, scene_rng
 from doppel_data.scene import schemas
 from doppel_data.scene.files import write_table
@@ -27,9 +28,8 @@ from doppel_data.stages.flip.config import FlipConfig
 log = logging.getLogger(__name__)
 
 
-def run(config: FlipConfig, scene: Scene | Path) -> Path:
+def run(config: FlipConfig, scene: Scene) -> registry.Made:
     """Mirror and match one mined scene; returns ``flip/pairs.parquet``."""
-    scene = Scene.of(scene)
     registry.require_pairs(scene)
     config = stamped(config, scene.database)
     use_database(config, scene.database, owner=False)
@@ -54,8 +54,8 @@ def run(config: FlipConfig, scene: Scene | Path) -> Path:
         verified,
         len(out),
     )
-    registry.complete("flip", config, scene, {"pairs": len(out), "verified": verified})
-    return scene.flip_pairs
+    summary = {"pairs": len(out), "verified": verified}
+    return registry.Made(scene.flip_pairs, summary, settings=fingerprint(config))  # stamped
 
 
 def flip_pairs(

@@ -88,7 +88,7 @@ def _check(config: HydrateConfig, photos: pd.DataFrame) -> None:
     require_contact(config.api_url, config.contact)
 
 
-def run(config: HydrateConfig, out: Path) -> Path:
+def run(config: HydrateConfig, out: Path) -> registry.Made:
     """Fetch, check and lay out every photo of the release; returns ``out``."""
     photos, sets, card = _release(config.release)
     _check(config, photos)
@@ -116,8 +116,7 @@ def run(config: HydrateConfig, out: Path) -> Path:
             "their pairs"
         )
     _write(config, out, photos, sets, card, bad, report)
-    registry.complete("hydrate", config, out, report["counts"])
-    return out
+    return registry.Made(out, report["counts"])
 
 
 def _place(out: Path, path: str, data: bytes, recorded: str, threshold: int) -> str | None:

@@ -17,6 +17,7 @@ from pathlib import Path
 import pandas as pd
 import pyarrow as pa
 
+from doppel_data import registry
 from doppel_data.progress import progress_bar
 from doppel_data.publish import matcher_names
 from doppel_data.publish.manifest import read_sets, require_images
@@ -58,8 +59,9 @@ def work(
     return n
 
 
-def run(config: MatchesConfig) -> Path:
-    """Compute what the cache lacks, write the index; returns the index file."""
+def run(config: MatchesConfig) -> registry.Made:
+    """Compute what the cache lacks, write the index; returns the index file. The registry
+    holds the manifest folder's lock for the run and marks the index (``matches-<matcher>``)."""
     rows = manifest_rows(config.manifest_dir)
     require_images(config.manifest_dir, dict(tuple(rows.groupby("set"))))  # before a model loads
     store = cache_dir(config)
@@ -85,4 +87,4 @@ def run(config: MatchesConfig) -> Path:
     )
     out = index_path(config.manifest_dir, config.matcher)
     write_table(pa.Table.from_pandas(index, preserve_index=False), out)
-    return out
+    return registry.Made(out, {"pairs": len(rows), "computed": len(todo), "cache": str(store)})

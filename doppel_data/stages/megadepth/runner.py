@@ -74,7 +74,7 @@ def overlaps(rec: pycolmap.Reconstruction) -> pd.DataFrame:
     )
 
 
-def run(config: MegaDepthConfig, out_dir: Path) -> Path:
+def run(config: MegaDepthConfig, out_dir: Path) -> registry.Made:
     """Pairs of every scene under ``root`` into ``out_dir/<scene>``; returns ``out_dir``."""
     lo, hi = config.overlap
     if not 0 <= lo < hi <= 1:
@@ -82,17 +82,19 @@ def run(config: MegaDepthConfig, out_dir: Path) -> Path:
     by_scene: dict[str, list[tuple[Path, Path]]] = {}
     for scene, model, images in find_models(config.root):
         by_scene.setdefault(scene, []).append((model, images))
+    parts = {}
     for scene in sorted(by_scene):
         if scene in config.exclude:
             log.info("%s: excluded", scene)
             continue
-        run_scene(config, scene, by_scene[scene], out_dir / scene)
-    return out_dir
+        parts[out_dir / scene] = run_scene(config, scene, by_scene[scene], out_dir / scene)
+    return registry.Made(out_dir, {"scenes": len(parts)}, parts=parts)  # each scene marked
 
 
 def run_scene(
     config: MegaDepthConfig, scene: str, models: list[tuple[Path, Path]], scene_dir: Path
-) -> Path:
+) -> dict[str, int]:
+    """One scene's pairs into ``scene_dir``; the counts its marker records."""
     lo, hi = config.overlap
     folder = Scene(scene_dir)
     use_database(config, folder.database, owner=True)
@@ -133,10 +135,7 @@ def run_scene(
         verified.get(1, 0),
         verified.get(0, 0),
     )
-    registry.complete(
-        "megadepth", config, scene_dir, {"positives": len(pos), "negatives": len(neg)}
-    )
-    return folder.pairs
+    return {"positives": len(pos), "negatives": len(neg)}
 
 
 def _link_images(scene: str, cand: pd.DataFrame, scene_dir: Path) -> pd.DataFrame:

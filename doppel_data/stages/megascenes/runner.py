@@ -44,9 +44,8 @@ log = logging.getLogger(__name__)
 STAGE = "megascenes"
 
 
-def run(config: MegaScenesConfig, out_dir: Path) -> Path:
-    """Import one scene into ``out_dir/<scene>``; returns the scene folder."""
-    scene = Scene(registry.source_folder(config, out_dir))
+def run(config: MegaScenesConfig, scene: Scene) -> registry.Made:
+    """Import one scene into its folder ``out/<scene>``; returns the scene folder."""
     state = scene.state_dir / "megascenes"
     root = open_bucket(config)
     scene_id, category, index = _snapshot(config, root, state)
@@ -63,8 +62,7 @@ def run(config: MegaScenesConfig, out_dir: Path) -> Path:
     _download(config, root, scene, scene_id, rows, files)
     _write(config, scene, rows, files, nodes, db)
     counts = _counts(rows, scene, root)
-    registry.complete(STAGE, config, scene, {"scene_id": scene_id, "category": category, **counts})
-    return scene.root
+    return registry.Made(scene.root, {"scene_id": scene_id, "category": category, **counts})
 
 
 def _snapshot(config: MegaScenesConfig, root: Root, state: Path) -> tuple[int, str, pd.DataFrame]:

@@ -11,7 +11,6 @@ to either is caught by ``split`` as it is for a mined scene.
 from __future__ import annotations
 
 import logging
-from pathlib import Path
 
 import pandas as pd
 
@@ -54,7 +53,7 @@ def _check(scene: Scene, images: pd.DataFrame, pairs: pd.DataFrame) -> None:
         )
 
 
-def run(config: AdoptConfig, scene: Scene | Path) -> Path:
+def run(config: AdoptConfig, scene: Scene) -> registry.Made:
     """Check, filter and mark the scene; returns ``suspicious.parquet``."""
     scene = Scene.of(scene)
     hloc = config.from_hloc is not None  # its pairs.parquet is written here, from hloc's files
@@ -77,6 +76,5 @@ def run(config: AdoptConfig, scene: Scene | Path) -> Path:
         "verified": int(pairs["verified"].sum()),
         "flagged": int(suspicious["flagged"].sum()),
     }
-    registry.complete("adopt", config, scene, summary)
     log.info("%s: adopted %s pairs from %s", scene.name, f"{len(pairs):,}", config.source)
-    return scene.suspicious
+    return registry.Made(scene.suspicious, summary)

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from doppel_data import registry
 from doppel_data.errors import UsageError
 from doppel_data.scene.folder import Scene
@@ -11,14 +9,12 @@ from doppel_data.stages.mine_pairs.config import FilterConfig
 from doppel_data.stages.mine_pairs.knn import write_suspicious
 
 
-def run(config: FilterConfig, scene: Scene | Path) -> Path:
+def run(config: FilterConfig, scene: Scene) -> registry.Made:
     """Judge every labelled image of a mined scene; returns ``suspicious.parquet``."""
-    scene = Scene.of(scene)
     if not scene.pairs.exists():
         raise UsageError(
             f"{scene.pairs} is missing: run `doppel-data mine-pairs {scene.root}` first"
         )
     pairs = scene.read_pair_graph()  # four columns, as arrow: no 10M Python strings
     suspicious = write_suspicious(config, scene, pairs)
-    registry.complete("filter", config, scene, {"flagged": int(suspicious["flagged"].sum())})
-    return scene.suspicious
+    return registry.Made(scene.suspicious, {"flagged": int(suspicious["flagged"].sum())})

@@ -100,9 +100,8 @@ def candidates_file(config: MineConfig, scene: Scene, names: list[str]) -> Path:
     return path
 
 
-def run(config: MineConfig, scene: Scene | Path) -> Path:
+def run(config: MineConfig, scene: Scene) -> registry.Made:
     """Mine one scene folder; returns ``pairs.parquet``."""
-    scene = Scene.of(scene)
     images = scene_images(scene)
     if len(images) < 2:
         raise UsageError(f"{scene.root}: {len(images)} usable images; a scene needs at least 2")
@@ -122,8 +121,7 @@ def run(config: MineConfig, scene: Scene | Path) -> Path:
     suspicious = knn.write_suspicious(config, scene, pairs)
     counts = summary(scene, pairs, len(names), n_candidates, suspicious)
     counts["review"] = review.counts()
-    registry.complete("mine-pairs", config, scene, {**counts, "rejected_images": rejected})
-    return scene.pairs
+    return registry.Made(scene.pairs, {**counts, "rejected_images": rejected})
 
 
 def build_pairs(

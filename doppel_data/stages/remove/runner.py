@@ -21,7 +21,6 @@ import pandas as pd
 from doppel_data import registry
 from doppel_data.errors import UsageError
 from doppel_data.publish.manifest import TEST, read_sets, rewrite_sets
-from doppel_data.scene import locks
 from doppel_data.scene.files import read_columns
 from doppel_data.scene.folder import parse_manifest_path, source_id
 from doppel_data.stages.remove.config import RemoveConfig
@@ -79,27 +78,27 @@ def _balanced(df: pd.DataFrame) -> tuple[pd.DataFrame, int]:
     return out, len(df) - len(out)
 
 
-def run(config: RemoveConfig) -> Path:
-    """Remove the photos and their pairs; returns the manifest folder."""
+def run(config: RemoveConfig) -> registry.Made:
+    """Remove the photos and their pairs; returns the manifest folder (which the registry
+    holds locked for the run)."""
     titles, ids = read_titles(config.titles)
     manifest = config.manifest_dir
-    with locks.hold(manifest, "remove"):
-        sets = read_sets(manifest)
-        removed = ids | _ids_of_titles(manifest, sets, titles)
-        if not removed:
-            raise UsageError(f"{config.titles}: none of its photos is in {manifest}")
-        pairs: dict[str, int] = {}
-        balancing: dict[str, int] = {}
-        for name, df in sets.items():
-            uses = df["image_a"].map(source_id).isin(removed)
-            uses |= df["image_b"].map(source_id).isin(removed)
-            kept = df[~uses]
-            pairs[name] = int(uses.sum())
-            if name == TEST:
-                kept, balancing[name] = _balanced(kept)
-            sets[name] = kept
-        requested = {ln.split("#", 1)[0].strip() for ln in config.titles.read_text().splitlines()}
-        _record(manifest, config, removed, requested - {""}, pairs, balancing, sets)
+    sets = read_sets(manifest)
+    removed = ids | _ids_of_titles(manifest, sets, titles)
+    if not removed:
+        raise UsageError(f"{config.titles}: none of its photos is in {manifest}")
+    pairs: dict[str, int] = {}
+    balancing: dict[str, int] = {}
+    for name, df in sets.items():
+        uses = df["image_a"].map(source_id).isin(removed)
+        uses |= df["image_b"].map(source_id).isin(removed)
+        kept = df[~uses]
+        pairs[name] = int(uses.sum())
+        if name == TEST:
+            kept, balancing[name] = _balanced(kept)
+        sets[name] = kept
+    requested = {ln.split("#", 1)[0].strip() for ln in config.titles.read_text().splitlines()}
+    _record(manifest, config, removed, requested - {""}, pairs, balancing, sets)
     total = sum(pairs.values()) + sum(balancing.values())
     log.info(
         "removed %d photos: %s pairs (%s), %d more to keep test balanced",
@@ -109,8 +108,7 @@ def run(config: RemoveConfig) -> Path:
         sum(balancing.values()),
     )
     log.info("%s pairs left the sets in all", f"{total:,}")
-    registry.complete("remove", config, manifest, {"photos": len(removed), "pairs": pairs})
-    return manifest
+    return registry.Made(manifest, {"photos": len(removed), "pairs": pairs})
 
 
 def _record(

@@ -29,3 +29,7 @@ class ReviewConfig:
     import_csv: Path | None = option(
         None, flag="--import", help="Take the decisions of this CSV and exit (no server)."
     )
+
+    def reads_only(self) -> bool:
+        """An export of the decisions writes nothing of the scenes (no lock is taken)."""
+        return self.export_csv is not None

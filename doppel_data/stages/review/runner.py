@@ -10,14 +10,11 @@ The scenes folder is locked while a server runs or an import writes, so a second
 
 from __future__ import annotations
 
-import contextlib
 import logging
 from pathlib import Path
 
 import typer
 
-from doppel_data.errors import UsageError
-from doppel_data.scene import locks
 from doppel_data.stages.review import catalog, record, server
 from doppel_data.stages.review.config import ReviewConfig
 
@@ -32,19 +29,11 @@ def run(config: ReviewConfig) -> Path | None:
         n = record.export_csv(data, config.export_csv)
         log.info("exported %d decisions of %d scenes", n, len(data))
         return config.export_csv
-    with contextlib.ExitStack() as stack:
-        try:
-            stack.enter_context(locks.hold(config.scenes, "review"))
-        except locks.Locked:
-            raise UsageError(
-                f"{config.scenes}: another review runs there, "
-                f"{locks.holder(config.scenes)}; stop it first"
-            ) from None
-        if config.import_csv is not None:
-            n = record.import_csv(data, config.import_csv)
-            log.info("imported %d decisions", n)
-            return config.import_csv
-        serve(data, config)
+    if config.import_csv is not None:  # the registry holds the scenes' lock for both
+        n = record.import_csv(data, config.import_csv)
+        log.info("imported %d decisions", n)
+        return config.import_csv
+    serve(data, config)
     return None
 
 

@@ -20,7 +20,6 @@ from typing import Any
 
 import pyarrow as pa
 
-from doppel_data import registry
 from doppel_data.errors import UsageError
 from doppel_data.images.decode import for_colmap
 from doppel_data.labels.directions import detect
@@ -40,11 +39,11 @@ SUFFIXES = {".jpg", ".jpeg", ".png", ".webp"}
 MAX_PIXELS = 100_000_000
 
 
-def run(config: ImportConfig, out_dir: Path) -> Path:
-    """Copy and describe the photos; returns the scene folder."""
+def run(config: ImportConfig, scene: Scene) -> Path:
+    """Copy and describe the photos into the scene folder; returns it."""
     if not config.root.is_dir():
         raise UsageError(f"{config.root} is not a folder")
-    scene_dir = registry.source_folder(config, out_dir)
+    scene_dir = scene.root
     paths = candidates(config.root)
     rows = []
     with progress_bar("importing", total=len(paths)) as advance:
@@ -64,7 +63,6 @@ def run(config: ImportConfig, out_dir: Path) -> Path:
         scene_dir,
         failed,
     )
-    registry.complete("import-folder", config, Scene(scene_dir))
     return scene_dir
 
 

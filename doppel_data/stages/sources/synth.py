@@ -18,7 +18,6 @@ import numpy as np
 import pyarrow as pa
 from PIL import Image, ImageDraw, ImageEnhance, ImageFilter
 
-from doppel_data import registry
 from doppel_data.labels.exif import camera_columns, from_image_bytes, gps_exif
 from doppel_data.labels.geo import destination, label_rows, log_labels
 from doppel_data.progress import progress_bar
@@ -149,9 +148,9 @@ def render(
     return Image.fromarray(np.clip(np.asarray(photo, float) + noise, 0, 255).astype(np.uint8))
 
 
-def run(config: SynthConfig, out_dir: Path) -> Path:
-    """Render the scene into ``out_dir/<scene>``; returns the scene folder."""
-    scene_dir = registry.source_folder(config, out_dir)
+def run(config: SynthConfig, scene: Scene) -> Path:
+    """Render the scene into its folder ``out/<scene>``; returns the scene folder."""
+    scene_dir = scene.root
     rng = np.random.default_rng(config.seed)
     fronts = [facades(config.seed * 1000 + b, config.difficulty) for b in range(config.buildings)]
     per_building = config.views * len(FACADES)
@@ -183,7 +182,6 @@ def run(config: SynthConfig, out_dir: Path) -> Path:
     schema = schemas.IMAGES.append(pa.field("true_direction", pa.string()))
     write_table(pa.Table.from_pylist(rows, schema=schema), Scene(scene_dir).images)
     log.info("rendered %d images (%d mislabeled) into %s", n, len(wrong), scene_dir)
-    registry.complete("synth", config, Scene(scene_dir))
     return scene_dir
 
 

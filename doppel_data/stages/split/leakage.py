@@ -2,7 +2,8 @@
 
 Commons files the same photo under several categories, often resized or recompressed, so
 photos are compared by sha1 and by a 64-bit dHash (``--phash-threshold`` bits). Hashes are
-cached by sha1 in ``<scenes>/phash.parquet``.
+cached by sha1 in the manifest folder split writes (and holds locked),
+``<M>/.doppel/phash.parquet``: never in the scenes it only reads.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from doppel_data.stages.split.phash import close_pairs
 log = logging.getLogger(__name__)
 
 
-def check(tables: dict[str, pa.Table], config, roots: dict[str, Path | None]) -> None:
+def check(tables: dict[str, pa.Table], config, roots: dict[str, Path | None], cache: Path) -> None:
     test = tables[TEST]
     train = pa.concat_tables([tables[s] for s in TRAIN_SETS])
     both = sorted(
@@ -44,7 +45,7 @@ def check(tables: dict[str, pa.Table], config, roots: dict[str, Path | None]) ->
         )
     if test_img.empty or train_img.empty:
         return
-    hashes = phashes(pd.concat([test_img, train_img]), roots)
+    hashes = phashes(pd.concat([test_img, train_img]), roots, cache)
     ta, tb = test_img["sha1"].map(hashes).to_numpy(), train_img["sha1"].map(hashes).to_numpy()
     close = close_pairs(ta, tb, config.phash_threshold)
     if close:
@@ -77,11 +78,10 @@ def _images(pairs: pa.Table) -> pd.DataFrame:
     )
 
 
-def phashes(images: pd.DataFrame, roots: dict[str, Path | None]) -> dict[str, np.uint64]:
+def phashes(
+    images: pd.DataFrame, roots: dict[str, Path | None], cache_path: Path
+) -> dict[str, np.uint64]:
     """sha1 -> dHash, from the cache or the files (paths start with their root's name)."""
-    scenes = roots["scenes"]
-    assert scenes is not None  # split always has its scenes folder
-    cache_path = scenes / "phash.parquet"
     cache = {}
     if cache_path.is_file():
         try:

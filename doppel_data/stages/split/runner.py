@@ -24,6 +24,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from doppel_data import registry
+from doppel_data.config import fingerprint
 from doppel_data.errors import UsageError
 from doppel_data.labels.landmarks import landmarks_path, read_landmarks
 from doppel_data.progress import progress_bar
@@ -33,7 +34,7 @@ from doppel_data.publish.manifest import SETS, TEST, TRAIN, TRAIN_FLIP, TRAIN_ME
 from doppel_data.sampling import sample_table, scene_rng
 from doppel_data.scene import schemas
 from doppel_data.scene.files import write_bytes_atomic, write_table
-from doppel_data.scene.folder import Scene
+from doppel_data.scene.folder import MARKERS, Scene
 from doppel_data.stages.split import leakage, rows
 from doppel_data.stages.split.card import write_card
 from doppel_data.stages.split.config import SplitConfig
@@ -44,6 +45,7 @@ log = logging.getLogger(__name__)
 WORKERS = min(4, os.cpu_count() or 1)  # threads reading scenes
 ROOT = "data"
 LANDMARKS = "landmarks.csv"
+PHASH_CACHE = "phash.parquet"  # beside split's marker in the manifest folder it holds
 
 
 def scene_folders(
@@ -302,7 +304,7 @@ def _table(frames: list[pa.Table]) -> pa.Table:
     return rows.in_order(pa.concat_tables(frames).combine_chunks())
 
 
-def run(config: SplitConfig, out_dir: Path) -> Path:
+def run(config: SplitConfig, out_dir: Path) -> registry.Made:
     """Write the manifests; refuse (exit 2) on leakage. Returns ``out_dir``."""
     licensed = Licensed(config)  # an unknown --licenses entry is refused before any work
     config = dataclasses.replace(config, landmarks=landmarks_path(config.landmarks))
@@ -310,10 +312,10 @@ def run(config: SplitConfig, out_dir: Path) -> Path:
     frames, flagged = read_scenes(gather(config, landmarks), config, licensed)
     frames[TEST] = cap_test(frames[TEST], config)
     tables = {s: _table(f) for s, f in frames.items()}
-    leakage.check(tables, config, {"scenes": config.scenes, "megadepth": config.megadepth})
+    roots = {"scenes": config.scenes, "megadepth": config.megadepth}
+    leakage.check(tables, config, roots, out_dir / MARKERS / PHASH_CACHE)
     write(out_dir, tables, config, licensed, flagged)
-    registry.complete("split", config, out_dir)
-    return out_dir
+    return registry.Made(out_dir, settings=fingerprint(config))  # with the list it read
 
 
 def write(

@@ -1,33 +1,20 @@
-"""The stage registry: every command, the build and its backends read it.
-
-A stage is a module with a config dataclass and ``run(config, target) -> Path``. What the
-target is depends on the stage's kind:
-
-- ``source``: ``run(config, out_dir)`` makes the scene ``out_dir/<scene>`` (crawl,
-  import-folder, synth) and returns it;
-- ``scene``: ``run(config, scene)`` works on one scene folder (mine-pairs, filter, flip);
-- ``dataset``: ``run(config, out)`` works on a folder of scenes or a manifest (megadepth,
-  split, validate, export, report, build, discover, check-landmarks).
+"""The table of stages: every command, the build and its backends read it.
 
 Config classes and runners are named by import path and loaded when used, so that listing
-the commands (``doppel-data --help``) imports no stage. Stage modules never import each
-other; every caller runs them through :func:`call`, and each finishes through
-:func:`complete`.
+the commands (``doppel-data --help``) imports no stage. What a stage's entry says decides its
+lifecycle (:mod:`doppel_data.registry.lifecycle`): which folder it writes and locks, whether
+that folder is built aside and swapped in, where its markers go.
 """
 
 from __future__ import annotations
 
-import contextlib
 import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from doppel_data.config import check, fingerprint
 from doppel_data.errors import UsageError
-from doppel_data.scene import locks, markers, paths
-from doppel_data.scene.folder import Scene
 
 Kind = Literal["source", "scene", "dataset"]
 
@@ -46,6 +33,17 @@ class Stage:
     target_help: str = ""  # the CLI help of its target (--out or the scene folder)
     writes_folder: bool = True  # its target is a folder it writes (and locks while it runs)
     several: bool = False  # a scene stage the CLI runs on several scene folders in turn
+    # the config field naming the folder it writes, where that is not its target (matches,
+    # remove and review write into a manifest or the scenes they are given)
+    folder_option: str | None = None
+    marks: bool = True  # it leaves a done marker in the folder it writes (review: none)
+    # its folder is built in a staging folder beside it and swapped in whole, marker
+    # included (export: a release is never seen half-written, the old one stays until then)
+    staged: bool = False
+    # each subfolder it writes (a scene) carries its own marker too (megadepth)
+    marks_parts: bool = False
+    # a config field whose value names the marker (matches: one marker per matcher)
+    marker_by: str | None = None
 
     def config_class(self) -> type:
         cls: type = _load(self.config)
@@ -167,6 +165,7 @@ STAGES: tuple[Stage, ...] = (
         "megadepth.config:MegaDepthConfig",
         "MegaDepth positives by co-visibility overlap and their mirrored negatives.",
         target_help="Folder for MegaDepth scene pairs.",
+        marks_parts=True,
     ),
     _stage(
         "split",
@@ -200,7 +199,7 @@ STAGES: tuple[Stage, ...] = (
         "remove.runner",
         "remove.config:RemoveConfig",
         "Take photos out of a manifest folder with every pair that uses them (a takedown).",
-        writes_folder=False,
+        folder_option="manifest_dir",
     ),
     _stage(
         "export",
@@ -210,6 +209,7 @@ STAGES: tuple[Stage, ...] = (
         "Export a manifest folder for others: Doppelgangers, Doppelgangers++ or Hugging "
         "Face layout, with credits, Croissant and SHA256SUMS.",
         target_help="Export folder to write.",
+        staged=True,
     ),
     _stage(
         "matches",
@@ -217,7 +217,8 @@ STAGES: tuple[Stage, ...] = (
         "matches.runner",
         "matches.config:MatchesConfig",
         "A match file (LoFTR or COLMAP) for every pair of a manifest, cached by content.",
-        writes_folder=False,
+        folder_option="manifest_dir",
+        marker_by="matcher",
     ),
     _stage(
         "report",
@@ -233,7 +234,8 @@ STAGES: tuple[Stage, ...] = (
         "review.runner",
         "review.config:ReviewConfig",
         "Serve a local page to confirm or fix flagged images and doubtful pairs.",
-        writes_folder=False,
+        folder_option="scenes",
+        marks=False,
     ),
     _stage(
         "compare-paper",
@@ -281,95 +283,3 @@ def get(name: str) -> Stage:
         return REGISTRY[name]
     except KeyError:
         raise UsageError(f"unknown stage {name!r}; stages: {', '.join(REGISTRY)}") from None
-
-
-def inputs_of(name: str, scene: Scene) -> dict[str, Path]:
-    return {attr: scene.path(attr) for attr in get(name).inputs}
-
-
-def complete(
-    name: str,
-    config: Any,
-    target: Scene | Path,
-    summary: dict[str, Any] | None = None,
-    *,
-    settings: str | None = None,
-    inputs: dict[str, Path] | None = None,
-) -> Path:
-    """How every stage finishes: its done marker, written last, with its settings and the
-    inputs it read (by default the fingerprint of ``config`` and the registry's inputs)."""
-    scene = Scene.of(target)
-    return markers.write(
-        scene.root,
-        name,
-        settings=fingerprint(config) if settings is None else settings,
-        inputs=inputs_of(name, scene) if inputs is None else inputs,
-        summary=summary,
-    )
-
-
-def up_to_date(name: str, config: Any, scene: Scene) -> bool:
-    """Done with these settings on the very input files it would read now."""
-    return markers.is_current(
-        scene.root, name, settings=fingerprint(config), inputs=inputs_of(name, scene)
-    )
-
-
-def source_folder(config: Any, out_dir: Path) -> Path:
-    """Where a source stage makes its scene: ``out_dir/<scene>``, the name checked here."""
-    return out_dir / paths.scene_name(config.scene_name())
-
-
-def written_folder(stage: Stage, config: Any, target: Any) -> Path | None:
-    """The folder a run writes (and locks): the scene, or the stage's output folder; none
-    for a dry run, which writes nothing."""
-    if getattr(config, "dry_run", False):
-        return None
-    if stage.kind == "source":
-        return source_folder(config, target)
-    if stage.kind == "scene":
-        return Scene.of(target).root
-    return target if stage.writes_folder and target is not None else None
-
-
-def call(
-    name: str,
-    config: Any,
-    target: Any = None,
-    *,
-    wait: bool = False,
-    nested: bool = False,
-    **extra: Any,
-) -> Path:
-    """Run a stage as every caller must: options checked, its folder locked, its old marker
-    dropped first (so that a run killed half-way leaves no marker that says done). A stage
-    that runs another on the folder it holds passes ``nested`` (the lock is its own)."""
-    stage = get(name)
-    check(config)
-    folder = written_folder(stage, config, target)
-    hold: contextlib.AbstractContextManager[None] = contextlib.nullcontext()
-    if folder is not None and not nested:
-        hold = locks.hold(folder, name, wait=wait)
-    with hold:
-        if folder is not None and stage.kind != "dataset":
-            markers.clear(folder, name)
-        args = () if target is None else (target,)
-        return stage.load()(config, *args, **extra)
-
-
-def require_pairs(scene: Scene, made_by: tuple[str, ...] = PAIR_MAKERS) -> str:
-    """Refuse a scene whose pairs no finished stage of ``made_by`` made; the name of the
-    one that did (the first whose marker is there)."""
-    made = next((m for m in made_by if markers.read(scene.root, m)), made_by[0])
-    require(made, scene)
-    return made
-
-
-def require(name: str, scene: Scene, *, hint: str | None = None) -> None:
-    """Refuse a scene whose ``name`` stage did not finish, or finished on other inputs."""
-    data = markers.read(scene.root, name)
-    todo = hint or f"run doppel-data {name} {scene.root}"
-    if data is None:
-        raise UsageError(f"{scene.root}: {name} did not finish here (no done marker); {todo}")
-    if data.get("inputs") != markers.hash_inputs(inputs_of(name, scene)):
-        raise UsageError(f"{scene.root}: {name} is older than the files it read; {todo}")

@@ -1,0 +1,35 @@
+"""The stage registry: the table of stages (:mod:`.stages`) and the one way they run
+(:mod:`.lifecycle`). Every command, the build and its backends go through it; it alone
+locks folders and writes done markers (``tests/test_architecture.py``)."""
+
+from doppel_data.registry.lifecycle import (
+    Made,
+    call,
+    complete,
+    inputs_of,
+    require,
+    require_pairs,
+    source_folder,
+    up_to_date,
+    written_folder,
+)
+from doppel_data.registry.stages import PAIR_MAKERS, REGISTRY, STAGES, Stage, get
+from doppel_data.scene.folder import Scene
+
+__all__ = [
+    "PAIR_MAKERS",
+    "REGISTRY",
+    "STAGES",
+    "Made",
+    "Scene",
+    "Stage",
+    "call",
+    "complete",
+    "get",
+    "inputs_of",
+    "require",
+    "require_pairs",
+    "source_folder",
+    "up_to_date",
+    "written_folder",
+]
