@@ -17,6 +17,7 @@ from typing import Annotated, Any, get_type_hints
 import typer
 
 from doppel_data import registry
+from doppel_data.config import make
 from doppel_data.errors import DoppelError
 from doppel_data.scene.folder import Scene
 from doppel_data.version import __version__
@@ -129,7 +130,7 @@ def stage_command(stage: registry.Stage) -> None:
         wait = kwargs.pop("wait", False)
         paths = {k: v for k, v in kwargs.items() if k not in config_names}
         try:
-            config = config_cls(**{k: v for k, v in kwargs.items() if k in config_names})
+            config: Any = make(config_cls, {k: v for k, v in kwargs.items() if k in config_names})
             out = _invoke(stage, config, paths, wait)
         except DoppelError as e:
             typer.echo(f"doppel-data {stage.name}: error: {e}", err=True)

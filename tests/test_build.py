@@ -334,3 +334,29 @@ def test_build_help_names_its_sections() -> None:
     text = "".join(proc.stdout.split())  # wrapped anywhere, "mine-pairs" too
     assert "colmap,crawl,megascenes,synth,mine-pairs,flip,megadepth,split,report" in text
     assert "(overrides[crawl])" in text
+
+
+@pytest.mark.parametrize(
+    ("toml", "words"),
+    [
+        (
+            '[mine-pairs]\nmax_image_size = "800"\n',
+            ["--config [mine-pairs]: max_image_size: expected an integer, got '800'"],
+        ),
+        ("[synth]\nwidht = 320\n", ["--config [synth]: widht: unknown option"]),
+        ("[flip]\nmax_pairs = -3\n", ["--config [flip]: max_pairs -3: must be at least"]),
+        ("[colmap]\nmax_num_features = 1.5\n", ["[colmap]: max_num_features", "integer"]),
+        ('[megadepth]\noverlap = [0.1, "x"]\n', ["[megadepth]: overlap", "a number, got 'x'"]),
+        ("[synth]\ndifficulty = true\n", ["[synth]: difficulty: expected a number, got True"]),
+    ],
+)
+def test_a_wrong_toml_value_is_refused_before_any_scene_runs(
+    tmp_path: Path, toml: str, words: list[str]
+) -> None:
+    """The TOML's values are checked by the stages' own types and bounds, up front: one
+    line naming the section, the option and the value, exit 2, no scene started."""
+    lm = landmarks(tmp_path / "lm.csv", [("a", "synth:1", "train")])
+    (tmp_path / "b.toml").write_text(toml)
+    proc = cli("build", lm, "--config", tmp_path / "b.toml", "--out", tmp_path / "out")
+    refused(proc, 2, *words)
+    assert not (tmp_path / "out" / "scenes").exists()

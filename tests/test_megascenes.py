@@ -195,7 +195,9 @@ def test_bad_input_is_one_line(case: str, copy: Path, tmp_path: Path) -> None:
 
 def test_unreachable_root_and_a_failing_server(server: BucketServer, tmp_path: Path) -> None:
     out = tmp_path / "scenes"
-    refused(_import("http://127.0.0.1:9/", out, "--retries", "1"), 2, "nothing answers")
+    refused(
+        _import("http://127.0.0.1:9/", out, "--retries", "1"), 3, "nothing answers", "127.0.0.1:9"
+    )
     server.rules = [Rule("categories.json", "503", times=100)]
     refused(_import(server.url, out, "--retries", "2"), 3, "still failing")
     refused(_import(tmp_path / "nowhere", out), 2, "no such folder")

@@ -270,13 +270,11 @@ class PoliteClient:
 
         return self._retrying(url, once)
 
-    def _retrying(
-        self, url: str, once: Callable[[], T | Again], *, refused_is_usage: bool = False
-    ) -> T:
+    def _retrying(self, url: str, once: Callable[[], T | Again]) -> T:
         """``once`` until it gives a result: every failure waited out as the policy says (a
         backoff, or a pause of every request to the host for Retry-After), at most
-        ``max_retries`` times. With ``refused_is_usage``, a host that refused every connection
-        is bad input (exit 2), not a failing server."""
+        ``max_retries`` times. A host that refused every connection is the network's failure
+        (exit 3, as a name that does not resolve), named as such."""
         last = Again("no attempt")
         for attempt in range(self.politeness.max_retries + 1):
             self._wait_pause(url)
@@ -298,9 +296,12 @@ class PoliteClient:
                 self._sleep(wait)
         if last.why == "maxlag":
             raise RemoteError(f"{url} stayed lagged (maxlag) after every retry; try later")
-        if last.refused and refused_is_usage:
+        if last.refused:
             where = f"{urlsplit(url).scheme}://{urlsplit(url).netloc}/"
-            raise UsageError(f"nothing answers at {where} (connection refused); check the address")
+            raise RemoteError(
+                f"nothing answers at {where} (connection refused after "
+                f"{self.politeness.max_retries} retries); check the address, or try again later"
+            )
         raise RemoteError(
             f"{url} still failing after {self.politeness.max_retries} retries ({last.why}); "
             "the server may be down or rate-limiting, try again later"
@@ -356,7 +357,7 @@ class PoliteClient:
             with self.download_permit(url):
                 return self._stream(url, dest, partial, validators)
 
-        return self._retrying(url, once, refused_is_usage=True)
+        return self._retrying(url, once)
 
     def _stream(
         self, url: str, dest: Path, partial: Path, validators: dict[str, str] | None
@@ -400,7 +401,9 @@ class PoliteClient:
         except (requests.ConnectionError, requests.Timeout) as e:
             if unresolvable(e):
                 host = urlsplit(url).hostname
-                raise UsageError(f"{host}: the host name does not resolve; check the URL") from None
+                raise RemoteError(
+                    f"{host}: the host name does not resolve; check the URL or the network"
+                ) from None
             raise TransientError(f"{type(e).__name__}: {e}") from e
         except requests.exceptions.ChunkedEncodingError as e:
             raise TransientError(f"truncated body: {e}") from e

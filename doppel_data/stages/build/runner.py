@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from doppel_data import registry
-from doppel_data.config import digest
+from doppel_data.config import digest, make, toml_label
 from doppel_data.errors import DoppelError, UsageError
 from doppel_data.labels.landmarks import read_lists, write_landmarks
 from doppel_data.scene import markers
@@ -83,10 +83,10 @@ def settings_from(config: BuildConfig) -> dict[str, dict]:
                 raise UsageError(
                     f"--config: unknown section [{section}]; use {', '.join(tasks.SECTIONS)}"
                 )
-            bad = sorted(set(values) - tasks.section_fields(section))
-            if bad:
-                raise UsageError(f"--config [{section}]: unknown option {bad[0]}")
-            settings[section] = dict(values)
+            if not isinstance(values, dict):
+                raise UsageError(f"--config: [{section}] must be a table of options")
+            # names, types and bounds checked now, before any scene runs
+            settings[section] = tasks.section_options(section, values)
     tasks.colmap_settings(settings)  # refuses COLMAP settings outside [colmap] and [mine-pairs]
     crawl_opts = settings.setdefault("crawl", {})
     for key in ("api_url", "contact"):
@@ -181,7 +181,7 @@ def _terminate_as_interrupt() -> Iterator[None]:
 
 
 def _config(name: str, **opts: Any) -> Any:
-    return registry.get(name).config_class()(**opts)
+    return make(registry.get(name).config_class(), opts, toml_label(name))
 
 
 def finish(

@@ -18,6 +18,7 @@ from typing import Any
 
 from doppel_data import registry
 from doppel_data.colmap.options import ColmapConfig
+from doppel_data.config import make, options, toml_label
 from doppel_data.errors import DoppelError, UsageError
 from doppel_data.labels.landmarks import position
 from doppel_data.scene.folder import Scene
@@ -48,10 +49,19 @@ COLMAP_DEFAULTS = {
 }
 
 
-def section_fields(section: str) -> set[str]:
-    if section == "colmap":
-        return set(COLMAP_FIELDS)
-    return {f.name for f in dataclasses.fields(registry.get(section).config_class())}
+def section_class(section: str) -> type:
+    return ColmapConfig if section == "colmap" else registry.get(section).config_class()
+
+
+def section_options(section: str, values: dict[str, Any]) -> dict[str, Any]:
+    """A TOML section's options checked as the stage's config checks them (names, types,
+    bounds), as one line naming the section and option; converted (paths, tuples)."""
+    return options(section_class(section), values, toml_label(section))
+
+
+def build_config(name: str, opts: dict[str, Any]) -> Any:
+    """A stage's config from a build's options, by the one constructor (config.make)."""
+    return make(registry.get(name).config_class(), opts, toml_label(name))
 
 
 def colmap_settings(settings: dict[str, dict]) -> dict[str, Any]:
@@ -84,16 +94,16 @@ def source_stage(row: dict, settings: dict[str, dict]) -> tuple[str, Any]:
     if row.get("source") == "megascenes":
         ref = row.get("megascenes_id") or category
         opts = {**settings.get("megascenes", {}), "scene_ref": ref, "scene": scene, **where}
-        return "megascenes", registry.get("megascenes").config_class()(**opts)
+        return "megascenes", build_config("megascenes", opts)
     if category.startswith("synth:"):
         opts = {**settings.get("synth", {}), "scene": scene, "seed": int(category[6:]), **where}
-        return "synth", registry.get("synth").config_class()(**opts)
+        return "synth", build_config("synth", opts)
     if category.startswith("folder:"):
-        return "import-folder", registry.get("import-folder").config_class()(
-            root=Path(category[7:]), scene=scene, **where
+        return "import-folder", build_config(
+            "import-folder", {"root": category[7:], "scene": scene, **where}
         )
     opts = {**settings.get("crawl", {}), "category": category, "scene": scene, **where}
-    return "crawl", registry.get("crawl").config_class()(**opts)
+    return "crawl", build_config("crawl", opts)
 
 
 def scene_stages(row: dict) -> list[str]:
@@ -109,7 +119,7 @@ def unit_stage(row: dict, unit: str, settings: dict[str, dict]) -> tuple[str, An
     """The registry stage and config of one unit."""
     if unit == "source":
         return source_stage(row, settings)
-    return unit, registry.get(unit).config_class()(**stage_options(unit, settings))
+    return unit, build_config(unit, stage_options(unit, settings))
 
 
 def run_unit(

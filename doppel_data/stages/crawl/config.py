@@ -58,8 +58,7 @@ class CrawlConfig(GeoConfig, Manners):
         True, help="Send no request for categories the wiki counts as empty (counts can drift)."
     )
 
-    def check(self) -> None:
-        GeoConfig.check(self)
+    def check(self) -> None:  # GeoConfig's own check runs too (config.check, along the MRO)
         http_url(self.api_url)
 
     def scene_name(self) -> str:

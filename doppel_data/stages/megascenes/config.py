@@ -30,9 +30,6 @@ class MegaScenesConfig(GeoConfig, BucketConfig):
     )
     max_pixels: int = option(60_000_000, min=1, help="Refuse images with more pixels (bomb guard).")
 
-    def check(self) -> None:
-        GeoConfig.check(self)
-
     def scene_name(self) -> str:
         if self.scene:
             return self.scene
