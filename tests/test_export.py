@@ -197,6 +197,12 @@ def test_checksums_and_credits_checked_by_validate(
     assert proc.returncode == 1
     assert "credits.csv: its sha256 differs" in proc.stderr
     assert f"{dropped}: an exported image with no row in credits.csv" in proc.stderr
+    # an export is someone else's folder: a listed path that leaves it is a problem, not read
+    with (copy / "SHA256SUMS").open("a") as f:
+        f.write(f"{'0' * 64}  ../../etc/passwd\n")
+    proc = cli("validate", "--export", copy)
+    assert proc.returncode == 1
+    assert "'../../etc/passwd': paths must be relative, without '..'" in proc.stderr
 
 
 def test_export_refuses_bad_targets_and_leaves_nothing_half_written(

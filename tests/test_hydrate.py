@@ -4,6 +4,7 @@ wiki of its own (the tests re-upload and delete files in it)."""
 from __future__ import annotations
 
 import json
+import shutil
 import signal
 import time
 from collections.abc import Iterator
@@ -14,7 +15,8 @@ import pytest
 
 from doppel_data.images.hashes import dhash
 from doppel_data.publish.manifest import SETS
-from tests.helpers import cli, start
+from doppel_data.scene import checksums
+from tests.helpers import cli, refused, rewrite_parquet, start
 from tests.mediawiki import fixture
 from tests.mediawiki.wiki import LocalWiki, available
 
@@ -214,3 +216,37 @@ def test_local_photos_and_mirrors_hydrate_from_your_copies(
     for row in photos.itertuples():
         assert (dhash(out / "data" / row.path) ^ int(row.dhash, 16)).bit_count() <= 6
     assert cli("validate", out).returncode == 0
+
+
+def _spoil(release: Path, how: str, target: Path) -> None:
+    """A release made elsewhere, spoiled: a photo path that leaves --out (with sums made to
+    match, as whoever spoiled it would), or a file changed after its sums were written."""
+    if how == "sums":
+        (release / "card.json").write_text((release / "card.json").read_text() + " ")
+        return
+    evil = str(target) if how == "absolute" else "scenes/hall/../../../../../x.jpg"
+    first = pd.read_parquet(release / "images.parquet")["path"].iloc[0]
+
+    def swap(df: pd.DataFrame) -> pd.DataFrame:
+        return df.replace({first: evil})
+
+    rewrite_parquet(release / "images.parquet", swap)
+    for s in SETS:
+        rewrite_parquet(release / "manifest" / f"{s}.parquet", swap)
+    checksums.write(release, list(checksums.read(release)))
+
+
+@pytest.mark.parametrize("how", ["absolute", "dotdot", "sums"])
+def test_an_untrusted_release_is_refused_before_anything_is_written(
+    hall: LocalWiki, release: Path, tmp_path: Path, how: str
+) -> None:
+    copy = tmp_path / "release"
+    shutil.copytree(release, copy, symlinks=True)
+    evil = tmp_path / "x.jpg"
+    _spoil(copy, how, evil)
+    out = tmp_path / "work" / "hydrated"
+    hall.clear_log()
+    words = {"absolute": "relative", "dotdot": "relative", "sums": "card.json"}[how]
+    refused(_hydrate(hall, copy, out), 2, words)
+    assert not out.exists() and not evil.exists() and not (tmp_path / "x.jpg").exists()
+    assert hall.requests_seen() == []  # not one request either

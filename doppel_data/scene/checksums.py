@@ -10,6 +10,8 @@ import hashlib
 from collections.abc import Iterable
 from pathlib import Path
 
+from doppel_data.errors import UsageError
+from doppel_data.scene import paths
 from doppel_data.scene.files import write_bytes_atomic
 
 FILE = "SHA256SUMS"
@@ -37,6 +39,18 @@ def files_under(folder: Path, skip: Iterable[str] = ()) -> list[str]:
     return sorted(out)
 
 
+def verify(folder: Path, *, what: str, needs: Iterable[str] = ()) -> None:
+    """Refuse (one line, exit 2) a folder made elsewhere whose files are not as its
+    ``SHA256SUMS`` says, or whose sums leave out a file the reader needs: before the reader
+    writes anything."""
+    found = problems(folder)
+    listed = read(folder)
+    found += [f"{rel}: not listed in {FILE}" for rel in needs if rel not in listed]
+    if found:
+        more = f" (and {len(found) - 1} more)" if len(found) > 1 else ""
+        raise UsageError(f"{folder}: {found[0]}{more}; {what} is not as it was published")
+
+
 def write(folder: Path, files: Iterable[str]) -> Path:
     """``folder/SHA256SUMS`` over ``files`` (relative paths; links are followed)."""
     lines = [f"{sha256_file(folder / rel)}  {rel}\n" for rel in sorted(files)]
@@ -50,20 +64,25 @@ def read(folder: Path) -> dict[str, str]:
     if not path.is_file():
         return {}
     out = {}
-    for line in path.read_text().splitlines():
+    for line in path.read_text(errors="replace").splitlines():
         digest, _, rel = line.partition("  ")
         out[rel] = digest
     return out
 
 
 def problems(folder: Path) -> list[str]:
-    """Each listed file that is missing or whose bytes changed, one line each."""
+    """Each listed file that is missing, whose bytes changed, or whose path would leave the
+    folder (a file made elsewhere is untrusted: nothing outside it is read), one line each."""
     sums = read(folder)
     if not sums:
         return [f"{FILE}: missing or empty"]
     out = []
     for rel, digest in sums.items():
-        path = folder / rel
+        try:
+            path = paths.inside(folder, rel, where=FILE, links=True)
+        except UsageError as e:
+            out.append(str(e))
+            continue
         if not path.is_file():
             out.append(f"{rel}: listed in {FILE} but missing")
         elif sha256_file(path) != digest:

@@ -8,7 +8,8 @@ root; a URL must be http(s). Each check raises a
 from __future__ import annotations
 
 import re
-from pathlib import PurePosixPath
+from collections.abc import Iterable
+from pathlib import Path, PurePosixPath
 from urllib.parse import urlsplit
 
 from doppel_data.errors import UsageError
@@ -40,6 +41,25 @@ def relative(path: str, *, where: str) -> PurePosixPath:
     if "" in path.split("/"):
         raise UsageError(f"{where} {path!r}: paths can't hold empty parts")
     return p
+
+
+def inside(root: Path, path: str, *, where: str, links: bool = False) -> Path:
+    """``root/path`` for a path that came from elsewhere (a release, a bucket, an hloc
+    folder): relative, without ``..``, and still inside ``root`` once links are resolved;
+    else a one-line UsageError. Every writer of such a path goes through this. ``links``: a
+    reader of a folder that links files by design (an export's photos) checks the path's
+    form alone."""
+    relative(path, where=where)
+    target = root / path
+    if not links and not target.resolve().is_relative_to(root.resolve()):
+        raise UsageError(f"{where} {path!r}: resolves outside {root}")
+    return target
+
+
+def all_inside(root: Path, paths: Iterable[str], *, where: str) -> None:
+    """Every one of ``paths`` checked by :func:`inside` before anything is written."""
+    for path in dict.fromkeys(paths):
+        inside(root, path, where=where)
 
 
 def http_url(url: str, *, where: str = "--api-url") -> str:

@@ -37,7 +37,7 @@ from doppel_data.errors import DoppelError, RemoteError, UsageError
 from doppel_data.images.hashes import dhash
 from doppel_data.progress import progress_bar
 from doppel_data.publish.manifest import SETS, rewrite_sets
-from doppel_data.scene import schemas
+from doppel_data.scene import checksums, paths, schemas
 from doppel_data.scene.files import read_table, write_json, write_table
 from doppel_data.scene.folder import parse_manifest_path
 from doppel_data.stages.hydrate import lookup
@@ -68,6 +68,9 @@ def _release(folder: Path) -> tuple[pd.DataFrame, dict[str, pd.DataFrame], dict[
     photos = folder / "images.parquet"
     if not folder.is_dir() or not photos.is_file() or not (folder / "manifest").is_dir():
         raise UsageError(f"{folder}: not an ids release (export --format ids writes one)")
+    read = ["images.parquet", *(f"manifest/{s}.parquet" for s in SETS)]
+    needs = [r for r in [*read, "card.json"] if (folder / r).is_file()]
+    checksums.verify(folder, what="the release", needs=needs)  # someone else's: untrusted
     sets = {
         s: read_table(folder / "manifest" / f"{s}.parquet").to_pandas()
         for s in SETS
@@ -88,9 +91,20 @@ def _check(config: HydrateConfig, photos: pd.DataFrame) -> None:
     require_contact(config.api_url, config.contact)
 
 
+def _check_paths(photos: pd.DataFrame, sets: dict[str, pd.DataFrame], out: Path) -> None:
+    """Every path the release names lands inside ``out/data``: checked before anything is
+    written (a release is someone else's file)."""
+    named = [p for c in ("path", "mirror_of") if c in photos for p in photos[c].dropna()]
+    named += [p for df in sets.values() for c in ("path_a", "path_b") if c in df for p in df[c]]
+    for path in dict.fromkeys(named):
+        parse_manifest_path(str(path))  # a known root, a scene folder name, then a file
+    paths.all_inside(out / "data", map(str, named), where="the release's photo")
+
+
 def run(config: HydrateConfig, out: Path) -> registry.Made:
     """Fetch, check and lay out every photo of the release; returns ``out``."""
     photos, sets, card = _release(config.release)
+    _check_paths(photos, sets, out)
     _check(config, photos)
     threshold = int(card.get("parameters", {}).get("phash_threshold", DEFAULT_THRESHOLD))
     out.mkdir(parents=True, exist_ok=True)

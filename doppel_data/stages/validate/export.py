@@ -8,8 +8,9 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from doppel_data.errors import UsageError
 from doppel_data.publish.manifest import SETS
-from doppel_data.scene import checksums, markers
+from doppel_data.scene import checksums, markers, paths
 
 MAX_LISTED = 20
 
@@ -54,12 +55,14 @@ def problems(folder: Path) -> list[str]:
     found += [
         f"{f}: an exported image with no row in credits.csv" for f in sorted(files - credited)
     ]
-    if not embedded:
-        found += [
-            f"{f}: in credits.csv but not in the export"
-            for f in sorted(credited)
-            if not (out / f).is_file()
-        ]
+    for f in sorted(credited):
+        try:  # an export is someone else's folder: nothing outside it is looked at
+            path = paths.inside(out, f, where="credits.csv", links=True)
+        except UsageError as e:
+            found.append(str(e))
+            continue
+        if not embedded and not path.is_file():
+            found.append(f"{f}: in credits.csv but not in the export")
     if len(found) > MAX_LISTED:
         found = [*found[:MAX_LISTED], f"... and {len(found) - MAX_LISTED} more"]
     return found
