@@ -208,3 +208,25 @@ def test_the_lifecycle_check_finds_a_breach(tmp_path: Path) -> None:
         "locks.hold()",
         "registry.complete()",
     ]
+
+
+def _package_graph() -> dict[str, set[str]]:
+    """Library package -> the library packages its modules import (stages and flat modules
+    left out): the arrows of the plan."""
+    packages = {p.name for p in PACKAGE.iterdir() if (p / "__init__.py").is_file()} - {"stages"}
+    graph: dict[str, set[str]] = {p: set() for p in packages}
+    for package in packages:
+        for path in (PACKAGE / package).rglob("*.py"):
+            for module in _imports(path):
+                parts = module.split(".")
+                if len(parts) > 1 and parts[1] in packages and parts[1] != package:
+                    graph[package].add(parts[1])
+    return graph
+
+
+def test_library_packages_import_one_way() -> None:
+    """No two library packages import each other (scene/ and labels/ did, through the pair
+    rule): what both need belongs in the lower one."""
+    graph = _package_graph()
+    both = sorted(f"{a} <-> {b}" for a in graph for b in graph[a] if a < b and a in graph[b])
+    assert both == []

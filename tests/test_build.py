@@ -242,7 +242,7 @@ def _peaks(gate) -> dict[tuple[str, str], int]:
 @pytest.mark.slow
 def test_local_pool_and_ray_gates_grant_the_same_limits_per_host(ray_cluster) -> None:
     from doppel_data.stages.build import backends
-    from doppel_data.web.http import LocalGate
+    from doppel_data.web.gates import LocalGate
 
     want = {("api", h): 1 for h in ("a.example", "b.example")}
     want |= {("download", h): 2 for h in ("a.example", "b.example")}

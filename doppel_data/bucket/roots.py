@@ -43,6 +43,10 @@ class Root(Protocol):
 
     def cached(self, key: str) -> Path: ...
 
+    def address(self, key: str) -> str:
+        """What a photo's ``url`` column records for ``key``: where it was fetched from."""
+        ...
+
 
 def open_bucket(config: BucketConfig) -> Root:
     """The root of ``--root``, with the politeness the options set."""
@@ -82,6 +86,9 @@ class HttpRoot:
     def url(self, key: str) -> str:
         return self.base + quote(key, safe="/")
 
+    def address(self, key: str) -> str:
+        return self.url(key)
+
     def fetch(self, key: str, dest: Path) -> int:
         if dest.exists():
             return 0
@@ -120,6 +127,10 @@ class ArrowRoot:
         self.transferred = 0
         self._fresh: set[str] = set()
         self._lock = threading.Lock()
+
+    def address(self, key: str) -> str:
+        """The key itself: a mirror's files (and S3's) are named by their bucket key."""
+        return key
 
     def _info(self, key: str) -> Any:
         from pyarrow import fs

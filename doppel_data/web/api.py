@@ -20,7 +20,8 @@ import requests
 
 from doppel_data.errors import RemoteError, UsageError
 from doppel_data.scene.paths import http_url
-from doppel_data.web.http import Gate, PoliteClient, Politeness
+from doppel_data.web.gates import Gate
+from doppel_data.web.http import PoliteClient, Politeness
 from doppel_data.web.names import COMMONS_API
 
 log = logging.getLogger(__name__)

@@ -20,7 +20,7 @@ from typing import Any, Protocol
 
 from doppel_data.executors import SPAWN, process_pool, start_ray, watch_parent
 from doppel_data.stages.build import tasks
-from doppel_data.web.http import LocalGate, Permits
+from doppel_data.web.gates import LocalGate, Permits
 
 log = logging.getLogger(__name__)
 PERMITS_ACTOR = "doppel-data-permits"

@@ -30,7 +30,8 @@ from doppel_data.stages.crawl.plan import finish_rows, plan
 from doppel_data.stages.crawl.state import CrawlState
 from doppel_data.stages.crawl.summary import categories_table, print_tree, summarize
 from doppel_data.web.api import MediaWikiAPI, connect
-from doppel_data.web.http import Gate, is_wikimedia, politeness_of, require_contact
+from doppel_data.web.gates import Gate
+from doppel_data.web.http import is_wikimedia, politeness_of, require_contact
 from doppel_data.web.walk import walk
 
 log = logging.getLogger(__name__)

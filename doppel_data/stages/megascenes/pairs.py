@@ -15,7 +15,7 @@ import pandas as pd
 from doppel_data.bucket.layout import photo
 from doppel_data.colmap.database import Database
 from doppel_data.errors import UsageError
-from doppel_data.scene.pairs import label_pairs
+from doppel_data.labels.pairs import label_pairs
 
 HEADER = b"SQLite format 3\x00"
 TABLES = ("images", "keypoints", "matches", "two_view_geometries")

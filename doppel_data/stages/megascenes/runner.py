@@ -25,7 +25,7 @@ import pyarrow.parquet as pq
 
 from doppel_data import registry
 from doppel_data.bucket import layout, metadata
-from doppel_data.bucket.roots import HttpRoot, Missing, Root, open_bucket
+from doppel_data.bucket.roots import Missing, Root, open_bucket
 from doppel_data.errors import UsageError
 from doppel_data.images.decode import decode
 from doppel_data.labels import decisions
@@ -218,7 +218,7 @@ def _picture(config: MegaScenesConfig, root: Root, scene: Scene, key: str) -> di
     return {
         "status": "ok",
         "reason": None,
-        "url": root.url(key) if isinstance(root, HttpRoot) else key,  # a mirror: the key
+        "url": root.address(key),
         "local_path": rel,
         "local_width": width,
         "local_height": height,

@@ -22,11 +22,11 @@ import pandas as pd
 from doppel_data.colmap import hloc, options
 from doppel_data.colmap.database import Database
 from doppel_data.errors import UsageError
+from doppel_data.labels.pairs import label_pairs
 from doppel_data.progress import progress_bar
 from doppel_data.scene import schemas
 from doppel_data.scene.files import write_frame
 from doppel_data.scene.folder import Scene
-from doppel_data.scene.pairs import label_pairs
 
 log = logging.getLogger(__name__)
 

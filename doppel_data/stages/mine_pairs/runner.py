@@ -28,10 +28,10 @@ from doppel_data.colmap.features import (
 from doppel_data.config import digest
 from doppel_data.errors import UsageError
 from doppel_data.labels import decisions
+from doppel_data.labels.pairs import label_pairs
 from doppel_data.scene import schemas
 from doppel_data.scene.files import write_frame
 from doppel_data.scene.folder import Scene
-from doppel_data.scene.pairs import label_pairs
 from doppel_data.stages.mine_pairs import knn, retrieval
 from doppel_data.stages.mine_pairs.config import MineConfig
 
