@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from doppel_data.config import check, fingerprint
-from doppel_data.errors import UsageError
+from doppel_data.errors import DoppelError, UsageError
 from doppel_data.registry.stages import PAIR_MAKERS, Stage, get
 from doppel_data.scene import locks, markers, paths
 from doppel_data.scene.folder import Scene
@@ -44,7 +44,9 @@ class Made:
     config's fingerprint) and the ``inputs`` it read (by default the stage's registry inputs
     in its folder). ``parts`` are subfolders that carry a marker of their own, with their
     summaries (megadepth's scenes). ``unchanged``: the output on disk was already current and
-    nothing was written; its marker stays as it was (a staged stage only)."""
+    nothing was written; its marker stays as it was (a staged stage only). ``error``: the run
+    finished what it could and that is marked, but the command still fails with this (a
+    build whose dataset was made from the scenes that did not fail)."""
 
     path: Path | None
     summary: dict[str, Any] = field(default_factory=dict)
@@ -52,6 +54,7 @@ class Made:
     inputs: dict[str, Path] | None = None
     parts: dict[Path, dict[str, Any]] = field(default_factory=dict)
     unchanged: bool = False
+    error: DoppelError | None = None
 
 
 def inputs_of(name: str, scene: Scene) -> dict[str, Path]:
@@ -176,6 +179,8 @@ def _marked(stage: Stage, config: Any, folder: Path, run: Callable[[], Any]) -> 
         for part, summary in sorted(made.parts.items()):
             complete(name, config, part, summary, inputs={})
         _mark(stage, config, folder, made)
+    if made.error is not None:
+        raise made.error
     return made.path
 
 

@@ -10,6 +10,7 @@ Layout: ``OUT/scenes/<scene>``, ``OUT/megadepth``, ``OUT/manifest``, ``OUT/repor
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 import signal
 import threading
@@ -158,9 +159,8 @@ def run(config: BuildConfig, out_dir: Path) -> registry.Made:
         if summary_error is None:
             raise
         raise BuildFailed(f"{summary_error}\nthen: {e}", summary_error.exit_code) from None
-    if summary_error is not None:
-        raise summary_error
-    return index
+    # the dataset of the scenes that finished is done (and marked); the command still fails
+    return dataclasses.replace(index, error=summary_error)
 
 
 @contextlib.contextmanager
