@@ -103,6 +103,15 @@ def _bounds(meta: Mapping[str, Any], value: Any, where: str) -> None:
         raise UsageError(f"{where} {value}: must be at most {meta['max']:g}")
 
 
+def option_like(base: type, name: str, **changes: Any) -> Any:
+    """The option ``name`` of ``base`` again, with some of its default, help or bounds
+    changed: how a class that inherits an option group (:class:`~doppel_data.web.options.
+    Manners`) gives it defaults of its own without declaring it a second time."""
+    found = {f.name: f for f in dataclasses.fields(base)}[name]
+    meta = {**found.metadata, **{k: v for k, v in changes.items() if k != "default"}}
+    return option(changes.get("default", found.default), **meta)
+
+
 def check(config: T, label: Label | None = None) -> T:
     """Refuse values out of their declared bounds, naming the option (one line, exit 2), then
     run every ``check`` the config's classes declare, base classes first (what bounds can't

@@ -8,7 +8,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from doppel_data.bucket.layout import HTTPS_ROOT
-from doppel_data.config import option
+from doppel_data.config import option, option_like
+from doppel_data.web.options import Manners
 
 
 def default_cache() -> Path:
@@ -28,21 +29,12 @@ DOWNLOADS_HELP = (
 
 
 @dataclass(kw_only=True)
-class BucketConfig:
-    """How to reach the bucket (megascenes and discover --megascenes share these)."""
+class BucketConfig(Manners):
+    """How to reach the bucket (megascenes and discover --megascenes share these): the
+    crawl's manners, with the bucket's own defaults for how many downloads at once and how
+    long to wait."""
 
     root: str = option(HTTPS_ROOT, help=ROOT_HELP, key=False)
     cache: Path = option(default_cache(), help=CACHE_HELP, key=False)
-    contact: str | None = option(
-        None,
-        envvar="DOPPEL_DATA_CONTACT",
-        help="E-mail or URL for the User-Agent.",
-        key=False,
-    )
-    downloads: int = option(8, min=1, max=64, help=DOWNLOADS_HELP, key=False)
-    timeout: float = option(
-        60.0, min=0.1, max=3600, help="Seconds before one request times out.", key=False
-    )
-    retries: int = option(
-        5, min=0, max=100, help="Retries of a request that failed transiently.", key=False
-    )
+    downloads: int = option_like(Manners, "downloads", default=8, max=64, help=DOWNLOADS_HELP)
+    timeout: float = option_like(Manners, "timeout", default=60.0)

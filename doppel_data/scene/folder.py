@@ -266,3 +266,25 @@ def parse_manifest_path(path: str) -> tuple[str, str, str]:
         raise UsageError(f"{where} {path!r}: expected <scenes|megadepth>/<scene>/<file>")
     scene_name(parts[1], where=f"{where} {path!r}: scene")
     return parts[0], parts[1], "/".join(parts[2:])
+
+
+# what split reads from each scene folder of its inputs (besides the markers it checks)
+SPLIT_INPUTS = ("images", "pairs", "suspicious", "review", "flip_images", "flip_pairs")
+
+
+def split_inputs(roots: dict[str, Path | None]) -> dict[str, Path]:
+    """Every file split reads from its input folders (the scenes, MegaDepth's), by
+    ``<root name>/<scene>/<file>``: each scene's done markers and its ``SPLIT_INPUTS``,
+    present or not. Listed once: split's card records their sha256, and a build keys its
+    last steps (split, validate, report) on them."""
+    out: dict[str, Path] = {}
+    for name, root in roots.items():
+        if root is None or not root.is_dir():
+            continue
+        for folder in sorted(p for p in root.iterdir() if p.is_dir() and p.name[0] != "."):
+            scene = Scene(folder)
+            files = [*sorted((folder / MARKERS).glob("*.json"))]
+            files += [scene.path(attr) for attr in SPLIT_INPUTS]
+            for path in files:
+                out[f"{name}/{path.relative_to(root).as_posix()}"] = path
+    return out

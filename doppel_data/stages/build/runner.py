@@ -26,7 +26,7 @@ from doppel_data.errors import DoppelError, UsageError
 from doppel_data.labels.landmarks import read_lists, write_landmarks
 from doppel_data.scene import markers
 from doppel_data.scene.files import write_json
-from doppel_data.scene.folder import MARKERS, Scene
+from doppel_data.scene.folder import split_inputs
 from doppel_data.stages.build import backends, tasks
 from doppel_data.stages.build.config import BuildConfig
 
@@ -202,7 +202,7 @@ def finish(
     split_opts = {"skip_unfinished": True, **settings.get("split", {}), **paths}
     split_cfg = _config("split", **split_opts)
     manifest = out_dir / "manifest"
-    inputs = _finish_inputs(scenes_dir, md_dir)
+    inputs = split_inputs({"scenes": scenes_dir, "megadepth": md_dir})
     inputs["landmarks"] = listed
     key = digest(settings)
     index = out_dir / "report" / "index.html"
@@ -229,24 +229,3 @@ def _finished(
     if not markers.previous_is_current(out_dir, "build", settings=key, inputs=inputs):
         return False
     return all(markers.read(d, s) for d, s in ((manifest, "split"), (index.parent, "report")))
-
-
-def _finish_inputs(scenes_dir: Path, md_dir: Path | None) -> dict[str, Path]:
-    """Every file split reads (images, pairs, the filter's verdicts, flips) and the markers."""
-    out: dict[str, Path] = {}
-    for root in (scenes_dir, md_dir):
-        if root is None:
-            continue
-        for folder in sorted(p for p in root.iterdir() if p.is_dir()):
-            scene = Scene(folder)
-            files = [
-                *sorted((folder / MARKERS).glob("*.json")),
-                scene.images,
-                scene.pairs,
-                scene.suspicious,
-                scene.flip_images,
-                scene.flip_pairs,
-            ]
-            for path in files:
-                out[str(path.relative_to(root.parent))] = path
-    return out

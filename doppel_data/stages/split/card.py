@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 from pathlib import Path
 from typing import Any
 
@@ -12,29 +11,19 @@ import pyarrow as pa
 from doppel_data.labels import decisions
 from doppel_data.publish import croissant
 from doppel_data.publish.manifest import TEST, TRAIN, TRAIN_FLIP, TRAIN_MEGADEPTH, set_counts
+from doppel_data.scene.checksums import sha256_file
 from doppel_data.scene.files import write_bytes_atomic, write_json
-from doppel_data.scene.folder import Scene
+from doppel_data.scene.folder import Scene, split_inputs
 
 PAPER = {TEST: 4660, TRAIN: 73_000, TRAIN_FLIP: 92_000, TRAIN_MEGADEPTH: 57_000}
 
 
 def _hash_inputs(config) -> dict[str, str]:
-    """sha1 of every input file the split read, by path relative to its root."""
-    out = {}
-    roots = {"scenes": config.scenes, "megadepth": config.megadepth}
-    for name, root in roots.items():
-        if root is None:
-            continue
-        # suspicious.parquet: the filter's verdicts decide which pairs split leaves out
-        patterns = (
-            "*/pairs.parquet",
-            "*/flip/pairs.parquet",
-            "*/suspicious.parquet",
-            "*/review.parquet",
-        )
-        for path in (p for pattern in patterns for p in sorted(root.glob(pattern))):
-            out[f"{name}/{path.relative_to(root)}"] = hashlib.sha1(path.read_bytes()).hexdigest()
-    out["landmarks"] = hashlib.sha1(config.landmarks.read_bytes()).hexdigest()
+    """sha256 of every input file the split read (:func:`split_inputs`, the list a build
+    keys on too), by path relative to its root; and of the landmark list."""
+    files = split_inputs({"scenes": config.scenes, "megadepth": config.megadepth})
+    out = {key: sha256_file(path) for key, path in files.items() if path.is_file()}
+    out["landmarks"] = sha256_file(config.landmarks)
     return out
 
 
