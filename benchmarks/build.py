@@ -13,6 +13,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from doppel_data import registry
 from doppel_data.stages.build import runner as build
 
 TOML = (
@@ -23,7 +24,7 @@ TOML = (
 
 def timed(cfg: build.BuildConfig, out: Path) -> float:
     t = time.perf_counter()
-    build.run(cfg, out)
+    registry.call("build", cfg, out)
     return time.perf_counter() - t
 
 

@@ -26,6 +26,7 @@ import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from doppel_data import registry
 from doppel_data.colmap import features
 from doppel_data.colmap.database import Database
 from doppel_data.colmap.options import ColmapConfig
@@ -65,7 +66,7 @@ def images(tmp: Path, args: argparse.Namespace) -> tuple[Path, list[str]]:
     """The scene folder and its image names: a synth scene, or copies of real photos."""
     if not args.photos:
         cfg = synth.SynthConfig(scene="dev", seed=3, views=args.views, buildings=args.buildings)
-        scene = synth.run(cfg, tmp)
+        scene = registry.call("synth", cfg, tmp)
         return scene, sorted(pd.read_parquet(scene / "images.parquet")["local_path"])
     scene = tmp / "photos"
     (scene / "images").mkdir(parents=True)

@@ -27,6 +27,7 @@ from PIL import Image
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from doppel_data import registry
 from doppel_data.labels.exif import gps_exif
 from doppel_data.labels.geo import destination
 from doppel_data.stages.crawl import runner
@@ -85,7 +86,7 @@ def main() -> None:
 
 def run(wiki: LocalWiki, root: Path, latency_ms: float) -> None:
     cfg = dict(category="Bench Arch", api_url=wiki.api_url, contact="bench@example.org", width=500)
-    runner.run(CrawlConfig(**cfg), root / "warm")  # renders every thumbnail once
+    registry.call("crawl", CrawlConfig(**cfg), root / "warm")  # renders every thumbnail once
     timed: dict[str, float] = {}
     original = runner.download_all
 
@@ -98,7 +99,7 @@ def run(wiki: LocalWiki, root: Path, latency_ms: float) -> None:
     if latency_ms:
         wiki.set_rules([{"match": "#^/images/#", "do": "delay", "ms": latency_ms, "times": 10**9}])
     wiki.clear_log()
-    scene_dir = runner.run(CrawlConfig(**cfg), root / "out")
+    scene_dir = registry.call("crawl", CrawlConfig(**cfg), root / "out")
     seen = wiki.requests_seen()
     api = sum(r["uri"].startswith("/api.php") for r in seen)
     df = pd.read_parquet(scene_dir / "images.parquet")

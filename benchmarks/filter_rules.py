@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from doppel_data import registry
 from doppel_data.scene.folder import Scene
 from doppel_data.stages.mine_pairs import knn
 from doppel_data.stages.mine_pairs import runner as mine
@@ -42,8 +43,8 @@ def mined(root: Path, difficulty: float, mislabel: int, seed: int, views: int) -
         config = synth.SynthConfig(
             scene=name, seed=seed, views=views, mislabel=mislabel, difficulty=difficulty
         )
-        synth.run(config, scene.root.parent)
-        mine.run(mine.MineConfig(max_image_size=640), scene)
+        registry.call("synth", config, scene.root.parent)
+        registry.call("mine-pairs", mine.MineConfig(max_image_size=640), scene)
     return scene
 
 

@@ -27,9 +27,9 @@ import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from doppel_data import registry
 from doppel_data.stages.mine_pairs import runner as mine
 from doppel_data.stages.sources import synth
-from doppel_data.stages.split import runner as split
 from doppel_data.stages.split.config import SplitConfig
 
 BARE_LOFTR = r"""
@@ -101,12 +101,14 @@ def dataset(root: Path, pairs: int) -> Path:
     """A manifest of ``pairs`` test pairs of one synth scene (made and mined once)."""
     scenes = root / "scenes"
     if not scenes.is_dir():
-        scene = synth.run(synth.SynthConfig(scene="a", seed=1, views=6, difficulty=0.0), scenes)
-        mine.run(mine.MineConfig(max_num_features=2048), scene)
+        scene = registry.call(
+            "synth", synth.SynthConfig(scene="a", seed=1, views=6, difficulty=0.0), scenes
+        )
+        registry.call("mine-pairs", mine.MineConfig(max_num_features=2048), scene)
     lm = root / "lm.csv"
     lm.write_text("scene,category,split\na,synth:1,test\n")
     config = SplitConfig(scenes=scenes, landmarks=lm, test_pairs=pairs, max_pairs=0)
-    return split.run(config, root / f"manifest{pairs}")
+    return registry.call("split", config, root / f"manifest{pairs}")
 
 
 def pair_list(manifest: Path, out: Path) -> int:

@@ -23,7 +23,8 @@ import pyarrow as pa
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from doppel_data.scene import markers, schemas
+from doppel_data import registry
+from doppel_data.scene import schemas
 from doppel_data.scene.files import write_table
 
 
@@ -63,7 +64,7 @@ def main() -> None:
                 pa.Table.from_pandas(part, schema=schemas.MANIFEST, preserve_index=False),
                 manifest / f"{s}.parquet",
             )
-        markers.write(manifest, "split", settings="benchmark", inputs={})  # as if split wrote it
+        registry.complete("split", None, manifest, settings="benchmark", inputs={})  # as split
         del df
         cmd = [
             sys.executable,

@@ -29,6 +29,7 @@ import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from doppel_data import registry
 from doppel_data.stages.mine_pairs import retrieval
 from doppel_data.stages.mine_pairs import runner as mine
 from doppel_data.stages.sources import synth
@@ -59,11 +60,11 @@ def main() -> None:
         cfg = synth.SynthConfig(
             scene="big", seed=11, views=args.views, buildings=args.buildings, difficulty=0.0
         )  # the figures of docs/benchmarks.md
-        scene = synth.run(cfg, Path(tmp))
+        scene = registry.call("synth", cfg, Path(tmp))
         n = len(pd.read_parquet(scene / "images.parquet"))
         exhaustive_cfg = mine.MineConfig(max_num_features=args.features, exhaustive_max=n)
         t = time.perf_counter()
-        mine.run(exhaustive_cfg, scene)
+        registry.call("mine-pairs", exhaustive_cfg, scene)
         total = time.perf_counter() - t
         exhaustive = pd.read_parquet(scene / "pairs.parquet")
         if args.variants:
@@ -72,12 +73,12 @@ def main() -> None:
         # the same features, matched again from scratch: exhaustive's matching time alone
         clear_matches(scene / "colmap" / "database.db")
         t = time.perf_counter()
-        mine.run(exhaustive_cfg, scene)
+        registry.call("mine-pairs", exhaustive_cfg, scene)
         t_exhaustive = time.perf_counter() - t
         clear_matches(scene / "colmap" / "database.db")
         retrieval_cfg = mine.MineConfig(max_num_features=args.features, exhaustive_max=10, k=args.k)
         t = time.perf_counter()
-        mine.run(retrieval_cfg, scene)
+        registry.call("mine-pairs", retrieval_cfg, scene)
         t_retrieval = time.perf_counter() - t
         retrieved = pd.read_parquet(scene / "pairs.parquet")
         shutil.rmtree(scene)

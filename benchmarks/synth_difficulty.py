@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from doppel_data import registry
 from doppel_data.sampling import scene_rng
 from doppel_data.scene.folder import Scene
 from doppel_data.stages.mine_pairs import runner as mine
@@ -42,8 +43,8 @@ def measure(difficulty: float, n_scenes: int, views: int, root: Path) -> dict:
         config = synth.SynthConfig(
             scene=f"d{difficulty:g}_{seed}", seed=100 + seed, views=views, difficulty=difficulty
         )
-        scene = Scene(synth.run(config, root))
-        mine.run(mine.MineConfig(max_num_features=2048), scene)
+        scene = Scene(registry.call("synth", config, root))
+        registry.call("mine-pairs", mine.MineConfig(max_num_features=2048), scene)
         frames.append(test_pairs(scene))
     df = pd.concat(frames, ignore_index=True)
     b = baseline(df)

@@ -250,3 +250,18 @@ def test_an_untrusted_release_is_refused_before_anything_is_written(
     refused(_hydrate(hall, copy, out), 2, words)
     assert not out.exists() and not evil.exists() and not (tmp_path / "x.jpg").exists()
     assert hall.requests_seen() == []  # not one request either
+
+
+@pytest.mark.parametrize(
+    ("api", "words"),
+    [
+        ("http://127.0.0.1:9/w/api.php", ["nothing answers at http://127.0.0.1:9/"]),
+        ("http://doppel-data-test.invalid/w/api.php", ["doppel-data-test.invalid", "resolve"]),
+    ],
+)
+def test_an_unreachable_wiki_is_exit_3(
+    hall: LocalWiki, release: Path, tmp_path: Path, api: str, words: list[str]
+) -> None:
+    """As for the crawl and the bucket: the network's failure, with the host named."""
+    proc = cli("hydrate", release, "--api-url", api, "--retries", "1", "--out", tmp_path / "h")
+    refused(proc, 3, *words)
