@@ -1,5 +1,13 @@
 """A MegaScenes-shaped bucket made of the photos in ../shared/data, and an HTTP server for it.
 
+Named as the real bucket is, by the account of a project that read its files
+(varunm18/diffusion-time-machine: ``megascenes/s3.py``, ``index.py``, ``metadata.py``): the
+index's ``image_name`` is the Commons file name with spaces and its ``image`` is
+``commons/<subcat>/0/pictures/<that name>``, while the bucket's keys and COLMAP's image names
+use underscores; one index name is in Unicode NFD where the keys are NFC; ``raw_metadata.json``
+is the API's output in batches (``{"elements": [{"<pageid>": page}]}``, pages titled
+``File:<name>``); a file filed under two subcategories is stored once in each.
+
 The bucket has the published layout (README of MegaScenes/dataset): ``metadata/``
 (``categories.json``, ``images_index.parquet``, ``subcat/AAA/BBB/subcats.json``), ``images/``
 with ``raw_metadata.json`` and ``0/pictures/`` per subcategory, and ``databases/main/AAA/BBB/
@@ -19,6 +27,7 @@ import json
 import shutil
 import sqlite3
 import threading
+import unicodedata
 from dataclasses import dataclass, field
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
@@ -40,22 +49,39 @@ COLLECTION = "Media_from_the_north_facade_walk"  # a collection: not a side
 LICENSES = {"CC BY-SA 4.0": "https://creativecommons.org/licenses/by-sa/4.0"}
 
 
+PORTAL_FILE = "Portal (west) d'Église-0.jpg"  # parentheses, an apostrophe, an accent, a dash
+
+
 @dataclass(frozen=True)
 class Photo:
-    file: str
+    file: str  # the Commons file name, with spaces (as the index and the titles spell it)
     source: str  # path under ../shared/data
     subcats: tuple[str, ...]
     page_id: int
     license: str = "CC BY-SA 4.0"
 
+    @property
+    def key(self) -> str:
+        """The name in the bucket's keys and the database: underscores, NFC."""
+        return unicodedata.normalize("NFC", self.file).replace(" ", "_")
+
+    @property
+    def index_name(self) -> str:
+        """The index's ``image_name``: the portal's in NFD, the others as they are."""
+        return unicodedata.normalize("NFD", self.file) if self.file == PORTAL_FILE else self.file
+
+
+PORTAL_KEY = Photo(PORTAL_FILE, "", (), 0).key
+
 
 def photos() -> list[Photo]:
     sc = [f"sacre_coeur/{n}" for n in _sacre_coeur()]
     return [
-        *(Photo(f"North_{k}.jpg", sc[k], (NORTH,), 100 + k) for k in range(4)),
-        Photo("Portal_0.jpg", sc[4], (PORTAL,), 110),
-        *(Photo(f"South_{k}.jpg", sc[5 + k], (SOUTH,), 120 + k) for k in range(4)),
-        Photo("Both_sides.jpg", sc[9], (NORTH, SOUTH), 130),  # two labels: none
+        *(Photo(f"North {k}.jpg", sc[k], (NORTH,), 100 + k) for k in (0, 1, 3)),
+        Photo("North 2.jpg", sc[2], (NORTH, PORTAL), 102),  # stored twice, one side: north
+        Photo(PORTAL_FILE, sc[4], (PORTAL,), 110),
+        *(Photo(f"South {k}.jpg", sc[5 + k], (SOUTH,), 120 + k) for k in range(4)),
+        Photo("Both sides.jpg", sc[9], (NORTH, SOUTH), 130),  # stored twice, opposite: none
         Photo(
             "Painting.jpg", "loftr_phototourism/london_bridge_19481797_2295892421.jpg", (ART,), 140
         ),
@@ -92,7 +118,7 @@ def build(root: Path, shared: Path) -> None:
     index = []
     for p in photos():
         for sub in p.subcats:
-            dest = scene / sub / "0" / "pictures" / p.file
+            dest = scene / sub / "0" / "pictures" / p.key
             dest.parent.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(shared / p.source, dest)
             index.append(_index_row(CATEGORY, sub, p))
@@ -100,7 +126,7 @@ def build(root: Path, shared: Path) -> None:
     tower = root / "images" / folder(NO_SIDES_ID) / "commons" / "Plain_Tower_at_night"
     (tower / "0" / "pictures").mkdir(parents=True)
     lonely = Photo("Tower.jpg", photos()[0].source, ("Plain_Tower_at_night",), 900)
-    shutil.copyfile(shared / lonely.source, tower / "0" / "pictures" / lonely.file)
+    shutil.copyfile(shared / lonely.source, tower / "0" / "pictures" / lonely.key)
     index.append(_index_row(NO_SIDES, "Plain_Tower_at_night", lonely))
     meta = root / "metadata"
     meta.mkdir(parents=True)
@@ -139,8 +165,8 @@ def _index_row(cat: str, sub: str, p: Photo) -> dict:
     return {
         "cat": cat,
         "subcat": sub,
-        "image": f"0/pictures/{p.file}",
-        "image_name": p.file,
+        "image": f"commons/{sub}/0/pictures/{p.index_name}",
+        "image_name": p.index_name,
         "width": width,
         "height": height,
         "license_id": p.license.lower().replace(" ", "-"),
@@ -151,13 +177,15 @@ def _index_row(cat: str, sub: str, p: Photo) -> dict:
 
 
 def _raw_metadata(scene: Path) -> None:
-    """One file per subcategory, shaped as the Commons API's imageinfo: the pageid, the
-    extmetadata (an HTML author) and, for one photo, the EXIF position and heading."""
-    by_sub: dict[str, dict] = {}
+    """One file per subcategory, the Commons API's output in batches of two pages, each
+    page with its pageid, title, the extmetadata (an HTML author) and, for one photo, the
+    EXIF position and heading."""
+    by_sub: dict[str, list[dict]] = {}
     for p in photos():
         for sub in p.subcats:
             entry = {
                 "pageid": p.page_id,
+                "title": f"File:{p.file}",
                 "imageinfo": [
                     {
                         "extmetadata": {
@@ -169,14 +197,16 @@ def _raw_metadata(scene: Path) -> None:
                             {"name": "GPSLongitude", "value": 2.343},
                             {"name": "GPSImgDirection", "value": 180.0},
                         ]
-                        if p.file == "North_0.jpg"
+                        if p.file == "North 0.jpg"
                         else [],
                     }
                 ],
             }
-            by_sub.setdefault(sub, {})[p.file] = entry
-    for sub, data in by_sub.items():
-        _write_json(scene / sub / "raw_metadata.json", data)
+            by_sub.setdefault(sub, []).append(entry)
+    for sub, pages in by_sub.items():
+        batches = [pages[k : k + 2] for k in range(0, len(pages), 2)]
+        elements = [{str(page["pageid"]): page for page in batch} for batch in batches]
+        _write_json(scene / sub / "raw_metadata.json", {"elements": elements})
     (scene / DETAILS / "raw_metadata.json").write_text("{not json")  # read leniently
 
 

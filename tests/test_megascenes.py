@@ -24,7 +24,7 @@ from tests.helpers import cli, refused, rewrite_parquet
 
 pytestmark = pytest.mark.slow
 DB = f"databases/main/{bucket.folder(bucket.SCENE_ID)}/database.db"
-LABELLED = {f"North_{k}.jpg" for k in range(4)} | {"Portal_0.jpg"}
+LABELLED = {f"North_{k}.jpg" for k in range(4)} | {bucket.PORTAL_KEY}
 LABELLED |= {f"South_{k}.jpg" for k in range(4)}
 
 
@@ -52,7 +52,8 @@ def copy(megascenes_bucket: Path, tmp_path: Path) -> Path:
 
 def _database_pairs(db: Path) -> dict[tuple[str, str], tuple[int, int]]:
     """(file, file) -> (raw matches, inliers) of the database's pairs with matches, straight
-    from SQLite."""
+    from SQLite; of a file stored twice (two subcategories), the copies' pair with most
+    inliers (then raw matches), and no pair of a file with its own copy."""
     con = sqlite3.connect(db)
     names = dict(con.execute("SELECT image_id, name FROM images"))
     inliers = dict(con.execute("SELECT pair_id, rows FROM two_view_geometries"))
@@ -62,7 +63,12 @@ def _database_pairs(db: Path) -> dict[tuple[str, str], tuple[int, int]]:
         if a is None or b is None:
             continue  # an image deleted from the names (rename_database)
         key = tuple(sorted((photo(a)[1], photo(b)[1])))
-        out[key] = (rows, inliers.get(pid, 0))
+        found = (rows, inliers.get(pid, 0))
+        if key[0] != key[1] and (found[1], found[0]) > (
+            out.get(key, (-1, -1))[1],
+            out.get(key, (-1, -1))[0],
+        ):
+            out[key] = found
     con.close()
     return out
 
@@ -90,11 +96,11 @@ def test_import_over_http(server: BucketServer, megascenes_bucket: Path, tmp_pat
     # in both sides, none for art (excluded) and for a subcategory without a direction
     assert set(by_file.index[by_file["direction"] == "north"]) == {
         *(f"North_{k}.jpg" for k in range(4)),
-        "Portal_0.jpg",
+        bucket.PORTAL_KEY,
     }
     south = {f"South_{k}.jpg" for k in range(4)}
     assert set(by_file.index[by_file["direction"] == "south"]) == south
-    assert by_file.loc["Portal_0.jpg", "direction_rule"].startswith(
+    assert by_file.loc[bucket.PORTAL_KEY, "direction_rule"].startswith(
         f"Category:{bucket.PORTAL.replace('_', ' ')}: inherited"
     )
     assert "conflicting labels" in by_file.loc["Both_sides.jpg", "direction_rule"]
@@ -277,8 +283,9 @@ def test_discover_ranks_scenes_from_the_index_alone(
         str(bucket.SCENE_ID),
         bucket.CATEGORY,
     )
-    assert row["opposite_files"] == "5" and row["images"] == "14"
-    assert float(row["license_ok_share"]) == pytest.approx(13 / 14, abs=1e-3)
+    # 13 files in 15 index rows: the photo in both sides and North 2 are stored twice
+    assert row["opposite_files"] == "5" and row["images"] == "13"
+    assert float(row["license_ok_share"]) == pytest.approx(12 / 13, abs=1e-3)
     if over == "http":
         assert {p.split("/")[0] for p in server.fetched()} == {"metadata"}
     # once each row has a split, the CSV is a landmark list

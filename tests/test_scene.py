@@ -87,9 +87,27 @@ def test_written_files_honour_the_umask(tmp_path: Path, umask: int, mode: int) -
 )
 def test_a_bucket_photo_is_named_alike_whatever_its_prefix(subcat: str, file: str) -> None:
     """The index and a database may carry any documented prefix: one photo, one name."""
-    from doppel_data.bucket.layout import photo
+    from doppel_data.bucket.layout import name_key, photo
 
     assume(file not in (".", "..") and subcat not in (".", ".."))
-    assert photo(f"commons/{subcat}/0/pictures/{file}") == (subcat, file)
-    assert photo(f"{subcat}/0/pictures/{file}") == (subcat, file)
-    assert photo(f"0/pictures/{file}") == (None, file)
+    assume(file.strip() == file and subcat.strip() == subcat and "\r" not in file + subcat)
+    sub, name = name_key(subcat), name_key(file)
+    assert photo(f"commons/{subcat}/0/pictures/{file}") == (sub, name)
+    assert photo(f"{subcat}/0/pictures/{file}") == (sub, name)
+    assert photo(f"0/pictures/{file}") == (None, name)
+
+
+@given(st.text(alphabet=st.characters(blacklist_characters="/\\\x00"), min_size=1, max_size=30))
+def test_a_files_name_key_is_one_whatever_the_source_spells(file: str) -> None:
+    """The index (spaces), the bucket and COLMAP (underscores), raw_metadata.json's titles
+    (``File:``), in either Unicode form: one key, and the key of a key is itself."""
+    import unicodedata
+
+    from doppel_data.bucket.layout import name_key
+
+    assume(not file.lower().startswith("file:"))
+    key = name_key(file)
+    assert " " not in key and name_key(key) == key
+    assert name_key("File:" + file) == key == name_key(file.replace(" ", "_"))
+    assert name_key(unicodedata.normalize("NFD", file)) == key
+    assert key == unicodedata.normalize("NFC", key)

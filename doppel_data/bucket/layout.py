@@ -10,6 +10,7 @@ subcategory (when the path carries one) and its file name, whatever the prefix.
 from __future__ import annotations
 
 import re
+import unicodedata
 from pathlib import PurePosixPath
 
 HTTPS_ROOT = "https://megascenes.s3.us-west-2.amazonaws.com/"
@@ -46,7 +47,8 @@ def raw_metadata_key(scene_id: int, subcat: str) -> str:
 
 
 def picture_key(scene_id: int, subcat: str, file: str) -> str:
-    return f"images/{scene_folder(scene_id)}/commons/{subcat}/0/pictures/{file}"
+    """A picture's key: the bucket names it with underscores, as COLMAP does."""
+    return f"images/{scene_folder(scene_id)}/commons/{name_key(subcat)}/0/pictures/{name_key(file)}"
 
 
 def database_key(scene_id: int) -> str:
@@ -54,12 +56,24 @@ def database_key(scene_id: int) -> str:
     return f"databases/main/{scene_folder(scene_id)}/database.db"
 
 
+def name_key(name: str) -> str:
+    """The one name of a file across MegaScenes' sources: the index's ``image_name`` and
+    ``image`` (spaces), the bucket's keys and COLMAP's image names (underscores), and
+    ``raw_metadata.json``'s titles (``File:`` and spaces). Spaces become underscores and the
+    Unicode is NFC, because the same accented letter comes in two byte forms between them."""
+    name = name.rsplit("/", 1)[-1]
+    if name[:5].lower() == "file:":
+        name = name[5:]
+    return unicodedata.normalize("NFC", name).replace(" ", "_")
+
+
 def photo(path: str) -> tuple[str | None, str]:
-    """(subcategory or None, file name) of an image path, whatever its prefix."""
+    """(subcategory or None, file) of an image path, whatever its prefix, both by
+    :func:`name_key`: how an index row, a bucket key and a database name find each other."""
     parts = PurePosixPath(path.replace("\\", "/")).parts
     if len(parts) >= 4 and parts[-3:-1] == ("0", "pictures"):
-        return parts[-4], parts[-1]
-    return None, parts[-1] if parts else ""
+        return name_key(parts[-4]), name_key(parts[-1])
+    return None, name_key(parts[-1]) if parts else ""
 
 
 _KEY = re.compile(r"images/\d{3}/\d{3}/.+$")

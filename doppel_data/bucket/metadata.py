@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from doppel_data.bucket.layout import INDEX_COLUMNS, category_key
+from doppel_data.bucket.layout import INDEX_COLUMNS, category_key, name_key
 from doppel_data.errors import UsageError
 
 log = logging.getLogger(__name__)
@@ -116,8 +116,11 @@ class PhotoMetadata:
 
 
 def read_raw_metadata(path: Path | None) -> dict[str, PhotoMetadata]:
-    """File name (as the index's ``image_name`` spells it) -> what was found; {} when the
-    file is absent or unreadable."""
+    """File (by :func:`~doppel_data.bucket.layout.name_key`) -> what was found; {} when the
+    file is absent or unreadable. The published file is the Commons API's output kept in
+    batches, ``{"elements": [{"<pageid>": page, ...}, ...]}``, each page named by its
+    ``title`` (``File:<name with spaces>``); one key per file (the README's shape) is read
+    too."""
     if path is None or not path.is_file():
         return {}
     try:
@@ -127,12 +130,12 @@ def read_raw_metadata(path: Path | None) -> dict[str, PhotoMetadata]:
         return {}
     if not isinstance(data, dict):
         return {}
-    return {_file_name(str(k)): _photo(v) for k, v in data.items()}
-
-
-def _file_name(key: str) -> str:
-    key = key.rsplit("/", 1)[-1]
-    return key[5:] if key.lower().startswith("file:") else key
+    elements = data.get("elements")
+    if isinstance(elements, list):
+        pages = [p for e in elements if isinstance(e, dict) for p in e.values()]
+        titled = [p for p in pages if isinstance(p, dict) and isinstance(p.get("title"), str)]
+        return {name_key(p["title"]): _photo(p) for p in titled}
+    return {name_key(str(k)): _photo(v) for k, v in data.items()}
 
 
 def _photo(entry: Any) -> PhotoMetadata:

@@ -15,7 +15,8 @@ def label_pairs(
     """The database's pairs (:meth:`doppel_data.colmap.database.Database.pairs`) between
     images that ``ids`` maps (database name -> image id), ordered by image id, labelled by
     ``directions`` (name -> direction) and verified at ``min_inliers``. Names that map to
-    one photo (a file under two subcategories) give one pair, the one with most inliers."""
+    one photo (a file under two subcategories) give one pair, the one with most inliers (then
+    most raw matches)."""
     dirs = directions.astype(object).where(directions.notna(), None)
     raw = raw[raw["name_a"].isin(ids.index) & raw["name_b"].isin(ids.index)].copy()
     raw["image_a"], raw["image_b"] = raw["name_a"].map(ids), raw["name_b"].map(ids)
@@ -30,6 +31,7 @@ def label_pairs(
     raw["label"] = raw["label"].astype("Int8")
     raw["verified"] = raw["n_inliers"] >= min_inliers
     raw["scene"] = scene
-    raw = raw.sort_values(["image_a", "image_b", "n_inliers"], ascending=[True, True, False])
+    order = ["image_a", "image_b", "n_inliers", "n_raw_matches"]
+    raw = raw.sort_values(order, ascending=[True, True, False, False], kind="stable")
     raw = raw.drop_duplicates(["image_a", "image_b"])
     return raw[schemas.PAIRS.names].reset_index(drop=True)

@@ -28,7 +28,7 @@ from doppel_data.web.names import slug
 
 log = logging.getLogger(__name__)
 
-READ = ("cat", "subcat", "license_short_name")
+READ = ("cat", "subcat", "image_name", "license_short_name")
 COLUMNS = [
     "scene",
     "category",
@@ -76,6 +76,29 @@ def _codes(frame: Any, column: str) -> tuple[Any, list[Any]]:
     return values.cat.codes.to_numpy().astype(np.int64), values.cat.categories.tolist()
 
 
+def _file_codes(names: Any) -> Any:
+    """Each row's file as an integer code of its name key (``bucket.layout.name_key``:
+    spaces to underscores, NFC), in arrow, never a Python string a row: the copies of a
+    file filed under several subcategories share one code (a null name is one more)."""
+    import numpy as np
+    import pyarrow.compute as pc
+
+    keys = pc.replace_substring(pc.utf8_normalize(names, "NFC"), " ", "_")
+    codes = pc.dictionary_encode(keys).combine_chunks().indices
+    return pc.fill_null(codes, -1).to_numpy(zero_copy_only=False).astype(np.int64) + 1
+
+
+def _distinct(*columns: tuple[Any, int]) -> Any:
+    """The distinct rows of integer columns (each with its number of values), as one int64
+    key per row, sorted: ``key // size`` recovers the columns before the last."""
+    import numpy as np
+
+    key = np.zeros(len(columns[0][0]), np.int64)
+    for values, size in columns:
+        key = key * size + values
+    return np.unique(key)
+
+
 def _licensed(cat: Any, lic: Any, names: list[Any], n_cats: int) -> Any:
     """Per scene code: the share of its photos whose license the default rule allows."""
     import numpy as np
@@ -104,23 +127,29 @@ def describe(cat: str, files: dict[str, int], n_subcats: int) -> dict[str, Any]:
 
 
 def _scenes(
-    cat: Any, cats: list[str], sub: Any, subs: list[str], ids: dict[str, int]
+    cat: Any, cats: list[str], sub: Any, subs: list[str], file: Any, ids: dict[str, int]
 ) -> list[dict[str, Any]]:
-    """The scenes with two or more direction subcategories, described (and their code)."""
+    """The scenes with two or more direction subcategories, described (and their code). A
+    side counts its distinct files: a copy under two subcategories of one side counts once."""
     import numpy as np
 
     labels = subcategory_labels([str(n) for n in subs])
-    labelled = np.array([str(n) in labels for n in subs] + [False], bool)
-    keep = labelled[np.where(sub < 0, len(subs), sub)]
-    pairs, counts = np.unique(cat[keep] * len(subs) + sub[keep], return_counts=True)
+    names = sorted(set(labels.values()))
+    label_of = np.array([names.index(labels[str(n)]) if str(n) in labels else -1 for n in subs])
+    label_of = np.append(label_of, -1)
+    main = np.array([str(n) for n in subs] + [""], object)
+    row_label = label_of[np.where(sub < 0, len(subs), sub)]
+    keep = row_label >= 0
+    keep[keep] = main[sub[keep]] != np.array(cats, object)[cat[keep]]  # the main: no side
     files: dict[int, dict[str, int]] = {}
-    n_subcats: dict[int, int] = {}
+    n_files = int(file.max(initial=0)) + 1
+    sides = _distinct((cat[keep], len(cats)), (row_label[keep], len(names)), (file[keep], n_files))
+    pairs, counts = np.unique(sides // n_files, return_counts=True)  # distinct files a side
     for key, n in zip(pairs.tolist(), counts.tolist(), strict=True):
-        c, s = divmod(key, len(subs))
-        if subs[s] == cats[c]:
-            continue  # the main category is not a side
-        label = labels[str(subs[s])]
-        files.setdefault(c, {})[label] = files.get(c, {}).get(label, 0) + n
+        c, lab = divmod(key, len(names))
+        files.setdefault(c, {})[names[lab]] = n
+    n_subcats: dict[int, int] = {}
+    for c in (_distinct((cat[keep], len(cats)), (sub[keep], len(subs))) // len(subs)).tolist():
         n_subcats[c] = n_subcats.get(c, 0) + 1
     return [
         {**describe(cats[c], f, n_subcats[c]), "megascenes_id": ids.get(cats[c], ""), "code": c}
@@ -138,17 +167,22 @@ def run(config: DiscoverConfig, out: Path) -> Path:
     ids = metadata.read_categories(root.cached(layout.CATEGORIES))
     index = root.cached(layout.INDEX)
     metadata.check_index(index, READ)
-    table = pq.read_table(index, columns=list(READ), read_dictionary=list(READ))
-    frame = table.to_pandas()
+    coded = [c for c in READ if c != "image_name"]
+    table = pq.read_table(index, columns=list(READ), read_dictionary=coded)
+    file = _file_codes(table["image_name"])
+    frame = table.select(coded).to_pandas()
     cat, cats = _codes(frame, "cat")
     sub, subs = _codes(frame, "subcat")
     lic, lics = _codes(frame, "license_short_name")
     del frame
     named = cat >= 0  # a row without a scene name counts nowhere
-    cat, sub, lic = cat[named], sub[named], lic[named]
-    rows = _scenes(cat, cats, sub, subs, ids)
-    images = np.bincount(cat, minlength=len(cats))
-    licensed = _licensed(cat, lic, lics, len(cats))
+    cat, sub, lic, file = cat[named], sub[named], lic[named], file[named]
+    rows = _scenes(cat, cats, sub, subs, file, ids)
+    # a scene's photos are its files, not their copies: each counted once, with its license
+    first = np.unique(cat * (int(file.max(initial=0)) + 1) + file, return_index=True)[1]
+    del file
+    images = np.bincount(cat[first], minlength=len(cats))
+    licensed = _licensed(cat[first], lic[first], lics, len(cats))
     for row in rows:
         k = row.pop("code")
         row.update(images=int(images[k]), license_ok_share=round(float(licensed[k]), 3))

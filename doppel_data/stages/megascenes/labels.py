@@ -13,7 +13,7 @@ from collections import deque
 from typing import Any
 from urllib.parse import quote
 
-from doppel_data.bucket.layout import COMMONS_FILE, photo
+from doppel_data.bucket.layout import COMMONS_FILE, name_key, photo
 from doppel_data.bucket.metadata import PhotoMetadata, Subcategories
 from doppel_data.images.decode import RASTER_MIMES
 from doppel_data.labels.exif import camera_columns, from_mediawiki
@@ -81,7 +81,7 @@ def image_row(
 ) -> dict[str, Any]:
     """The images.parquet row of one photo (its index rows, one per subcategory)."""
     first = entries[0]
-    file = first["image_name"] or photo(first["image"])[1]
+    file = name_key(first["image_name"]) if first["image_name"] else photo(first["image"])[1]
     subcats = sorted({e["subcat"] for e in entries})
     label, rule = photo_label(subcats, labels)
     suffix = "." + file.rsplit(".", 1)[-1].lower() if "." in file else ""

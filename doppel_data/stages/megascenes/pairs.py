@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from doppel_data.bucket.layout import photo
+from doppel_data.bucket.layout import name_key, photo
 from doppel_data.colmap.database import Database
 from doppel_data.errors import UsageError
 from doppel_data.labels.pairs import label_pairs
@@ -56,8 +56,8 @@ def database_names(db: Path, images: pd.DataFrame) -> tuple[pd.Series, pd.Series
     by_file: dict[str, list[int]] = {}
     for k, files in enumerate(images["files"]):
         for _, file in files:
-            by_file.setdefault(file, []).append(k)
-    subcats = [set(s for s, _ in files) for files in images["files"]]
+            by_file.setdefault(name_key(file), []).append(k)
+    subcats = [{name_key(s) for s, _ in files} for files in images["files"]]
     ids, dirs = {}, {}
     for name in Database(db).image_ids():
         sub, file = photo(name)

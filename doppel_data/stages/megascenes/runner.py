@@ -115,9 +115,9 @@ def _rows(
     """One images.parquet row per photo (a file under two subcategories is one photo), and
     each photo's (subcategory, file) places."""
     labels = {n.title: n for n in nodes}
-    index = index.assign(
+    index = index.assign(  # one photo per file: its copies (one a subcategory) grouped
         file=[
-            f or layout.photo(i)[1]
+            layout.name_key(f) if f else layout.photo(i)[1]
             for f, i in zip(index["image_name"], index["image"], strict=True)
         ]
     )
@@ -150,7 +150,7 @@ def _metadata(
         if e["subcat"] not in raw:
             key = layout.raw_metadata_key(scene_id, e["subcat"])
             raw[e["subcat"]] = metadata.read_raw_metadata(_optional(root, key, state))
-        found = raw[e["subcat"]].get(file) or raw[e["subcat"]].get(file.replace("_", " "))
+        found = raw[e["subcat"]].get(file)  # both keyed by layout.name_key
         if found is not None:
             return found
     return None
