@@ -150,9 +150,30 @@ def build(root: Path, shared: Path) -> None:
         {"main_category": NO_SIDES, "graph": {NO_SIDES: ["Plain_Tower_at_night"]}, "frontier": []},
     )
     _database(root, scene)
+    _models(root)
     secret = root / "databases" / "descriptors" / folder(SCENE_ID) / "descriptors.db.gz"
     secret.parent.mkdir(parents=True)
     secret.write_bytes(b"never fetch me")
+
+
+MODELS = {SCENE_ID: ("colmap", 2), NO_SIDES_ID: ("sparses", 1)}  # published; the README's
+
+
+def _models(root: Path) -> None:
+    """Reconstructions where the bucket has them (``colmap/<N>``) and where the README says
+    (``sparses/<N>``): real pycolmap models, each with one camera of its own size."""
+    import pycolmap
+
+    for scene_id, (layout, count) in MODELS.items():
+        for n in range(count):
+            model = root / "reconstruct" / folder(scene_id) / layout / str(n)
+            model.mkdir(parents=True)
+            rec = pycolmap.Reconstruction()
+            simple = pycolmap.CameraModelId.SIMPLE_PINHOLE
+            rec.add_camera(pycolmap.Camera.create_from_model_id(1, simple, 500.0, 640 + n, 480))
+            rec.write(model)
+            for newer in ("frames.bin", "rigs.bin"):  # COLMAP 3.x wrote three files
+                (model / newer).unlink(missing_ok=True)
 
 
 def _index_row(cat: str, sub: str, p: Photo) -> dict:

@@ -356,3 +356,27 @@ def test_an_s3_root_caches_and_revalidates(tmp_path: Path) -> None:
     assert dest.read_text() == '{"A": 1, "B": 2}'
     with pytest.raises(Missing):
         third.fetch("metadata/nothing.json", tmp_path / "y")
+
+
+@pytest.mark.parametrize("over", ["http", "folder"])
+def test_a_scenes_published_models_are_found_and_fetched(
+    over: str, server: BucketServer, megascenes_bucket: Path, tmp_path: Path
+) -> None:
+    """Models where the bucket has them (``colmap/<N>``) and where the README says
+    (``sparses/<N>``), found by probing N: each read back by pycolmap; a scene without a
+    reconstruction has none; nothing but the model files is asked for."""
+    import pycolmap
+
+    from doppel_data.bucket.models import fetch_models
+    from doppel_data.bucket.options import BucketConfig
+    from doppel_data.bucket.roots import open_bucket
+
+    spec = server.url if over == "http" else str(megascenes_bucket)
+    root = open_bucket(BucketConfig(root=spec, cache=tmp_path / "cache", retries=1))
+    models = fetch_models(root, bucket.SCENE_ID, tmp_path / "a")
+    assert models == [tmp_path / "a" / "0", tmp_path / "a" / "1"]
+    assert [pycolmap.Reconstruction(m).cameras[1].width for m in models] == [640, 641]
+    assert len(fetch_models(root, bucket.NO_SIDES_ID, tmp_path / "b")) == 1  # sparses/0
+    assert fetch_models(root, 1234, tmp_path / "c") == []
+    if over == "http":
+        assert {p.split("/")[0] for p in server.fetched()} == {"reconstruct"}
