@@ -50,7 +50,7 @@ class Root(Protocol):
 
 def open_bucket(config: BucketConfig) -> Root:
     """The root of ``--root``, with the politeness the options set."""
-    return open_root(config.root, politeness_of(config), config.cache)  # a TOML value is a str
+    return open_root(config.root, politeness_of(config), config.cache)
 
 
 def open_root(spec: str, politeness: Politeness, cache_dir: Path) -> Root:

@@ -23,7 +23,7 @@ from __future__ import annotations
 import contextlib
 import os
 import shutil
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -73,13 +73,19 @@ def complete(
     """Declare ``name`` done in ``target``: its marker, with its settings and the inputs it
     read. :func:`call` finishes every run this way; benchmarks call it to declare work that
     was done elsewhere."""
-    scene = Scene.of(target)
+    made = Made(None, summary or {}, settings=settings, inputs=inputs)
+    return _write_marker(name, name, config, Scene.of(target).root, made)
+
+
+def _write_marker(stage: str, marker: str, config: Any, folder: Path, made: Made) -> Path:
+    """``marker`` in ``folder`` for a run of ``stage``: the run's settings (by default the
+    config's fingerprint) and inputs (by default the stage's registry inputs there)."""
     return markers.write(
-        scene.root,
-        name,
-        settings=fingerprint(config) if settings is None else settings,
-        inputs=inputs_of(name, scene) if inputs is None else inputs,
-        summary=summary,
+        folder,
+        marker,
+        settings=fingerprint(config) if made.settings is None else made.settings,
+        inputs=inputs_of(stage, Scene(folder)) if made.inputs is None else made.inputs,
+        summary=made.summary,
     )
 
 
@@ -186,11 +192,7 @@ def _marked(stage: Stage, config: Any, folder: Path, run: Callable[[], Any]) -> 
 
 def _mark(stage: Stage, config: Any, folder: Path, made: Made) -> None:
     """The run's marker in ``folder``, named for the run (:func:`marker_name`)."""
-    inputs = inputs_of(stage.name, Scene(folder)) if made.inputs is None else made.inputs
-    settings = fingerprint(config) if made.settings is None else made.settings
-    markers.write(
-        folder, marker_name(stage, config), settings=settings, inputs=inputs, summary=made.summary
-    )
+    _write_marker(stage.name, marker_name(stage, config), config, folder, made)
 
 
 def _parts(stage: Stage, folder: Path) -> list[Path]:
@@ -201,40 +203,26 @@ def _parts(stage: Stage, folder: Path) -> list[Path]:
 
 
 def _staged(stage: Stage, config: Any, folder: Path, run: Callable[[Path], Any]) -> Path | None:
-    """Run into a folder beside ``folder``, mark it there, and swap it in whole."""
-    with _staging(folder) as tmp:
-        made = _made(run(tmp))
-        if made.unchanged:
-            raise _Unchanged(made.path)
-        _mark(stage, config, tmp, made)
-    return made.path
-
-
-class _Unchanged(Exception):
-    """The staged run found its output current: the staging folder is dropped unused."""
-
-    def __init__(self, path: Path | None) -> None:
-        super().__init__()
-        self.path = path
-
-
-@contextlib.contextmanager
-def _staging(folder: Path) -> Iterator[Path]:
+    """Run into a folder beside ``folder``, mark it there, and swap it in whole; a run that
+    found its output current (or failed) leaves ``folder`` as it was."""
     tmp = folder.parent / f".{folder.name}.partial-{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
     try:
-        yield tmp
-    except _Unchanged:
-        shutil.rmtree(tmp, ignore_errors=True)
-        return
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+        made = _made(run(tmp))
+        if not made.unchanged:
+            _mark(stage, config, tmp, made)
+            _swap(tmp, folder)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)  # gone already once swapped in
+    return made.path
+
+
+def _swap(new: Path, folder: Path) -> None:
     old = folder.parent / f".{folder.name}.old-{os.getpid()}"
     if folder.exists():
         folder.rename(old)
-    tmp.rename(folder)
+    new.rename(folder)
     shutil.rmtree(old, ignore_errors=True)
 
 

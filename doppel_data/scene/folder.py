@@ -283,7 +283,7 @@ def split_inputs(roots: dict[str, Path | None]) -> dict[str, Path]:
             continue
         for folder in sorted(p for p in root.iterdir() if p.is_dir() and p.name[0] != "."):
             scene = Scene(folder)
-            files = [*sorted((folder / MARKERS).glob("*.json"))]
+            files = sorted((folder / MARKERS).glob("*.json"))
             files += [scene.path(attr) for attr in SPLIT_INPUTS]
             for path in files:
                 out[f"{name}/{path.relative_to(root).as_posix()}"] = path

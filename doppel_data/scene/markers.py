@@ -51,21 +51,28 @@ def write(
     return write_json(marker_path(folder, stage), data)
 
 
-def read(folder: Path, stage: str) -> dict[str, Any] | None:
-    """The marker of a stage, or None when there is none (or it is unreadable)."""
+def _load(path: Path) -> dict[str, Any] | None:
     try:
-        data = json.loads(marker_path(folder, stage).read_text())
+        data = json.loads(path.read_text())
     except (OSError, ValueError):
         return None
     return data if isinstance(data, dict) else None
 
 
-def is_current(folder: Path, stage: str, *, settings: str, inputs: dict[str, Path]) -> bool:
-    """Done with these settings, on input files identical to the ones it read."""
-    data = read(folder, stage)
+def _matches(data: dict[str, Any] | None, settings: str, inputs: dict[str, Path]) -> bool:
     if data is None or data.get("settings") != settings:
         return False
     return data.get("inputs") == hash_inputs(inputs)
+
+
+def read(folder: Path, stage: str) -> dict[str, Any] | None:
+    """The marker of a stage, or None when there is none (or it is unreadable)."""
+    return _load(marker_path(folder, stage))
+
+
+def is_current(folder: Path, stage: str, *, settings: str, inputs: dict[str, Path]) -> bool:
+    """Done with these settings, on input files identical to the ones it read."""
+    return _matches(read(folder, stage), settings, inputs)
 
 
 def clear(folder: Path, stage: str) -> None:
@@ -88,21 +95,14 @@ def retire(folder: Path, stage: str) -> None:
 
 def previous(folder: Path, stage: str) -> dict[str, Any] | None:
     """The marker the run now under way set aside (see :func:`retire`), or None."""
-    try:
-        data = json.loads(previous_path(folder, stage).read_text())
-    except (OSError, ValueError):
-        return None
-    return data if isinstance(data, dict) else None
+    return _load(previous_path(folder, stage))
 
 
 def previous_is_current(
     folder: Path, stage: str, *, settings: str, inputs: dict[str, Path]
 ) -> bool:
     """The last run, set aside by this one, had these settings and read these very files."""
-    data = previous(folder, stage)
-    if data is None or data.get("settings") != settings:
-        return False
-    return data.get("inputs") == hash_inputs(inputs)
+    return _matches(previous(folder, stage), settings, inputs)
 
 
 def drop_previous(folder: Path, stage: str) -> None:

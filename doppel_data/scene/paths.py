@@ -8,7 +8,6 @@ root; a URL must be http(s). Each check raises a
 from __future__ import annotations
 
 import re
-from collections.abc import Iterable
 from pathlib import Path, PurePosixPath
 from urllib.parse import urlsplit
 
@@ -54,12 +53,6 @@ def inside(root: Path, path: str, *, where: str, links: bool = False) -> Path:
     if not links and not target.resolve().is_relative_to(root.resolve()):
         raise UsageError(f"{where} {path!r}: resolves outside {root}")
     return target
-
-
-def all_inside(root: Path, paths: Iterable[str], *, where: str) -> None:
-    """Every one of ``paths`` checked by :func:`inside` before anything is written."""
-    for path in dict.fromkeys(paths):
-        inside(root, path, where=where)
 
 
 def http_url(url: str, *, where: str = "--api-url") -> str:

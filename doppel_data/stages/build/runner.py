@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from doppel_data import registry
-from doppel_data.config import digest, make, toml_label
+from doppel_data.config import digest
 from doppel_data.errors import DoppelError, UsageError
 from doppel_data.labels.landmarks import read_lists, write_landmarks
 from doppel_data.scene import markers
@@ -181,7 +181,7 @@ def _terminate_as_interrupt() -> Iterator[None]:
 
 
 def _config(name: str, **opts: Any) -> Any:
-    return make(registry.get(name).config_class(), opts, toml_label(name))
+    return tasks.build_config(name, opts)
 
 
 def finish(

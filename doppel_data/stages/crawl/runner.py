@@ -36,7 +36,6 @@ from doppel_data.web.walk import walk
 
 log = logging.getLogger(__name__)
 
-STAGE = "crawl"
 LISTING_KEYS = (
     "category",
     "api_url",

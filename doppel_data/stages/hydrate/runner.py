@@ -85,9 +85,9 @@ def _check_paths(photos: pd.DataFrame, sets: dict[str, pd.DataFrame], out: Path)
     written (a release is someone else's file)."""
     named = [p for c in ("path", "mirror_of") if c in photos for p in photos[c].dropna()]
     named += [p for df in sets.values() for c in ("path_a", "path_b") if c in df for p in df[c]]
-    for path in dict.fromkeys(named):
-        parse_manifest_path(str(path))  # a known root, a scene folder name, then a file
-    paths.all_inside(out / "data", map(str, named), where="the release's photo")
+    for path in dict.fromkeys(map(str, named)):
+        parse_manifest_path(path)  # a known root, a scene folder name, then a file
+        paths.inside(out / "data", path, where="the release's photo")
 
 
 def run(config: HydrateConfig, out: Path) -> registry.Made:
