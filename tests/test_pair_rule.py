@@ -80,7 +80,7 @@ def test_a_photos_label_comes_from_the_graph_walk_of_its_subcategories() -> None
     the graph lacks included): a photo takes its subcategory's label, inherited downwards;
     two different labels give none, with the rule saying why."""
     from doppel_data.bucket.metadata import Subcategories
-    from doppel_data.stages.megascenes.labels import category_nodes, photo_label
+    from doppel_data.bucket.photos import category_nodes, photo_label
 
     graph = {
         "Big_Ben": ["North_side_of_Big_Ben", "South_side_of_Big_Ben"],

@@ -92,3 +92,13 @@ def category_key(name: str) -> str:
         name = name[len("category:") :]
     name = name.strip().replace(" ", "_")
     return name[:1].upper() + name[1:]
+
+
+def scene_name(ref: str) -> str:
+    """The folder of a scene named by ``ref`` (an id or a category, as the user wrote it):
+    ``megascenes_<id>`` for an id, else a slug of the category. The import and
+    ``megadepth --megascenes`` name a scene alike."""
+    from doppel_data.web.names import slug
+
+    ref = ref.strip()
+    return f"megascenes_{int(ref)}" if ref.isdigit() else slug(category_key(ref))

@@ -4,11 +4,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from doppel_data.bucket.layout import category_key
+from doppel_data.bucket.layout import scene_name
 from doppel_data.bucket.options import BucketConfig
 from doppel_data.config import option
 from doppel_data.labels.geo import GeoConfig
-from doppel_data.web.names import slug
 
 
 @dataclass(kw_only=True)
@@ -33,5 +32,4 @@ class MegaScenesConfig(GeoConfig, BucketConfig):
     def scene_name(self) -> str:
         if self.scene:
             return self.scene
-        ref = self.scene_ref.strip()
-        return f"megascenes_{int(ref)}" if ref.isdigit() else slug(category_key(ref))
+        return scene_name(self.scene_ref)

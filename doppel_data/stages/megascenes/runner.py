@@ -6,16 +6,14 @@ scene's index rows and ``subcats.json``, labels the photos by the crawl's rules
 (:mod:`.labels`), fetches the database (never the descriptors) and only the labelled photos,
 writes ``images.parquet``, ``categories.parquet`` and ``pairs.parquet`` (:mod:`.pairs`),
 runs the mislabel filter and marks the scene: ``filter``, ``flip``, ``split`` and the rest
-take it like a mined one. What it read of the bucket is kept in ``.state/megascenes/``, so a
-second run fetches nothing. docs/megascenes.md has the costs and the differences.
+take it like a mined one. What it read of the bucket is kept in ``.state/megascenes/``
+(:mod:`doppel_data.bucket.scenes`), so a second run fetches nothing. docs/megascenes.md has
+the costs and the differences.
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
 import logging
-from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
@@ -25,135 +23,57 @@ import pyarrow.parquet as pq
 
 from doppel_data import registry
 from doppel_data.bucket import layout, metadata
+from doppel_data.bucket.photos import image_row, photo_label
 from doppel_data.bucket.roots import Missing, Root, open_bucket
+from doppel_data.bucket.scenes import BucketScene, fetch_pictures
 from doppel_data.errors import UsageError
-from doppel_data.images.decode import decode
 from doppel_data.labels import decisions
 from doppel_data.labels.geo import label_rows, log_labels
-from doppel_data.progress import progress_bar
 from doppel_data.scene import schemas
-from doppel_data.scene.files import write_bytes_atomic, write_frame, write_table
+from doppel_data.scene.files import write_frame, write_table
 from doppel_data.scene.folder import Scene
 from doppel_data.stages.megascenes.config import MegaScenesConfig
-from doppel_data.stages.megascenes.labels import category_nodes, image_row, photo_label
 from doppel_data.stages.megascenes.pairs import check_database, scene_pairs
 from doppel_data.web.walk import CategoryNode
 
 log = logging.getLogger(__name__)
 
-STAGE = "megascenes"
-
 
 def run(config: MegaScenesConfig, scene: Scene) -> registry.Made:
     """Import one scene into its folder ``out/<scene>``; returns the scene folder."""
-    state = scene.state_dir / "megascenes"
     root = open_bucket(config)
-    scene_id, category, index = _snapshot(config, root, state)
-    subcats = metadata.read_subcats(_optional(root, layout.subcats_key(scene_id), state), category)
-    nodes = category_nodes(subcats, set(index["subcat"]))
+    source = BucketScene.open(root, config.scene_ref, scene.state_dir / "megascenes")
+    nodes = source.categories()
     if not any(n.label for n in nodes):
         raise UsageError(
-            f"MegaScenes scene {scene_id} ({category}): none of its {len(nodes) - 1} "
-            "subcategories has a direction word; nothing to label"
+            f"MegaScenes scene {source.scene_id} ({source.category}): none of its "
+            f"{len(nodes) - 1} subcategories has a direction word; nothing to label"
         )
-    rows, files = _rows(config, scene, scene_id, index, nodes, root, state)
+    rows, files = _rows(config, scene, source, nodes)
     db = scene.megascenes_database
-    _fetch_database(root, scene_id, db)
-    _download(config, root, scene, scene_id, rows, files)
+    _fetch_database(root, source.scene_id, db)
+    _download(config, source, scene, rows, files)
     _write(config, scene, rows, files, nodes, db)
     counts = _counts(rows, scene, root)
-    return registry.Made(scene.root, {"scene_id": scene_id, "category": category, **counts})
-
-
-def _snapshot(config: MegaScenesConfig, root: Root, state: Path) -> tuple[int, str, pd.DataFrame]:
-    """The scene's id, name and index rows: read from the bucket once, then from the scene."""
-    info, rows = state / "scene.json", state / "index.parquet"
-    if info.is_file() and rows.is_file():
-        known = json.loads(info.read_text())
-        if known.get("ref") == config.scene_ref.strip():
-            return known["scene_id"], known["category"], pq.read_table(rows).to_pandas()
-    categories = metadata.read_categories(root.cached(layout.CATEGORIES))
-    scene_id, category = metadata.resolve(config.scene_ref, categories)
-    table = metadata.index_rows(root.cached(layout.INDEX), category)
-    if table.num_rows == 0:
-        raise UsageError(f"MegaScenes scene {scene_id} ({category}) has no photos in the index")
-    write_table(table, rows)
-    write_bytes_atomic(
-        info,
-        json.dumps(
-            {"ref": config.scene_ref.strip(), "scene_id": scene_id, "category": category}
-        ).encode(),
-    )
-    log.info("%s: scene %d, %s index rows", category, scene_id, f"{table.num_rows:,}")
-    return scene_id, category, table.to_pandas()
-
-
-def _optional(root: Root, key: str, state: Path) -> Path | None:
-    """A bucket file kept in the scene's state folder; None when the bucket has none (which
-    is remembered too: a rerun asks nothing)."""
-    dest = state / f"{hashlib.sha1(key.encode()).hexdigest()[:16]}-{Path(key).name}"
-    absent = dest.with_name(dest.name + ".absent")
-    if absent.exists():
-        return None
-    try:
-        root.fetch(key, dest)
-    except Missing:
-        write_bytes_atomic(absent, key.encode())
-        return None
-    return dest
+    summary = {"scene_id": source.scene_id, "category": source.category, **counts}
+    return registry.Made(scene.root, summary)
 
 
 def _rows(
-    config: MegaScenesConfig,
-    scene: Scene,
-    scene_id: int,
-    index: pd.DataFrame,
-    nodes: list[CategoryNode],
-    root: Root,
-    state: Path,
+    config: MegaScenesConfig, scene: Scene, source: BucketScene, nodes: list[CategoryNode]
 ) -> tuple[list[dict[str, Any]], list[list[tuple[str, str]]]]:
     """One images.parquet row per photo (a file under two subcategories is one photo), and
     each photo's (subcategory, file) places."""
     labels = {n.title: n for n in nodes}
-    index = index.assign(  # one photo per file: its copies (one a subcategory) grouped
-        file=[
-            layout.name_key(f) if f else layout.photo(i)[1]
-            for f, i in zip(index["image_name"], index["image"], strict=True)
-        ]
-    )
-    groups = index.groupby("file", sort=True)
     geometry = config.landmark() is not None
-    raw: dict[str, dict[str, metadata.PhotoMetadata]] = {}
     rows, files = [], []
-    for file, group in groups:
-        entries = group.sort_values("subcat").to_dict("records")
+    for file, entries in source.files().items():
         wanted = geometry or photo_label([e["subcat"] for e in entries], labels)[0]
-        meta = _metadata(entries, str(file), raw, root, scene_id, state) if wanted else None
-        meta = meta or metadata.PhotoMetadata()
-        rows.append(image_row(scene.name, scene_id, entries, labels, meta, geometry))
-        files.append([(e["subcat"], str(file)) for e in entries])
+        meta = source.metadata(file, entries) if wanted else metadata.PhotoMetadata()
+        rows.append(image_row(scene.name, source.scene_id, entries, labels, meta, geometry))
+        files.append([(e["subcat"], file) for e in entries])
     log_labels(label_rows(rows, config), config)
     return rows, files
-
-
-def _metadata(
-    entries: list[dict[str, Any]],
-    file: str,
-    raw: dict[str, dict[str, metadata.PhotoMetadata]],
-    root: Root,
-    scene_id: int,
-    state: Path,
-) -> metadata.PhotoMetadata | None:
-    """What the first subcategory whose raw_metadata.json knows the photo says of it (each
-    file fetched once)."""
-    for e in entries:
-        if e["subcat"] not in raw:
-            key = layout.raw_metadata_key(scene_id, e["subcat"])
-            raw[e["subcat"]] = metadata.read_raw_metadata(_optional(root, key, state))
-        found = raw[e["subcat"]].get(file)  # both keyed by layout.name_key
-        if found is not None:
-            return found
-    return None
 
 
 def _fetch_database(root: Root, scene_id: int, db: Path) -> None:
@@ -168,17 +88,10 @@ def _fetch_database(root: Root, scene_id: int, db: Path) -> None:
         raise
 
 
-def local_path(key: str) -> str:
-    """Where a picture goes in the scene: named by its bucket key, so a rerun finds it."""
-    suffix = Path(key).suffix.lower() or ".jpg"
-    return f"images/{hashlib.sha1(key.encode()).hexdigest()[:20]}{suffix}"
-
-
 def _download(
     config: MegaScenesConfig,
-    root: Root,
+    source: BucketScene,
     scene: Scene,
-    scene_id: int,
     rows: list[dict[str, Any]],
     files: list[list[tuple[str, str]]],
 ) -> None:
@@ -187,44 +100,10 @@ def _download(
     for row in rows:
         if not row["direction"]:
             row["reason"] = row["direction_rule"] or "no direction label"
-    with (
-        progress_bar("downloading", total=len(todo)) as advance,
-        ThreadPoolExecutor(max_workers=config.downloads) as pool,
-    ):
-        jobs = {
-            pool.submit(
-                _picture, config, root, scene, layout.picture_key(scene_id, *files[k][0])
-            ): k
-            for k in todo
-        }
-        for job in as_completed(jobs):
-            rows[jobs[job]].update(job.result())
-            advance(1)
-
-
-def _picture(config: MegaScenesConfig, root: Root, scene: Scene, key: str) -> dict[str, Any]:
-    """Fetch one picture (nothing when it is there), check it; its row's file columns."""
-    rel = local_path(key)
-    dest = scene.root / rel
-    try:
-        root.fetch(key, dest)
-        data = dest.read_bytes()
-        width, height, _ = decode(data, config.max_pixels)
-    except Missing as e:
-        return {"status": "failed", "reason": str(e)}
-    except ValueError as e:
-        dest.unlink(missing_ok=True)  # a corrupt file is fetched again next time
-        return {"status": "failed", "reason": str(e)}
-    return {
-        "status": "ok",
-        "reason": None,
-        "url": root.address(key),
-        "local_path": rel,
-        "local_width": width,
-        "local_height": height,
-        "sha1": hashlib.sha1(data).hexdigest(),
-        "size_bytes": len(data),
-    }
+    keys = [layout.picture_key(source.scene_id, *files[k][0]) for k in todo]
+    fetched = fetch_pictures(source.root, keys, scene.root, config.max_pixels, config.downloads)
+    for k, columns in zip(todo, fetched, strict=True):
+        rows[k].update(columns)
 
 
 def _write(

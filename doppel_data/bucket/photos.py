@@ -1,4 +1,6 @@
-"""A MegaScenes scene's photos, labelled by the crawl's rules over its subcategory graph.
+"""A MegaScenes scene's photos, labelled by the crawl's rules over its subcategory graph, and
+their images.parquet rows: what the ``megascenes`` import and ``megadepth --megascenes`` both
+make of a photo.
 
 The graph of ``subcats.json`` is walked breadth-first from the main category, as the crawl
 walks Commons; each category gets its own label from its name (or none, for the categories
