@@ -149,31 +149,61 @@ def build(root: Path, shared: Path) -> None:
         meta / "subcat" / folder(NO_SIDES_ID) / "subcats.json",
         {"main_category": NO_SIDES, "graph": {NO_SIDES: ["Plain_Tower_at_night"]}, "frontier": []},
     )
-    _database(root, scene)
-    _models(root)
+    db = _database(root, scene)
+    _models(root, scene, db)
     secret = root / "databases" / "descriptors" / folder(SCENE_ID) / "descriptors.db.gz"
     secret.parent.mkdir(parents=True)
     secret.write_bytes(b"never fetch me")
 
 
-MODELS = {SCENE_ID: ("colmap", 2), NO_SIDES_ID: ("sparses", 1)}  # published; the README's
+MODEL_FILES = ("cameras.bin", "images.bin", "points3D.bin")  # as COLMAP 3.x wrote them
+# model 1 of the scene: three photos of no side, with tracks chosen so that each pair's
+# overlap is known (Walk-Detail: 5 of 10 points each, 0.5; Painting-Walk: 2 of 10 and of 4)
+SMALL_MODEL = ("Walk.jpg", "Detail.jpg", "Painting.jpg")
 
 
-def _models(root: Path) -> None:
-    """Reconstructions where the bucket has them (``colmap/<N>``) and where the README says
-    (``sparses/<N>``): real pycolmap models, each with one camera of its own size."""
+def _models(root: Path, scene: Path, db: Path) -> None:
+    """The scene's reconstructions as published (``colmap/<N>``, three files each): model 0
+    is pycolmap's incremental mapping of the scene's own database (its "north" and "south"
+    photos are one facade, so the model joins the two sides: a collapsed model), model 1 a
+    small one written from tracks. The tower's is where the README says (``sparses/0``),
+    one camera and no image: a model with no pair."""
     import pycolmap
 
-    for scene_id, (layout, count) in MODELS.items():
-        for n in range(count):
-            model = root / "reconstruct" / folder(scene_id) / layout / str(n)
-            model.mkdir(parents=True)
-            rec = pycolmap.Reconstruction()
-            simple = pycolmap.CameraModelId.SIMPLE_PINHOLE
-            rec.add_camera(pycolmap.Camera.create_from_model_id(1, simple, 500.0, 640 + n, 480))
-            rec.write(model)
-            for newer in ("frames.bin", "rigs.bin"):  # COLMAP 3.x wrote three files
-                (model / newer).unlink(missing_ok=True)
+    from doppel_data.colmap.options import quiet
+    from tests.colmap_models import write_model
+
+    quiet()
+    base = root / "reconstruct" / folder(SCENE_ID) / "colmap"
+    work = db.parent / "mapping"
+    options = pycolmap.IncrementalPipelineOptions()
+    options.num_threads = 1  # one order of work: the same model each time
+    found = pycolmap.incremental_mapping(db, scene.parent, work, options=options)
+    biggest = max(found.values(), key=lambda r: r.num_reg_images())
+    (base / "0").mkdir(parents=True)
+    biggest.write(base / "0")
+    shutil.rmtree(work)
+    for extra in set(p.name for p in (base / "0").iterdir()) - set(MODEL_FILES):
+        (base / "0" / extra).unlink()
+    names = [f"commons/{_sub(f)}/0/pictures/{f}" for f in SMALL_MODEL]
+    write_model(base / "1", names, _small_tracks())
+    tower = root / "reconstruct" / folder(NO_SIDES_ID) / "sparses" / "0"
+    write_model(tower, [], [])
+
+
+def _sub(file: str) -> str:
+    return next(p.subcats[0] for p in photos() if p.key == file)
+
+
+def _small_tracks() -> list[list[int]]:
+    """Walk sees points 0-9, Detail 5-14, Painting 8-11: Walk-Detail share 5 (0.5),
+    Walk-Painting 2 (min(2/10, 2/4) = 0.2), Detail-Painting 4 (min(4/10, 4/4) = 0.4)."""
+    sees = {0: range(0, 10), 1: range(5, 15), 2: range(8, 12)}
+    return [[img for img, pts in sees.items() if p in pts] for p in range(15)]
+
+
+SMALL_OVERLAPS = {("Detail.jpg", "Walk.jpg"): 0.5, ("Painting.jpg", "Walk.jpg"): 0.2}
+SMALL_OVERLAPS[("Detail.jpg", "Painting.jpg")] = 0.4
 
 
 def _index_row(cat: str, sub: str, p: Photo) -> dict:
@@ -236,7 +266,7 @@ def _write_json(path: Path, data: object) -> None:
     path.write_text(json.dumps(data))
 
 
-def _database(root: Path, scene: Path) -> None:
+def _database(root: Path, scene: Path) -> Path:
     """A real pycolmap database of every picture, named as in the bucket, descriptors
     dropped."""
     import pycolmap
@@ -262,6 +292,7 @@ def _database(root: Path, scene: Path) -> None:
     con.commit()
     con.execute("VACUUM")
     con.close()
+    return db
 
 
 def rename_database(db: Path, style: str) -> None:

@@ -2,43 +2,52 @@
 
 from __future__ import annotations
 
+import itertools
 import shutil
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 import pycolmap
 import pytest
 
 from doppel_data.colmap import options as colmap
+from doppel_data.colmap.models import overlaps, read_tracks
 from doppel_data.errors import UsageError
 from doppel_data.stages.megadepth import runner as megadepth
 from tests.helpers import run_stage
 
 
-def _set_overlap(rec: pycolmap.Reconstruction, a: str, b: str) -> float:
-    seen: dict[str, set[int]] = {}
+def brute_force(rec: pycolmap.Reconstruction) -> dict[tuple[str, str], float]:
+    """Every co-visible pair's overlap by set intersection of the points each image sees."""
+    seen: dict[str, set[int]] = {rec.images[i].name: set() for i in rec.images}
     for pid, point in rec.points3D.items():
         for el in point.track.elements:
-            seen.setdefault(rec.images[el.image_id].name, set()).add(pid)
-    shared = len(seen[a] & seen[b])
-    return min(shared / len(seen[a]), shared / len(seen[b]))
+            seen[rec.images[el.image_id].name].add(pid)
+    out = {}
+    for a, b in itertools.combinations(sorted(seen), 2):
+        shared = len(seen[a] & seen[b])
+        if shared:
+            out[a, b] = min(shared / len(seen[a]), shared / len(seen[b]))
+    return out
 
 
-def check_overlaps(rec: pycolmap.Reconstruction) -> pd.DataFrame:
-    ov = megadepth.overlaps(rec)
-    assert len(ov) > 0 and ov["overlap"].between(0, 1).all()
-    rng = np.random.default_rng(0)
-    for k in rng.choice(len(ov), min(20, len(ov)), replace=False):
-        row = ov.iloc[k]
-        assert row["overlap"] == pytest.approx(_set_overlap(rec, row["name_a"], row["name_b"]))
+def check_overlaps(model: Path) -> pd.DataFrame:
+    """Every pair's overlap, read by the project's reader, equals the brute force on what
+    pycolmap reads of the same files."""
+    ov = overlaps(read_tracks(model))
+    ends = zip(ov.name_a, ov.name_b, ov.overlap, strict=True)
+    got = {tuple(sorted((a, b))): o for a, b, o in ends}
+    expected = brute_force(pycolmap.Reconstruction(model))
+    assert len(ov) > 0 and got.keys() == expected.keys()
+    assert all(got[k] == pytest.approx(v, abs=1e-12) for k, v in expected.items())
     return ov
 
 
-def test_overlaps_on_pycolmap_synthetic_dataset() -> None:
+def test_overlaps_on_pycolmap_synthetic_dataset(tmp_path: Path) -> None:
     options = pycolmap.SyntheticDatasetOptions()
     options.num_points3D = 300
-    check_overlaps(pycolmap.synthesize_dataset(options))
+    pycolmap.synthesize_dataset(options).write(tmp_path)
+    check_overlaps(tmp_path)
 
 
 @pytest.fixture(scope="module")
@@ -64,12 +73,10 @@ def megadepth_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.mark.slow
 def test_megadepth_pairs_from_a_real_reconstruction(megadepth_root: Path, tmp_path: Path) -> None:
-    rec = pycolmap.Reconstruction(
-        megadepth_root / "MegaDepth_v1_SfM" / "sacre_coeur" / "sparse" / "manhattan" / "0"
-    )
-    assert rec.num_images() >= 8
-    check_overlaps(rec)
-    config = megadepth.MegaDepthConfig(root=megadepth_root, overlap=(0.05, 0.9), max_pairs=8)
+    model = megadepth_root / "MegaDepth_v1_SfM" / "sacre_coeur" / "sparse" / "manhattan" / "0"
+    assert pycolmap.Reconstruction(model).num_images() >= 8
+    check_overlaps(model)
+    config = megadepth.MegaDepthConfig(folder=megadepth_root, overlap=(0.05, 0.9), max_pairs=8)
     run_stage("megadepth", config, tmp_path)
     pairs = pd.read_parquet(tmp_path / "sacre_coeur" / "pairs.parquet")
     pos, neg = pairs[pairs["label"] == 1], pairs[pairs["label"] == 0]
@@ -81,7 +88,7 @@ def test_megadepth_pairs_from_a_real_reconstruction(megadepth_root: Path, tmp_pa
     # a test landmark is left out on request
     run_stage(
         "megadepth",
-        megadepth.MegaDepthConfig(root=megadepth_root, exclude=["sacre_coeur"]),
+        megadepth.MegaDepthConfig(folder=megadepth_root, exclude=["sacre_coeur"]),
         tmp_path / "x",
     )
     assert not (tmp_path / "x" / "sacre_coeur").exists()
@@ -89,7 +96,7 @@ def test_megadepth_pairs_from_a_real_reconstruction(megadepth_root: Path, tmp_pa
 
 def test_no_model_is_a_clear_error(tmp_path: Path) -> None:
     with pytest.raises(UsageError, match="no COLMAP model"):
-        run_stage("megadepth", megadepth.MegaDepthConfig(root=tmp_path), tmp_path / "out")
+        run_stage("megadepth", megadepth.MegaDepthConfig(folder=tmp_path), tmp_path / "out")
 
 
 def test_layouts_are_found(tmp_path: Path) -> None:

@@ -375,8 +375,12 @@ def test_a_scenes_published_models_are_found_and_fetched(
     root = open_bucket(BucketConfig(root=spec, cache=tmp_path / "cache", retries=1))
     models = fetch_models(root, bucket.SCENE_ID, tmp_path / "a")
     assert models == [tmp_path / "a" / "0", tmp_path / "a" / "1"]
-    assert [pycolmap.Reconstruction(m).cameras[1].width for m in models] == [640, 641]
+    assert [pycolmap.Reconstruction(m).num_reg_images() for m in models][1] == 3
+    assert pycolmap.Reconstruction(models[0]).num_reg_images() >= 8
     assert len(fetch_models(root, bucket.NO_SIDES_ID, tmp_path / "b")) == 1  # sparses/0
     assert fetch_models(root, 1234, tmp_path / "c") == []
     if over == "http":
         assert {p.split("/")[0] for p in server.fetched()} == {"reconstruct"}
+        before = len(server.log)
+        assert fetch_models(root, bucket.NO_SIDES_ID, tmp_path / "b") == [tmp_path / "b" / "0"]
+        assert len(server.log) == before  # what was found is kept: nothing asked again

@@ -47,6 +47,11 @@ class Root(Protocol):
         """What a photo's ``url`` column records for ``key``: where it was fetched from."""
         ...
 
+    def folders(self, prefix: str) -> list[str] | None:
+        """The names of the folders under ``prefix`` (a listing), or None where the root
+        cannot list (HTTPS)."""
+        ...
+
 
 def open_bucket(config: BucketConfig) -> Root:
     """The root of ``--root``, with the politeness the options set."""
@@ -88,6 +93,9 @@ class HttpRoot:
 
     def address(self, key: str) -> str:
         return self.url(key)
+
+    def folders(self, prefix: str) -> list[str] | None:
+        return None  # S3 over plain HTTPS lists only with ?list-type=2; models are probed
 
     def fetch(self, key: str, dest: Path) -> int:
         if dest.exists():
@@ -131,6 +139,14 @@ class ArrowRoot:
     def address(self, key: str) -> str:
         """The key itself: a mirror's files (and S3's) are named by their bucket key."""
         return key
+
+    def folders(self, prefix: str) -> list[str] | None:
+        """One listing request (S3's ListObjectsV2 with a delimiter; a folder's entries)."""
+        from pyarrow import fs
+
+        selector = fs.FileSelector(f"{self.base}/{prefix.strip('/')}", allow_not_found=True)
+        entries = self._retry(lambda: self.fs.get_file_info(selector), prefix)
+        return sorted(e.base_name for e in entries if e.type == fs.FileType.Directory)
 
     def _info(self, key: str) -> Any:
         from pyarrow import fs

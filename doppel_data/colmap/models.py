@@ -182,3 +182,23 @@ def overlaps(tracks: Tracks) -> pd.DataFrame:
     return pd.DataFrame(
         {"name_a": names[i], "name_b": names[j], "shared": n.astype(np.int64), "overlap": score}
     )
+
+
+def find_models(root: Path) -> list[tuple[str, Path, Path]]:
+    """(scene, model folder, image folder) for every COLMAP model under ``root``: MegaDepth
+    v1's ``<scene>/sparse/manhattan/<k>`` beside ``<scene>/images``, D2-Net's
+    ``<scene>/{images,sparse}``, or any model with an ``images`` folder above it, the scene
+    named by that folder's parent."""
+    if not root.is_dir():
+        raise UsageError(f"{root} is not a folder")
+    found = []
+    for images_bin in sorted(root.rglob("images.bin")):
+        model = images_bin.parent
+        up = model
+        while up != root.parent and not (up / "images").is_dir():
+            up = up.parent
+        if (up / "images").is_dir():
+            found.append((up.name, model, up / "images"))
+    if not found:
+        raise UsageError(f"{root}: no COLMAP model (images.bin) with an images folder above it")
+    return found

@@ -2,7 +2,8 @@
 
 Optional columns: ``lat`` and ``lon`` (the landmark's position), ``source`` (``commons``, the
 default, or ``megascenes``) and ``megascenes_id`` (the scene id; without it ``category`` names
-the MegaScenes scene).
+the MegaScenes scene). A ``megascenes`` row whose split is ``megadepth`` gives MegaDepth-style
+training pairs from the scene's published reconstructions (``megadepth --megascenes``).
 
 The list the package ships (``landmarks/landmarks.csv`` at the top of the project, carried
 in the wheel as ``doppel_data/labels/lists/``) is the default wherever the tool runs from.
@@ -22,7 +23,7 @@ from doppel_data.scene.paths import scene_name
 
 PACKAGED = "landmarks.csv"
 PACKAGED_FLIP = "landmarks_flip.csv"  # training scenes beyond the paper's named ones
-SPLITS = ("train", "test")
+SPLITS = ("train", "test", "megadepth")  # megadepth: a MegaScenes scene's models, for training
 SOURCES = ("commons", "megascenes")
 
 
@@ -91,7 +92,9 @@ def read_landmarks(path: Path | None) -> list[dict[str, str]]:
             raise UsageError(f"{path}:{line}: more fields than the header names")
         row = {k: (v or "").strip() for k, v in raw.items()}
         if not row.get("scene") or not row.get("category") or row.get("split") not in SPLITS:
-            raise UsageError(f"{path}:{line}: need scene, category and split (train or test)")
+            raise UsageError(
+                f"{path}:{line}: need scene, category and split (train, test or megadepth)"
+            )
         scene_name(row["scene"], where=f"{path}:{line}: scene")
         if row["scene"] in seen:
             raise UsageError(
@@ -130,6 +133,11 @@ def _check_source(row: dict[str, str], where: str) -> None:
         raise UsageError(f"{where}: megascenes_id {sid!r}: a MegaScenes scene id is a number")
     if sid and source != "megascenes":
         raise UsageError(f"{where}: megascenes_id {sid} needs source megascenes")
+    if row["split"] == "megadepth" and source != "megascenes":
+        raise UsageError(
+            f"{where}: split megadepth takes a MegaScenes scene's reconstructions: "
+            "needs source megascenes"
+        )
 
 
 def position(row: dict[str, str]) -> dict[str, float]:

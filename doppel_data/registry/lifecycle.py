@@ -114,6 +114,9 @@ def written_folder(stage: Stage, config: Any, target: Any) -> Path | None:
     its config names; none for a run that writes nothing."""
     if _reads_only(config):
         return None
+    own = getattr(config, "written_folder", None)
+    if callable(own):  # the config knows (megadepth --megascenes: one scene of OUT)
+        return Path(own(target))
     if stage.folder_option is not None:
         return Path(getattr(config, stage.folder_option))
     if stage.kind == "source":
@@ -167,15 +170,19 @@ def call(
     with hold:
         if stage.staged:
             return _staged(stage, config, folder, lambda tmp: runner(config, *args, staging=tmp))
-        return _marked(stage, config, folder, lambda: runner(config, *args, **extra))
+        run = lambda: runner(config, *args, **extra)  # noqa: E731
+        return _marked(stage, config, folder, run, parts=_parts(stage, config, folder))
 
 
-def _marked(stage: Stage, config: Any, folder: Path, run: Callable[[], Any]) -> Path | None:
-    """Set the old marker aside, run, and mark what it made (nothing when it fails)."""
+def _marked(
+    stage: Stage, config: Any, folder: Path, run: Callable[[], Any], *, parts: list[Path]
+) -> Path | None:
+    """Set the old marker aside (and drop those of the subfolders it will mark, ``parts``),
+    run, and mark what it made (nothing when it fails)."""
     name = marker_name(stage, config)
     if stage.marks:
         markers.retire(folder, name)
-        for part in _parts(stage, folder):
+        for part in parts:
             markers.clear(part, name)
     try:
         made = _made(run())
@@ -195,9 +202,15 @@ def _mark(stage: Stage, config: Any, folder: Path, made: Made) -> None:
     _write_marker(stage.name, marker_name(stage, config), config, folder, made)
 
 
-def _parts(stage: Stage, folder: Path) -> list[Path]:
-    """The subfolders that carry a marker of the stage (dropped before it runs again)."""
-    if not stage.marks_parts or not folder.is_dir():
+def _parts(stage: Stage, config: Any, folder: Path) -> list[Path]:
+    """The subfolders a run will mark (their markers dropped before it runs): those its
+    config names (a MegaDepth folder's scenes), else every one."""
+    if not stage.marks_parts:
+        return []
+    named = getattr(config, "parts", None)
+    if callable(named):
+        return list(named(folder))
+    if not folder.is_dir():
         return []
     return [p for p in sorted(folder.iterdir()) if p.is_dir() and not p.name.startswith(".")]
 

@@ -1,7 +1,8 @@
 """``doppel-data build``: the whole dataset from a landmark list, resumable, local or on Ray.
 
 Per scene: source (crawl, import-folder or synth), mine-pairs with the mislabel filter, flip
-(training scenes); then once: megadepth (with ``--megadepth``), split, validate, report.
+(training scenes), or for a ``megadepth`` row megadepth --megascenes; then once: megadepth
+(with ``--megadepth``), split, validate, report.
 Layout: ``OUT/scenes/<scene>``, ``OUT/megadepth``, ``OUT/manifest``, ``OUT/report``,
 ``OUT/build.json`` (the summary). Every stage is reached through the registry
 (:mod:`doppel_data.registry`); this module imports none of them.
@@ -190,10 +191,12 @@ def finish(
     """The once-per-build stages, skipped when their inputs and options did not change."""
     scenes_dir = out_dir / "scenes"
     md_dir = None
+    if any(r["split"] == "megadepth" for r in rows):
+        md_dir = tasks.megadepth_dir(scenes_dir)
     if config.megadepth is not None:
-        md_dir = out_dir / "megadepth"
+        md_dir = tasks.megadepth_dir(scenes_dir)
         test = [r["scene"] for r in rows if r["split"] == "test"]
-        md = {**tasks.stage_options("megadepth", settings), "root": config.megadepth}
+        md = {**tasks.stage_options("megadepth", settings), "folder": config.megadepth}
         md["exclude"] = sorted(set(md.get("exclude", [])) | set(test))
         registry.call("megadepth", _config("megadepth", **md), md_dir)
     listed = write_landmarks(rows, out_dir / "landmarks.csv")  # every list, as split reads it

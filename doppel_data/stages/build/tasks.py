@@ -109,6 +109,8 @@ def source_stage(row: dict, settings: dict[str, dict]) -> tuple[str, Any]:
 def scene_stages(row: dict) -> list[str]:
     """The build's names for a scene's units, in order; a MegaScenes scene comes with its
     pairs (no mine-pairs)."""
+    if row["split"] == "megadepth":  # a MegaScenes scene's models: one unit, into OUT/megadepth
+        return ["megadepth"]
     units = ["source", "mine-pairs", "flip"]
     if row.get("source") == "megascenes":
         units.remove("mine-pairs")
@@ -119,7 +121,15 @@ def unit_stage(row: dict, unit: str, settings: dict[str, dict]) -> tuple[str, An
     """The registry stage and config of one unit."""
     if unit == "source":
         return source_stage(row, settings)
-    return unit, build_config(unit, stage_options(unit, settings))
+    opts = stage_options(unit, settings)
+    if unit == "megadepth":
+        opts.update(megascenes=row.get("megascenes_id") or row["category"], scene=row["scene"])
+    return unit, build_config(unit, opts)
+
+
+def megadepth_dir(scenes_dir: Path) -> Path:
+    """``OUT/megadepth``, beside ``OUT/scenes``: every MegaDepth-style scene of a build."""
+    return scenes_dir.parent / "megadepth"
 
 
 def run_unit(
@@ -128,6 +138,8 @@ def run_unit(
     """One stage of one scene. Never raises: the result says ok, skipped or failed (with the
     error and, if unexpected, its traceback), so one scene's failure stops only that scene."""
     scene = Scene(scenes_dir / row["scene"])
+    if unit == "megadepth":
+        scene = Scene(megadepth_dir(scenes_dir) / row["scene"])
     result = {"scene": row["scene"], "stage": unit}
     try:
         name, config = unit_stage(row, unit, settings)
@@ -138,6 +150,8 @@ def run_unit(
         if registry.get(name).kind == "source":
             extra = {"gate": gate} if name == "crawl" else {}
             registry.call(name, config, scenes_dir, **extra)
+        elif unit == "megadepth":
+            registry.call(name, config, scene.root.parent)
         else:
             registry.call(name, config, scene)
     except DoppelError as e:

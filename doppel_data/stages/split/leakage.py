@@ -1,5 +1,9 @@
 """Refuse manifests that leak: a test scene or a test photo seen in training.
 
+A MegaScenes reconstruction feeding ``train_megadepth`` is refused when its scene is a test
+landmark by name, MegaScenes id or category (:class:`TestLandmarks`), whatever its folder is
+called; its photos then meet the test photos in the check below.
+
 Commons files the same photo under several categories, often resized or recompressed, so
 photos are compared by sha1 and by a 64-bit dHash (``--phash-threshold`` bits). Hashes are
 cached by sha1 in the manifest folder split writes (and holds locked),
@@ -9,6 +13,7 @@ cached by sha1 in the manifest folder split writes (and holds locked),
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -16,15 +21,56 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.compute as pc
 
+from doppel_data.bucket.layout import category_key
 from doppel_data.errors import UsageError
 from doppel_data.images.hashes import dhash
 from doppel_data.progress import progress_bar
 from doppel_data.publish.manifest import TEST, TRAIN_SETS
+from doppel_data.scene import markers
 from doppel_data.scene.files import write_table
-from doppel_data.scene.folder import parse_manifest_path
+from doppel_data.scene.folder import Scene, parse_manifest_path
 from doppel_data.stages.split.phash import close_pairs
 
 log = logging.getLogger(__name__)
+
+
+@dataclass
+class TestLandmarks:
+    """What names a test landmark: its MegaScenes ids and its categories (as the bucket
+    spells them), from the landmark list and from the test scenes' import markers."""
+
+    ids: dict[int, str] = field(default_factory=dict)  # id -> the test scene it names
+    categories: dict[str, str] = field(default_factory=dict)
+
+    @classmethod
+    def of(cls, rows: list[dict[str, str]], scenes: list[Scene]) -> TestLandmarks:
+        found = cls()
+        for row in rows:
+            if row["split"] != "test":
+                continue
+            found.categories[category_key(row["category"])] = row["scene"]
+            if row.get("megascenes_id"):
+                found.ids[int(row["megascenes_id"])] = row["scene"]
+        for scene in scenes:
+            summary = (markers.read(scene.root, "megascenes") or {}).get("summary") or {}
+            if isinstance(summary.get("scene_id"), int):
+                found.ids[summary["scene_id"]] = scene.name
+            if isinstance(summary.get("category"), str):
+                found.categories[category_key(summary["category"])] = scene.name
+        return found
+
+    def refuse(self, scene: Scene, landmarks: Path | None) -> None:
+        """One line when a MegaDepth scene made from MegaScenes is a test landmark."""
+        summary = (markers.read(scene.root, "megadepth") or {}).get("summary") or {}
+        scene_id, category = summary.get("scene_id"), summary.get("category")
+        test = self.ids.get(scene_id) if isinstance(scene_id, int) else None
+        if test is None and isinstance(category, str):
+            test = self.categories.get(category_key(category))
+        if test is not None:
+            raise UsageError(
+                f"MegaDepth scene {scene.name} is MegaScenes scene {scene_id} ({category}), "
+                f"the test landmark {test} of {landmarks}: it cannot feed train_megadepth"
+            )
 
 
 def check(tables: dict[str, pa.Table], config, roots: dict[str, Path | None], cache: Path) -> None:

@@ -159,9 +159,10 @@ class Flagged:
         )
 
 
-def gather(config: SplitConfig, landmarks: dict[str, str]) -> list[SceneIn]:
+def gather(config: SplitConfig, rows: list[dict[str, str]]) -> list[SceneIn]:
     """Every scene split reads, in order: the finished scenes of --scenes, each named in the
     landmark list, then MegaDepth's (none a test landmark)."""
+    landmarks = {r["scene"]: r["split"] for r in rows}
     scenes = scene_folders(config.scenes, config)
     if not scenes:
         raise UsageError(f"--scenes {config.scenes}: no scene folder with pairs.parquet")
@@ -170,15 +171,23 @@ def gather(config: SplitConfig, landmarks: dict[str, str]) -> list[SceneIn]:
         raise UsageError(
             f"scene {unknown[0]} is not in {config.landmarks}: add it as train or test"
         )
+    listed_md = [s.name for s in scenes if landmarks[s.name] == "megadepth"]
+    if listed_md:
+        raise UsageError(
+            f"scene {listed_md[0]} is listed as megadepth in {config.landmarks}: its pairs come "
+            "from megadepth --megascenes, into the --megadepth folder"
+        )
     out = [SceneIn(s, landmarks[s.name], "scenes") for s in scenes]
     if config.megadepth is None:
         return out
+    test = leakage.TestLandmarks.of(rows, [s for s in scenes if landmarks[s.name] == "test"])
     for scene in scene_folders(config.megadepth, config, ("megadepth",)):
         if landmarks.get(scene.name) == "test":
             raise UsageError(
                 f"MegaDepth scene {scene.name} is a test landmark in "
                 f"{config.landmarks}: exclude it (megadepth --exclude)"
             )
+        test.refuse(scene, config.landmarks)
         out.append(SceneIn(scene, "megadepth", "megadepth"))
     return out
 
@@ -308,8 +317,8 @@ def run(config: SplitConfig, out_dir: Path) -> registry.Made:
     """Write the manifests; refuse (exit 2) on leakage. Returns ``out_dir``."""
     licensed = Licensed(config)  # an unknown --licenses entry is refused before any work
     config = dataclasses.replace(config, landmarks=landmarks_path(config.landmarks))
-    landmarks = {r["scene"]: r["split"] for r in read_landmarks(config.landmarks)}
-    frames, flagged = read_scenes(gather(config, landmarks), config, licensed)
+    sources = gather(config, read_landmarks(config.landmarks))
+    frames, flagged = read_scenes(sources, config, licensed)
     frames[TEST] = cap_test(frames[TEST], config)
     tables = {s: _table(f) for s, f in frames.items()}
     roots = {"scenes": config.scenes, "megadepth": config.megadepth}
