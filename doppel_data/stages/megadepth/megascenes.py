@@ -34,8 +34,8 @@ from doppel_data import registry
 from doppel_data.bucket.layout import photo
 from doppel_data.bucket.models import fetch_models
 from doppel_data.bucket.photos import image_row, photo_label
+from doppel_data.bucket.published import BucketScene, fetch_pictures
 from doppel_data.bucket.roots import open_bucket
-from doppel_data.bucket.scenes import BucketScene, fetch_pictures
 from doppel_data.colmap.models import ModelError, overlaps, read_tracks
 from doppel_data.errors import UsageError
 from doppel_data.labels.directions import pair_label

@@ -7,7 +7,7 @@ scene's index rows and ``subcats.json``, labels the photos by the crawl's rules
 writes ``images.parquet``, ``categories.parquet`` and ``pairs.parquet`` (:mod:`.pairs`),
 runs the mislabel filter and marks the scene: ``filter``, ``flip``, ``split`` and the rest
 take it like a mined one. What it read of the bucket is kept in ``.state/megascenes/``
-(:mod:`doppel_data.bucket.scenes`), so a second run fetches nothing. docs/megascenes.md has
+(:mod:`doppel_data.bucket.published`), so a second run fetches nothing. docs/megascenes.md has
 the costs and the differences.
 """
 
@@ -24,8 +24,8 @@ import pyarrow.parquet as pq
 from doppel_data import registry
 from doppel_data.bucket import layout, metadata
 from doppel_data.bucket.photos import image_row, photo_label
+from doppel_data.bucket.published import BucketScene, fetch_pictures
 from doppel_data.bucket.roots import Missing, Root, open_bucket
-from doppel_data.bucket.scenes import BucketScene, fetch_pictures
 from doppel_data.errors import UsageError
 from doppel_data.labels import decisions
 from doppel_data.labels.geo import label_rows, log_labels
