@@ -2,6 +2,7 @@
 
     python benchmarks/megascenes.py discover [--rows 8800000] [--scenes 430000]
     python benchmarks/megascenes.py import [--images 2000] [--geometries 200000]
+    python benchmarks/megascenes.py models [--images 10000] [--points 1000000] [--track 20]
 
 ``discover``: an index of 8.8M rows over 430,000 scenes and about 1.5M subcategories (3% of
 the scenes with north and south facades; names with "est", "ost" and "sur" inside words, which
@@ -10,6 +11,12 @@ the vectorised filter must let through to the rules and the rules must refuse), 
 2,000 pictures (small JPEGs, so that copying them is not the figure) and a COLMAP database of
 200,000 two-view geometries (blobs of 64 matches: the reader never opens them), then
 ``doppel-data megascenes``: labels, the copy of the database and pictures, pairs, the filter.
+``models``: the same mirror of 10,000 pictures with a published model (``reconstruct/000/001/
+colmap/0``) of 1M points seen by 20 images each (20M observations; each point by images near
+one another in the scene, as in a real model, so each image shares points with about 200
+others), then ``doppel-data megadepth --megascenes`` with ``--max-pairs 10`` (so matching the
+pairs is not the figure): the model's fetch from the mirror, its reading, every pair's overlap,
+the copies and sides, the sample, the pictures and their matching.
 """
 
 from __future__ import annotations
@@ -103,8 +110,9 @@ def discover(args: argparse.Namespace) -> None:
         print(f"discover --megascenes: {seconds:.1f} s, peak RSS {peak:.2f} GB, {found:,} scenes")
 
 
-def make_scene(root: Path, images: int, geometries: int, rng: np.random.Generator) -> None:
-    """A mirror of scene 1: index rows, subcats.json, pictures and the database."""
+def make_scene(root: Path, images: int, geometries: int, rng: np.random.Generator) -> list[str]:
+    """A mirror of scene 1: index rows, subcats.json, pictures and (with ``geometries``) the
+    database; the pictures' names as COLMAP has them."""
     from PIL import Image
 
     subs = ["North_facade_of_Big_Scene", "South_facade_of_Big_Scene"]
@@ -140,9 +148,10 @@ def make_scene(root: Path, images: int, geometries: int, rng: np.random.Generato
     (meta / "subcat" / "000" / "001" / "subcats.json").write_text(
         json.dumps({"main_category": "Big_Scene", "graph": graph, "frontier": []})
     )
-    make_database(
-        root / "databases" / "main" / "000" / "001" / "database.db", names, geometries, rng
-    )
+    if geometries:
+        db = root / "databases" / "main" / "000" / "001" / "database.db"
+        make_database(db, names, geometries, rng)
+    return names
 
 
 def make_database(db: Path, names: list[str], geometries: int, rng: np.random.Generator) -> None:
@@ -202,6 +211,38 @@ def import_scene(args: argparse.Namespace) -> None:
         print(f"megascenes import: {seconds:.1f} s, peak RSS {peak:.2f} GB, {pairs:,} pairs")
 
 
+def models(args: argparse.Namespace) -> None:
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from tests.colmap_models import write_model
+
+    rng = np.random.default_rng(0)
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp) / "bucket"
+        names = make_scene(root, args.images, 0, rng)
+        window = 200  # a point is seen by track images among 200 neighbours
+        centre = rng.integers(0, args.images, args.points)
+        near = np.argsort(rng.random((args.points, window)), axis=1)[:, : args.track]
+        tracks = (centre[:, None] + near - window // 2) % args.images
+        model = root / "reconstruct" / "000" / "001" / "colmap" / "0"
+        write_model(model, names, tracks, size=(64, 48))
+        size = sum(f.stat().st_size for f in model.iterdir()) / 1e6
+        print(
+            f"model: {args.images:,} images, {args.points:,} points, "
+            f"{args.points * args.track:,} observations, {size:,.0f} MB"
+        )
+        out = Path(tmp) / "md"
+        cache = str(Path(tmp) / "cache")
+        command = ["megadepth", "--megascenes", "1", "--root", str(root), "--out", str(out)]
+        seconds, peak = _run([*command, "--cache", cache, "--max-pairs", "10"])
+        marker = json.loads((out / "megascenes_1" / ".doppel" / "megadepth.json").read_text())
+        found = marker["summary"]["models"][0]
+        print(
+            f"megadepth --megascenes: {seconds:.1f} s, peak RSS {peak:.2f} GB; "
+            f"{found['candidates']:,} candidate pairs in range, {found['cross_side']:,} "
+            f"across sides, {marker['summary']['positives']} positives written"
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     sub = parser.add_subparsers(dest="what", required=True)
@@ -211,8 +252,12 @@ def main() -> None:
     i = sub.add_parser("import")
     i.add_argument("--images", type=int, default=2000)
     i.add_argument("--geometries", type=int, default=200_000)
+    m = sub.add_parser("models")
+    m.add_argument("--images", type=int, default=10_000)
+    m.add_argument("--points", type=int, default=1_000_000)
+    m.add_argument("--track", type=int, default=20)
     args = parser.parse_args()
-    (discover if args.what == "discover" else import_scene)(args)
+    {"discover": discover, "import": import_scene, "models": models}[args.what](args)
 
 
 if __name__ == "__main__":
