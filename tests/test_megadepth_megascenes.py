@@ -175,30 +175,23 @@ def test_split_takes_them_with_their_licenses(
     assert not {detail, f"{detail}:flip"} & kept
     credited = images[images["image_id"].isin({k.removesuffix(":flip") for k in kept})]
     assert (credited["license"] == "CC BY-SA 4.0").all() and credited["artist"].notna().all()
-
-
-def test_a_test_landmark_cannot_feed_megadepth(
-    megascenes_bucket: Path, synth_dataset: Path, tmp_path: Path
-) -> None:
-    """By its MegaScenes id or its category, whatever the folders are called."""
-    root = tmp_path / "ds"
-    shutil.copytree(synth_dataset, root, symlinks=True)
-    proc = _run(megascenes_bucket, root / "md", "--scene", "anything")
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    # an ids release names them as MegaScenes' copies, by their bucket key (hydrate's way)
+    assert cli("export", "m", "--format", "ids", "--out", "ids", cwd=root).returncode == 0
+    release = pd.read_parquet(root / "ids" / "images.parquet")
+    ours = release[release["image_id"].isin(set(credited["image_id"]))]
+    assert len(ours) == len(credited) and (ours["source"] == "megascenes").all()
+    assert ours["url"].str.contains("/0/pictures/").all()
+    # a test landmark's reconstruction cannot feed train_megadepth: by its MegaScenes id, or
+    # by its category, whatever the folders are called
     lm = root / "landmarks.csv"
-    base = lm.read_text()
+    header, *rest = lm.read_text().splitlines()
     for row in (
-        f"basilica,{bucket.CATEGORY.replace('_', ' ')},test",
         f"elsewhere,Other,test,megascenes,{bucket.SCENE_ID}",
+        f"basilica,{bucket.CATEGORY.replace('_', ' ')},test,,",
     ):
-        header, *rest = base.splitlines()
-        if "megascenes" in row and "source" not in header:
-            header += ",source,megascenes_id"
-            rest = [r + ",," for r in rest]
-        lm.write_text("\n".join([header, *rest, row]) + "\n")
-        split = ("split", "--scenes", "scenes", "--landmarks", "landmarks.csv")
-        proc = cli(*split, "--megadepth", "md", "--out", "m", cwd=root)
-        refused(proc, 2, "anything", "test landmark")
+        lines = [f"{header},source,megascenes_id", *(r + ",," for r in rest), row]
+        lm.write_text("\n".join(lines) + "\n")
+        refused(cli(*split, "--out", "m3", cwd=root), 2, "megascenes_7", "test landmark")
 
 
 BAD = {

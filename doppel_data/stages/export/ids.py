@@ -102,6 +102,15 @@ def _row(
     }
 
 
+def from_bucket(folder: Path) -> bool:
+    """Whether a scene's photos are MegaScenes' copies: an imported scene, or one made from a
+    scene's published reconstructions (``megadepth --megascenes``, whose marker names it)."""
+    if markers.read(folder, "megascenes") is not None:
+        return True
+    summary = (markers.read(folder, "megadepth") or {}).get("summary") or {}
+    return summary.get("scene_id") is not None
+
+
 class Photos:
     """The release's rows, one per photo path; a mirror brings its original's row too."""
 
@@ -114,8 +123,8 @@ class Photos:
         """The scene's images, and whether it was imported from MegaScenes."""
         if (root, scene) not in self._scenes:
             folder = self.data / root / scene
-            imported = markers.read(folder, "megascenes") is not None
-            self._scenes[(root, scene)] = (credits.scene_images(folder, COLUMNS), imported)
+            images = credits.scene_images(folder, COLUMNS)
+            self._scenes[(root, scene)] = (images, from_bucket(folder))
         return self._scenes[(root, scene)]
 
     def add(self, path: str, image_id: str) -> None:
