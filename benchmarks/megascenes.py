@@ -22,6 +22,7 @@ the copies and sides, the sample, the pictures and their matching.
 from __future__ import annotations
 
 import argparse
+import gc
 import io
 import json
 import resource
@@ -211,6 +212,18 @@ def import_scene(args: argparse.Namespace) -> None:
         print(f"megascenes import: {seconds:.1f} s, peak RSS {peak:.2f} GB, {pairs:,} pairs")
 
 
+def make_tracks(args: argparse.Namespace, rng: np.random.Generator) -> np.ndarray:
+    """Each point seen by ``--track`` distinct images among 200 neighbours of one image."""
+    window, chunk = 200, 100_000
+    out = np.empty((args.points, args.track), np.int64)
+    for at in range(0, args.points, chunk):
+        n = min(chunk, args.points - at)
+        centre = rng.integers(0, args.images, n)
+        near = np.argsort(rng.random((n, window)), axis=1)[:, : args.track]
+        out[at : at + n] = (centre[:, None] + near - window // 2) % args.images
+    return out
+
+
 def models(args: argparse.Namespace) -> None:
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     from tests.colmap_models import write_model
@@ -219,12 +232,11 @@ def models(args: argparse.Namespace) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp) / "bucket"
         names = make_scene(root, args.images, 0, rng)
-        window = 200  # a point is seen by track images among 200 neighbours
-        centre = rng.integers(0, args.images, args.points)
-        near = np.argsort(rng.random((args.points, window)), axis=1)[:, : args.track]
-        tracks = (centre[:, None] + near - window // 2) % args.images
         model = root / "reconstruct" / "000" / "001" / "colmap" / "0"
-        write_model(model, names, tracks, size=(64, 48))
+        write_model(model, names, make_tracks(args, rng), size=(64, 48))
+        # the child's peak is read from RUSAGE_CHILDREN, which counts what a forked child
+        # shares of this process before it execs: nothing big may be left here
+        gc.collect()
         size = sum(f.stat().st_size for f in model.iterdir()) / 1e6
         print(
             f"model: {args.images:,} images, {args.points:,} points, "

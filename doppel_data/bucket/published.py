@@ -92,11 +92,12 @@ class BucketScene:
             layout.name_key(f) if f else layout.photo(i)[1]
             for f, i in zip(self.index["image_name"], self.index["image"], strict=True)
         ]
-        grouped = self.index.assign(file=keys).groupby("file", sort=True)
-        return {
-            str(file): group.sort_values("subcat").drop(columns="file").to_dict("records")
-            for file, group in grouped
-        }
+        records = self.index.to_dict("records")  # once: per group it is 1,000 times slower
+        order = sorted(range(len(keys)), key=lambda k: (keys[k], str(records[k]["subcat"])))
+        out: dict[str, list[dict[str, Any]]] = {}
+        for k in order:
+            out.setdefault(keys[k], []).append(records[k])
+        return out
 
     def metadata(self, file: str, entries: list[dict[str, Any]]) -> metadata.PhotoMetadata:
         """What the first subcategory whose ``raw_metadata.json`` knows the file says of it
