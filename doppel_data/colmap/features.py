@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
+import pandas as pd
 
 from doppel_data.colmap import options
 from doppel_data.colmap.database import MAX_IMAGES, Database, write_stamp
@@ -28,6 +29,7 @@ from doppel_data.config import flag_name
 from doppel_data.errors import UsageError
 from doppel_data.progress import progress_bar
 from doppel_data.scene.files import atomic_path
+from doppel_data.scene.folder import Scene
 
 log = logging.getLogger(__name__)
 
@@ -246,3 +248,29 @@ def _is_done(chunk: list[tuple[str, str]], ids: dict[str, int], done: np.ndarray
 def _chunks(items: list[Any], size: int) -> list[list[Any]]:
     """Work in pieces so that progress shows (each pycolmap call is opaque)."""
     return [items[i : i + size] for i in range(0, len(items), size)] or [[]]
+
+
+def scene_images(scene: Scene) -> pd.DataFrame:
+    """The scene's downloaded images, one row per file."""
+    if not scene.images.exists():
+        raise UsageError(f"{scene.images} is missing: crawl, import-folder or synth a scene first")
+    images = scene.read_images()
+    images = images[images["status"] == "ok"].drop_duplicates("local_path").reset_index(drop=True)
+    missing = ~images["local_path"].map(lambda p: (scene.root / p).is_file())
+    if missing.any():
+        log.warning("%d/%d images are not on disk; left out", missing.sum(), len(images))
+    return images[~missing].reset_index(drop=True)
+
+
+def reject_unread(
+    images: pd.DataFrame, extracted: set[str]
+) -> tuple[pd.DataFrame, list[dict[str, str]]]:
+    """COLMAP skips files it can't read (corrupt, truncated): record them, go on without."""
+    bad = ~images["local_path"].isin(extracted)
+    rejected = [
+        {"image_id": iid, "reason": "COLMAP could not read it (corrupt or truncated file?)"}
+        for iid in images.loc[bad, "image_id"]
+    ]
+    for r in rejected:
+        log.warning("left out %s: %s", r["image_id"], r["reason"])
+    return images[~bad].reset_index(drop=True), rejected

@@ -14,6 +14,9 @@ from dataclasses import dataclass
 from typing import Any
 
 GPS_IFD = 0x8825
+EXIF_IFD = 0x8769
+FOCAL_LENGTH, FOCAL_35MM, PLANE_X_RES, PLANE_UNIT = 0x920A, 0xA405, 0xA20E, 0xA210
+PLANE_UNIT_MM = {2: 25.4, 3: 10.0, 4: 1.0, 5: 0.001}  # inch, cm, mm, µm
 LAT_REF, LAT, LON_REF, LON, DIR_REF, DIR = 1, 2, 3, 4, 16, 17
 
 
@@ -99,14 +102,52 @@ def from_image_bytes(data: bytes) -> CameraPosition:
     return from_gps_ifd(gps)
 
 
+@dataclass(frozen=True, kw_only=True)
+class Lens:
+    """What EXIF says of the lens and sensor, for the field of view."""
+
+    focal_35mm: float | None = None
+    focal_mm: float | None = None
+    sensor_width_mm: float | None = None
+
+
+def lens_of(data: bytes) -> Lens:
+    """The 35 mm-equivalent focal length, the focal length and the sensor's width (from the
+    focal plane's resolution and the image's width) of an image file; unknowns are None."""
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(io.BytesIO(data)) as im:
+            ifd = dict(im.getexif().get_ifd(EXIF_IFD))
+            width = im.size[0]
+    except (OSError, UnidentifiedImageError, ValueError, SyntaxError):
+        return Lens()
+
+    def value(tag: int) -> float | None:
+        try:
+            v = _number(ifd[tag]) if tag in ifd else None
+        except _BAD:
+            return None
+        return v if v and v > 0 else None
+
+    sensor = None
+    xres, unit = value(PLANE_X_RES), ifd.get(PLANE_UNIT, 2)
+    if xres and unit in PLANE_UNIT_MM:
+        sensor = width / xres * PLANE_UNIT_MM[unit]
+    return Lens(focal_35mm=value(FOCAL_35MM), focal_mm=value(FOCAL_LENGTH), sensor_width_mm=sensor)
+
+
 def _rational(value: float, scale: int) -> Any:
     from PIL.TiffImagePlugin import IFDRational
 
     return IFDRational(round(value * scale), scale)
 
 
-def gps_exif(lat: float, lon: float, heading: float | None) -> bytes:
-    """An EXIF block with a GPS IFD as a phone writes it (degrees, minutes, seconds)."""
+def gps_exif(
+    lat: float, lon: float, heading: float | None, focal_35mm: float | None = None
+) -> bytes:
+    """An EXIF block with a GPS IFD as a phone writes it (degrees, minutes, seconds), and the
+    35 mm-equivalent focal length when given."""
     from PIL import Image
 
     def dms(value: float) -> tuple[Any, Any, Any]:
@@ -127,6 +168,8 @@ def gps_exif(lat: float, lon: float, heading: float | None) -> bytes:
     )
     if heading is not None:
         gps.update({DIR_REF: "T", DIR: _rational(heading % 360.0, 100)})
+    if focal_35mm is not None:
+        block.get_ifd(EXIF_IFD)[FOCAL_35MM] = round(focal_35mm)
     return bytes(block.tobytes())
 
 

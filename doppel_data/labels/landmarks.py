@@ -3,7 +3,9 @@
 Optional columns: ``lat`` and ``lon`` (the landmark's position), ``source`` (``commons``, the
 default, or ``megascenes``) and ``megascenes_id`` (the scene id; without it ``category`` names
 the MegaScenes scene). A ``megascenes`` row whose split is ``megadepth`` gives MegaDepth-style
-training pairs from the scene's published reconstructions (``megadepth --megascenes``).
+training pairs from the scene's published reconstructions (``megadepth --megascenes``). A
+``folder:PATH`` row with a ``poses`` column (a pose file, or ``exif``) is imported with those
+poses and paired by them (``geo-pairs``) instead of ``mine-pairs``.
 
 The list the package ships (``landmarks/landmarks.csv`` at the top of the project, carried
 in the wheel as ``doppel_data/labels/lists/``) is the default wherever the tool runs from.
@@ -133,6 +135,11 @@ def _check_source(row: dict[str, str], where: str) -> None:
         raise UsageError(f"{where}: megascenes_id {sid!r}: a MegaScenes scene id is a number")
     if sid and source != "megascenes":
         raise UsageError(f"{where}: megascenes_id {sid} needs source megascenes")
+    if row.get("poses") and not row["category"].startswith("folder:"):
+        raise UsageError(
+            f"{where}: poses {row['poses']!r} go with a category folder:PATH (import-folder "
+            "--poses)"
+        )
     if row["split"] == "megadepth" and source != "megascenes":
         raise UsageError(
             f"{where}: split megadepth takes a MegaScenes scene's reconstructions: "

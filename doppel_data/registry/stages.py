@@ -128,6 +128,17 @@ STAGES: tuple[Stage, ...] = (
         target_help=SCENE_FOLDER,
     ),
     _stage(
+        "geo-pairs",
+        "scene",
+        "geo_pairs.runner",
+        "geo_pairs.config:GeoPairsConfig",
+        "Pairs labelled by where the cameras stood (position, heading, field of view), "
+        "matched with COLMAP.",
+        inputs=("images", "review"),
+        outputs=("database", "pairs", "geo_pairs"),
+        target_help=SCENE_FOLDER,
+    ),
+    _stage(
         "filter",
         "scene",
         "mine_pairs.filter",
@@ -273,8 +284,8 @@ STAGES: tuple[Stage, ...] = (
 )
 REGISTRY: dict[str, Stage] = {s.name: s for s in STAGES}
 # the stages whose marker says a scene's pairs.parquet is done: matched here, adopted from
-# another pipeline, or imported with a published database
-PAIR_MAKERS = ("mine-pairs", "adopt", "megascenes")
+# another pipeline, imported with a published database, or paired by the cameras' poses
+PAIR_MAKERS = ("mine-pairs", "adopt", "megascenes", "geo-pairs")
 
 
 def get(name: str) -> Stage:

@@ -108,6 +108,11 @@ class Scene:
         return self.root / "pairs.parquet"
 
     @property
+    def geo_pairs(self) -> Path:
+        """Each geo-pair's distance, turn and cone overlap (geo-pairs writes it)."""
+        return self.root / "geo_pairs.parquet"
+
+    @property
     def suspicious(self) -> Path:
         return self.root / "suspicious.parquet"
 

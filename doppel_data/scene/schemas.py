@@ -40,6 +40,11 @@ IMAGES = pa.schema(
         # when the version we have was uploaded (Commons' imageinfo timestamp): a release
         # names the version, so that hydrate fetches this one (docs/publish.md)
         ("timestamp", pa.string()),
+        # a posed collection's cameras (import-folder --poses; docs/geo-pairs.md)
+        ("camera_fov", pa.float64()),  # horizontal field of view, degrees
+        ("camera_altitude", pa.float64()),  # metres
+        ("captured_at", pa.float64()),  # seconds since 1970, UTC
+        ("sequence", pa.string()),  # a Mapillary sequence (frames of one capture run)
     ]
 )
 
@@ -84,6 +89,21 @@ PAIRS = pa.schema(
     ]
 )
 SUSPICIOUS_COLUMN = pa.field("suspicious", pa.bool_())
+
+# SCENE_DIR/geo_pairs.parquet, written by geo-pairs: the geometry behind each pair's label
+GEO_PAIRS = pa.schema(
+    [
+        ("scene", pa.string()),
+        ("image_a", pa.string()),
+        ("image_b", pa.string()),
+        ("path_a", pa.string()),
+        ("path_b", pa.string()),
+        ("label", pa.int8()),
+        ("distance", pa.float64()),  # metres between the cameras
+        ("turn", pa.float64()),  # degrees between the headings
+        ("overlap", pa.float64()),  # the view cones' shared area over the smaller one's
+    ]
+)
 
 # SCENE_DIR/flip/pairs.parquet and MegaDepth pairs: pairs.parquet plus where they came from.
 FLIP_PAIRS = PAIRS.append(pa.field("source", pa.string())).append(pa.field("flipped", pa.string()))

@@ -33,6 +33,7 @@ SECTIONS = (
     "megascenes",
     "synth",
     "mine-pairs",
+    "geo-pairs",
     "flip",
     "megadepth",
     "split",
@@ -41,7 +42,7 @@ SECTIONS = (
 )
 RENAMED = {"mine": "mine-pairs"}  # old section names, still read
 COLMAP_FIELDS = tuple(f.name for f in dataclasses.fields(ColmapConfig))
-COLMAP_USERS = ("mine-pairs", "flip", "megadepth")
+COLMAP_USERS = ("mine-pairs", "geo-pairs", "flip", "megadepth")
 # what mine-pairs fills a database with when [colmap] is silent: a build's flip says so too
 # (flip alone would read the database's stamp, and its marker then keys other settings)
 COLMAP_DEFAULTS = {
@@ -68,7 +69,7 @@ def colmap_settings(settings: dict[str, dict]) -> dict[str, Any]:
     """The COLMAP settings of every scene: [colmap], which [mine-pairs] may also set."""
     mine = settings.get("mine-pairs", {})
     out = {**settings.get("colmap", {}), **{k: v for k, v in mine.items() if k in COLMAP_FIELDS}}
-    for section in ("flip", "megadepth"):
+    for section in ("geo-pairs", "flip", "megadepth"):
         extra = sorted(set(settings.get(section, {})) & set(COLMAP_FIELDS))
         if extra:
             raise UsageError(
@@ -99,21 +100,24 @@ def source_stage(row: dict, settings: dict[str, dict]) -> tuple[str, Any]:
         opts = {**settings.get("synth", {}), "scene": scene, "seed": int(category[6:]), **where}
         return "synth", build_config("synth", opts)
     if category.startswith("folder:"):
-        return "import-folder", build_config(
-            "import-folder", {"root": category[7:], "scene": scene, **where}
-        )
+        opts = {"root": category[7:], "scene": scene, **where}
+        if row.get("poses"):
+            opts["poses"] = row["poses"]
+        return "import-folder", build_config("import-folder", opts)
     opts = {**settings.get("crawl", {}), "category": category, "scene": scene, **where}
     return "crawl", build_config("crawl", opts)
 
 
 def scene_stages(row: dict) -> list[str]:
     """The build's names for a scene's units, in order; a MegaScenes scene comes with its
-    pairs (no mine-pairs)."""
+    pairs (no mine-pairs); a posed folder is geo-paired."""
     if row["split"] == "megadepth":  # a MegaScenes scene's models: one unit, into OUT/megadepth
         return ["megadepth"]
     units = ["source", "mine-pairs", "flip"]
     if row.get("source") == "megascenes":
         units.remove("mine-pairs")
+    if row.get("poses"):  # a posed folder: pairs from where the cameras stood
+        units[1] = "geo-pairs"
     return units if row["split"] == "train" else units[:-1]
 
 

@@ -22,6 +22,8 @@ from doppel_data.colmap.database import Database
 from doppel_data.colmap.features import (
     extract_missing,
     match_missing,
+    reject_unread,
+    scene_images,
     use_database,
     write_pair_file,
 )
@@ -36,30 +38,6 @@ from doppel_data.stages.mine_pairs import knn, retrieval
 from doppel_data.stages.mine_pairs.config import MineConfig
 
 log = logging.getLogger(__name__)
-
-
-def scene_images(scene: Scene) -> pd.DataFrame:
-    """The scene's downloaded images, one row per file."""
-    if not scene.images.exists():
-        raise UsageError(f"{scene.images} is missing: crawl, import-folder or synth a scene first")
-    images = scene.read_images()
-    images = images[images["status"] == "ok"].drop_duplicates("local_path").reset_index(drop=True)
-    missing = ~images["local_path"].map(lambda p: (scene.root / p).is_file())
-    if missing.any():
-        log.warning("%d/%d images are not on disk; left out", missing.sum(), len(images))
-    return images[~missing].reset_index(drop=True)
-
-
-def reject_unread(images: pd.DataFrame, extracted: set[str]) -> tuple[pd.DataFrame, list[dict]]:
-    """COLMAP skips files it can't read (corrupt, truncated): record them, go on without."""
-    bad = ~images["local_path"].isin(extracted)
-    rejected = [
-        {"image_id": iid, "reason": "COLMAP could not read it (corrupt or truncated file?)"}
-        for iid in images.loc[bad, "image_id"]
-    ]
-    for r in rejected:
-        log.warning("left out %s: %s", r["image_id"], r["reason"])
-    return images[~bad].reset_index(drop=True), rejected
 
 
 def candidates_file(config: MineConfig, scene: Scene, names: list[str]) -> Path:

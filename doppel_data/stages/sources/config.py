@@ -26,6 +26,19 @@ class ImportConfig(GeoConfig):
         "(e.g. 'CC BY-SA 4.0'; the default, 'own photo', is allowed by split).",
     )
     author: str | None = option(None, help="The photographer, written into the credits.")
+    poses: str | None = option(
+        None,
+        help="Where the cameras stood (for geo-pairs): 'exif' (each photo's GPS and "
+        "GPSImgDirection), a CSV (file,lat,lon,heading[,fov,altitude,captured_at,sequence]) "
+        "or a JSON list of Mapillary API v4 image records; ROOT may then be a flat folder. A "
+        "file's pose wins over EXIF (docs/geo-pairs.md).",
+    )
+    fov: float = option(
+        60.0,
+        min=1.0,
+        max=360.0,
+        help="Horizontal field of view (degrees) of a photo whose pose file and EXIF say none.",
+    )
 
     def scene_name(self) -> str:
         return self.scene
@@ -57,6 +70,13 @@ class SynthConfig(GeoConfig):
         min=1,
         max=20,
         help="Unrelated buildings in the scene (sparse overlap, as in a large Commons scene).",
+    )
+    layout: str = option(
+        "apart",
+        choices=("apart", "street"),
+        help="With --lat and --lon, where the cameras stand: 'apart', 40-200 m out on each "
+        "facade's side of the building; 'street', in a 30 m stretch of street between the two "
+        "look-alike facades, which face each other across it (docs/geo-pairs.md).",
     )
 
     def scene_name(self) -> str:

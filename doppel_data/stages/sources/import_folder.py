@@ -22,9 +22,11 @@ import pyarrow as pa
 
 from doppel_data.errors import UsageError
 from doppel_data.images.decode import for_colmap
+from doppel_data.labels import pose_files
 from doppel_data.labels.directions import detect
-from doppel_data.labels.exif import camera_columns, from_image_bytes
-from doppel_data.labels.geo import label_rows, log_labels
+from doppel_data.labels.exif import camera_columns, from_image_bytes, lens_of
+from doppel_data.labels.geo import distance_bearing, label_rows, log_labels
+from doppel_data.labels.poses import horizontal_fov, turn
 from doppel_data.progress import progress_bar
 from doppel_data.scene import schemas
 from doppel_data.scene.files import write_bytes_atomic, write_table
@@ -52,6 +54,9 @@ def run(config: ImportConfig, scene: Scene) -> Path:
             advance(1)
     if not rows:
         raise UsageError(f"{config.root}: no jpg, png or webp files found")
+    if config.poses not in (None, "exif"):
+        apply_pose_file(rows, pose_files.read(Path(config.poses)))
+    _log_poses(rows, config)
     log_labels(label_rows(rows, config), config)
     write_table(pa.Table.from_pylist(rows, schema=schemas.IMAGES), Scene(scene_dir).images)
     labelled = sum(1 for r in rows if r["direction"])
@@ -120,6 +125,10 @@ def _import(path: Path, config: ImportConfig, scene_dir: Path) -> dict:
         row.update(sha1=hashlib.sha1(data).hexdigest(), size_bytes=len(data))
         row.update(camera_columns(from_image_bytes(data)))
         stored, width, height, ext = for_colmap(data, MAX_PIXELS)
+        lens = lens_of(data)
+        row["camera_fov"] = horizontal_fov(
+            width, height, lens.focal_35mm, lens.focal_mm, lens.sensor_width_mm
+        )
     except (OSError, ValueError) as e:
         row.update(status="failed", reason=str(e))
         log.warning("refused %s: %s", rel, e)
@@ -137,3 +146,67 @@ def _import(path: Path, config: ImportConfig, scene_dir: Path) -> dict:
         mime=MIMES[ext],
     )
     return row
+
+
+DISAGREE_METRES, DISAGREE_DEGREES = 10.0, 10.0  # a file and EXIF disagree beyond these
+
+
+def apply_pose_file(rows: list[dict[str, Any]], poses: pose_files.PoseFile) -> None:
+    """Each photo's pose from the file where it has one: the file wins over EXIF (it is what
+    the user chose to give); where both place a camera, disagreements are counted."""
+    matched = disagree = 0
+    for row in rows:
+        pose = poses.find(row["title"])
+        if pose is None:
+            continue
+        matched += 1
+        if pose.placed and row["camera_lat"] is not None and _disagree(row, pose):
+            disagree += 1
+        row.update(
+            camera_lat=pose.lat,
+            camera_lon=pose.lon,
+            camera_heading=pose.heading,
+            camera_altitude=pose.altitude,
+            captured_at=pose.captured_at,
+            sequence=pose.sequence,
+            geo_source=pose.source,
+            geo_reason=None if pose.placed else f"{pose.source}: no position or heading",
+        )
+        if pose.fov is not None:
+            row["camera_fov"] = pose.fov
+    log.info(
+        "poses: %d/%d photos in %s (the file wins over EXIF); %d disagree with their EXIF "
+        "by more than %g m or %g degrees",
+        matched,
+        len(rows),
+        poses.path.name,
+        disagree,
+        DISAGREE_METRES,
+        DISAGREE_DEGREES,
+    )
+
+
+def _disagree(row: dict[str, Any], pose: pose_files.Pose) -> bool:
+    assert pose.lat is not None and pose.lon is not None  # pose.placed
+    metres, _ = distance_bearing(row["camera_lat"], row["camera_lon"], pose.lat, pose.lon)
+    if metres > DISAGREE_METRES:
+        return True
+    if row["camera_heading"] is None or pose.heading is None:
+        return False
+    return float(turn(row["camera_heading"], pose.heading)) > DISAGREE_DEGREES
+
+
+def _log_poses(rows: list[dict[str, Any]], config: ImportConfig) -> None:
+    """The default field of view where nothing gave one; how many photos have no pose."""
+    for row in rows:
+        if row["camera_fov"] is None:
+            row["camera_fov"] = config.fov
+    ok = [r for r in rows if r["status"] == "ok"]
+    placed = sum(1 for r in ok if r["camera_lat"] is not None and r["camera_heading"] is not None)
+    if config.poses is not None or placed:
+        log.info(
+            "%d/%d photos have a position and heading; %d kept without (no geometry pair label)",
+            placed,
+            len(ok),
+            len(ok) - placed,
+        )

@@ -20,6 +20,7 @@ from PIL import Image, ImageDraw, ImageEnhance, ImageFilter
 
 from doppel_data.labels.exif import camera_columns, from_image_bytes, gps_exif
 from doppel_data.labels.geo import destination, label_rows, log_labels
+from doppel_data.labels.poses import horizontal_fov
 from doppel_data.progress import progress_bar
 from doppel_data.scene import schemas
 from doppel_data.scene.files import write_bytes_atomic, write_table
@@ -169,14 +170,18 @@ def run(config: SynthConfig, scene: Scene) -> Path:
             photo = render(fronts[building][truth], rng, config.width, config.difficulty)
             camera = _camera(config, truth, places)
             buf = io.BytesIO()
-            photo.save(buf, "JPEG", quality=92, exif=gps_exif(*camera) if camera else b"")
+            exif = gps_exif(*camera, focal_35mm=FOCAL_35MM) if camera else b""
+            photo.save(buf, "JPEG", quality=92, exif=exif)
             data = buf.getvalue()
             sha1 = hashlib.sha1(data).hexdigest()
             rel = f"images/{config.scene}_{k:03d}.jpg"
             write_bytes_atomic(scene_dir / rel, data)
             label = FACADES[1 - FACADES.index(truth)] if k in wrong else truth
             row = _row(config, k, sha1, rel, photo.size, len(data), label, truth)
-            rows.append(row | (camera_columns(from_image_bytes(data)) if camera else {}))
+            if camera:
+                row |= camera_columns(from_image_bytes(data))
+                row["camera_fov"] = horizontal_fov(*photo.size, FOCAL_35MM)
+            rows.append(row)
             advance(1)
     log_labels(label_rows(rows, config), config)
     schema = schemas.IMAGES.append(pa.field("true_direction", pa.string()))
@@ -185,9 +190,13 @@ def run(config: SynthConfig, scene: Scene) -> Path:
     return scene_dir
 
 
-# where cameras stand: within 30 degrees of their facade's normal (the dead zone starts at
-# 45 - 15), 40 to 200 m away, looking back at the building within 20 degrees
+# where cameras stand ("apart"): within 30 degrees of their facade's normal (the dead zone
+# starts at 45 - 15), 40 to 200 m away, looking back at the building within 20 degrees
 FACING = {"north": 0.0, "south": 180.0}
+FOCAL_35MM = 35.0  # the renders' lens, written to their EXIF: 54 degrees across
+# "street": a 30 m stretch (east-west) of a 4 m wide street; the north facade is the
+# building on its north side, seen by cameras looking north within 8 degrees, and so on
+STREET_LENGTH, STREET_WIDTH, STREET_TURN = 30.0, 4.0, 8.0
 
 
 def _camera(
@@ -198,6 +207,11 @@ def _camera(
     landmark = config.landmark()
     if landmark is None:
         return None
+    if config.layout == "street":
+        east = rng.uniform(-STREET_LENGTH / 2, STREET_LENGTH / 2)
+        north = rng.uniform(-STREET_WIDTH / 2, STREET_WIDTH / 2)
+        lat, lon = destination(*destination(*landmark, 90.0, east), 0.0, north)
+        return lat, lon, (FACING[truth] + rng.uniform(-STREET_TURN, STREET_TURN)) % 360
     bearing = (FACING[truth] + rng.uniform(-30, 30)) % 360
     lat, lon = destination(*landmark, bearing, rng.uniform(40, 200))
     return lat, lon, ((bearing + 180 + rng.uniform(-20, 20)) % 360)

@@ -1,0 +1,1 @@
+"""Stage 2d: pairs labelled by where the cameras stood (see :mod:`.runner`)."""
