@@ -63,6 +63,11 @@ def run(config: GeoPairsConfig, scene: Scene) -> registry.Made:
     settings = {"rule": "poses", **dataclasses.asdict(rule), "min_gap": config.min_gap}
     if config.dry_run:
         return registry.Made(scene.root, {**counts, **settings})
+    if found.empty:
+        log.warning(
+            "%s: no two cameras make a candidate under the rule: an empty pairs.parquet",
+            scene.name,
+        )
     cand = pd.DataFrame(
         {
             "path_a": poses["local_path"].to_numpy()[found["a"]],
@@ -76,7 +81,9 @@ def run(config: GeoPairsConfig, scene: Scene) -> registry.Made:
     _, rejected = reject_unread(poses[poses["local_path"].isin(used)], extracted)
     readable = cand["path_a"].isin(extracted) & cand["path_b"].isin(extracted)
     cand, found = cand[readable], found[readable.to_numpy()]
-    match_missing(config, scene.database, list(zip(cand["path_a"], cand["path_b"], strict=True)))
+    if len(cand):
+        todo = list(zip(cand["path_a"], cand["path_b"], strict=True))
+        match_missing(config, scene.database, todo)
     review = decisions.read(scene)
     images = decisions.apply_images(scene.read_images(), review)
     pairs = pair_rows(scene.name, cand, Database(scene.database), images, config.min_inliers)

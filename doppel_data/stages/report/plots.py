@@ -81,3 +81,39 @@ def scatter(df: pd.DataFrame, name: str, out: Path, seed: int = 0) -> str:
     )
     ax.legend()
     return _save(fig, out / f"scatter_{name}.png")
+
+
+def camera_map(scene_dir: Path, scene: str, out: Path) -> str | None:
+    """A geo-paired scene's cameras on the ground (local metres, north up, each with its
+    heading) and its pairs' lines, positives and negatives in two colours; None for a scene
+    that geo-pairs did not pair."""
+    from doppel_data.labels.poses import local_metres
+    from doppel_data.scene.files import read_columns
+
+    geo_file, images_file = scene_dir / "geo_pairs.parquet", scene_dir / "images.parquet"
+    if not (geo_file.is_file() and images_file.is_file()):
+        return None
+    geo = pd.read_parquet(geo_file, columns=["path_a", "path_b", "label"])
+    cams = read_columns(images_file, ["local_path", "camera_lat", "camera_lon", "camera_heading"])
+    cams = cams.dropna().drop_duplicates("local_path").reset_index(drop=True)
+    if cams.empty:
+        return None
+    xy = local_metres(cams["camera_lat"].to_numpy(), cams["camera_lon"].to_numpy())
+    at = {p: k for k, p in enumerate(cams["local_path"])}
+    fig, ax = plt.subplots(figsize=(6, 6))
+    for label, colour, name in ((1, "tab:green", "positive"), (0, "tab:red", "negative")):
+        rows = geo[geo["label"] == label]
+        ends = [(at[a], at[b]) for a, b in zip(rows["path_a"], rows["path_b"], strict=True)
+                if a in at and b in at]  # fmt: skip
+        for n, (i, j) in enumerate(ends):
+            ax.plot(*xy[[i, j]].T, color=colour, lw=0.6, alpha=0.5, label=name if n == 0 else None)
+    heading = np.radians(cams["camera_heading"].to_numpy(float))
+    ax.quiver(xy[:, 0], xy[:, 1], np.sin(heading), np.cos(heading), angles="xy", width=0.004)
+    ax.scatter(xy[:, 0], xy[:, 1], s=12, color="black", zorder=3)
+    ax.set_aspect("equal")
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.set_title(f"{scene}: {len(cams)} cameras, {len(geo)} candidate pairs")
+    if len(geo):
+        ax.legend(loc="best", fontsize=8)
+    return _save(fig, out / f"{scene}_camera_map.png")

@@ -107,6 +107,9 @@ def run(config: ReportConfig, out_dir: Path) -> Path:
         }
         for name, figs in figures.items()
     }
+    maps = {s: plots.camera_map(data_root / "scenes" / s, s, out_dir / "maps") for s in scenes}
+    if any(maps.values()):  # geo-paired scenes: where their cameras stood
+        report["figures"]["camera maps"] = {s: f"maps/{m}" for s, m in maps.items() if m}
     report["figures"]["flagged"] = f"sheets/{flagged}" if flagged else None
     report["labels"] = labels.labels(data_root, scenes, sets)
     report["filter"] = labels.filtered(data_root, scenes)
