@@ -33,6 +33,7 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from urllib.parse import unquote, urlsplit
 
+import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
@@ -163,32 +164,58 @@ SMALL_MODEL = ("Walk.jpg", "Detail.jpg", "Painting.jpg")
 
 
 def _models(root: Path, scene: Path, db: Path) -> None:
-    """The scene's reconstructions as published (``colmap/<N>``, three files each): model 0
-    is pycolmap's incremental mapping of the scene's own database (its "north" and "south"
-    photos are one facade, so the model joins the two sides: a collapsed model), model 1 a
-    small one written from tracks. The tower's is where the README says (``sparses/0``),
-    one camera and no image: a model with no pair."""
-    import pycolmap
-
-    from doppel_data.colmap.options import quiet
+    """The scene's reconstructions as published (``colmap/<N>``, three files each): model 0's
+    tracks are the scene's own verified matches linked across images (its "north" and
+    "south" photos are one facade, so the model joins the two sides: a collapsed model),
+    model 1 a small one written from chosen tracks. The tower's is where the README says
+    (``sparses/0``), one camera and no image: a model with no pair."""
     from tests.colmap_models import write_model
 
-    quiet()
     base = root / "reconstruct" / folder(SCENE_ID) / "colmap"
-    work = db.parent / "mapping"
-    options = pycolmap.IncrementalPipelineOptions()
-    options.num_threads = 1  # one order of work: the same model each time
-    found = pycolmap.incremental_mapping(db, scene.parent, work, options=options)
-    biggest = max(found.values(), key=lambda r: r.num_reg_images())
-    (base / "0").mkdir(parents=True)
-    biggest.write(base / "0")
-    shutil.rmtree(work)
-    for extra in set(p.name for p in (base / "0").iterdir()) - set(MODEL_FILES):
-        (base / "0" / extra).unlink()
+    names, tracks = tracks_from_matches(db)
+    write_model(base / "0", names, tracks)
     names = [f"commons/{_sub(f)}/0/pictures/{f}" for f in SMALL_MODEL]
     write_model(base / "1", names, _small_tracks())
     tower = root / "reconstruct" / folder(NO_SIDES_ID) / "sparses" / "0"
     write_model(tower, [], [])
+
+
+def tracks_from_matches(db: Path) -> tuple[list[str], list[np.ndarray]]:
+    """Tracks as COLMAP's triangulation links them: every inlier match of every verified pair
+    joins its two keypoints, and each group of joined keypoints seen in two images or more is
+    a 3D point (deterministic, unlike a mapping: the fixture is the same on every machine)."""
+    con = sqlite3.connect(db)
+    names = dict(con.execute("SELECT image_id, name FROM images"))
+    offsets, total = {}, 0
+    for iid, rows in sorted(con.execute("SELECT image_id, rows FROM keypoints")):
+        offsets[iid], total = total, total + rows
+    parent = np.arange(total)
+
+    def root(k: int) -> int:
+        while parent[k] != k:
+            parent[k] = parent[parent[k]]
+            k = parent[k]
+        return k
+
+    for pair_id, rows, data in con.execute(
+        "SELECT pair_id, rows, data FROM two_view_geometries WHERE rows >= 15"
+    ):
+        a, b = divmod(pair_id, 2147483647)  # COLMAP's pair id: the smaller image id first
+        matches = np.frombuffer(data, np.uint32).reshape(rows, 2)
+        for i, j in matches.tolist():
+            ra, rb = root(offsets[a] + i), root(offsets[b] + j)
+            if ra != rb:
+                parent[max(ra, rb)] = min(ra, rb)
+    con.close()
+    ids = sorted(offsets)
+    image_of = np.repeat(np.arange(len(ids)), np.diff([*[offsets[i] for i in ids], total]))
+    groups: dict[int, set[int]] = {}
+    for k in range(total):
+        groups.setdefault(root(k), set()).add(int(image_of[k]))
+    tracks = [sorted(g) for _, g in sorted(groups.items()) if len(g) >= 2]
+    seen = sorted({i for t in tracks for i in t})  # a model holds the images it registered
+    row = {i: k for k, i in enumerate(seen)}
+    return [names[ids[i]] for i in seen], [np.array([row[i] for i in t]) for t in tracks]
 
 
 def _sub(file: str) -> str:

@@ -99,10 +99,11 @@ def test_positives_from_published_models(
         key = tuple(sorted((files[a], files[b])))
         assert value == pytest.approx(truth[key], abs=1e-12)
         assert 0.1 <= value <= 0.7
-    # model 1's three photos of no side: every pair in range is a positive
+    # model 1's three photos of no side: each pair in range (its largest overlap over both
+    # models) is a positive
     ends = zip(pos["image_a"], pos["image_b"], strict=True)
     got = {tuple(sorted((files[a], files[b]))) for a, b in ends}
-    assert set(bucket.SMALL_OVERLAPS) <= got
+    assert {k for k in bucket.SMALL_OVERLAPS if 0.1 <= truth[k] <= 0.7} <= got
     # in range and not across sides, every file pair is there (fewer than --max-pairs)
     side = {p.key: _side(p) for p in bucket.photos()}
     lab = pd.read_parquet(scene / "images.parquet")
@@ -117,6 +118,7 @@ def test_positives_from_published_models(
     by_model = {m["model"]: m for m in summary["models"]}
     assert by_model["0"]["collapsed"] and by_model["0"]["cross_side"] == len(crossing)
     assert not by_model["1"]["collapsed"] and by_model["1"]["cross_side"] == 0
+    assert by_model["1"]["registered"] == 3 and by_model["1"]["candidates"] >= 1
     assert summary["collapsed_models"] == ["0"] and summary["scene_id"] == bucket.SCENE_ID
     assert "collapsed" in proc.stderr
     # each photo credited from the index and raw_metadata.json, as an imported one

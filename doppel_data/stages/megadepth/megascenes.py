@@ -69,10 +69,11 @@ def run(config: MegaDepthConfig, scene_dir: Path) -> registry.Made:
     side = {f: photo_label([e["subcat"] for e in es], labels)[0] for f, es in files.items()}
     found, per_model = [], []
     for model in models:
-        cand, counts = model_candidates(config, model, side)
-        found.append(cand)
+        by_file, counts = model_pairs(config, model, side)
+        found.append(by_file)
         per_model.append(counts)
-    cand = _best(pd.concat(found, ignore_index=True))
+    cand = pairs.in_range(config, _best(pd.concat(found, ignore_index=True)))
+    cand = cand[~_crossing(cand, side)]
     rng = scene_rng(config.seed, "megadepth/" + scene.name)
     cand = sample(cand, config.max_pairs, rng, by=KEY)
     images = _images(config, source, scene, files, labels, cand)
@@ -101,11 +102,11 @@ def run(config: MegaDepthConfig, scene_dir: Path) -> registry.Made:
     return registry.Made(scene_dir, summary)
 
 
-def model_candidates(
+def model_pairs(
     config: MegaDepthConfig, model: Path, side: dict[str, str | None]
 ) -> tuple[pd.DataFrame, dict[str, Any]]:
-    """A model's pairs in the overlap range, by file (copies collapsed), with no pair of
-    opposite sides; and what the model gave, for the marker."""
+    """A model's co-visible pairs by file (copies collapsed: a file's largest overlap with
+    another), and what the model gave in the overlap range, for the marker."""
     try:
         tracks = read_tracks(model)
     except ModelError:
@@ -117,9 +118,9 @@ def model_candidates(
     known = a.isin(side.keys()) & b.isin(side.keys())
     unknown = int((~known).sum())
     ov = ov.assign(file_a=a.where(a < b, b), file_b=b.where(a < b, a))[known & (a != b)]
-    cand = pairs.in_range(config, _best(ov[[*KEY, "shared", "overlap"]]))
-    ends = zip(cand["file_a"], cand["file_b"], strict=True)
-    cross = pd.Series([pair_label(side[x], side[y]) == 0 for x, y in ends], cand.index, bool)
+    by_file = _best(ov[[*KEY, "shared", "overlap"]])
+    cand = pairs.in_range(config, by_file)
+    cross = _crossing(cand, side)
     labelled = cand["file_a"].map(side).notna() & cand["file_b"].map(side).notna()
     share = float(cross.sum() / labelled.sum()) if labelled.any() else 0.0
     counts = {
@@ -143,7 +144,13 @@ def model_candidates(
         counts["labelled"],
         ": collapsed, two sides registered as one surface" if counts["collapsed"] else "",
     )
-    return cand[~cross], counts
+    return by_file, counts
+
+
+def _crossing(cand: pd.DataFrame, side: dict[str, str | None]) -> pd.Series:
+    """Which pairs join photos filed under opposite sides."""
+    ends = zip(cand["file_a"], cand["file_b"], strict=True)
+    return pd.Series([pair_label(side[x], side[y]) == 0 for x, y in ends], cand.index, bool)
 
 
 def _best(pairs_: pd.DataFrame) -> pd.DataFrame:
