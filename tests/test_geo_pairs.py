@@ -245,6 +245,12 @@ def test_split_export_and_report_take_a_geo_paired_scene(
     assert set(ours["label"]) == {0, 1}
     assert (root / "report" / "index.html").is_file()
     assert list((root / "report").rglob("*street*map*.png"))
+    assert "street_camera_map.png" in (root / "report" / "index.html").read_text()
+    # review reads it as a judged scene: nothing flagged, its pairs there
+    from doppel_data.stages.review import catalog
+
+    seen = catalog.load(root / "scenes")["street"]
+    assert not seen.suspicious["flagged"].any() and len(seen.suspicious) == 10
 
 
 def test_a_build_geo_pairs_a_posed_folder(street: Path, tmp_path: Path) -> None:

@@ -135,7 +135,7 @@ STAGES: tuple[Stage, ...] = (
         "Pairs labelled by where the cameras stood (position, heading, field of view), "
         "matched with COLMAP.",
         inputs=("images", "review"),
-        outputs=("database", "pairs", "geo_pairs"),
+        outputs=("database", "pairs", "geo_pairs", "suspicious"),
         target_help=SCENE_FOLDER,
     ),
     _stage(

@@ -8,7 +8,8 @@ database is mine-pairs' one, keyed by its settings), and writes ``pairs.parquet`
 for every candidate, 0 inliers where nothing matched, labelled by the rule: a negative that
 verifies is a doppelganger, a positive that does not is reported and, like any unverified
 pair, kept out of the sets by split. ``geo_pairs.parquet`` keeps each pair's distance, turn
-and cone overlap. The rule and its parameters go in the marker.
+and cone overlap; ``suspicious.parquet`` flags nothing (a pair's label is the cameras', not
+an image's side). The rule and its parameters go in the marker.
 """
 
 from __future__ import annotations
@@ -90,6 +91,7 @@ def run(config: GeoPairsConfig, scene: Scene) -> registry.Made:
     natural = decisions.apply_pairs(pairs[schemas.PAIRS.names], review)
     write_frame(natural, schemas.PAIRS, scene.pairs)
     write_frame(_geometry(pairs, poses, found), schemas.GEO_PAIRS, scene.geo_pairs)
+    write_frame(_no_verdicts(images, poses), schemas.SUSPICIOUS_WRITTEN, scene.suspicious)
     summary = {**counts, **_verified(scene.name, pairs), "rejected_images": rejected}
     return registry.Made(scene.pairs, {**summary, **settings, "review": review.counts()})
 
@@ -189,6 +191,21 @@ def _geometry(pairs: pd.DataFrame, poses: pd.DataFrame, found: pd.DataFrame) -> 
         geo[["path_a", "path_b", "distance", "turn", "overlap"]], on=["path_a", "path_b"]
     )
     return out[schemas.GEO_PAIRS.names]
+
+
+def _no_verdicts(images: pd.DataFrame, poses: pd.DataFrame) -> pd.DataFrame:
+    """suspicious.parquet with nothing flagged: a geo-pair's label is the cameras', not an
+    image's side, so there is no mislabel to judge; review and split read it as judged."""
+    judged = images[images["image_id"].isin(set(poses["image_id"]))].drop_duplicates("image_id")
+    out = pd.DataFrame({"image_id": judged["image_id"].to_numpy()})
+    for name in schemas.SUSPICIOUS_WRITTEN.names:
+        if name not in out:
+            out[name] = None
+    out["direction"] = judged["direction"].to_numpy()
+    out["neighbour_directions"] = out["neighbours"] = [[] for _ in range(len(out))]
+    out["flagged"] = out["kept_by_geometry"] = False
+    out["rule"] = "none (geo-pairs)"
+    return out[schemas.SUSPICIOUS_WRITTEN.names]
 
 
 def _candidate_counts(found: pd.DataFrame) -> dict[str, Any]:
