@@ -232,13 +232,19 @@ def test_split_export_and_report_take_a_geo_paired_scene(
     _ok("flip", root / "scenes" / "street", "--max-pairs", 4, *FAST)
     lm = root / "landmarks.csv"
     lm.write_text(lm.read_text() + "street,Some street,train\n")
-    for args in (
+    from doppel_data.stages.export.config import FORMATS
+
+    steps = [
         ("split", "--scenes", "scenes", "--landmarks", "landmarks.csv", "--out", "m"),
         ("validate", "m"),
-        ("export", "m", "--out", "export"),
-        ("validate", "--export", "export"),
         ("report", "m", "--out", "report"),
-    ):
+        ("matches", "m", "--matcher", "colmap", "--cache", "cache"),
+    ]
+    for fmt in FORMATS:  # every export format takes it
+        matched = ("--matches", "colmap") if fmt in ("doppelgangers", "hloc") else ()
+        steps += [("export", "m", "--format", fmt, *matched, "--out", fmt)]
+    steps.append(("validate", "--export", "doppelgangers"))
+    for args in steps:
         _ok(*args, cwd=root)
     train = pd.read_parquet(root / "m" / "train.parquet")
     ours = train[train["scene"] == "street"]

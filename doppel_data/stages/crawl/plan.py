@@ -58,6 +58,10 @@ class FileRow:
     geo_reason: str | None = None
     label_source: str | None = None
     timestamp: str | None = None
+    camera_fov: float | None = None
+    camera_altitude: float | None = None
+    captured_at: float | None = None
+    sequence: str | None = None
     file_sha1: str | None = field(default=None, repr=False)
     """The sha1 whose download fills this row (its own, or the first page with its bytes)."""
 
