@@ -144,13 +144,32 @@ def pair_rows(
     """A pairs.parquet row for every candidate: its counts from the database (0 where
     nothing matched), ordered by image id, its label the rule's."""
     by_path = images.drop_duplicates("local_path").set_index("local_path")
-    matched = db.pairs().set_index(["name_a", "name_b"])
+    out = _database_counts(cand, db)
+    for end in ("a", "b"):
+        out[f"image_{end}"] = out[f"path_{end}"].map(by_path["image_id"])
+    swap = (out["image_a"] > out["image_b"]).to_numpy()
+    for x, y in (("image_a", "image_b"), ("path_a", "path_b")):
+        out.loc[swap, [x, y]] = out.loc[swap, [y, x]].to_numpy()
     n_kp = db.keypoint_counts()
-    a = np.where(cand["path_a"] < cand["path_b"], cand["path_a"], cand["path_b"])
-    b = np.where(cand["path_a"] < cand["path_b"], cand["path_b"], cand["path_a"])
-    key = pd.MultiIndex.from_arrays([a, b])
-    got = matched.reindex(key)
-    out = pd.DataFrame(
+    direction = by_path["direction"].astype(object).where(by_path["direction"].notna(), None)
+    for end in ("a", "b"):
+        out[f"n_kp_{end}"] = out[f"path_{end}"].map(n_kp).fillna(0).astype(np.int64)
+        out[f"direction_{end}"] = out[f"path_{end}"].map(direction)
+    out["label"] = out["label"].astype("Int8")
+    out["verified"] = out["n_inliers"] >= min_inliers
+    out["scene"] = scene
+    out = out.sort_values(["image_a", "image_b"], kind="stable").reset_index(drop=True)
+    return out[[*schemas.PAIRS.names, "path_a", "path_b"]]
+
+
+def _database_counts(cand: pd.DataFrame, db: Database) -> pd.DataFrame:
+    """Each candidate's raw matches, inliers and geometry from the database, by its two
+    paths in the database's order (0 and UNDEFINED where nothing matched)."""
+    first = cand["path_a"] < cand["path_b"]
+    a = np.where(first, cand["path_a"], cand["path_b"])
+    b = np.where(first, cand["path_b"], cand["path_a"])
+    got = db.pairs().set_index(["name_a", "name_b"]).reindex(pd.MultiIndex.from_arrays([a, b]))
+    return pd.DataFrame(
         {
             "path_a": a,
             "path_b": b,
@@ -160,25 +179,6 @@ def pair_rows(
             "label": cand["label"].to_numpy(),
         }
     )
-    out["image_a"], out["image_b"] = (
-        out["path_a"].map(by_path["image_id"]),
-        out["path_b"].map(by_path["image_id"]),
-    )
-    swap = (out["image_a"] > out["image_b"]).to_numpy()
-    for x, y in (("image_a", "image_b"), ("path_a", "path_b")):
-        out.loc[swap, [x, y]] = out.loc[swap, [y, x]].to_numpy()
-    out["n_kp_a"] = out["path_a"].map(n_kp).fillna(0).astype(np.int64)
-    out["n_kp_b"] = out["path_b"].map(n_kp).fillna(0).astype(np.int64)
-    direction = by_path["direction"].astype(object).where(by_path["direction"].notna(), None)
-    out["direction_a"], out["direction_b"] = (
-        out["path_a"].map(direction),
-        out["path_b"].map(direction),
-    )
-    out["label"] = out["label"].astype("Int8")
-    out["verified"] = out["n_inliers"] >= min_inliers
-    out["scene"] = scene
-    out = out.sort_values(["image_a", "image_b"], kind="stable").reset_index(drop=True)
-    return out[[*schemas.PAIRS.names, "path_a", "path_b"]]
 
 
 def _geometry(pairs: pd.DataFrame, poses: pd.DataFrame, found: pd.DataFrame) -> pd.DataFrame:
