@@ -13,6 +13,7 @@ import os
 import shutil
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -113,6 +114,25 @@ def megascenes_bucket(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from tests import bucket
 
     return _built_once(tmp_path_factory, "megascenes", lambda root: bucket.build(root, SHARED_DATA))
+
+
+@pytest.fixture
+def server(megascenes_bucket: Path) -> Iterator[Any]:
+    """The test bucket served over HTTP on 127.0.0.1 (tests/bucket.py's BucketServer)."""
+    from tests.bucket import BucketServer
+
+    s = BucketServer(megascenes_bucket)
+    s.start()
+    yield s
+    s.stop()
+
+
+@pytest.fixture
+def copy(megascenes_bucket: Path, tmp_path: Path) -> Path:
+    """A copy of the test bucket, free to break."""
+    root = tmp_path / "bucket"
+    shutil.copytree(megascenes_bucket, root)
+    return root
 
 
 def _mine_arch(root: Path) -> None:

@@ -24,21 +24,6 @@ pytestmark = pytest.mark.slow
 MODELS = f"reconstruct/{bucket.folder(bucket.SCENE_ID)}/colmap"
 
 
-@pytest.fixture
-def server(megascenes_bucket: Path) -> BucketServer:
-    s = BucketServer(megascenes_bucket)
-    s.start()
-    yield s
-    s.stop()
-
-
-@pytest.fixture
-def copy(megascenes_bucket: Path, tmp_path: Path) -> Path:
-    root = tmp_path / "bucket"
-    shutil.copytree(megascenes_bucket, root)
-    return root
-
-
 def _run(root: object, out: Path, *extra: object, ref: object = bucket.SCENE_ID):
     cache = out.parent / "cache"
     args = ("megadepth", "--megascenes", ref, "--root", root, "--out", out, "--cache", cache)

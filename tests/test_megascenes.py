@@ -34,22 +34,6 @@ def _import(root: str | Path, out: Path, *extra: object, ref: object = bucket.SC
     )
 
 
-@pytest.fixture
-def server(megascenes_bucket: Path) -> BucketServer:
-    s = BucketServer(megascenes_bucket)
-    s.start()
-    yield s
-    s.stop()
-
-
-@pytest.fixture
-def copy(megascenes_bucket: Path, tmp_path: Path) -> Path:
-    """A copy of the bucket, free to break."""
-    root = tmp_path / "bucket"
-    shutil.copytree(megascenes_bucket, root)
-    return root
-
-
 def _database_pairs(db: Path) -> dict[tuple[str, str], tuple[int, int]]:
     """(file, file) -> (raw matches, inliers) of the database's pairs with matches, straight
     from SQLite; of a file stored twice (two subcategories), the copies' pair with most

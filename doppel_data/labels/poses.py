@@ -33,6 +33,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from doppel_data.progress import progress_bar
+
 EARTH_RADIUS = 6_371_008.8  # metres, the mean radius
 RINGS, SPOKES = 12, 24  # the sample pattern of a cone: rings of equal area, spokes
 SAMPLES = RINGS * SPOKES
@@ -136,13 +138,19 @@ def cone_overlap(
     heading_a, heading_b = np.atleast_1d(heading_a), np.atleast_1d(heading_b)
     fov_a, fov_b = np.atleast_1d(fov_a).astype(float), np.atleast_1d(fov_b).astype(float)
     out = np.empty(len(xy_a))
-    for at in range(0, len(xy_a), CHUNK):
-        s = slice(at, at + CHUNK)
-        ab = _inside_share(xy_a[s], heading_a[s], fov_a[s], xy_b[s], heading_b[s], fov_b[s], depth)
-        ba = _inside_share(xy_b[s], heading_b[s], fov_b[s], xy_a[s], heading_a[s], fov_a[s], depth)
-        area_a, area_b = fov_a[s], fov_b[s]  # a sector's area is proportional to its angle
-        shared = (ab * area_a + ba * area_b) / 2.0
-        out[s] = shared / np.minimum(area_a, area_b)
+    total = len(xy_a) if len(xy_a) > CHUNK else 0  # a bar only where it takes a while
+    with progress_bar("cone overlaps", total=total, unit="pairs") as advance:
+        for at in range(0, len(xy_a), CHUNK):
+            s = slice(at, at + CHUNK)
+            ab = _inside_share(
+                xy_a[s], heading_a[s], fov_a[s], xy_b[s], heading_b[s], fov_b[s], depth
+            )
+            ba = _inside_share(
+                xy_b[s], heading_b[s], fov_b[s], xy_a[s], heading_a[s], fov_a[s], depth
+            )
+            area_a, area_b = fov_a[s], fov_b[s]  # a sector's area is proportional to its angle
+            out[s] = (ab * area_a + ba * area_b) / 2.0 / np.minimum(area_a, area_b)
+            advance(len(ab))
     return np.clip(out, 0.0, 1.0)
 
 

@@ -76,14 +76,12 @@ def run(config: MegaDepthConfig, scene_dir: Path) -> registry.Made:
     cand = cand[~_crossing(cand, side)]
     rng = scene_rng(config.seed, "megadepth/" + scene.name)
     cand = sample(cand, config.max_pairs, rng, by=KEY)
-    images = _images(config, source, scene, files, labels, cand)
-    ok = set(images.loc[images["status"] == "ok", "title"])
-    kept = cand[cand["file_a"].map(_title).isin(ok) & cand["file_b"].map(_title).isin(ok)]
-    by_title = images.set_index("title")["image_id"]
+    images, fetched = _images(config, source, scene, files, labels, cand)
+    kept = cand[cand["file_a"].isin(fetched.keys()) & cand["file_b"].isin(fetched.keys())]
     pos = pd.DataFrame(
         {
-            "image_a": kept["file_a"].map(_title).map(by_title).to_numpy(),
-            "image_b": kept["file_b"].map(_title).map(by_title).to_numpy(),
+            "image_a": kept["file_a"].map(fetched).to_numpy(),
+            "image_b": kept["file_b"].map(fetched).to_numpy(),
             "overlap": kept["overlap"].to_numpy(),
         }
     )
@@ -164,10 +162,6 @@ def _best(pairs_: pd.DataFrame) -> pd.DataFrame:
     return pd.concat([pairs_[~twice], best.drop_duplicates(KEY)], ignore_index=True)
 
 
-def _title(file: str) -> str:
-    return f"File:{file.replace('_', ' ')}"
-
-
 def _images(
     config: MegaDepthConfig,
     source: BucketScene,
@@ -175,8 +169,9 @@ def _images(
     files: dict[str, list[dict[str, Any]]],
     labels: dict[str, Any],
     cand: pd.DataFrame,
-) -> pd.DataFrame:
-    """images.parquet of the photos the pairs use, fetched (and only those)."""
+) -> tuple[pd.DataFrame, dict[str, str]]:
+    """images.parquet of the photos the pairs use, fetched (and only those); and the image
+    id of each file that came."""
     used = sorted(set(cand["file_a"]) | set(cand["file_b"]))
     rows = []
     for file in used:
@@ -196,13 +191,13 @@ def _images(
         )
     table = pa.Table.from_pylist(rows, schema=schemas.IMAGES)
     write_table(table, scene.images)
-    return table.to_pandas()
+    came = {f: r["image_id"] for f, r in zip(used, rows, strict=True) if r["status"] == "ok"}
+    return table.to_pandas(), came
 
 
 def _empty_pairs(scene: Scene) -> None:
+    """No pair: images.parquet (of no photo) is written already; pairs.parquet of none."""
     write_table(schemas.MEGADEPTH_PAIRS.empty_table(), scene.pairs)
-    if not scene.images.is_file():
-        write_table(schemas.IMAGES.empty_table(), scene.images)
 
 
 def _summary(

@@ -56,7 +56,7 @@ def run(config: ImportConfig, scene: Scene) -> Path:
         raise UsageError(f"{config.root}: no jpg, png or webp files found")
     if config.poses not in (None, "exif"):
         apply_pose_file(rows, pose_files.read(Path(config.poses)))
-    _log_poses(rows, config)
+    _settle_poses(rows, config)
     log_labels(label_rows(rows, config), config)
     write_table(pa.Table.from_pylist(rows, schema=schemas.IMAGES), Scene(scene_dir).images)
     labelled = sum(1 for r in rows if r["direction"])
@@ -196,8 +196,9 @@ def _disagree(row: dict[str, Any], pose: pose_files.Pose) -> bool:
     return float(turn(row["camera_heading"], pose.heading)) > DISAGREE_DEGREES
 
 
-def _log_poses(rows: list[dict[str, Any]], config: ImportConfig) -> None:
-    """The default field of view where nothing gave one; how many photos have no pose."""
+def _settle_poses(rows: list[dict[str, Any]], config: ImportConfig) -> None:
+    """The default field of view where nothing gave one; how many photos have no pose, in
+    the log."""
     for row in rows:
         if row["camera_fov"] is None:
             row["camera_fov"] = config.fov
