@@ -61,13 +61,28 @@ def test_numbers_equal_an_independent_recomputation(reported: tuple[Path, Path])
         assert got["baselines"]["matches"]["ap_mean"] == pytest.approx(np.mean(aps), abs=1e-3)
         assert got["baselines"]["matches"]["roc_auc_mean"] == pytest.approx(np.mean(aucs), abs=1e-3)
     assert data["paper_baselines"]["matches"]["ap"] == 83.4
+    card = json.loads((manifest / "card.json").read_text())
+    written = pd.concat([pd.read_parquet(manifest / f"{s}.parquet") for s in ("train", "test")])
     for scene in ("ta", "tb", "te"):  # the filter's word on each scene, by rule
         votes = pd.read_parquet(manifest / "data" / "scenes" / scene / "suspicious.parquet")
+        images = pd.read_parquet(manifest / "data" / "scenes" / scene / "images.parquet")
+        truth = dict(zip(images["image_id"], images["true_direction"], strict=True))
+        mine = written[written["scene"] == scene]
+        same = (mine["image_a"].map(truth) == mine["image_b"].map(truth)).astype(int)
+        estimates = [
+            s["scenes"][scene] for s in card["label_noise"].values() if scene in s["scenes"]
+        ]
         assert data["filter"][scene] == {
             "judged": len(votes),
             "flagged": int(votes["flagged"].sum()),
-            "rule": "margin",
+            "rule": "evidence",
+            "estimated_wrong": pytest.approx(
+                sum(e["estimate"] * e["pairs"] for e in estimates)
+                / sum(e["pairs"] for e in estimates)
+            ),
+            "true_wrong": pytest.approx(float((same != mine["label"]).mean())),
         }
+        assert 0 <= data["filter"][scene]["estimated_wrong"] <= 1
     assert "Images flagged by the mislabel filter, by rule" in index.read_text()
 
 

@@ -16,7 +16,8 @@ def label_pairs(
     images that ``ids`` maps (database name -> image id), ordered by image id, labelled by
     ``directions`` (name -> direction) and verified at ``min_inliers``. Names that map to
     one photo (a file under two subcategories) give one pair, the one with most inliers (then
-    most raw matches)."""
+    most raw matches). The pair evidence columns (``schemas.PAIR_EVIDENCE``) are kept where
+    ``raw`` has them: they are symmetric in the two images."""
     dirs = directions.astype(object).where(directions.notna(), None)
     raw = raw[raw["name_a"].isin(ids.index) & raw["name_b"].isin(ids.index)].copy()
     raw["image_a"], raw["image_b"] = raw["name_a"].map(ids), raw["name_b"].map(ids)
@@ -34,4 +35,5 @@ def label_pairs(
     order = ["image_a", "image_b", "n_inliers", "n_raw_matches"]
     raw = raw.sort_values(order, ascending=[True, True, False, False], kind="stable")
     raw = raw.drop_duplicates(["image_a", "image_b"])
-    return raw[schemas.PAIRS.names].reset_index(drop=True)
+    evidence = [c for c in schemas.PAIR_EVIDENCE.names if c in raw.columns]
+    return raw[[*schemas.PAIRS.names, *evidence]].reset_index(drop=True)

@@ -246,11 +246,19 @@ class Scene:
 
     def read_pair_graph(self) -> Any:
         """What the mislabel filter reads of ``pairs.parquet``, as an arrow table (no pandas
-        strings): the two image ids, the verified matches and the verdict."""
-        from doppel_data.scene.schemas import PAIRS
+        strings): the two image ids, the verified matches and the verdict, and where the
+        inliers fall when mine-pairs wrote it (``PAIR_EVIDENCE``)."""
+        from doppel_data.scene.schemas import PAIR_EVIDENCE, PAIRS
 
         cols = ["image_a", "image_b", "n_inliers", "verified"]
-        return self._read(self.pairs, PAIRS, "run doppel-data mine-pairs", columns=cols, arrow=True)
+        return self._read(
+            self.pairs,
+            PAIRS,
+            "run doppel-data mine-pairs",
+            columns=cols,
+            arrow=True,
+            optional=tuple(PAIR_EVIDENCE.names),
+        )
 
 
 def manifest_path(root: str, scene: str, local_path: Any) -> Any:

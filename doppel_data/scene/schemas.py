@@ -89,6 +89,17 @@ PAIRS = pa.schema(
     ]
 )
 SUSPICIOUS_COLUMN = pa.field("suspicious", pa.bool_())
+# where a verified pair's inliers fall (doppel_data.colmap.evidence), the last columns of the
+# pairs.parquet that mine-pairs writes: NaN where there was no homography; files without them
+# (adopted, older) are read and judged by the counts alone
+PAIR_EVIDENCE = pa.schema(
+    [
+        ("coverage", pa.float64()),  # overlap cells with keypoints that hold an inlier
+        ("conflict", pa.float64()),  # textured overlap keypoints with no inlier near
+        ("overlap", pa.float64()),  # keypoints inside the other image's view
+    ]
+)
+PAIRS_MINED = pa.schema([*PAIRS, *PAIR_EVIDENCE])
 
 # SCENE_DIR/geo_pairs.parquet, written by geo-pairs: the geometry behind each pair's label
 GEO_PAIRS = pa.schema(
@@ -154,7 +165,9 @@ SUSPICIOUS_EVIDENCE = pa.schema(
         ("other_matches", pa.float64()),  # mean verified matches with that side's photos
         ("margin", pa.float64()),  # log((other + 1) / (own + 1))
         ("score", pa.float64()),  # the margin in robust deviations above its side's median
-        ("rule", pa.string()),  # margin | paper
+        ("rule", pa.string()),  # evidence | margin | paper
+        # the evidence rule: the probability that the photo is misfiled (NaN: not judged)
+        ("doubt", pa.float64()),
     ]
 )
 SUSPICIOUS_WRITTEN = pa.schema([*SUSPICIOUS, *SUSPICIOUS_EVIDENCE])

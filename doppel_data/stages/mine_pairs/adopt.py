@@ -69,12 +69,12 @@ def run(config: AdoptConfig, scene: Scene) -> registry.Made:
     images = scene.read_images()
     pairs = scene.read_pairs().drop(columns="suspicious")  # checked against its schema
     _check(scene, images, pairs)
-    suspicious = write_suspicious(config, scene, pairs)
+    judged = write_suspicious(config, scene, pairs)
     summary = {
         "source": config.source,
         "pairs": len(pairs),
         "verified": int(pairs["verified"].sum()),
-        "flagged": int(suspicious["flagged"].sum()),
+        **judged.summary,
     }
     log.info("%s: adopted %s pairs from %s", scene.name, f"{len(pairs):,}", config.source)
     return registry.Made(scene.suspicious, summary)

@@ -14,11 +14,20 @@ class FilterConfig:
     """How the mislabel filter decides that an image is filed under the wrong direction."""
 
     rule: str = option(
-        "margin",
-        choices=("margin", "paper"),
-        help="margin: flag a photo that matches another side more than its own, by more "
-        "than its side's photos do (docs/mine.md); paper: the supplement's KNN vote "
-        "(--knn-k, --min-agreement).",
+        "evidence",
+        choices=("evidence", "margin", "paper"),
+        help="evidence: flag a photo whose pairs, weighed by how many inliers they have and "
+        "where those fall, say it more likely shows another side (--max-doubt; pairs "
+        "without that evidence fall back to margin); margin: flag a photo that matches "
+        "another side more than its own, by more than its side's photos do; paper: the "
+        "supplement's KNN vote (--knn-k, --min-agreement). docs/mine.md has all three "
+        "measured.",
+    )
+    max_doubt: float = option(
+        0.5,
+        min=0,
+        max=1,
+        help="evidence rule: flag a photo whose probability of being misfiled is above this.",
     )
     margin_z: float = option(
         2.5,

@@ -16,5 +16,5 @@ def run(config: FilterConfig, scene: Scene) -> registry.Made:
             f"{scene.pairs} is missing: run `doppel-data mine-pairs {scene.root}` first"
         )
     pairs = scene.read_pair_graph()  # four columns, as arrow: no 10M Python strings
-    suspicious = write_suspicious(config, scene, pairs)
-    return registry.Made(scene.suspicious, {"flagged": int(suspicious["flagged"].sum())})
+    judged = write_suspicious(config, scene, pairs)
+    return registry.Made(scene.suspicious, judged.summary)

@@ -23,6 +23,7 @@ from __future__ import annotations
 import logging
 import os
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from typing import Any, TypeAlias
 
 import numpy as np
@@ -31,11 +32,12 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import scipy.sparse as sp
 
-from doppel_data.labels import decisions
+from doppel_data.labels import decisions, noise
 from doppel_data.progress import progress_bar
 from doppel_data.scene import schemas
 from doppel_data.scene.files import write_table
 from doppel_data.scene.folder import Scene
+from doppel_data.stages.mine_pairs import judge as judge_rule
 from doppel_data.stages.mine_pairs.config import FilterConfig
 
 log = logging.getLogger(__name__)
@@ -127,6 +129,52 @@ def _numbers(pairs: Pairs, name: str, dtype: type) -> np.ndarray:
     return column.to_numpy().astype(dtype) if column.num_chunks else np.zeros(0, dtype)
 
 
+def has_evidence(pairs: Pairs) -> bool:
+    """Whether the pairs carry where their inliers fall (mine-pairs' own; not adopted ones)."""
+    names = pairs.schema.names if isinstance(pairs, pa.Table) else list(pairs.columns)
+    return all(c in names for c in judge_rule.EVIDENCE)
+
+
+def _evidence_doubts(
+    labels: np.ndarray, pairs: Pairs, graph: tuple[np.ndarray, np.ndarray, np.ndarray], cut: float
+) -> tuple[np.ndarray, np.ndarray] | None:
+    a, b, _ = graph
+    found = judge_rule.Pairs(
+        a,
+        b,
+        _numbers(pairs, "n_inliers", float),
+        _numbers(pairs, "verified", bool),
+        *(_numbers(pairs, c, float) for c in judge_rule.EVIDENCE),
+    )
+    return judge_rule.doubts(labels, found, cut)
+
+
+def _by_evidence(
+    config: FilterConfig,
+    labels: np.ndarray,
+    pairs: Pairs,
+    graph: tuple[np.ndarray, np.ndarray, np.ndarray],
+    judged: np.ndarray,
+    sides: dict[str, np.ndarray],
+) -> tuple[str, np.ndarray]:
+    """The rule that judged (evidence, or margin where the pairs carry no evidence) and each
+    photo's doubt; the side each photo more likely shows goes into ``sides``."""
+    found = (
+        _evidence_doubts(labels, pairs, graph, config.max_doubt) if has_evidence(pairs) else None
+    )
+    if found is None:
+        log.warning(
+            "no pair evidence (pairs without keypoints, or none across two sides): the margin "
+            "rule judges this scene"
+        )
+        return "margin", np.full(len(labels), np.nan)
+    names: np.ndarray = np.unique(labels.astype(str))
+    other = names[np.maximum(found[1], 0)].astype(object)
+    other[found[1] < 0] = None
+    sides["other_direction"] = other
+    return "evidence", np.where(judged, found[0], np.nan)
+
+
 def edges(image_ids: list[str], pairs: Pairs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Both images' positions in ``image_ids`` of every pair (-1: not a judged image), and
     its weight: its verified matches, 0 for a pair that did not verify."""
@@ -196,7 +244,8 @@ def judge(
     verdict of ``config.rule`` (``graph``: :func:`edges` of ``pairs``, when the caller has
     them already)."""
     n = len(image_ids)
-    a, b, w = graph if graph is not None else edges(image_ids, pairs)
+    graph = graph if graph is not None else edges(image_ids, pairs)
+    a, b, w = graph
     known = (a >= 0) & (b >= 0)
     a, b, w = a[known], b[known], w[known]
     ok = w > 0
@@ -213,6 +262,14 @@ def judge(
     score = _scores(sides["margin"], labels, judged)
     by_margin = judged & (sides["margin"] > 0) & (score > config.margin_z)
     by_paper = (voters >= config.min_neighbours) & (agreement < config.min_agreement)
+    rule, doubt = config.rule, np.full(n, np.nan)
+    if rule == "evidence":
+        rule, doubt = _by_evidence(config, labels, pairs, graph, judged, sides)
+    verdict = {
+        "paper": by_paper,
+        "margin": by_margin,
+        "evidence": judged & (np.nan_to_num(doubt) > config.max_doubt),
+    }[rule]
     ids = np.asarray(image_ids, dtype=object)
     return pd.DataFrame(
         {
@@ -221,10 +278,11 @@ def judge(
             "neighbour_directions": _lists(labels, idx, keep),
             "neighbours": _lists(ids, idx, keep),
             "agreement": agreement,
-            "flagged": by_paper if config.rule == "paper" else by_margin,
+            "flagged": verdict,
             **sides,
             "score": score,
-            "rule": config.rule,
+            "rule": rule,
+            "doubt": doubt,
         }
     )
 
@@ -238,7 +296,30 @@ def _lists(values: np.ndarray, idx: np.ndarray, keep: np.ndarray) -> np.ndarray:
     return out
 
 
-def write_suspicious(config: FilterConfig, scene: Scene, pairs: Pairs) -> pd.DataFrame:
+@dataclass(frozen=True)
+class Judged:
+    """The filter's verdicts (``suspicious.parquet``) and what its marker says of them."""
+
+    frame: pd.DataFrame
+    summary: dict[str, Any]
+
+
+def label_noise(
+    suspicious: pd.DataFrame, pairs: Pairs, graph: tuple[np.ndarray, np.ndarray, np.ndarray]
+) -> dict[str, Any]:
+    """The estimated share of wrong labels among the verified labelled pairs that no flagged
+    photo touches (what split may write), from the photos' doubts (None: not judged by the
+    evidence rule)."""
+    a, b, _ = graph
+    flagged = np.append(suspicious["flagged"].to_numpy(bool), True)  # -1: not judged
+    doubt = np.append(suspicious["doubt"].to_numpy(float), np.nan)
+    kept = _numbers(pairs, "verified", bool) & ~flagged[a] & ~flagged[b] & (a >= 0) & (b >= 0)
+    judged = bool(np.isfinite(doubt).any())
+    value = noise.estimate(doubt[a[kept]], doubt[b[kept]]) if judged else None
+    return {"estimate": value, "pairs": int(kept.sum()), "rule": str(suspicious["rule"].iat[0])}
+
+
+def write_suspicious(config: FilterConfig, scene: Scene, pairs: Pairs) -> Judged:
     """Judge every labelled image of the scene on its mined pairs; write ``suspicious.parquet``."""
     review = decisions.read(scene)
     images = decisions.apply_images(scene.read_images(), review)
@@ -262,12 +343,14 @@ def write_suspicious(config: FilterConfig, scene: Scene, pairs: Pairs) -> pd.Dat
     flagged = np.append(suspicious["flagged"].to_numpy(bool), False)  # position -1: not judged
     touching = int((flagged[graph[0]] | flagged[graph[1]]).sum())
     bad = int(flagged.sum())
+    noisy = label_noise(suspicious, pairs, graph) if len(suspicious) else {"estimate": None}
     log.info(
-        "flagged %d/%d images (%s rule); %s/%s pairs suspicious",
+        "flagged %d/%d images (%s rule); %s/%s pairs suspicious; wrong labels left, estimated: %s",
         bad,
         len(suspicious),
-        config.rule,
+        suspicious["rule"].iat[0] if len(suspicious) else config.rule,
         f"{touching:,}",
         f"{len(pairs):,}",
+        "-" if noisy["estimate"] is None else f"{noisy['estimate']:.1%}",
     )
-    return suspicious
+    return Judged(suspicious, {"flagged_images": bad, "label_noise": noisy})

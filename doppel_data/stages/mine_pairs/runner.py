@@ -17,7 +17,7 @@ from pathlib import Path
 import pandas as pd
 
 from doppel_data import registry
-from doppel_data.colmap import options
+from doppel_data.colmap import evidence, options
 from doppel_data.colmap.database import Database
 from doppel_data.colmap.features import (
     extract_missing,
@@ -92,12 +92,13 @@ def run(config: MineConfig, scene: Scene) -> registry.Made:
     candidates = candidates_file(config, scene, names)
     n_candidates = match_missing(config, scene.database, candidates)
     review = decisions.read(scene)  # a person's decisions: labels change, nothing is re-matched
-    raw = Database(scene.database).pairs()
+    raw = evidence.with_evidence(Database(scene.database).pairs(), scene.database)
     pairs = build_pairs(scene.name, decisions.apply_images(images, review), raw, config.min_inliers)
     pairs = decisions.apply_pairs(pairs, review)
-    write_frame(pairs, schemas.PAIRS, scene.pairs)
-    suspicious = knn.write_suspicious(config, scene, pairs)
-    counts = summary(scene, pairs, len(names), n_candidates, suspicious)
+    write_frame(pairs, schemas.PAIRS_MINED, scene.pairs)
+    judged = knn.write_suspicious(config, scene, pairs)
+    counts = summary(scene, pairs, len(names), n_candidates, judged.frame)
+    counts["label_noise"] = judged.summary["label_noise"]
     counts["review"] = review.counts()
     return registry.Made(scene.pairs, {**counts, "rejected_images": rejected})
 

@@ -57,18 +57,48 @@ def _votes(scene: Scene) -> tuple[set[str], set[str]]:
     )
 
 
-def filtered(data_root: Path, scenes: list[str]) -> dict[str, dict[str, Any]]:
-    """Per scene the mislabel filter judged: images judged, flagged, and by which rule."""
+def filtered(
+    data_root: Path, scenes: list[str], sets: dict[str, pd.DataFrame], noise: dict[str, Any]
+) -> dict[str, dict[str, Any]]:
+    """Per scene the mislabel filter judged: images judged, flagged, and by which rule; the
+    estimated share of wrong labels in its written pairs (the card's ``label_noise``, over
+    every set), and, for a scene that knows its truth (synth's ``true_direction``), the true
+    share beside it."""
     out = {}
     for name in scenes:
-        verdicts = Scene(data_root / "scenes" / name).verdicts()
+        scene = Scene(data_root / "scenes" / name)
+        verdicts = scene.verdicts()
         if verdicts.judged:
             out[name] = {
                 "judged": verdicts.judged,
                 "flagged": len(verdicts.flagged),
                 "rule": verdicts.rule,
+                "estimated_wrong": _estimate(noise, name),
+                "true_wrong": _true_wrong(scene, sets),
             }
     return out
+
+
+def _estimate(noise: dict[str, Any], scene: str) -> float | None:
+    found = [s["scenes"][scene] for s in noise.values() if scene in s.get("scenes", {})]
+    pairs = sum(f["pairs"] for f in found)
+    if not pairs:
+        return None
+    return sum((f["estimate"] or 0.0) * f["pairs"] for f in found) / pairs
+
+
+def _true_wrong(scene: Scene, sets: dict[str, pd.DataFrame]) -> float | None:
+    """The share of the scene's natural pairs in the sets whose label is not the truth's."""
+    images = scene.read_images()
+    if "true_direction" not in images:
+        return None
+    truth = dict(zip(images["image_id"], images["true_direction"], strict=True))
+    frames = [df[df["scene"].eq(scene.name) & df["flipped"].isna()] for df in sets.values()]
+    pairs = pd.concat(frames) if frames else pd.DataFrame()
+    if not len(pairs):
+        return None
+    same = pairs["image_a"].map(truth) == pairs["image_b"].map(truth)
+    return float((same.astype(int) != pairs["label"].astype(int)).mean())
 
 
 def labels(

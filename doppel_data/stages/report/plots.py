@@ -117,3 +117,28 @@ def camera_map(scene_dir: Path, scene: str, out: Path) -> str | None:
     if len(geo):
         ax.legend(loc="best", fontsize=8)
     return _save(fig, out / f"{scene}_camera_map.png")
+
+
+def label_noise(per_scene: dict[str, dict], out: Path) -> str | None:
+    """Each scene's estimated share of wrong labels against the true one (scenes that know
+    their truth: synth, the benchmark's): how far the card's estimate can be trusted."""
+    points = [
+        (d["true_wrong"], d["estimated_wrong"])
+        for d in per_scene.values()
+        if d.get("true_wrong") is not None and d.get("estimated_wrong") is not None
+    ]
+    if not points:
+        return None
+    truth, estimate = (100 * np.array(v) for v in zip(*points, strict=True))
+    fig, ax = plt.subplots(figsize=(4.5, 4.5))
+    top = max(1.0, float(truth.max()), float(estimate.max())) * 1.05
+    ax.plot([0, top], [0, top], color="grey", lw=0.5)
+    ax.scatter(truth, estimate, s=12)
+    ax.set(
+        xlabel="true wrong labels (% of written pairs)",
+        ylabel="estimated (%)",
+        title="wrong labels per scene: estimate vs truth",
+        xlim=(0, top),
+        ylim=(0, top),
+    )
+    return _save(fig, out / "label_noise.png")

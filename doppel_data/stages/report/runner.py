@@ -8,6 +8,7 @@ sheets of pairs in ``sheets/``.
 from __future__ import annotations
 
 import html
+import json
 import logging
 from importlib import resources
 from pathlib import Path
@@ -112,7 +113,10 @@ def run(config: ReportConfig, out_dir: Path) -> Path:
         report["figures"]["camera maps"] = {s: f"maps/{m}" for s, m in maps.items() if m}
     report["figures"]["flagged"] = f"sheets/{flagged}" if flagged else None
     report["labels"] = labels.labels(data_root, scenes, sets)
-    report["filter"] = labels.filtered(data_root, scenes)
+    card = json.loads((config.manifest_dir / "card.json").read_text())
+    report["filter"] = labels.filtered(data_root, scenes, sets, card.get("label_noise", {}))
+    noise_plot = plots.label_noise(report["filter"], out_dir / "plots")
+    report["figures"]["label noise"] = {"estimate": f"plots/{noise_plot}"} if noise_plot else None
     write_json(out_dir / "report.json", report)
     write_bytes_atomic(out_dir / "report.md", markdown(report).encode())
     index = out_dir / "index.html"
@@ -302,13 +306,27 @@ def _matchers_table(per_matcher: dict[str, Any]) -> Table:
 
 def _filter_table(per_scene: dict[str, dict[str, Any]]) -> Table:
     rows = [
-        [scene, _fmt(d["judged"]), _fmt(d["flagged"]), d["rule"]] for scene, d in per_scene.items()
+        [
+            scene,
+            _fmt(d["judged"]),
+            _fmt(d["flagged"]),
+            d["rule"],
+            _share(d.get("estimated_wrong")),
+            _share(d.get("true_wrong")),
+        ]
+        for scene, d in per_scene.items()
     ]
     return (
-        "Images flagged by the mislabel filter, by rule (split leaves out their pairs)",
-        ["scene", "judged", "flagged", "rule"],
+        "Images flagged by the mislabel filter, by rule (split leaves out their pairs), and "
+        "the wrong labels left in the written pairs: estimated from the filter's doubt about "
+        "each photo, and the truth where a scene knows it (synth)",
+        ["scene", "judged", "flagged", "rule", "wrong labels (estimated)", "wrong labels (true)"],
         rows,
     )
+
+
+def _share(v: float | None) -> str:
+    return "-" if v is None else f"{v:.1%}"
 
 
 def _labels_table(per_scene: dict[str, dict[str, Any]]) -> Table:

@@ -14,6 +14,7 @@ from doppel_data.publish.manifest import TEST, TRAIN, TRAIN_FLIP, TRAIN_MEGADEPT
 from doppel_data.scene.checksums import sha256_file
 from doppel_data.scene.files import write_bytes_atomic, write_json
 from doppel_data.scene.folder import Scene, split_inputs
+from doppel_data.stages.split.noise import label_noise
 
 PAPER = {TEST: 4660, TRAIN: 73_000, TRAIN_FLIP: 92_000, TRAIN_MEGADEPTH: 57_000}
 
@@ -71,6 +72,8 @@ def write_card(
         "licenses": licenses,
         # scenes the mislabel filter took pairs from: flagged images, pairs left out and kept
         "flagged": flagged,
+        # the wrong labels each set is estimated to hold, per set and scene (docs/mine.md)
+        "label_noise": label_noise(tables, config.scenes),
         "publish": publish,
     }
     write_json(out_dir / "card.json", card)
