@@ -342,13 +342,21 @@ def test_flagged_photos_come_with_the_filters_reason(mined_scene: Path) -> None:
     from doppel_data.stages.review import catalog
 
     queue = catalog.items(catalog.load(mined_scene.parent), 2)
-    flagged = {it["image_id"]: it for it in queue if it["kind"] == "image"}
-    assert set(flagged) == planted(mined_scene)
     votes = pd.read_parquet(mined_scene / "suspicious.parquet").set_index("image_id")
+    shown = [it["image_id"] for it in queue if it["kind"] == "image"]
+    images = [it for it in queue if it["kind"] == "image"]
+    flagged = {it["image_id"]: it for it in images if votes.loc[it["image_id"], "flagged"]}
+    assert set(flagged) == planted(mined_scene)
+    # most doubtful first: the flagged, then photos kept with a doubt of 0.1 or more
+    doubts = [(bool(votes.loc[i, "flagged"]), votes.loc[i, "doubt"]) for i in shown]
+    assert doubts == sorted(doubts, reverse=True)
+    assert shown[: len(flagged)] == list(flagged)
+    assert all(d >= catalog.DOUBT_SHOWN for f, d in doubts if not f)
     for image_id, it in flagged.items():
         row = votes.loc[image_id]
         other = row["other_direction"]
-        assert it["reason"].startswith("flagged by the margin rule; neighbours: ")
+        doubt = f"(misfiled with probability {row['doubt']:.2f})"
+        assert it["reason"].startswith(f"flagged by the evidence rule {doubt}; neighbours: ")
         assert f"matches {other} {row['other_matches']:.0f} a pair vs " in it["reason"]
         assert (
             f"{row['direction']} {row['own_matches']:.0f} (score {row['score']:.1f})"

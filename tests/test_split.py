@@ -270,11 +270,11 @@ def test_split_says_what_the_filter_took_from_each_scene(mined_scene: Path, tmp_
     proc = cli(*args, tmp_path / "m")
     assert proc.returncode == 0, proc.stderr
     log = " ".join(proc.stderr.split())
-    assert "arch: 2/12 images flagged by the filter (margin rule): " in log
+    assert "arch: 2/12 images flagged by the filter (evidence rule): " in log
     assert "(see the report's flagged images, or --include-suspicious)" in log
     card = json.loads((tmp_path / "m" / "card.json").read_text())
     taken = card["flagged"]["arch"]
-    assert (taken["images"], taken["judged"], taken["rule"]) == (2, 12, "margin")
+    assert (taken["images"], taken["judged"], taken["rule"]) == (2, 12, "evidence")
     assert taken["pairs_left_out"] > 0
     assert taken["pairs_kept"] == len(pd.read_parquet(tmp_path / "m" / "test.parquet"))
     kept = cli(*args, tmp_path / "all", "--include-suspicious")

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from doppel_data.errors import UsageError
@@ -90,7 +91,7 @@ def items(data: dict[str, SceneData], n_pairs: int) -> list[dict[str, Any]]:
 
 def _image_items(name: str, d: SceneData, decided: pd.DataFrame) -> list[dict[str, Any]]:
     conflicts = d.scene.conflicts()  # category and geometry disagree: a person decides
-    ids = list(d.suspicious.loc[d.suspicious["flagged"], "image_id"])
+    ids = doubtful(d.suspicious)
     ids += [i for i in conflicts if i not in ids]
     ids += [i for i in decided.loc[decided["kind"] == "image", "image_id"] if i not in ids]
     suspicious = d.suspicious.set_index("image_id")
@@ -126,6 +127,21 @@ def _image_items(name: str, d: SceneData, decided: pd.DataFrame) -> list[dict[st
     return out
 
 
+DOUBT_SHOWN = 0.1  # photos the filter kept but doubts this much are queued after the flagged
+
+
+def doubtful(suspicious: pd.DataFrame) -> list[str]:
+    """The photos to look at, most doubtful first: the flagged ones, then those the evidence
+    rule kept with a doubt of at least :data:`DOUBT_SHOWN` (the misfiles it missed are
+    among them)."""
+    doubt = suspicious["doubt"] if "doubt" in suspicious else pd.Series(np.nan, suspicious.index)
+    doubt = doubt.fillna(-1.0)
+    shown = suspicious["flagged"] | (doubt >= DOUBT_SHOWN)
+    order = pd.DataFrame({"flagged": suspicious["flagged"], "doubt": doubt})[shown]
+    order = order.sort_values(["flagged", "doubt"], ascending=False, kind="stable")
+    return list(suspicious.loc[order.index, "image_id"])
+
+
 def reason(row: pd.Series) -> str:
     """The filter's evidence on an image, in words, for the person deciding: "flagged by the
     margin rule; neighbours: 4 of 5 south; matches south 312 a pair vs north 118 (score 4.1)".
@@ -133,7 +149,10 @@ def reason(row: pd.Series) -> str:
     nbrs = [d for d in row.get("neighbour_directions", []) if d is not None]
     parts = []
     if row.get("rule"):
-        parts.append(("flagged" if row["flagged"] else "kept") + f" by the {row['rule']} rule")
+        verdict = ("flagged" if row["flagged"] else "kept") + f" by the {row['rule']} rule"
+        if pd.notna(row.get("doubt")):
+            verdict += f" (misfiled with probability {row['doubt']:.2f})"
+        parts.append(verdict)
     others = Counter(d for d in nbrs if d != row["direction"])
     if nbrs:
         top, n = others.most_common(1)[0] if others else (row["direction"], 0)
