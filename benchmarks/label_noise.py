@@ -71,7 +71,7 @@ def scene_name(row: dict) -> str:
     return f"d{row['difficulty']:g}_m{row['mislabel']}_s{row['seed']}"
 
 
-def mine(root: Path, row: dict) -> Scene:
+def mine(root: Path, row: dict, rule: str) -> Scene:
     """A synth scene rendered once, mined at 640 px (the database makes a rerun cheap)."""
     name = scene_name(row)
     scene = Scene(root / name)
@@ -84,7 +84,7 @@ def mine(root: Path, row: dict) -> Scene:
             difficulty=row["difficulty"],
         )
         registry.call("synth", config, root)
-    registry.call("mine-pairs", MineConfig(max_image_size=640), scene)
+    registry.call("mine-pairs", MineConfig(max_image_size=640, rule=rule), scene)
     return scene
 
 
@@ -187,23 +187,32 @@ def main() -> None:
     parser.add_argument("--scenes", type=int, default=16, help="scenes with misfiles a difficulty")
     parser.add_argument("--clean", type=int, default=2, help="scenes with none a difficulty")
     parser.add_argument("--json", type=Path, help="also write every scene's figures here")
+    parser.add_argument(
+        "--rule",
+        nargs="+",
+        default=["evidence"],
+        help="filter rules to measure in turn on the same scenes (margin: the rule before)",
+    )
     args = parser.parse_args()
     t = time.perf_counter()
     rows = plan(args.seeds, args.scenes, args.clean)
     root = args.cache / f"seeds{args.seeds}" / "scenes"
     root.mkdir(parents=True, exist_ok=True)
-    scenes = {scene_name(r): mine(root, r) for r in rows}
     landmarks = write_landmarks(
         [{"scene": scene_name(r), "category": scene_name(r), "split": r["split"]} for r in rows],
         root.parent / "landmarks.csv",
     )
-    split_both(root, landmarks, root.parent)
-    table = group_rows(rows, scenes, root.parent)
     print(f"seeds from {args.seeds}: {args.scenes} scenes with misfiles and {args.clean} clean")
-    print(f"a difficulty, 24 photos each ({time.perf_counter() - t:.0f} s)")
-    print(markdown(table))
+    print("a difficulty, 24 photos each")
+    tables = {}
+    for rule in args.rule:
+        scenes = {scene_name(r): mine(root, r, rule) for r in rows}
+        split_both(root, landmarks, root.parent)
+        tables[rule] = group_rows(rows, scenes, root.parent)
+        print(f"\nrule {rule} ({time.perf_counter() - t:.0f} s)")
+        print(markdown(tables[rule]))
     if args.json:
-        args.json.write_text(json.dumps(table, indent=1))
+        args.json.write_text(json.dumps(tables, indent=1))
 
 
 if __name__ == "__main__":

@@ -310,7 +310,7 @@ def test_the_real_cup_keeps_its_two_look_alike_sides(shared_data: Path, tmp_path
     )
     suspicious = pd.read_parquet(scene.suspicious)
     assert len(suspicious) == 13 and suspicious["flagged"].sum() <= 2
-    assert (suspicious["rule"] == "margin").all()
+    assert (suspicious["rule"] == "evidence").all()
     paper, _ = _judged(scene, "paper")
     assert len(paper) >= 8  # the paper's rule loses most of the scene
 
@@ -330,3 +330,121 @@ def test_a_scene_the_filter_judged_no_image_of_reads_as_nothing_flagged(tmp_path
     scene.root.mkdir()
     write_table(schemas.SUSPICIOUS_WRITTEN.empty_table(), scene.suspicious)
     assert scene.verdicts() == Verdicts(frozenset(), 0, "") and scene.flagged() == set()
+
+
+@pytest.fixture(scope="module")
+def hard_scene(tmp_path_factory: pytest.TempPathFactory) -> Scene:
+    """A synth scene whose sides look much alike (difficulty 0.75), three photos misfiled,
+    mined at 640 px as the label-noise benchmark mines: the margin rule finds none of them."""
+    root = tmp_path_factory.mktemp("hard")
+    config = synth.SynthConfig(scene="h", seed=1505, views=12, mislabel=3, difficulty=0.75)
+    scene = Scene(run_stage("synth", config, root))
+    run_stage("mine-pairs", mine.MineConfig(max_image_size=640), scene)
+    return scene
+
+
+def _truth(scene: Scene) -> tuple[pd.DataFrame, set[str]]:
+    images = scene.read_images()
+    return images, set(images["image_id"][images["direction"] != images["true_direction"]])
+
+
+def test_where_the_inliers_fall_finds_the_misfiles_that_counts_miss(hard_scene: Scene) -> None:
+    images, wrong = _truth(hard_scene)
+    suspicious = pd.read_parquet(hard_scene.suspicious)
+    flagged = set(suspicious.loc[suspicious["flagged"], "image_id"])
+    assert (suspicious["rule"] == "evidence").all()
+    assert wrong <= flagged and len(flagged - wrong) <= 1
+    pairs = pd.read_parquet(hard_scene.pairs)
+    margin = knn.judge(
+        images["image_id"].tolist(),
+        images["direction"].tolist(),
+        pairs,
+        FilterConfig(rule="margin"),
+    )
+    assert len(set(margin.loc[margin["flagged"], "image_id"]) & wrong) <= 1
+    # the doubt says how sure: every misfile above the cut, the photos filed right far below
+    doubt = suspicious.set_index("image_id")["doubt"]
+    assert (doubt[list(wrong)] > 0.5).all()
+    assert doubt.drop(list(flagged)).median() < 0.05
+
+
+def test_pair_evidence_is_written_and_tells_a_surface_from_its_look_alike(
+    hard_scene: Scene,
+) -> None:
+    """Same-surface pairs match over more of what both photos see, and leave less of it
+    unmatched, than look-alike pairs: the last columns of pairs.parquet, every verified
+    pair with a value."""
+    images, _ = _truth(hard_scene)
+    pairs = pd.read_parquet(hard_scene.pairs)
+    assert pairs.columns[-3:].tolist() == ["coverage", "conflict", "overlap"]
+    verified = pairs[pairs["verified"]]
+    assert verified[["coverage", "conflict", "overlap"]].notna().all().all()
+    assert (
+        verified[["coverage", "conflict", "overlap"]].apply(lambda c: c.between(0, 1)).all().all()
+    )
+    truth = dict(zip(images["image_id"], images["true_direction"], strict=True))
+    same = verified["image_a"].map(truth) == verified["image_b"].map(truth)
+    assert verified.loc[same, "coverage"].median() > verified.loc[~same, "coverage"].median()
+    assert verified.loc[same, "conflict"].median() < verified.loc[~same, "conflict"].median()
+
+
+def test_the_estimate_of_wrong_labels_is_in_the_marker(hard_scene: Scene) -> None:
+    from doppel_data.scene import markers
+
+    noise = markers.read(hard_scene.root, "mine-pairs")["summary"]["label_noise"]
+    assert noise["rule"] == "evidence" and noise["pairs"] > 0
+    assert 0 <= noise["estimate"] < 0.05  # the misfiles are out: little is left
+
+
+def test_pairs_without_evidence_are_judged_by_counts_with_one_warning(
+    mined_scene: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    images = pd.read_parquet(mined_scene / "images.parquet")
+    pairs = pd.read_parquet(mined_scene / "pairs.parquet")[schemas.PAIRS.names]  # as adopted
+    with caplog.at_level("WARNING"):
+        out = knn.judge(
+            images["image_id"].tolist(), images["direction"].tolist(), pairs, FilterConfig()
+        )
+    assert (out["rule"] == "margin").all() and out["doubt"].isna().all()
+    warned = [r for r in caplog.records if r.levelname == "WARNING"]
+    assert len(warned) == 1 and "margin rule judges this scene" in warned[0].getMessage()
+    assert set(out.loc[out["flagged"], "image_id"]) == set(
+        images["image_id"][images["direction"] != images["true_direction"]]
+    )
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    shift=st.tuples(st.floats(-200, 200), st.floats(-150, 150)),
+    scale=st.floats(0.7, 1.4),
+    drop=st.floats(0.0, 0.6),
+    seed=st.integers(0, 2**16),
+)
+def test_pair_evidence_measures_what_the_overlap_leaves_unmatched(
+    shift: tuple[float, float], scale: float, drop: float, seed: int
+) -> None:
+    """Two views of one textured plane, related by a known homography: with every common
+    keypoint matched, full coverage and no conflict; with the matches of a band of the
+    overlap dropped, the conflict rises to about that band's share of the overlap."""
+    from doppel_data.colmap import evidence
+
+    rng = np.random.default_rng(seed)
+    size = (640, 480)
+    h = np.array([[scale, 0, shift[0]], [0, scale, shift[1]], [0, 0, 1.0]])
+    kp_a = rng.uniform([0, 0], size, (3000, 2))
+    inside = evidence._mapped(kp_a, h, *size)
+    if inside.sum() < 200:
+        return  # too little overlap to measure
+    kp_b = evidence._apply(kp_a[inside], h)
+    index_a = np.flatnonzero(inside)
+    full = np.c_[index_a, np.arange(len(index_a))]
+    coverage, conflict, overlap = evidence.pair_evidence(kp_a, kp_b, full, h, size, size)
+    assert coverage == pytest.approx(1.0) and conflict == pytest.approx(0.0, abs=1e-9)
+    assert overlap == pytest.approx(inside.mean())
+    xs = kp_a[index_a, 0]
+    band = xs < np.quantile(xs, drop)  # the left part of the overlap goes unmatched
+    kept = full[~band]
+    if len(kept) < 50 or drop < 0.1:
+        return
+    _, conflict, _ = evidence.pair_evidence(kp_a, kp_b, kept, h, size, size)
+    assert drop - 0.15 <= conflict <= drop + 0.15

@@ -276,7 +276,15 @@ def test_split_says_what_the_filter_took_from_each_scene(mined_scene: Path, tmp_
     taken = card["flagged"]["arch"]
     assert (taken["images"], taken["judged"], taken["rule"]) == (2, 12, "evidence")
     assert taken["pairs_left_out"] > 0
-    assert taken["pairs_kept"] == len(pd.read_parquet(tmp_path / "m" / "test.parquet"))
+    test = pd.read_parquet(tmp_path / "m" / "test.parquet")
+    assert taken["pairs_kept"] == len(test)
+    # the wrong labels the test set is estimated to hold: one photo of a pair misfiled
+    doubt = pd.read_parquet(mined_scene / "suspicious.parquet").set_index("image_id")["doubt"]
+    da, db = test["image_a"].map(doubt).to_numpy(), test["image_b"].map(doubt).to_numpy()
+    noise = card["label_noise"]["test"]
+    assert noise["scenes"]["arch"]["pairs"] == noise["judged_pairs"] == len(test)
+    assert noise["estimate"] == pytest.approx((da * (1 - db) + db * (1 - da)).mean())
+    assert card["label_noise"]["train"] == {"estimate": None, "judged_pairs": 0, "scenes": {}}
     kept = cli(*args, tmp_path / "all", "--include-suspicious")
     assert "images flagged by the filter" not in kept.stderr
     assert json.loads((tmp_path / "all" / "card.json").read_text())["flagged"] == {}

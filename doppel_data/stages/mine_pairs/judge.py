@@ -30,6 +30,7 @@ log = logging.getLogger(__name__)
 
 PRIOR_ODDS = 1 / 11  # one misfile in twelve photos: the prior odds of a photo being misfiled
 ROUNDS = 3  # fits: each without the pairs of the photos the one before flagged
+MIN_SIDE = 3  # a side with fewer photos: the scene is judged by the margin rule
 FIT_PAIRS = 200_000  # a scene's pairs the regression is fitted on at most (a seeded sample)
 
 
@@ -99,8 +100,11 @@ def doubts(
 ) -> tuple[np.ndarray, np.ndarray] | None:
     """Each photo's probability of being misfiled, and the side it more likely shows (code
     into ``np.unique(labels)``); None when the scene's pairs cannot be weighed (one side,
-    or no pair across two)."""
-    names, codes = np.unique(labels.astype(str), return_inverse=True)
+    or no pair across two, or a side of fewer than :data:`MIN_SIDE` photos: the pairs of a
+    side's only photo are all the regression would learn "another side" from)."""
+    names, codes, sizes = np.unique(labels.astype(str), return_inverse=True, return_counts=True)
+    if len(names) < 2 or sizes.min() < MIN_SIDE:
+        return None
     ok = (pairs.a >= 0) & (pairs.b >= 0)
     a, b = pairs.a[ok], pairs.b[ok]
     x = features(Pairs(a, b, *(getattr(pairs, f)[ok] for f in _VALUES)))

@@ -164,8 +164,9 @@ def _by_evidence(
     )
     if found is None:
         log.warning(
-            "no pair evidence (pairs without keypoints, or none across two sides): the margin "
-            "rule judges this scene"
+            "no pair evidence to weigh (pairs without keypoints, or a side of fewer than %d "
+            "photos): the margin rule judges this scene",
+            judge_rule.MIN_SIDE,
         )
         return "margin", np.full(len(labels), np.nan)
     names: np.ndarray = np.unique(labels.astype(str))
