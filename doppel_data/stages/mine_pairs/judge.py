@@ -22,7 +22,7 @@ stays, with its label, since those hard negatives are what the dataset is for.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -45,6 +45,10 @@ class Pairs:
     verified: np.ndarray
     coverage: np.ndarray
     conflict: np.ndarray
+
+    def take(self, rows: np.ndarray) -> Pairs:
+        """The pairs of a boolean mask, every field cut alike."""
+        return Pairs(*(getattr(self, f.name)[rows] for f in fields(self)))
 
 
 def features(p: Pairs) -> np.ndarray:
@@ -105,9 +109,9 @@ def doubts(
     names, codes, sizes = np.unique(labels.astype(str), return_inverse=True, return_counts=True)
     if len(names) < 2 or sizes.min() < MIN_SIDE:
         return None
-    ok = (pairs.a >= 0) & (pairs.b >= 0)
-    a, b = pairs.a[ok], pairs.b[ok]
-    x = features(Pairs(a, b, *(getattr(pairs, f)[ok] for f in _VALUES)))
+    judged = pairs.take((pairs.a >= 0) & (pairs.b >= 0))
+    a, b = judged.a, judged.b
+    x = features(judged)
     same = (codes[a] == codes[b]).astype(int)
     keep = np.ones(len(a), bool)
     found = None
@@ -123,5 +127,4 @@ def doubts(
     return found
 
 
-_VALUES = ("inliers", "verified", "coverage", "conflict")
 EVIDENCE = ("coverage", "conflict")  # the pairs.parquet columns the rule needs
