@@ -1,7 +1,7 @@
 """KNN mislabel filter on a generated graph: seconds and peak memory.
 
 python benchmarks/knn_filter.py [--images 10000] [--pairs 1000000] [--reference]
-python benchmarks/knn_filter.py --command [--images 100000] [--pairs 10000000]
+python benchmarks/knn_filter.py --command [--images 100000] [--pairs 10000000] [--counts]
 
 Pairs join random images (no locality: each image shares a matched neighbour with about
 N * (1 - exp(-d^2 / N)) others, the worst case for the sparse product). With --reference the
@@ -32,10 +32,15 @@ from doppel_data.stages.mine_pairs import knn
 from doppel_data.stages.mine_pairs.config import FilterConfig
 
 
-def scene_folder(root: Path, n: int, n_pairs: int, local: bool = True) -> tuple[Path, set[str]]:
+def scene_folder(
+    root: Path, n: int, n_pairs: int, local: bool = True, evidence: bool = True
+) -> tuple[Path, set[str]]:
     """images.parquet and pairs.parquet of a two-facade scene; the planted image ids.
     ``local``: a photo matches photos taken near it; otherwise any photo of the facade (at
-    100,000 photos the neighbours then share almost no partner and the votes are noise)."""
+    100,000 photos the neighbours then share almost no partner and the votes are noise).
+    ``evidence``: the pairs carry mine-pairs' evidence columns (the evidence rule judges;
+    same-facade pairs cover more and conflict less, with overlapping spreads), else counts
+    only (the margin rule judges, after one warning line)."""
     from doppel_data.scene import schemas
     from doppel_data.scene.files import write_frame
 
@@ -90,7 +95,13 @@ def scene_folder(root: Path, n: int, n_pairs: int, local: bool = True) -> tuple[
             "label": (la == lb).astype("int8"),
         }
     )
-    write_frame(pairs, schemas.PAIRS, scene / "pairs.parquet")
+    schema = schemas.PAIRS
+    if evidence:
+        schema = schemas.PAIRS_MINED
+        pairs["coverage"] = np.clip(np.where(same, 0.6, 0.45) + rng.normal(0, 0.15, a.size), 0, 1)
+        pairs["conflict"] = np.clip(np.where(same, 0.2, 0.35) + rng.normal(0, 0.15, a.size), 0, 1)
+        pairs["overlap"] = np.clip(rng.normal(0.7, 0.1, a.size), 0, 1)
+    write_frame(pairs, schema, scene / "pairs.parquet")
     return scene, {str(ids[i]) for i in planted}
 
 
@@ -101,7 +112,9 @@ def command(args: argparse.Namespace) -> None:
 
     with tempfile.TemporaryDirectory(dir=Path(__file__).parent) as tmp:
         t = time.perf_counter()
-        scene, planted = scene_folder(Path(tmp), args.images, args.pairs, not args.random)
+        scene, planted = scene_folder(
+            Path(tmp), args.images, args.pairs, not args.random, not args.counts
+        )
         print(
             f"made {args.images:,} images, {args.pairs:,} pairs in {time.perf_counter() - t:.0f} s",
             flush=True,
@@ -151,6 +164,11 @@ def main() -> None:
     parser.add_argument("--profile", action="store_true", help="--command: profile one more run")
     parser.add_argument(
         "--random", action="store_true", help="--command: partners anywhere on the facade"
+    )
+    parser.add_argument(
+        "--counts",
+        action="store_true",
+        help="--command: pairs without the evidence columns (the margin rule judges)",
     )
     args = parser.parse_args()
     if args.command:

@@ -107,6 +107,10 @@ def test_keyboard_review_fixes_the_planted_images_and_survives_a_kill(
             page = layout(browser, PAIR_BUTTONS)  # the queue moved on to the pairs
             assert set(PAIR_BUTTONS + NAV_BUTTONS) <= set(page["buttons"])
             assert any("/pair?" in src for src, _ in page["images"])
+            # beside the counts, where the inliers fall (drawn on both photos)
+            caption = browser.run("return document.querySelector('.tile div').textContent;")
+            assert "verified matches; inliers in " in caption, caption
+            assert "% of the shared view; " in caption and "% of what both see unmatched" in caption
             browser.get(address)  # reloaded after image decisions: the pairs come next
             page = layout(browser, PAIR_BUTTONS)
             assert page["counter"].startswith("2 decided / ")
@@ -362,3 +366,23 @@ def test_flagged_photos_come_with_the_filters_reason(mined_scene: Path) -> None:
             f"{row['direction']} {row['own_matches']:.0f} (score {row['score']:.1f})"
             in it["reason"]
         )
+
+
+def test_a_pair_comes_with_where_its_inliers_fall(mined_scene: Path) -> None:
+    """A pair to check shows its counts and its evidence (coverage, conflict) as mine-pairs
+    wrote them; a pair without evidence (adopted) shows none rather than a made-up figure."""
+    from doppel_data.stages.review import catalog
+
+    data = catalog.load(mined_scene.parent)
+    pairs = pd.read_parquet(mined_scene / "pairs.parquet").set_index(["image_a", "image_b"])
+    shown = [it for it in catalog.items(data, 3) if it["kind"] == "pair"]
+    assert len(shown) == 6
+    for it in shown:
+        row = pairs.loc[(it["image_a"], it["image_b"])]
+        assert it["n_inliers"] == row["n_inliers"]
+        assert it["coverage"] == pytest.approx(row["coverage"])
+        assert it["conflict"] == pytest.approx(row["conflict"])
+    d = data["arch"]
+    d.pairs = d.pairs.assign(coverage=float("nan"), conflict=float("nan"))
+    shown = [it for it in catalog.items(data, 3) if it["kind"] == "pair"]
+    assert all(it["coverage"] is None and it["conflict"] is None for it in shown)

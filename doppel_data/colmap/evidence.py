@@ -13,9 +13,9 @@ Per pair and image, on a :data:`GRID` x :data:`GRID` grid of the image:
 - ``coverage``: of the cells holding a keypoint inside the overlap, the share holding an
   inlier (the smaller of the two images);
 - ``conflict``: of the keypoints inside the overlap where the other image has texture too (one
-  of its keypoints, mapped in, within :data:`NEAR` of the diagonal), the share with no
-  inlier within that distance: what both photos see and do not match (the larger of the two
-  images);
+  of its keypoints, mapped in, near: in the same or a neighbouring cell of a grid whose cells
+  are :data:`NEAR` of the diagonal across), the share with no inlier near: what both photos
+  see and do not match (the larger of the two images);
 - ``overlap``: the share of the image's keypoints inside the overlap (the smaller).
 
 Pairs without a usable homography get NaN: their judge falls back to the counts.
@@ -30,13 +30,13 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from scipy.spatial import cKDTree
 
 from doppel_data.colmap.database import MAX_IMAGES
 from doppel_data.progress import progress_bar
 
 GRID = 12  # cells a side of the coverage grid
-NEAR = 0.04  # a keypoint this share of the diagonal from every inlier is unmatched
+NEAR = 0.025  # the cell of the "near" grid, a share of the diagonal (near: within one cell,
+# an area about that of a disc of 4% of the diagonal)
 MIN_INLIERS = 8  # fewer inliers: no evidence (the pair does not verify anyway)
 CACHE = 4096  # images whose keypoints stay in memory (pairs come sorted by first image)
 COLUMNS = ("coverage", "conflict", "overlap")
@@ -60,6 +60,30 @@ def _cells(points: np.ndarray, width: int, height: int) -> np.ndarray:
     return cells
 
 
+def _near(points: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """The cells of a grid with cells :data:`NEAR` of the diagonal across that are within one
+    cell of one of ``points`` (a boolean grid, rows by columns): "near a point" without a
+    search tree, in a few array operations."""
+    step = NEAR * float(np.hypot(*size))
+    shape = (int(size[1] // step) + 3, int(size[0] // step) + 3)  # one cell of margin a side
+    grid = np.zeros(shape, bool)
+    grid[_fine(points, step, shape)] = True
+    near = grid.copy()
+    near[1:] |= grid[:-1]
+    near[:-1] |= grid[1:]
+    spread = near.copy()
+    spread[:, 1:] |= near[:, :-1]
+    spread[:, :-1] |= near[:, 1:]
+    return spread
+
+
+def _fine(points: np.ndarray, step: float, shape: tuple[int, int]) -> tuple[np.ndarray, ...]:
+    """Row and column of each point in a :func:`_near` grid (clipped to its margin)."""
+    col = np.clip((points[:, 0] // step).astype(np.int64) + 1, 0, shape[1] - 1)
+    row = np.clip((points[:, 1] // step).astype(np.int64) + 1, 0, shape[0] - 1)
+    return row, col
+
+
 def one_side(
     kp: np.ndarray,
     inliers: np.ndarray,
@@ -80,11 +104,13 @@ def one_side(
     coverage = float(np.isin(cells, matched, assume_unique=True).mean())
     from_other = np.linalg.inv(to_other)
     seen = _apply(other_kp[_mapped(other_kp, from_other, *size)], from_other)
-    near = NEAR * float(np.hypot(*size))
     if not len(seen):
         return coverage, np.nan, float(inside.mean())
-    textured = cKDTree(seen).query(shown, k=1)[0] <= near  # the other image has texture here
-    unmatched = cKDTree(kp[inliers]).query(shown[textured], k=1)[0] > near
+    texture = _near(seen, size)  # the other image has texture here
+    step = NEAR * float(np.hypot(*size))
+    at = _fine(shown, step, texture.shape)
+    textured = texture[at]
+    unmatched = ~_near(kp[inliers], size)[at][textured]
     conflict = float(unmatched.mean()) if textured.any() else np.nan
     return coverage, conflict, float(inside.mean())
 
@@ -191,10 +217,12 @@ def read(path: Path, min_inliers: int = MIN_INLIERS) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=list(_DTYPES)).astype(_DTYPES)
 
 
-def with_evidence(pairs: pd.DataFrame, path: Path) -> pd.DataFrame:
+def with_evidence(pairs: pd.DataFrame, path: Path, min_inliers: int = MIN_INLIERS) -> pd.DataFrame:
     """:meth:`doppel_data.colmap.database.Database.pairs` (names sorted in each row) with the
-    evidence columns of the same database joined on: NaN for a pair it has none of."""
-    found = read(path)
+    evidence columns of the same database joined on: NaN for a pair it has none of (fewer
+    than ``min_inliers`` inliers: the judge reads no evidence of a pair that did not verify,
+    so none is computed)."""
+    found = read(path, max(min_inliers, MIN_INLIERS))
     swap = (found["name_a"] > found["name_b"]).to_numpy()
     a, b = found["name_a"].to_numpy(), found["name_b"].to_numpy()
     found["name_a"], found["name_b"] = np.where(swap, b, a), np.where(swap, a, b)

@@ -55,13 +55,21 @@ def features(p: Pairs) -> np.ndarray:
     """One row per pair: log inliers, coverage, conflict, verified, and the first times the
     other two (a pair with many inliers all over its overlap is surer than one with few),
     each scaled to unit spread. Pairs that did not verify have no inliers and no coverage,
-    and full conflict."""
-    v = p.verified.astype(float)
-    inliers = np.log1p(p.inliers) * v
-    coverage = np.nan_to_num(p.coverage, nan=0.0) * v
-    conflict = np.where(p.verified, np.nan_to_num(p.conflict, nan=1.0), 1.0)
-    x = np.c_[inliers, coverage, conflict, v, coverage * inliers, conflict * inliers]
-    return (x - x.mean(axis=0)) / (x.std(axis=0) + 1e-9)
+    and full conflict. Single precision, filled column by column: at 10M pairs the matrix is
+    240 MB and nothing beside it."""
+    v = p.verified
+    x = np.empty((len(v), 6), np.float32)
+    x[:, 0] = np.log1p(p.inliers) * v
+    x[:, 1] = np.where(v, np.nan_to_num(p.coverage, nan=0.0), 0.0)
+    x[:, 2] = np.where(v, np.nan_to_num(p.conflict, nan=1.0), 1.0)
+    x[:, 3] = v
+    x[:, 4] = x[:, 1] * x[:, 0]
+    x[:, 5] = x[:, 2] * x[:, 0]
+    for j in range(x.shape[1]):
+        column = x[:, j]
+        column -= column.mean(dtype=np.float64)
+        column /= column.std(dtype=np.float64) + 1e-9
+    return x
 
 
 def _log_odds(x: np.ndarray, same: np.ndarray, keep: np.ndarray) -> np.ndarray | None:

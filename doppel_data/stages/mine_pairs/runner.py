@@ -92,7 +92,9 @@ def run(config: MineConfig, scene: Scene) -> registry.Made:
     candidates = candidates_file(config, scene, names)
     n_candidates = match_missing(config, scene.database, candidates)
     review = decisions.read(scene)  # a person's decisions: labels change, nothing is re-matched
-    raw = evidence.with_evidence(Database(scene.database).pairs(), scene.database)
+    raw = evidence.with_evidence(
+        Database(scene.database).pairs(), scene.database, config.min_inliers
+    )
     pairs = build_pairs(scene.name, decisions.apply_images(images, review), raw, config.min_inliers)
     pairs = decisions.apply_pairs(pairs, review)
     write_frame(pairs, schemas.PAIRS_MINED, scene.pairs)

@@ -24,7 +24,7 @@ class SceneData:
 
     scene: Scene
     images: pd.DataFrame  # indexed by image_id: local_path, direction
-    pairs: pd.DataFrame  # image_a, image_b, label, n_inliers (verified only)
+    pairs: pd.DataFrame  # image_a, image_b, label, n_inliers, coverage, conflict (verified)
     suspicious: pd.DataFrame  # suspicious.parquet, the filter's verdicts
     directions: list[str]
     counts: dict[tuple[str, str], int]  # verified matches of each pair (a < b)
@@ -60,7 +60,11 @@ def load(scenes_dir: Path) -> dict[str, SceneData]:
 def _scene(scene: Scene) -> SceneData:
     images = scene.read_images().drop_duplicates("image_id").set_index("image_id")
     pairs = scene.read_pairs()
-    pairs = pairs[pairs["verified"]][["image_a", "image_b", "label", "n_inliers"]]
+    pairs = pairs[pairs["verified"]]
+    for column in ("coverage", "conflict"):  # mine-pairs' evidence; NaN for adopted pairs
+        if column not in pairs.columns:
+            pairs = pairs.assign(**{column: np.nan})
+    pairs = pairs[["image_a", "image_b", "label", "n_inliers", "coverage", "conflict"]]
     suspicious = read_checked(
         scene.suspicious, SUSPICIOUS, hint=f"run doppel-data filter {scene.root}"
     )
@@ -170,16 +174,17 @@ def _pair_items(name: str, d: SceneData, decided: pd.DataFrame, n: int) -> list[
     p = d.pairs
     hard = p[p["label"] == 0].nlargest(n, "n_inliers")
     weak = p[p["label"] == 1].nsmallest(n, "n_inliers")
-    rows: list[tuple[str, str, int | None, int | None, str]]
+    rows: list[tuple[str, str, int | None, str]]
     rows = [
-        (r.image_a, r.image_b, int(r.label), int(r.n_inliers), why)
+        (r.image_a, r.image_b, int(r.label), why)
         for frame, why in ((hard, "hard negative"), (weak, "weak positive"))
         for r in frame.itertuples(index=False)
     ]
     seen = {(a, b) for a, b, *_ in rows}
     for r in decided[decided["kind"] == "pair"].itertuples(index=False):
         if (r.image_a, r.image_b) not in seen:
-            rows.append((r.image_a, r.image_b, None, d.inliers(r.image_a, r.image_b), "decided"))
+            rows.append((r.image_a, r.image_b, None, "decided"))
+    evidence = p.set_index(["image_a", "image_b"])[["coverage", "conflict"]]
     return [
         {
             "key": f"pair|{name}|{a}|{b}",
@@ -188,11 +193,21 @@ def _pair_items(name: str, d: SceneData, decided: pd.DataFrame, n: int) -> list[
             "image_a": a,
             "image_b": b,
             "label": label,
-            "n_inliers": inl,
+            "n_inliers": d.inliers(a, b),
+            **_evidence(evidence, a, b),
             "why": why,
         }
-        for a, b, label, inl, why in rows
+        for a, b, label, why in rows
     ]
+
+
+def _evidence(evidence: pd.DataFrame, a: str, b: str) -> dict[str, float | None]:
+    """Where a pair's inliers fall (coverage, conflict), None where it has no evidence."""
+    key = (min(a, b), max(a, b))
+    if key not in evidence.index:
+        return {"coverage": None, "conflict": None}
+    row = evidence.loc[key]
+    return {c: None if pd.isna(row[c]) else float(row[c]) for c in ("coverage", "conflict")}
 
 
 def _dir(value: Any) -> str | None:

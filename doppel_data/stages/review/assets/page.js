@@ -53,12 +53,22 @@ function render() {
     t.appendChild(el("img", {src: "/pair?scene=" + q(it.scene) + "&a=" + q(it.image_a) +
       "&b=" + q(it.image_b) + "&h=260", height: 260, alt: "pair"}));
     t.appendChild(el("div", {}, (it.label === 1 ? "positive" : it.label === 0 ? "negative" :
-      "pair") + ", " + it.n_inliers + " verified matches"));
+      "pair") + ", " + it.n_inliers + " verified matches" + where(it)));
     box.appendChild(t);
     bar.appendChild(button("btn-correct", "label correct", "c", () => decide("correct")));
     bar.appendChild(button("btn-wrong", "label wrong", "w", () => decide("wrong")));
     bar.appendChild(button("btn-drop", "drop the pair", "x", () => decide("drop")));
   }
+}
+function where(it) {
+  // where the inliers fall (drawn on the photos): mine-pairs' pair evidence, when it has it
+  const pct = (v) => Math.round(100 * v) + "%";
+  let text = "";
+  if (it.coverage !== null && it.coverage !== undefined)
+    text += "; inliers in " + pct(it.coverage) + " of the shared view";
+  if (it.conflict !== null && it.conflict !== undefined)
+    text += "; " + pct(it.conflict) + " of what both see unmatched";
+  return text;
 }
 function body(it, extra) {
   const b = {scene: it.scene, kind: it.kind, image_id: it.image_id, image_a: it.image_a,
