@@ -3,10 +3,13 @@ an untouched folder look like."""
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import subprocess
 import sys
+import threading
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -142,3 +145,30 @@ def rewrite_parquet(path: Path, edit) -> None:
 def split_config(root: Path, **kw: object) -> split.SplitConfig:
     """split's options on a folder holding ``scenes/`` and ``landmarks.csv``."""
     return split.SplitConfig(scenes=root / "scenes", landmarks=root / "landmarks.csv", **kw)
+
+
+@contextlib.contextmanager
+def answering(status: int) -> Iterator[str]:
+    """A real HTTP server on 127.0.0.1 that answers every request with ``status`` (a host
+    that is there but fails); yields its base URL."""
+    from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+
+    class Handler(BaseHTTPRequestHandler):
+        def log_message(self, format: str, *args: object) -> None:
+            pass
+
+        def _answer(self) -> None:
+            self.send_response(status)
+            self.send_header("Content-Length", "0")
+            self.end_headers()
+
+        do_GET = do_HEAD = do_POST = _answer
+
+    server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    try:
+        yield f"http://127.0.0.1:{server.server_address[1]}"
+    finally:
+        server.shutdown()
+        server.server_close()

@@ -16,6 +16,7 @@ from doppel_data.errors import DoppelError
 from doppel_data.stages.build import runner as build
 from tests.helpers import (
     ENV,
+    answering,
     cli,
     command,
     landmarks,
@@ -41,27 +42,29 @@ def marker_times(out: Path) -> dict[str, float]:
 
 
 def test_a_build_that_fails_everywhere_says_why(tmp_path: Path) -> None:
-    """No server reachable: the last lines count the failures by stage and by reason, and
-    the exit code is the failure's (3), not split's complaint about no scenes."""
+    """The wiki is there but fails every request (HTTP 500, after its retries): the last
+    lines count the failures by stage and by reason, and the exit code is the failure's
+    (3), not split's complaint about no scenes. (A wiki that is not there at all ends the
+    build before any scene: tests/test_http.py.)"""
     rows = [(f"s{i}", f"Category:Place {i}", "train") for i in range(12)]
     lm = landmarks(tmp_path / "lm.csv", rows)
-    (tmp_path / "b.toml").write_text(
-        '[crawl]\napi_url = "http://no-such-host.invalid/w/api.php"'
-        '\ncontact = "tests@example.org"\n'
-    )
-    proc = cli(
-        "build",
-        str(lm),
-        "--config",
-        str(tmp_path / "b.toml"),
-        "--out",
-        str(tmp_path / "out"),
-        timeout=300,
-    )
+    with answering(500) as wiki:
+        (tmp_path / "b.toml").write_text(
+            f'[crawl]\napi_url = "{wiki}/w/api.php"\ncontact = "tests@example.org"\nretries = 1\n'
+        )
+        proc = cli(
+            "build",
+            str(lm),
+            "--config",
+            str(tmp_path / "b.toml"),
+            "--out",
+            str(tmp_path / "out"),
+            timeout=300,
+        )
     assert proc.returncode == 3, proc.stderr[-3000:]
     tail = proc.stderr[proc.stderr.index("12/12 scenes failed") :]
     assert "12/12 scenes failed (12 at source):" in tail
-    assert "12x no-such-host.invalid: the host name does not resolve" in tail
+    assert "12x " in tail and "still failing after 1 retries (HTTP 500)" in tail
     assert "... and 2 more scenes" in tail and "pairs.parquet" not in tail
     assert "Traceback" not in proc.stderr
 

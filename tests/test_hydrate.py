@@ -262,6 +262,15 @@ def test_an_untrusted_release_is_refused_before_anything_is_written(
 def test_an_unreachable_wiki_is_exit_3(
     hall: LocalWiki, release: Path, tmp_path: Path, api: str, words: list[str]
 ) -> None:
-    """As for the crawl and the bucket: the network's failure, with the host named."""
-    proc = cli("hydrate", release, "--api-url", api, "--retries", "1", "--out", tmp_path / "h")
+    """As for the crawl and the bucket: the network's failure, with the host named, in one
+    line within seconds at a user's waits (no backoff for a wiki that never answered), and
+    no output folder made."""
+    t = time.monotonic()
+    proc = cli(
+        "hydrate", release, "--api-url", api, "--out", tmp_path / "h",
+        env={"DOPPEL_DATA_SLEEP_SCALE": "1"}, timeout=120,
+    )  # fmt: skip
+    assert time.monotonic() - t < 10
     refused(proc, 3, *words)
+    assert len([ln for ln in proc.stderr.splitlines() if ln.strip()]) == 1, proc.stderr
+    assert not (tmp_path / "h").exists()

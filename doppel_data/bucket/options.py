@@ -38,3 +38,8 @@ class BucketConfig(Manners):
     cache: Path = option(default_cache(), help=CACHE_HELP, key=False)
     downloads: int = option_like(Manners, "downloads", default=8, max=64, help=DOWNLOADS_HELP)
     timeout: float = option_like(Manners, "timeout", default=60.0)
+
+    def hosts(self) -> tuple[str, ...]:
+        """What the run asks (checked to answer before any work: doppel_data.web.reach); a
+        mirror folder asks nothing."""
+        return (self.root,)

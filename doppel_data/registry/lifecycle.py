@@ -159,6 +159,7 @@ def call(
     holds passes ``nested`` (the lock is its own). Returns what the command prints."""
     stage = get(name)
     check(config)
+    reachable(config)
     folder = written_folder(stage, config, target)
     args = _runner_target(stage, config, target)
     runner = stage.load()
@@ -172,6 +173,19 @@ def call(
             return _staged(stage, config, folder, lambda tmp: runner(config, *args, staging=tmp))
         run = lambda: runner(config, *args, **extra)  # noqa: E731
         return _marked(stage, config, folder, run, parts=_parts(stage, config, folder))
+
+
+def reachable(config: Any) -> None:
+    """Each host the run will ask (its config's ``hosts()``) answers, or the run ends here in
+    one line, exit 3, before any folder is made (:mod:`doppel_data.web.reach`)."""
+    hosts = getattr(config, "hosts", None)
+    if hosts is None:
+        return
+    from doppel_data.web import reach
+    from doppel_data.web.http import user_agent
+
+    agent = user_agent(getattr(config, "contact", None))
+    reach.require(hosts(), user_agent=agent, timeout=float(getattr(config, "timeout", 30.0)))
 
 
 def _marked(

@@ -30,6 +30,7 @@ from requests.__version__ import __version__ as requests_version
 from doppel_data.errors import RemoteError, UsageError
 from doppel_data.progress import progress_bar
 from doppel_data.version import __version__
+from doppel_data.web import reach
 from doppel_data.web.gates import Gate, LocalGate
 
 log = logging.getLogger(__name__)
@@ -180,7 +181,8 @@ class PoliteClient:
     def _retrying(self, url: str, once: Callable[[], T | Again]) -> T:
         """``once`` until it gives a result: every failure waited out as the policy says (a
         backoff, or a pause of every request to the host for Retry-After), at most
-        ``max_retries`` times. A host that refused every connection is the network's failure
+        ``max_retries`` times. A host that refuses the connection and never answered in
+        this process is not retried; one that refused every retry is the network's failure
         (exit 3, as a name that does not resolve), named as such."""
         last = Again("no attempt")
         for attempt in range(self.politeness.max_retries + 1):
@@ -189,6 +191,9 @@ class PoliteClient:
                 got = once()
             except TransientError as e:
                 got = Again(str(e), refused="refused" in str(e).lower())
+                if got.refused and not reach.answered(url):
+                    last = got
+                    break  # retries are for a host that answered once, then failed
             if not isinstance(got, Again):
                 return got
             last = got
@@ -205,9 +210,10 @@ class PoliteClient:
             raise RemoteError(f"{url} stayed lagged (maxlag) after every retry; try later")
         if last.refused:
             where = f"{urlsplit(url).scheme}://{urlsplit(url).netloc}/"
+            after = f" after {attempt} retries" if attempt else ""
             raise RemoteError(
-                f"nothing answers at {where} (connection refused after "
-                f"{self.politeness.max_retries} retries); check the address, or try again later"
+                f"nothing answers at {where} (connection refused{after}); check the address "
+                "or the network"
             )
         raise RemoteError(
             f"{url} still failing after {self.politeness.max_retries} retries ({last.why}); "
@@ -234,6 +240,7 @@ class PoliteClient:
                     timeout=self.politeness.timeout_s,
                     allow_redirects=False,
                 )
+                reach.mark_answered(url)
                 _ = resp.content  # read the body inside the retry loop: truncation raises here
             except (requests.ConnectionError, requests.Timeout) as e:
                 if unresolvable(e):  # a name that does not resolve won't after a backoff
@@ -288,6 +295,7 @@ class PoliteClient:
                 timeout=self.politeness.timeout_s,
                 allow_redirects=False,
             ) as resp:
+                reach.mark_answered(url)
                 if resp.status_code == 304:
                     return Saved(dest, 0, dict(validators or {}), fetched=False)
                 if resp.status_code == 416 and have:  # the partial file is stale: start again

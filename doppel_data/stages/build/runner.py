@@ -115,6 +115,8 @@ def run(config: BuildConfig, out_dir: Path) -> registry.Made:
         config.landmarks, config.flip_landmarks, packaged_flip=config.landmarks is None
     )
     scenes_dir = out_dir / "scenes"
+    for asks in tasks.asking(rows, settings, scenes_dir):  # every host answers, or exit 3 now
+        registry.reachable(asks)
     scenes_dir.mkdir(parents=True, exist_ok=True)
     summary: dict[str, list[dict]] = {}
     counts: Counter = Counter()

@@ -131,6 +131,21 @@ def unit_stage(row: dict, unit: str, settings: dict[str, dict]) -> tuple[str, An
     return unit, build_config(unit, opts)
 
 
+def asking(rows: list[dict], settings: dict[str, dict], scenes_dir: Path) -> list[Any]:
+    """The configs of the units still to run that ask a host (their ``hosts()``): what the
+    build checks to answer before any work (a finished scene asks nothing again)."""
+    found = []
+    for row in rows:
+        for unit in scene_stages(row):
+            name, config = unit_stage(row, unit, settings)
+            if not getattr(config, "hosts", lambda: ())():
+                continue
+            base = megadepth_dir(scenes_dir) if unit == "megadepth" else scenes_dir
+            if not registry.up_to_date(name, config, Scene(base / row["scene"])):
+                found.append(config)
+    return found
+
+
 def megadepth_dir(scenes_dir: Path) -> Path:
     """``OUT/megadepth``, beside ``OUT/scenes``: every MegaDepth-style scene of a build."""
     return scenes_dir.parent / "megadepth"

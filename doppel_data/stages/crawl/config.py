@@ -61,5 +61,9 @@ class CrawlConfig(GeoConfig, Manners):
     def check(self) -> None:  # GeoConfig's own check runs too (config.check, along the MRO)
         http_url(self.api_url)
 
+    def hosts(self) -> tuple[str, ...]:
+        """What the run asks (checked to answer before any work: doppel_data.web.reach)."""
+        return (self.api_url,)
+
     def scene_name(self) -> str:
         return self.scene or slug(self.category)

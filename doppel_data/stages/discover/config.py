@@ -37,6 +37,10 @@ class DiscoverConfig(BucketConfig):
     def check(self) -> None:
         http_url(self.api_url)
 
+    def hosts(self) -> tuple[str, ...]:
+        """The bucket's index with --megascenes, else the wiki."""
+        return (self.root,) if self.megascenes else (self.api_url,)
+
 
 @dataclass(kw_only=True)
 class CheckConfig:
@@ -53,3 +57,6 @@ class CheckConfig:
 
     def check(self) -> None:
         http_url(self.api_url)
+
+    def hosts(self) -> tuple[str, ...]:
+        return (self.api_url,)

@@ -143,14 +143,20 @@ def others(
     return results
 
 
+def base_of(config: HydrateConfig, row: dict[str, Any]) -> str:
+    """The root a MegaScenes photo comes from: the one its address names, or for a bare key
+    ``--megascenes``."""
+    address = unquote(str(row["url"]))
+    key = layout.bucket_key(address)
+    return address[: len(address) - len(key)] if address != key else config.megascenes
+
+
 def megascenes(
     config: HydrateConfig, row: dict[str, Any], out: Path, threshold: int, roots: dict[str, Root]
 ) -> dict[str, Any]:
     """A MegaScenes photo through the bucket's roots (retried and resumed as an import
     fetches it): from the root its address names, or for a bare key from ``--megascenes``."""
-    address = unquote(str(row["url"]))
-    key = layout.bucket_key(address)
-    base = address[: len(address) - len(key)] if address != key else config.megascenes
+    key, base = layout.bucket_key(unquote(str(row["url"]))), base_of(config, row)
     state = out / ".state" / "hydrate"
     tmp = state / "pictures" / f"{hashlib.sha1(key.encode()).hexdigest()[:20]}{Path(key).suffix}"
     try:

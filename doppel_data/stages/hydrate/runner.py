@@ -33,11 +33,13 @@ from doppel_data.scene.folder import parse_manifest_path
 from doppel_data.stages.hydrate import fetchers
 from doppel_data.stages.hydrate.config import HydrateConfig
 from doppel_data.version import __version__
+from doppel_data.web import reach
 from doppel_data.web.api import MediaWikiAPI, connect
 from doppel_data.web.http import (
     is_wikimedia,
     politeness_of,
     require_contact,
+    user_agent,
 )
 
 log = logging.getLogger(__name__)
@@ -72,12 +74,16 @@ def _release(folder: Path) -> tuple[pd.DataFrame, dict[str, pd.DataFrame], dict[
 
 
 def _check(config: HydrateConfig, photos: pd.DataFrame) -> None:
-    """The crawl's manners, where the release has Commons photos to ask the wiki for."""
-    if not (photos["source"] == "commons").any():
-        return
-    if is_wikimedia(config.api_url) and config.downloads > 2:
-        raise UsageError("--downloads must be 1 or 2 on Wikimedia hosts (their policy)")
-    require_contact(config.api_url, config.contact)
+    """The crawl's manners, where the release has Commons photos to ask the wiki for; then
+    every host the photos need answers, or the run ends in one line (exit 3)."""
+    bucket = photos[photos["source"] == "megascenes"]
+    hosts = [fetchers.base_of(config, row) for row in bucket.to_dict("records")]
+    if (photos["source"] == "commons").any():
+        if is_wikimedia(config.api_url) and config.downloads > 2:
+            raise UsageError("--downloads must be 1 or 2 on Wikimedia hosts (their policy)")
+        require_contact(config.api_url, config.contact)
+        hosts.append(config.api_url)
+    reach.require(hosts, user_agent=user_agent(config.contact), timeout=config.timeout)
 
 
 def _check_paths(photos: pd.DataFrame, sets: dict[str, pd.DataFrame], out: Path) -> None:

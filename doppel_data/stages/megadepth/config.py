@@ -58,6 +58,10 @@ class MegaDepthConfig(ColmapConfig, BucketConfig):
         if self.scene is not None and self.megascenes is None:
             raise UsageError("--scene names a --megascenes scene's folder; give --megascenes")
 
+    def hosts(self) -> tuple[str, ...]:
+        """The bucket with --megascenes; a MegaDepth folder asks nothing."""
+        return (self.root,) if self.megascenes is not None else ()
+
     def scene_name(self) -> str:
         """The folder of the --megascenes scene under OUT."""
         if self.megascenes is None:
