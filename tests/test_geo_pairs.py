@@ -252,6 +252,21 @@ def test_split_export_and_report_take_a_geo_paired_scene(
     assert (root / "report" / "index.html").is_file()
     assert list((root / "report").rglob("*street*map*.png"))
     assert "street_camera_map.png" in (root / "report" / "index.html").read_text()
+    # its pair labels came from the poses, and the report says so: a source of their own
+    report = json.loads((root / "report" / "report.json").read_text())
+    geo = pd.read_parquet(root / "scenes" / "street" / "geo_pairs.parquet")
+    assert report["labels"]["street"]["pose"] == {
+        "pairs": len(geo),
+        "positives": int((geo["label"] == 1).sum()),
+        "negatives": int((geo["label"] == 0).sum()),
+    }
+    assert all(d["pose"] is None for s, d in report["labels"].items() if s != "street")
+    page = (root / "report" / "index.html").read_text()
+    assert "pairs by pose (+ / -)" in page and "Pairs by pose: pairs that geo-pairs" in page
+    # readable: at least 800 px wide and a third as tall, whatever the street's extent
+    (found,) = (root / "report").rglob("street_camera_map.png")
+    with Image.open(found) as im:
+        assert im.width >= 800 and im.height >= im.width / 3, im.size
     # review reads it as a judged scene: nothing flagged, its pairs there
     from doppel_data.stages.review import catalog
 
@@ -280,3 +295,45 @@ def test_a_build_geo_pairs_a_posed_folder(street: Path, tmp_path: Path) -> None:
     names = {f"images/{p.name}": f.name for p, f in
              zip(sorted((street / "images").glob("*.jpg")), files, strict=True)}  # fmt: skip
     assert got == {frozenset(names[p] for p in k): v for k, v in written(street).items()}
+
+
+def _street_cameras(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray, pd.Series]:
+    """Cameras along a street 24 m long and 3 m wide, facing its two sides, each paired
+    with its next three."""
+    rng = np.random.default_rng(seed)
+    xy = np.c_[np.linspace(-12, 12, n), rng.uniform(-1.5, 1.5, n)]
+    heading = np.where(np.arange(n) % 2, 0.0, 180.0)
+    ends = np.array([(i, j) for i in range(n) for j in range(i + 1, min(n, i + 4))])
+    labels = pd.Series((heading[ends[:, 0]] == heading[ends[:, 1]]).astype(int))
+    return xy, heading, ends, labels
+
+
+@pytest.mark.parametrize("cameras", [24, 1500])
+def test_the_camera_map_of_a_street_is_readable(cameras: int, tmp_path: Path) -> None:
+    """A 24 m by 3 m street: the legend beside the plot (not over a camera), a scale bar in
+    metres, north marked; a collection of thousands draws its pairs as a density."""
+    from matplotlib.image import AxesImage
+
+    from doppel_data.stages.report import plots
+
+    xy, heading, ends, labels = _street_cameras(cameras)
+    fig = plots.camera_figure(xy, heading, ends, labels, "street")
+    fig.canvas.draw()
+    (ax,) = fig.axes
+    box, legend = ax.get_window_extent(), ax.get_legend().get_window_extent()
+    assert legend.x0 >= box.x1  # outside the plot, so over no camera
+    points = ax.transData.transform(xy)
+    assert not ((points[:, 0] >= legend.x0) & (points[:, 0] <= legend.x1)).any()
+    texts = [t.get_text() for t in ax.texts]
+    assert "N" in texts and any(
+        t.endswith(" m") and t[:-2].replace(".", "").isdigit() for t in texts
+    )
+    assert box.height >= box.width / 3  # the plot itself, not only the page around it
+    density = [a for a in ax.get_children() if isinstance(a, AxesImage)]
+    if cameras > 1000:
+        assert len(ends) > plots.MAP_LINES_MAX and density and len(ax.lines) < 10
+    else:
+        assert not density and len(ax.lines) >= len(ends)
+    plots._save(fig, tmp_path / "map.png")
+    with Image.open(tmp_path / "map.png") as im:
+        assert im.width >= 800 and im.height >= im.width / 3, im.size

@@ -1,4 +1,5 @@
-"""Where each scene's labels came from: categories, geometry, both, conflicts, decisions."""
+"""Where each scene's labels came from: categories, geometry, both, conflicts, decisions, and
+for a geo-paired scene its pairs' labels from the cameras' poses."""
 
 from __future__ import annotations
 
@@ -16,9 +17,11 @@ SOURCES = ("category", "geometry", "both", "conflict", "review")
 
 
 def scene_labels(scene: Scene) -> dict[str, Any] | None:
-    """Counts by label_source (a conflict a review settled counts as review), the agreement
+    """Photos by label_source (a conflict a review settled counts as review), the agreement
     of geometry with the categories where both exist (a measured error rate of the category
-    labels) and why geometry left photos unlabelled; None for a scene without geometry."""
+    labels), why geometry left photos unlabelled, and the pairs the pose rule labelled
+    (``pose``: a geo-paired scene's pair labels come from its poses, not its photos' sides);
+    None for a scene without geometry."""
     images = scene.label_sources().reset_index()
     images = images[images["status"] == "ok"].drop_duplicates("image_id")
     if images["camera_lat"].isna().all() and images["geo_reason"].isna().all():
@@ -32,11 +35,26 @@ def scene_labels(scene: Scene) -> dict[str, Any] | None:
     flagged, kept = _votes(scene)
     return {
         **counts,
+        "pose": _pose_pairs(scene),
         "images": len(images),
         "agreement": round(counts["both"] / judged, 4) if judged else None,
         "unlabelled": dict(reasons.most_common()),
         "flagged": len(flagged),
         "kept_by_geometry": sorted(kept),
+    }
+
+
+def _pose_pairs(scene: Scene) -> dict[str, int] | None:
+    """The pairs geo-pairs labelled by where the cameras stood (``geo_pairs.parquet``), not
+    by the photos' sides: their count, positives and negatives; None for a scene it did not
+    pair."""
+    if not scene.geo_pairs.is_file():
+        return None
+    label = pq.read_table(scene.geo_pairs, columns=["label"]).column("label").to_pandas()
+    return {
+        "pairs": int(label.isin([0, 1]).sum()),
+        "positives": int((label == 1).sum()),
+        "negatives": int((label == 0).sum()),
     }
 
 

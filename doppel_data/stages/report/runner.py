@@ -334,6 +334,7 @@ def _labels_table(per_scene: dict[str, dict[str, Any]]) -> Table:
         "scene",
         "images",
         *labels.SOURCES,
+        "pairs by pose (+ / -)",
         "agreement",
         "unlabelled by geometry",
         "flagged",
@@ -345,6 +346,7 @@ def _labels_table(per_scene: dict[str, dict[str, Any]]) -> Table:
             scene,
             _fmt(d["images"]),
             *(_fmt(d[k]) for k in labels.SOURCES),
+            _pose(d.get("pose")),
             "-" if d["agreement"] is None else f"{100 * d['agreement']:.1f}%",
             "; ".join(f"{k} {v}" for k, v in d["unlabelled"].items()) or "-",
             _fmt(d["flagged"]),
@@ -354,10 +356,21 @@ def _labels_table(per_scene: dict[str, dict[str, Any]]) -> Table:
         for scene, d in per_scene.items()
     ]
     return (
-        "Labels by source (agreement: geometry agrees with the category where both exist)",
+        "Labels by source. Photos: category (the direction words of its category or "
+        "folder), geometry (where its camera stood, facing the landmark), both (the two "
+        "agree), conflict (they disagree), review (a person's decision); agreement: geometry "
+        "agrees with the category where both exist. Pairs by pose: pairs that geo-pairs "
+        "labelled from the two cameras' poses (distance, turn, shared view), whatever the "
+        "photos' sides",
         head,
         rows,
     )
+
+
+def _pose(found: dict[str, int] | None) -> str:
+    if not found:
+        return "-"
+    return f"{found['pairs']:,} ({found['positives']:,} / {found['negatives']:,})"
 
 
 def markdown(report: dict) -> str:
