@@ -169,8 +169,9 @@ def _scale_bar(ax: plt.Axes, x0: float, width: float, y: float) -> None:
     length = max(m * power for m in (1, 2, 5) if m * power <= target)
     start = x0 + 0.04 * width
     ax.plot([start, start + length], [y, y], color="black", lw=3, solid_capstyle="butt")
-    ax.annotate(f"{length:g} m", (start + length / 2, y), xytext=(0, -4), textcoords="offset points",
-                ha="center", va="top", fontsize=9)  # fmt: skip
+    at = (start + length / 2, y)
+    ax.annotate(f"{length:g} m", at, xytext=(0, -4), textcoords="offset points", ha="center",
+                va="top", fontsize=9)  # fmt: skip
 
 
 def _pair_density(ax: plt.Axes, xy: np.ndarray, ends: np.ndarray, box: tuple) -> None:
