@@ -106,5 +106,8 @@ def test_a_host_that_answered_once_is_retried() -> None:
 
     reach.mark_answered("http://127.0.0.1:9/w/api.php")
     assert reach.answered("http://127.0.0.1:9/other") and not reach.answered("http://127.0.0.1:8/")
-    assert reach.remote("s3://megascenes/x").startswith("https://megascenes.s3.")
-    assert reach.remote("/data/mirror") is None
+    assert reach.remote("/data/mirror") is None and reach.remote("s3://megascenes/") is None
+    from doppel_data.bucket.options import BucketConfig
+
+    assert BucketConfig(root="s3://megascenes/").hosts()[0].startswith("https://megascenes.s3.")
+    assert reach.remote(BucketConfig(root="/data/mirror").hosts()[0]) is None

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import pandas as pd
+import pytest
 
 from doppel_data.publish.manifest import SETS
 from doppel_data.scene.folder import source_id
@@ -66,3 +68,69 @@ def test_remove_refuses_what_names_nothing(split_dir: Path, tmp_path: Path) -> N
     other = tmp_path / "other.txt"
     other.write_text("File:Not in this release.jpg\n")
     refused(cli("remove", split_dir, "--titles", other), 2, "none of its photos")
+
+
+def _state(manifest: Path) -> str:
+    """What a reader sees: the old sets, the new sets, or no finished folder (no marker);
+    anything else (a mix of old and new sets beside a marker) is a half-applied takedown."""
+    from doppel_data.scene import markers
+
+    if markers.read(manifest, "split") is None:
+        return "unfinished"
+    card = json.loads((manifest / "card.json").read_text())
+    counts = {s: len(pd.read_parquet(manifest / f"{s}.parquet")) for s in SETS}
+    recorded = all(card["counts"][s]["pairs"] == counts[s] for s in SETS)
+    return ("new" if card.get("removals") else "old") if recorded else f"mixed {counts}"
+
+
+def test_a_killed_takedown_is_all_or_nothing_and_its_rerun_finishes_it(
+    split_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Killed at every step of the swap (between any two renames), the folder is either the
+    old sets with split's marker or no marker at all; the same remove run again completes
+    the takedown and exits 0, also after a run that had finished it."""
+    from doppel_data import registry
+    from doppel_data.registry import swap
+    from doppel_data.stages.remove import runner
+    from doppel_data.stages.remove.config import RemoveConfig
+
+    before = _sets(split_dir)
+    photo = before["test"]["image_a"].iloc[0]
+    names = tmp_path / "takedown.txt"
+    names.write_text(f"{photo}\n")
+    pristine = tmp_path / "pristine"
+    shutil.copytree(split_dir, pristine, symlinks=True)
+    n_steps = None
+    for kill_after in range(0, 14):
+        shutil.rmtree(split_dir)
+        shutil.copytree(pristine, split_dir, symlinks=True)
+
+        def killed(folder: Path, k: int = kill_after) -> None:
+            names_ = sorted(p.name for p in (folder / ".doppel" / "rewrite").iterdir())
+            if k == 0:
+                raise KeyboardInterrupt  # before the journal: nothing decided
+            swap.write_json(folder / ".doppel" / "rewrite.json", {"files": names_})
+            for _, step in swap.steps(folder)[: k - 1]:
+                step()
+            raise KeyboardInterrupt
+
+        with monkeypatch.context() as m:  # the run dies k renames into its swap
+            m.setattr(registry, "swap_in", killed)
+            with pytest.raises(KeyboardInterrupt):
+                runner.run(RemoveConfig(manifest_dir=split_dir, titles=names))
+        seen = _state(split_dir)
+        assert seen in ("old", "unfinished", "new"), (kill_after, seen)
+        n_steps = n_steps or len(swap.steps(split_dir))
+        proc = cli("remove", split_dir, "--titles", names)
+        assert proc.returncode == 0, (kill_after, proc.stderr)
+        assert _state(split_dir) == "new", kill_after
+        assert not any(_uses(df, {photo}).any() for df in _sets(split_dir).values())
+        assert cli("validate", split_dir).returncode == 0
+        if kill_after > (n_steps or 0) + 1:
+            break
+    assert n_steps and n_steps >= 6  # markers aside, six files, markers back, journal
+    # once more, after a finished takedown: nothing to do, exit 0, the record kept once
+    proc = cli("remove", split_dir, "--titles", names)
+    assert proc.returncode == 0 and "already taken down" in proc.stderr, proc.stderr
+    card = json.loads((split_dir / "card.json").read_text())
+    assert len(card["removals"]) == 1

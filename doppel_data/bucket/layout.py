@@ -9,12 +9,24 @@ subcategory (when the path carries one) and its file name, whatever the prefix.
 
 from __future__ import annotations
 
+import os
 import re
 import unicodedata
 from pathlib import PurePosixPath
 
 HTTPS_ROOT = "https://megascenes.s3.us-west-2.amazonaws.com/"
 S3_REGION = "us-west-2"
+
+
+def s3_endpoint(root: str) -> str:
+    """The HTTPS endpoint an ``s3://bucket/...`` root is read through (``AWS_ENDPOINT_URL_S3``
+    or ``AWS_ENDPOINT_URL`` where set, as the AWS tools take them): what is asked to see
+    whether the bucket can be reached at all."""
+    endpoint = os.environ.get("AWS_ENDPOINT_URL_S3") or os.environ.get("AWS_ENDPOINT_URL")
+    bucket = root.removeprefix("s3://").split("/", 1)[0]
+    return endpoint or f"https://{bucket}.s3.{S3_REGION}.amazonaws.com/"
+
+
 CATEGORIES = "metadata/categories.json"
 INDEX = "metadata/images_index.parquet"
 INDEX_COLUMNS = (

@@ -42,4 +42,8 @@ class BucketConfig(Manners):
     def hosts(self) -> tuple[str, ...]:
         """What the run asks (checked to answer before any work: doppel_data.web.reach); a
         mirror folder asks nothing."""
+        if self.root.startswith("s3://"):
+            from doppel_data.bucket.layout import s3_endpoint
+
+            return (s3_endpoint(self.root),)
         return (self.root,)

@@ -260,13 +260,14 @@ def describe(
 
 
 def write_for_manifest(
-    folder: Path, sets: Iterable[str], card: dict[str, Any], version: str
+    folder: Path, sets: Iterable[str], card: dict[str, Any], version: str, into: Path | None = None
 ) -> Path:
     """croissant.json of a manifest folder whose sets were rewritten (remove, hydrate): the
-    name, creators and licenses its card gives."""
+    name, creators and licenses its card gives; ``into``: where the new sets are staged
+    (and croissant.json goes), when not in ``folder`` itself."""
     publish = card.get("publish", {})
     metadata = describe(
-        folder,
+        into or folder,
         {s: f"{s}.parquet" for s in sets},
         name=publish.get("name") or folder.resolve().name,
         description=publish.get("description") or DESCRIPTION,
@@ -274,7 +275,7 @@ def write_for_manifest(
         creators=publish.get("creators", []),
         version=version,
     )
-    return write(folder, metadata)
+    return write(into or folder, metadata)
 
 
 def write(folder: Path, metadata: dict[str, Any]) -> Path:

@@ -110,9 +110,13 @@ def set_counts(table: Any) -> dict[str, Any]:
     }
 
 
-def rewrite_sets(folder: Path, sets: dict[str, pd.DataFrame], card: dict[str, Any]) -> None:
+def rewrite_sets(
+    folder: Path, sets: dict[str, pd.DataFrame], card: dict[str, Any], into: Path | None = None
+) -> None:
     """The sets of a manifest folder a stage changed after split (remove, hydrate), the card
-    with their counts, and croissant.json over the new files."""
+    with their counts, and croissant.json over the new files; written into ``into`` where
+    they are staged to be swapped in together (:mod:`doppel_data.registry.swap`)."""
+    into = into or folder
     import pyarrow as pa
 
     from doppel_data.publish import croissant
@@ -123,7 +127,7 @@ def rewrite_sets(folder: Path, sets: dict[str, pd.DataFrame], card: dict[str, An
         table = pa.Table.from_pandas(
             df[list(MANIFEST.names)], schema=MANIFEST, preserve_index=False
         )
-        write_table(table, folder / f"{name}.parquet")
+        write_table(table, into / f"{name}.parquet")
         card.setdefault("counts", {})[name] = set_counts(table)
-    write_json(folder / "card.json", card)
-    croissant.write_for_manifest(folder, sets, card, __version__)
+    write_json(into / "card.json", card)
+    croissant.write_for_manifest(folder, sets, card, __version__, into=into)

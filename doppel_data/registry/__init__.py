@@ -15,6 +15,8 @@ from doppel_data.registry.lifecycle import (
     written_folder,
 )
 from doppel_data.registry.stages import PAIR_MAKERS, REGISTRY, STAGES, Stage, get
+from doppel_data.registry.swap import finish as finish_swap
+from doppel_data.registry.swap import staging, swap_in
 from doppel_data.scene.folder import Scene
 
 __all__ = [
@@ -26,12 +28,15 @@ __all__ = [
     "Stage",
     "call",
     "complete",
+    "finish_swap",
     "get",
     "inputs_of",
     "reachable",
     "require",
     "require_pairs",
     "source_folder",
+    "staging",
+    "swap_in",
     "up_to_date",
     "written_folder",
 ]

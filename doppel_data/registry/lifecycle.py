@@ -159,8 +159,8 @@ def call(
     holds passes ``nested`` (the lock is its own). Returns what the command prints."""
     stage = get(name)
     check(config)
-    reachable(config)
     folder = written_folder(stage, config, target)
+    reachable(config, stage, folder)
     args = _runner_target(stage, config, target)
     runner = stage.load()
     if folder is None:
@@ -175,12 +175,18 @@ def call(
         return _marked(stage, config, folder, run, parts=_parts(stage, config, folder))
 
 
-def reachable(config: Any) -> None:
+def reachable(config: Any, stage: Stage | None = None, folder: Path | None = None) -> None:
     """Each host the run will ask (its config's ``hosts()``) answers, or the run ends here in
-    one line, exit 3, before any folder is made (:mod:`doppel_data.web.reach`)."""
+    one line, exit 3, before any folder is made (:mod:`doppel_data.web.reach`). A run whose
+    marker in ``folder`` is current asks nothing, not even whether the host is there."""
     hosts = getattr(config, "hosts", None)
-    if hosts is None:
+    if hosts is None or not hosts():
         return
+    if stage is not None and folder is not None:
+        marker = marker_name(stage, config)
+        inputs = inputs_of(stage.name, Scene(folder))
+        if markers.is_current(folder, marker, settings=fingerprint(config), inputs=inputs):
+            return
     from doppel_data.web import reach
     from doppel_data.web.http import user_agent
 

@@ -15,7 +15,6 @@ import email.utils
 import logging
 import os
 import random
-import socket
 import time
 from collections.abc import Callable
 from contextlib import AbstractContextManager
@@ -32,6 +31,7 @@ from doppel_data.progress import progress_bar
 from doppel_data.version import __version__
 from doppel_data.web import reach
 from doppel_data.web.gates import Gate, LocalGate
+from doppel_data.web.reach import unresolvable
 
 log = logging.getLogger(__name__)
 
@@ -388,25 +388,6 @@ def _write_body(resp: requests.Response, partial: Path, *, append: bool) -> int:
     if expected is not None and written < int(expected):
         raise TransientError(f"body cut short: {written:,} of {int(expected):,} bytes")
     return written
-
-
-def unresolvable(error: BaseException) -> bool:
-    """Whether a connection error is a DNS failure (anywhere in its chain of causes)."""
-    seen: set[int] = set()
-    todo: list[BaseException] = [error]
-    while todo:
-        e = todo.pop()
-        if id(e) in seen:
-            continue
-        seen.add(id(e))
-        if isinstance(e, socket.gaierror) or type(e).__name__ == "NameResolutionError":
-            return True
-        todo += [
-            x
-            for x in (e.__cause__, e.__context__, getattr(e, "reason", None), *e.args)
-            if isinstance(x, BaseException)
-        ]
-    return False
 
 
 def require_contact(url: str, contact: str | None) -> None:

@@ -19,7 +19,7 @@ ask nothing more.
 from __future__ import annotations
 
 import logging
-import os
+import socket
 import threading
 from collections.abc import Iterable
 from urllib.parse import urlsplit
@@ -54,17 +54,10 @@ def mark_answered(url: str) -> None:
 
 
 def remote(url: str) -> str | None:
-    """The http(s) URL a stage would ask for ``url``: itself, the S3 endpoint of an
-    ``s3://`` bucket (``AWS_ENDPOINT_URL`` where set), or None for a local path."""
-    if url.startswith(("http://", "https://")):
-        return url
-    if url.startswith("s3://"):
-        from doppel_data.bucket.layout import S3_REGION
-
-        endpoint = os.environ.get("AWS_ENDPOINT_URL_S3") or os.environ.get("AWS_ENDPOINT_URL")
-        bucket = url.removeprefix("s3://").split("/", 1)[0]
-        return endpoint or f"https://{bucket}.s3.{S3_REGION}.amazonaws.com/"
-    return None
+    """``url`` where it is an http(s) URL a stage would ask, or None (a local path; an
+    ``s3://`` root gives its HTTPS endpoint itself: :func:`doppel_data.bucket.layout.
+    s3_endpoint`)."""
+    return url if url.startswith(("http://", "https://")) else None
 
 
 def require(urls: Iterable[str], *, user_agent: str, timeout: float = 30.0) -> None:
@@ -77,8 +70,6 @@ def require(urls: Iterable[str], *, user_agent: str, timeout: float = 30.0) -> N
 
 
 def _probe(host: str, user_agent: str, timeout: float) -> None:
-    from doppel_data.web.http import unresolvable
-
     name = urlsplit(host).hostname
     try:
         requests.head(
@@ -104,3 +95,22 @@ def _probe(host: str, user_agent: str, timeout: float) -> None:
         ) from None
     log.debug("%s answers", host)
     mark_answered(host)
+
+
+def unresolvable(error: BaseException) -> bool:
+    """Whether a connection error is a DNS failure (anywhere in its chain of causes)."""
+    seen: set[int] = set()
+    todo: list[BaseException] = [error]
+    while todo:
+        e = todo.pop()
+        if id(e) in seen:
+            continue
+        seen.add(id(e))
+        if isinstance(e, socket.gaierror) or type(e).__name__ == "NameResolutionError":
+            return True
+        todo += [
+            x
+            for x in (e.__cause__, e.__context__, getattr(e, "reason", None), *e.args)
+            if isinstance(x, BaseException)
+        ]
+    return False

@@ -36,6 +36,10 @@ class DiscoverConfig(BucketConfig):
 
     def check(self) -> None:
         http_url(self.api_url)
+        if not self.megascenes:
+            from doppel_data.web.http import require_contact
+
+            require_contact(self.api_url, self.contact)  # before any request, the probe's too
 
     def hosts(self) -> tuple[str, ...]:
         """The bucket's index with --megascenes, else the wiki."""
@@ -57,6 +61,9 @@ class CheckConfig:
 
     def check(self) -> None:
         http_url(self.api_url)
+        from doppel_data.web.http import require_contact
+
+        require_contact(self.api_url, self.contact)
 
     def hosts(self) -> tuple[str, ...]:
         return (self.api_url,)

@@ -83,8 +83,15 @@ def run(config: RemoveConfig) -> registry.Made:
     holds locked for the run)."""
     titles, ids = read_titles(config.titles)
     manifest = config.manifest_dir
+    if registry.finish_swap(manifest):  # a killed run's rewrite, decided: carried out first
+        log.info("finished the rewrite a killed run had begun in %s", manifest)
     sets = read_sets(manifest)
     removed = ids | _ids_of_titles(manifest, sets, titles)
+    requested = {ln.split("#", 1)[0].strip() for ln in config.titles.read_text().splitlines()}
+    requested -= {""}
+    if _done_before(manifest, sets, removed, requested):
+        log.info("%s: already taken down in %s; nothing left to remove", config.titles, manifest)
+        return registry.Made(manifest, {"photos": 0, "pairs": {}, "already_removed": True})
     if not removed:
         raise UsageError(f"{config.titles}: none of its photos is in {manifest}")
     pairs: dict[str, int] = {}
@@ -97,8 +104,7 @@ def run(config: RemoveConfig) -> registry.Made:
         if name == TEST:
             kept, balancing[name] = _balanced(kept)
         sets[name] = kept
-    requested = {ln.split("#", 1)[0].strip() for ln in config.titles.read_text().splitlines()}
-    _record(manifest, config, removed, requested - {""}, pairs, balancing, sets)
+    _record(manifest, config, removed, requested, pairs, balancing, sets)
     total = sum(pairs.values()) + sum(balancing.values())
     log.info(
         "removed %d photos: %s pairs (%s), %d more to keep test balanced",
@@ -109,6 +115,23 @@ def run(config: RemoveConfig) -> registry.Made:
     )
     log.info("%s pairs left the sets in all", f"{total:,}")
     return registry.Made(manifest, {"photos": len(removed), "pairs": pairs})
+
+
+def _done_before(
+    manifest: Path, sets: dict[str, pd.DataFrame], removed: set[str], requested: set[str]
+) -> bool:
+    """Whether this very takedown is already in place: no pair of the sets uses its photos,
+    and the card records them removed (their ids, or every line of the request)."""
+    for df in sets.values():
+        if (
+            df["image_a"].map(source_id).isin(removed) | df["image_b"].map(source_id).isin(removed)
+        ).any():
+            return False
+    card = json.loads((manifest / "card.json").read_text())
+    if removed:
+        return removed <= set(card.get("removed_images", []))
+    asked = {r for entry in card.get("removals", []) for r in entry.get("requested", [])}
+    return bool(requested) and requested <= asked
 
 
 def _record(
@@ -134,4 +157,5 @@ def _record(
     }
     card.setdefault("removals", []).append(entry)
     card["removed_images"] = sorted(set(card.get("removed_images", [])) | removed)
-    rewrite_sets(manifest, sets, card)
+    rewrite_sets(manifest, sets, card, into=registry.staging(manifest))
+    registry.swap_in(manifest)  # every set changes, or none
