@@ -21,6 +21,7 @@ If-None-Match, 206 to ``Range: bytes=N-``; it logs every request and can be told
 
 from __future__ import annotations
 
+import base64
 import email.utils
 import hashlib
 import json
@@ -31,7 +32,8 @@ import unicodedata
 from dataclasses import dataclass, field
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
-from urllib.parse import unquote, urlsplit
+from urllib.parse import parse_qsl, unquote, urlsplit
+from xml.sax.saxutils import escape as xml_escape
 
 import numpy as np
 import pyarrow as pa
@@ -356,6 +358,8 @@ class BucketServer:
     root: Path
     log: list[tuple[str, int, int]] = field(default_factory=list)  # path, status, bytes
     rules: list[Rule] = field(default_factory=list)
+    listing: bool = True  # answers S3's ListObjectsV2 (else 403 AccessDenied, as S3 may)
+    page: int = 1000  # keys (and common prefixes) a listing page holds at most, as S3's
     _server: ThreadingHTTPServer | None = None
 
     @property
@@ -390,6 +394,9 @@ def _handler(server: BucketServer) -> type[BaseHTTPRequestHandler]:
             pass
 
         def do_GET(self) -> None:
+            query = dict(parse_qsl(urlsplit(self.path).query))
+            if query.get("list-type") == "2" and not urlsplit(self.path).path.strip("/"):
+                return self._list(query)
             path = unquote(urlsplit(self.path).path).lstrip("/")
             target = (server.root / path).resolve()
             if server.root.resolve() not in target.parents or not target.is_file():
@@ -420,6 +427,53 @@ def _handler(server: BucketServer) -> type[BaseHTTPRequestHandler]:
                 self.close_connection = True
                 return None
             return self._send(path, status, body, headers)
+
+        def _list(self, query: dict[str, str]) -> None:
+            """ListObjectsV2 as S3 answers it: keys under ``prefix``, rolled up at
+            ``delimiter`` into CommonPrefixes, in pages (``IsTruncated`` and an opaque
+            ``NextContinuationToken``)."""
+            if not server.listing:
+                body = b'<?xml version="1.0"?><Error><Code>AccessDenied</Code></Error>'
+                return self._send("?list-type=2", 403, body, {"Content-Type": "application/xml"})
+            prefix, delimiter = query.get("prefix", ""), query.get("delimiter", "")
+            keys = sorted(
+                p.relative_to(server.root).as_posix() for p in server.root.rglob("*") if p.is_file()
+            )
+            entries: list[tuple[str, str]] = []  # (name, "key" | "prefix"), in key order
+            for key in (k for k in keys if k.startswith(prefix)):
+                rest = key[len(prefix) :]
+                if delimiter and delimiter in rest:
+                    folder = prefix + rest.split(delimiter, 1)[0] + delimiter
+                    if not entries or entries[-1] != (folder, "prefix"):
+                        entries.append((folder, "prefix"))
+                else:
+                    entries.append((key, "key"))
+            after = query.get("continuation-token")
+            if after:
+                after = base64.urlsafe_b64decode(after.encode()).decode()
+                entries = [e for e in entries if e[0] > after]
+            limit = min(int(query.get("max-keys", 1000)), server.page)
+            shown, more = entries[:limit], len(entries) > limit
+            ns = "http://s3.amazonaws.com/doc/2006-03-01/"
+            parts = [f'<?xml version="1.0" encoding="UTF-8"?><ListBucketResult xmlns="{ns}">']
+            parts.append(f"<Prefix>{xml_escape(prefix)}</Prefix><KeyCount>{len(shown)}</KeyCount>")
+            parts.append(f"<IsTruncated>{'true' if more else 'false'}</IsTruncated>")
+            if more:
+                token = base64.urlsafe_b64encode(shown[-1][0].encode()).decode()
+                parts.append(f"<NextContinuationToken>{token}</NextContinuationToken>")
+            for name, kind in shown:
+                if kind == "key":
+                    size = (server.root / name).stat().st_size
+                    parts.append(
+                        f"<Contents><Key>{xml_escape(name)}</Key><Size>{size}</Size></Contents>"
+                    )
+                else:
+                    parts.append(
+                        f"<CommonPrefixes><Prefix>{xml_escape(name)}</Prefix></CommonPrefixes>"
+                    )
+            parts.append("</ListBucketResult>")
+            body = "".join(parts).encode()
+            return self._send("?list-type=2", 200, body, {"Content-Type": "application/xml"})
 
         def _send(
             self,

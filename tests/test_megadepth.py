@@ -120,3 +120,44 @@ def test_layouts_are_found(tmp_path: Path) -> None:
         ("0015", "Undistorted_SfM/0015/sparse"),
         ("plain", "plain/sparse/0"),
     ]
+
+
+@pytest.mark.slow
+def test_a_killed_run_over_many_scenes_resumes_scene_by_scene(
+    megadepth_root: Path, tmp_path: Path
+) -> None:
+    """Each scene is marked as it finishes: SIGKILLed after the first, the rerun keeps that
+    scene untouched (its files and marker as they were) and does only the others."""
+    import signal
+    import subprocess
+    import time
+
+    from doppel_data.scene import markers
+    from tests.helpers import cli, command
+
+    root = tmp_path / "md" / "MegaDepth_v1_SfM"
+    names = ["a_scene", "b_scene", "c_scene"]
+    for name in names:
+        shutil.copytree(megadepth_root / "MegaDepth_v1_SfM" / "sacre_coeur", root / name)
+    out = tmp_path / "out"
+    args = ["megadepth", root.parent, "--out", out, "--max-pairs", 2, "--overlap", 0.05, 0.9,
+            "--max-image-size", 640]  # fmt: skip
+    proc = subprocess.Popen(command(*args), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    first = out / names[0]
+    deadline = time.monotonic() + 300
+    while markers.read(first, "megadepth") is None and proc.poll() is None:
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert markers.read(first, "megadepth") is not None
+    assert markers.read(out, "megadepth") is None  # the run as a whole did not finish
+    kept = {p: p.stat().st_mtime_ns for p in [first / "pairs.parquet", *first.glob(".doppel/*")]}
+    again = cli(*args)
+    assert again.returncode == 0, again.stderr
+    assert f"{names[0]}: done before with these settings, kept" in again.stderr
+    assert {p: p.stat().st_mtime_ns for p in kept} == kept
+    for name in names:
+        assert markers.read(out / name, "megadepth") is not None
+        assert len(pd.read_parquet(out / name / "pairs.parquet")) == 4  # 2 and their mirrors
+    assert markers.read(out, "megadepth")["summary"] == {"scenes": 3, "kept": 1}

@@ -3,10 +3,12 @@
 MegaScenes publishes each reconstruction at ``reconstruct/AAA/BBB/colmap/<N>/`` with
 ``cameras.bin``, ``images.bin`` and ``points3D.bin`` (N = 0, 1, ...), by the account of a
 project that read the real bucket (varunm18/diffusion-time-machine, ``megascenes/s3.py``);
-the dataset's README says ``sparses/<N>/``. Both are accepted. Where the root can list (a
-mirror folder, ``s3://``) the models are the numbered folders it lists; over HTTPS they are
-found by probing N until one is missing (the numbering has no gap). What was found is kept
-beside the models (``models.json``), so a rerun asks the bucket nothing.
+the dataset's README says ``sparses/<N>/``. Both are accepted. The models are the numbered
+folders the root lists: a mirror folder, ``s3://``, and over HTTPS S3's anonymous
+ListObjectsV2 (``?list-type=2``, page after page), so a gap in the numbering keeps the later
+models. Where an HTTPS server refuses to list (403), they are found by probing N until one is
+missing. What was found is kept beside the models (``models.json``), so a rerun asks the
+bucket nothing.
 """
 
 from __future__ import annotations

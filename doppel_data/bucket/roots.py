@@ -31,6 +31,42 @@ ARROW_TRIES = 4  # S3 reads that fail are tried this often, with a growing pause
 CHUNK = 1 << 20
 
 
+MAX_PAGES = 1000  # listing pages followed at most (S3 gives up to 1,000 keys a page)
+S3_NS = "{http://s3.amazonaws.com/doc/2006-03-01/}"
+
+
+def parse_listing(body: bytes) -> tuple[list[str], str | None] | None:
+    """The common prefixes (folders) of one ListObjectsV2 page and its continuation token
+    (None: the last page); None when the body is not a listing. The server is someone else's:
+    a document type (entities) is refused, not expanded."""
+    import xml.etree.ElementTree as ET
+
+    if b"<!DOCTYPE" in body[:4096].upper():
+        return None
+    try:
+        root = ET.fromstring(body)
+    except ET.ParseError:
+        return None
+    if root.tag not in ("ListBucketResult", S3_NS + "ListBucketResult"):
+        return None
+
+    def text(node: Any, name: str) -> str | None:
+        found = node.find(S3_NS + name)
+        found = node.find(name) if found is None else found
+        return None if found is None or found.text is None else found.text
+
+    folders = [
+        value
+        for node in [*root.findall(S3_NS + "CommonPrefixes"), *root.findall("CommonPrefixes")]
+        if (value := text(node, "Prefix")) is not None
+    ]
+    truncated = (text(root, "IsTruncated") or "false").lower() == "true"
+    token = text(root, "NextContinuationToken") if truncated else None
+    if truncated and not token:
+        raise RemoteError("a truncated bucket listing without NextContinuationToken")
+    return folders, token
+
+
 class Missing(UsageError):
     """The bucket has no such file."""
 
@@ -95,7 +131,29 @@ class HttpRoot:
         return self.url(key)
 
     def folders(self, prefix: str) -> list[str] | None:
-        return None  # S3 over plain HTTPS lists only with ?list-type=2; models are probed
+        """The folders under ``prefix``, by S3's ListObjectsV2 over HTTPS (anonymous, as
+        ``aws s3 ls --no-sign-request`` lists the bucket), page after page; None where the
+        server does not list (403, 404, or an answer that is not a listing): then the caller
+        probes."""
+        want = prefix.strip("/") + "/"
+        found: list[str] = []
+        token: str | None = None
+        for _ in range(MAX_PAGES):
+            params = {"list-type": "2", "prefix": want, "delimiter": "/"}
+            if token:
+                params["continuation-token"] = token
+            resp = self.client.get(self.base, params=params)
+            if resp.status_code != 200:
+                log.debug("%s does not list (HTTP %d): probing", self.base, resp.status_code)
+                return None
+            page = parse_listing(resp.content)
+            if page is None:
+                return None
+            folders, token = page
+            found += [f[len(want) :].strip("/") for f in folders if f.startswith(want)]
+            if not token:
+                return sorted(set(found))
+        raise RemoteError(f"{self.base}: a listing of {want} longer than {MAX_PAGES} pages")
 
     def fetch(self, key: str, dest: Path) -> int:
         if dest.exists():

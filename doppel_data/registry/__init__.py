@@ -4,6 +4,7 @@ locks folders and writes done markers (``tests/test_architecture.py``)."""
 
 from doppel_data.registry.lifecycle import (
     Made,
+    Parts,
     call,
     complete,
     inputs_of,
@@ -24,6 +25,7 @@ __all__ = [
     "REGISTRY",
     "STAGES",
     "Made",
+    "Parts",
     "Scene",
     "Stage",
     "call",

@@ -42,8 +42,7 @@ class Made:
     ``path`` is what the command prints (None: the stage printed its own output). The
     marker records ``summary``, the ``settings`` that made the output (by default the
     config's fingerprint) and the ``inputs`` it read (by default the stage's registry inputs
-    in its folder). ``parts`` are subfolders that carry a marker of their own, with their
-    summaries (megadepth's scenes). ``unchanged``: the output on disk was already current and
+    in its folder). ``unchanged``: the output on disk was already current and
     nothing was written; its marker stays as it was (a staged stage only). ``error``: the run
     finished what it could and that is marked, but the command still fails with this (a
     build whose dataset was made from the scenes that did not fail)."""
@@ -52,7 +51,6 @@ class Made:
     summary: dict[str, Any] = field(default_factory=dict)
     settings: str | None = None
     inputs: dict[str, Path] | None = None
-    parts: dict[Path, dict[str, Any]] = field(default_factory=dict)
     unchanged: bool = False
     error: DoppelError | None = None
 
@@ -171,8 +169,10 @@ def call(
     with hold:
         if stage.staged:
             return _staged(stage, config, folder, lambda tmp: runner(config, *args, staging=tmp))
+        if stage.marks_parts:  # each part marked as it finishes, kept by a rerun
+            extra["parts"] = Parts(marker_name(stage, config), config)
         run = lambda: runner(config, *args, **extra)  # noqa: E731
-        return _marked(stage, config, folder, run, parts=_parts(stage, config, folder))
+        return _marked(stage, config, folder, run)
 
 
 def reachable(config: Any, stage: Stage | None = None, folder: Path | None = None) -> None:
@@ -194,23 +194,38 @@ def reachable(config: Any, stage: Stage | None = None, folder: Path | None = Non
     reach.require(hosts(), user_agent=agent, timeout=float(getattr(config, "timeout", 30.0)))
 
 
-def _marked(
-    stage: Stage, config: Any, folder: Path, run: Callable[[], Any], *, parts: list[Path]
-) -> Path | None:
-    """Set the old marker aside (and drop those of the subfolders it will mark, ``parts``),
-    run, and mark what it made (nothing when it fails)."""
+@dataclass(frozen=True)
+class Parts:
+    """The markers of the subfolders a run of many parts writes (megadepth's scenes), each
+    its own: a part found current is kept, and a part is marked the moment it is finished,
+    so a killed run's rerun redoes only the parts that were not."""
+
+    name: str  # the marker's name
+    config: Any
+
+    def current(self, folder: Path) -> bool:
+        """Finished by a run with these settings."""
+        return markers.is_current(folder, self.name, settings=fingerprint(self.config), inputs={})
+
+    def begin(self, folder: Path) -> None:
+        """The part is about to be (re)written: its old marker goes first."""
+        markers.clear(folder, self.name)
+
+    def done(self, folder: Path, summary: dict[str, Any]) -> None:
+        """The part is written: its marker, last."""
+        complete(self.name, self.config, folder, summary, inputs={})
+
+
+def _marked(stage: Stage, config: Any, folder: Path, run: Callable[[], Any]) -> Path | None:
+    """Set the old marker aside, run, and mark what it made (nothing when it fails)."""
     name = marker_name(stage, config)
     if stage.marks:
         markers.retire(folder, name)
-        for part in parts:
-            markers.clear(part, name)
     try:
         made = _made(run())
     finally:
         markers.drop_previous(folder, name)
     if stage.marks:
-        for part, summary in sorted(made.parts.items()):
-            complete(name, config, part, summary, inputs={})
         _mark(stage, config, folder, made)
     if made.error is not None:
         raise made.error
@@ -220,19 +235,6 @@ def _marked(
 def _mark(stage: Stage, config: Any, folder: Path, made: Made) -> None:
     """The run's marker in ``folder``, named for the run (:func:`marker_name`)."""
     _write_marker(stage.name, marker_name(stage, config), config, folder, made)
-
-
-def _parts(stage: Stage, config: Any, folder: Path) -> list[Path]:
-    """The subfolders a run will mark (their markers dropped before it runs): those its
-    config names (a MegaDepth folder's scenes), else every one."""
-    if not stage.marks_parts:
-        return []
-    named = getattr(config, "parts", None)
-    if callable(named):
-        return list(named(folder))
-    if not folder.is_dir():
-        return []
-    return [p for p in sorted(folder.iterdir()) if p.is_dir() and not p.name.startswith(".")]
 
 
 def _staged(stage: Stage, config: Any, folder: Path, run: Callable[[Path], Any]) -> Path | None:

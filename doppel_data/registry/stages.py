@@ -40,7 +40,8 @@ class Stage:
     # its folder is built in a staging folder beside it and swapped in whole, marker
     # included (export: a release is never seen half-written, the old one stays until then)
     staged: bool = False
-    # each subfolder it writes (a scene) carries its own marker too (megadepth)
+    # each subfolder it writes (a scene) carries its own marker too, written as that part
+    # finishes and kept by a rerun (megadepth; the runner gets a registry.Parts)
     marks_parts: bool = False
     # a config field whose value names the marker (matches: one marker per matcher)
     marker_by: str | None = None

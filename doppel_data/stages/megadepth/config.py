@@ -69,16 +69,6 @@ class MegaDepthConfig(ColmapConfig, BucketConfig):
         name = self.scene or scene_name(self.megascenes)
         return paths.scene_name(name, where="--scene")
 
-    def parts(self, target: Path) -> list[Path]:
-        """The scene folders of OUT a MegaDepth folder's run writes and marks (their old
-        markers dropped first); none for --megascenes, whose folder is its one scene."""
-        if self.folder is None:
-            return []
-        from doppel_data.colmap.models import find_models
-
-        scenes = {scene for scene, _, _ in find_models(self.folder)} - set(self.exclude)
-        return [target / scene for scene in sorted(scenes)]
-
     def written_folder(self, target: Path) -> Path:
         """A --megascenes run writes (and locks, and marks) its scene's folder alone, so
         several scenes run into one OUT, at once; a MegaDepth folder writes OUT."""

@@ -32,22 +32,36 @@ from doppel_data.stages.megadepth.config import MegaDepthConfig
 log = logging.getLogger(__name__)
 
 
-def run(config: MegaDepthConfig, out_dir: Path) -> registry.Made:
+def run(
+    config: MegaDepthConfig, out_dir: Path, *, parts: registry.Parts | None = None
+) -> registry.Made:
     """Pairs of every scene under the MegaDepth folder into ``out_dir/<scene>`` (returns
-    ``out_dir``), or of one MegaScenes scene into its folder (returns that folder)."""
+    ``out_dir``), or of one MegaScenes scene into its folder (returns that folder). Each
+    scene is marked as it finishes (``parts``, from the registry); a scene already marked
+    with these settings is kept as it is, so a killed run's rerun does only the rest."""
     if config.megascenes is not None:
         return megascenes.run(config, out_dir / config.scene_name())
     assert config.folder is not None  # MegaDepthConfig.check
     by_scene: dict[str, list[tuple[Path, Path]]] = {}
     for scene, model, images in find_models(config.folder):
         by_scene.setdefault(scene, []).append((model, images))
-    parts = {}
+    counts = {"scenes": 0, "kept": 0}
     for scene in sorted(by_scene):
+        folder = out_dir / scene
         if scene in config.exclude:
             log.info("%s: excluded", scene)
             continue
-        parts[out_dir / scene] = run_scene(config, scene, by_scene[scene], out_dir / scene)
-    return registry.Made(out_dir, {"scenes": len(parts)}, parts=parts)  # each scene marked
+        counts["scenes"] += 1
+        if parts is not None and parts.current(folder):
+            log.info("%s: done before with these settings, kept", scene)
+            counts["kept"] += 1
+            continue
+        if parts is not None:
+            parts.begin(folder)
+        summary = run_scene(config, scene, by_scene[scene], folder)
+        if parts is not None:
+            parts.done(folder, summary)
+    return registry.Made(out_dir, counts)
 
 
 def run_scene(
