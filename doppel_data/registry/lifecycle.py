@@ -188,10 +188,13 @@ def reachable(config: Any, stage: Stage | None = None, folder: Path | None = Non
         if markers.is_current(folder, marker, settings=fingerprint(config), inputs=inputs):
             return
     from doppel_data.web import reach
-    from doppel_data.web.http import user_agent
+    from doppel_data.web.http import require_contact, user_agent
 
-    agent = user_agent(getattr(config, "contact", None))
-    reach.require(hosts(), user_agent=agent, timeout=float(getattr(config, "timeout", 30.0)))
+    contact = getattr(config, "contact", None)
+    for url in hosts():  # Wikimedia's policy first: not even the probe goes out without one
+        require_contact(url, contact)
+    timeout = float(getattr(config, "timeout", 30.0))
+    reach.require(hosts(), user_agent=user_agent(contact), timeout=timeout)
 
 
 @dataclass(frozen=True)

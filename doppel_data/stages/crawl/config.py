@@ -60,9 +60,6 @@ class CrawlConfig(GeoConfig, Manners):
 
     def check(self) -> None:  # GeoConfig's own check runs too (config.check, along the MRO)
         http_url(self.api_url)
-        from doppel_data.web.http import require_contact
-
-        require_contact(self.api_url, self.contact)  # before any request, the probe's too
 
     def hosts(self) -> tuple[str, ...]:
         """What the run asks (checked to answer before any work: doppel_data.web.reach)."""

@@ -36,10 +36,6 @@ class DiscoverConfig(BucketConfig):
 
     def check(self) -> None:
         http_url(self.api_url)
-        if not self.megascenes:
-            from doppel_data.web.http import require_contact
-
-            require_contact(self.api_url, self.contact)  # before any request, the probe's too
 
     def hosts(self) -> tuple[str, ...]:
         """The bucket's index with --megascenes, else the wiki."""
@@ -61,9 +57,6 @@ class CheckConfig:
 
     def check(self) -> None:
         http_url(self.api_url)
-        from doppel_data.web.http import require_contact
-
-        require_contact(self.api_url, self.contact)
 
     def hosts(self) -> tuple[str, ...]:
         return (self.api_url,)
