@@ -4,6 +4,7 @@ start their pools, their orphan guard and Ray here, once."""
 
 from __future__ import annotations
 
+import logging
 import multiprocessing as mp
 import os
 import signal
@@ -12,7 +13,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from types import ModuleType
 
-from doppel_data.errors import UsageError
+from doppel_data.errors import RemoteError, UsageError
 
 # spawned, never forked: pycolmap, torch and threads don't survive fork
 SPAWN = mp.get_context("spawn")
@@ -56,6 +57,26 @@ def process_pool(workers: int) -> ProcessPoolExecutor:
     )
 
 
+def _answers(address: str | None) -> None:
+    """A cluster's address (``host:port``, or ``ray://host:port``) accepts a connection within
+    a few seconds, or one line, exit 3: Ray itself keeps trying for minutes."""
+    if not address or address == "auto":
+        return
+    import socket
+
+    where = address.removeprefix("ray://").rsplit("/", 1)[0]
+    host, _, port = where.rpartition(":")
+    if not host or not port.isdigit():
+        raise UsageError(f"--address {address}: give host:port (or ray://host:port)")
+    try:
+        socket.create_connection((host, int(port)), timeout=5).close()
+    except OSError as e:
+        raise RemoteError(
+            f"--address {address}: no Ray cluster answers there ({e.strerror or e}); start one "
+            "with ray start --head, or leave --address out for a local one"
+        ) from None
+
+
 def start_ray(address: str | None) -> ModuleType:
     """Ray, connected once per process (to ``address``, or a local cluster); a missing
     extra is one line, exit 2."""
@@ -66,6 +87,13 @@ def start_ray(address: str | None) -> ModuleType:
             "--executor ray: install the extra, pip install 'doppel-data[ray]'"
         ) from None
     if not ray.is_initialized():
-        ray.init(address=address, log_to_driver=False)
+        _answers(address)
+        try:
+            ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING)
+        except ConnectionError as e:
+            raise RemoteError(
+                f"--address {address}: no Ray cluster answers there ({e}); start one with "
+                "ray start --head, or leave --address out for a local one"
+            ) from None
     module: ModuleType = ray
     return module

@@ -15,7 +15,7 @@ import itertools
 import logging
 import os
 import tempfile
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -130,8 +130,15 @@ def extract(db: Path, image_dir: Path, names: list[str], opts: Any, dev: Any) ->
     )
 
 
-def match(db: Path, pairs: list[tuple[str, str]], config: ColmapConfig, dev: Any) -> None:
-    """Match and verify a list of name pairs (one pycolmap call)."""
+def match(
+    db: Path,
+    pairs: list[tuple[str, str]],
+    config: ColmapConfig,
+    dev: Any,
+    threads: int | None = None,
+) -> None:
+    """Match and verify a list of name pairs (one pycolmap call; ``threads``: at most that
+    many, for a worker given that many CPUs)."""
     import pycolmap
 
     if not pairs:
@@ -142,9 +149,12 @@ def match(db: Path, pairs: list[tuple[str, str]], config: ColmapConfig, dev: Any
     try:
         pairing = pycolmap.ImportedPairingOptions()
         pairing.match_list_path = pair_file
+        matching = options.matching_options(config)
+        if threads is not None:
+            matching.num_threads = threads
         pycolmap.match_image_pairs(
             db,
-            matching_options=options.matching_options(config),
+            matching_options=matching,
             pairing_options=pairing,
             verification_options=options.verification_options(),
             device=dev,
@@ -224,6 +234,13 @@ def match_missing(config: ColmapConfig, db: Path, pairs: Path | list[tuple[str, 
             match(db, todo, config, dev)
             advance(len(todo))
     return total
+
+
+def pairs_done(db: Path) -> Callable[[list[tuple[str, str]]], np.ndarray]:
+    """Which pairs of a list the database has a matches row for, as it is now."""
+    reader = Database(db)
+    ids, done = reader.image_ids(), np.sort(reader.matched_pair_ids())
+    return lambda chunk: _is_done(chunk, ids, done)
 
 
 def _pair_chunks(pairs: Path | list[tuple[str, str]], size: int) -> Iterator[list[tuple[str, str]]]:

@@ -57,6 +57,16 @@ class MineConfig(ColmapConfig, FilterConfig):
         300, min=0, help="Match all pairs up to this many images; retrieval above."
     )
     k: int = option(50, min=1, help="Retrieval: candidate partners per image.")
+    executor: str = option(
+        "local",
+        choices=("local", "ray"),
+        key=False,
+        help="local (this machine) or ray: the scene's extraction and matching in shards "
+        "on a Ray cluster (the scene folder on storage every node sees; docs/scale.md).",
+    )
+    address: str | None = option(
+        None, key=False, help="Ray cluster address (default: start a local one)."
+    )
 
 
 @dataclass(kw_only=True)

@@ -34,7 +34,7 @@ from doppel_data.labels.pairs import label_pairs
 from doppel_data.scene import schemas
 from doppel_data.scene.files import write_frame
 from doppel_data.scene.folder import Scene
-from doppel_data.stages.mine_pairs import knn, retrieval
+from doppel_data.stages.mine_pairs import cluster, knn, retrieval
 from doppel_data.stages.mine_pairs.config import MineConfig
 
 log = logging.getLogger(__name__)
@@ -84,13 +84,20 @@ def run(config: MineConfig, scene: Scene) -> registry.Made:
     if len(images) < 2:
         raise UsageError(f"{scene.root}: {len(images)} usable images; a scene needs at least 2")
     use_database(config, scene.database, owner=True)
-    extracted = extract_missing(config, scene.database, scene.root, sorted(images["local_path"]))
+    names = sorted(images["local_path"])
+    if config.executor == "ray":
+        extracted = cluster.extract(config, scene, names)
+    else:
+        extracted = extract_missing(config, scene.database, scene.root, names)
     images, rejected = reject_unread(images, extracted)
     if len(images) < 2:
         raise UsageError(f"{scene.root}: {len(images)} readable images; a scene needs at least 2")
     names = sorted(images["local_path"])
     candidates = candidates_file(config, scene, names)
-    n_candidates = match_missing(config, scene.database, candidates)
+    if config.executor == "ray":
+        n_candidates = cluster.match(config, scene, candidates)
+    else:
+        n_candidates = match_missing(config, scene.database, candidates)
     review = decisions.read(scene)  # a person's decisions: labels change, nothing is re-matched
     raw = evidence.with_evidence(
         Database(scene.database).pairs(), scene.database, config.min_inliers
