@@ -363,3 +363,27 @@ def test_a_wrong_toml_value_is_refused_before_any_scene_runs(
     proc = cli("build", lm, "--config", tmp_path / "b.toml", "--out", tmp_path / "out")
     refused(proc, 2, *words)
     assert not (tmp_path / "out" / "scenes").exists()
+
+
+def test_on_a_cluster_a_large_scenes_mining_is_sharded(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Above SHARD_ABOVE photos the build's mine-pairs unit spreads the scene over the
+    cluster (--executor ray); at or below it, and for other stages, the unit stays one task.
+    The settings, and so the marker, are the same either way."""
+    from doppel_data.config import fingerprint
+    from doppel_data.scene.folder import Scene
+    from doppel_data.stages.build import tasks
+
+    proc = cli("synth", "--scene", "big", "--views", 3, "--width", 96, "--out", tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    scene = Scene(tmp_path / "big")
+    row = {"scene": "big", "category": "synth:1", "split": "train"}
+    _, config = tasks.unit_stage(row, "mine-pairs", {})
+    monkeypatch.setattr(tasks, "SHARD_ABOVE", 6)  # the scene has 6 photos
+    assert tasks.shard_large("mine-pairs", config, scene).executor == "local"
+    monkeypatch.setattr(tasks, "SHARD_ABOVE", 5)
+    sharded = tasks.shard_large("mine-pairs", config, scene)
+    assert sharded.executor == "ray" and fingerprint(sharded) == fingerprint(config)
+    _, flip = tasks.unit_stage(row, "flip", {})
+    assert tasks.shard_large("flip", flip, scene) is flip

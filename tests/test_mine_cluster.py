@@ -202,3 +202,30 @@ def test_bad_input_is_one_line(cluster, scene) -> None:
     from doppel_data.colmap.database import Database
 
     assert not Database(target / "colmap" / "database.db").extracted()
+
+
+def test_a_build_unit_on_the_cluster_shards_its_scene(cluster, scene) -> None:
+    """What ``build --executor ray`` does for a scene above SHARD_ABOVE photos: the unit, a
+    Ray task itself, runs mine-pairs sharded on the same cluster (nested tasks)."""
+    from doppel_data.stages.build import tasks
+
+    target = _copy(scene, "unit")
+    row = {"scene": "c60", "category": "synth:7", "split": "train"}
+
+    def unit(threshold: int) -> tuple[dict, int]:
+        from doppel_data.stages.mine_pairs import cluster as sharding
+
+        tasks.SHARD_ABOVE = threshold  # in the worker: this scene counts as large
+        calls = []
+        real = sharding.extract
+        sharding.extract = lambda *a, **k: (calls.append(1), real(*a, **k))[1]
+        return tasks.run_unit(row, "mine-pairs", {}, target.parent, cluster=True), len(calls)
+
+    ray.init(address=cluster, log_to_driver=False)
+    try:
+        result, sharded = ray.get(ray.remote(unit).options(num_cpus=1).remote(10))
+    finally:
+        ray.shutdown()
+    assert result["status"] == "ok", result
+    assert sharded == 1  # the scene's extraction went out in shards, from inside the unit
+    _same_as_local(scene, target)

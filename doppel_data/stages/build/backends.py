@@ -175,7 +175,7 @@ def start_ray_permits(max_downloads: int) -> Any:
 
 def _ray_unit(row: dict, unit: str, settings: dict, scenes_dir: Path) -> dict:
     gate = ray_gate() if unit == "source" else None
-    return tasks.run_unit(row, unit, settings, scenes_dir, gate)
+    return tasks.run_unit(row, unit, settings, scenes_dir, gate, cluster=True)
 
 
 class Ray:

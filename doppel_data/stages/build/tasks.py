@@ -21,6 +21,7 @@ from doppel_data.colmap.options import ColmapConfig
 from doppel_data.config import make, options, toml_label
 from doppel_data.errors import DoppelError, UsageError
 from doppel_data.labels.landmarks import position
+from doppel_data.scene.files import read_columns
 from doppel_data.scene.folder import Scene
 
 log = logging.getLogger(__name__)
@@ -40,6 +41,7 @@ SECTIONS = (
     "report",
     "matches",
 )
+SHARD_ABOVE = 500  # photos above which a scene's mining is sharded on a Ray cluster
 RENAMED = {"mine": "mine-pairs"}  # old section names, still read
 COLMAP_FIELDS = tuple(f.name for f in dataclasses.fields(ColmapConfig))
 COLMAP_USERS = ("mine-pairs", "geo-pairs", "flip", "megadepth")
@@ -151,17 +153,38 @@ def megadepth_dir(scenes_dir: Path) -> Path:
     return scenes_dir.parent / "megadepth"
 
 
+def shard_large(name: str, config: Any, scene: Scene) -> Any:
+    """On a Ray cluster, mine-pairs of a scene of more than :data:`SHARD_ABOVE` photos
+    spreads the scene itself over the cluster (``--executor ray``: shards of images and of
+    pairs), so that the largest scene does not bound the build; a smaller one stays one
+    task. The marker is the same either way (the executor is not a setting of the result)."""
+    if name != "mine-pairs" or not scene.images.is_file():
+        return config
+    photos = read_columns(scene.images, ["status"])
+    if int((photos["status"] == "ok").sum()) <= SHARD_ABOVE:
+        return config
+    return dataclasses.replace(config, executor="ray", address=None)
+
+
 def run_unit(
-    row: dict, unit: str, settings: dict[str, dict], scenes_dir: Path, gate: Any = None
+    row: dict,
+    unit: str,
+    settings: dict[str, dict],
+    scenes_dir: Path,
+    gate: Any = None,
+    cluster: bool = False,
 ) -> dict:
     """One stage of one scene. Never raises: the result says ok, skipped or failed (with the
-    error and, if unexpected, its traceback), so one scene's failure stops only that scene."""
+    error and, if unexpected, its traceback), so one scene's failure stops only that scene.
+    ``cluster``: the unit runs on a Ray cluster, where a large scene's mining is sharded."""
     scene = Scene(scenes_dir / row["scene"])
     if unit == "megadepth":
         scene = Scene(megadepth_dir(scenes_dir) / row["scene"])
     result = {"scene": row["scene"], "stage": unit}
     try:
         name, config = unit_stage(row, unit, settings)
+        if cluster:
+            config = shard_large(name, config, scene)
         if registry.up_to_date(name, config, scene):
             return {**result, "status": "skipped"}
         t = time.perf_counter()
