@@ -16,7 +16,7 @@ import pandas as pd
 from doppel_data.errors import UsageError
 from doppel_data.scene import markers
 from doppel_data.scene.files import read_checked
-from doppel_data.scene.folder import parse_manifest_path
+from doppel_data.scene.folder import is_flip, parse_manifest_path
 from doppel_data.scene.schemas import MANIFEST
 
 # the four sets split writes, MANIFEST_DIR/<set>.parquet: the only place their names are spelled
@@ -131,3 +131,11 @@ def rewrite_sets(
         card.setdefault("counts", {})[name] = set_counts(table)
     write_json(into / "card.json", card)
     croissant.write_for_manifest(folder, sets, card, __version__, into=into)
+
+
+def image_name(row_path: str, image_id: str) -> str:
+    """A manifest photo's path inside an export's set folder, as the official layouts name
+    it (and as an export's ``pairs_metadata/*.npy`` rows give it): <scene>/[flip_]images/<file>."""
+    _, scene, local = parse_manifest_path(row_path)
+    folder = "flip_images" if is_flip(image_id) else "images"
+    return f"{scene}/{folder}/{Path(local).name}"

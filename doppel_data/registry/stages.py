@@ -241,6 +241,15 @@ STAGES: tuple[Stage, ...] = (
         target_help="Report folder to write.",
     ),
     _stage(
+        "evaluate",
+        "dataset",
+        "evaluate.runner",
+        "evaluate.config:EvaluateConfig",
+        "Score a model's predictions on a manifest's test set: AP and ROC AUC per scene and "
+        "overall, bootstrap intervals, paired differences, beside the paper's table.",
+        target_help="Folder to write the evaluation into.",
+    ),
+    _stage(
         "review",
         "dataset",
         "review.runner",

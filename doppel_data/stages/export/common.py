@@ -3,11 +3,9 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import pandas as pd
 
-from doppel_data.scene.folder import is_flip, parse_manifest_path
 from doppel_data.stages.export import credits
 
 
@@ -24,13 +22,6 @@ class Exported:
     ) -> None:
         if path not in self.credited:
             self.credited[path] = catalog.row(path, manifest_path, image_id)
-
-
-def image_name(row_path: str, image_id: str) -> str:
-    """Path inside a set's image folder: <scene>/[flip_]images/<file>."""
-    _, scene, local = parse_manifest_path(row_path)
-    folder = "flip_images" if is_flip(image_id) else "images"
-    return f"{scene}/{folder}/{Path(local).name}"
 
 
 def rows_of(df: pd.DataFrame) -> list[tuple[str, str, str, str, str, str]]:

@@ -23,9 +23,10 @@ import pyarrow.parquet as pq
 
 from doppel_data.errors import UsageError
 from doppel_data.progress import progress_bar
+from doppel_data.publish.manifest import image_name
 from doppel_data.scene import schemas
 from doppel_data.stages.export import credits
-from doppel_data.stages.export.common import Exported, image_name, rows_of
+from doppel_data.stages.export.common import Exported, rows_of
 from doppel_data.stages.export.config import ExportConfig
 
 log = logging.getLogger(__name__)

@@ -31,10 +31,11 @@ from doppel_data.colmap.database import Database
 from doppel_data.errors import UsageError
 from doppel_data.images.frame import frame_size
 from doppel_data.progress import progress_bar
+from doppel_data.publish.manifest import image_name
 from doppel_data.scene.files import write_bytes_atomic
 from doppel_data.scene.folder import parse_manifest_path
 from doppel_data.stages.export import credits, official
-from doppel_data.stages.export.common import Exported, image_name
+from doppel_data.stages.export.common import Exported
 from doppel_data.stages.export.config import ExportConfig
 
 log = logging.getLogger(__name__)

@@ -24,10 +24,10 @@ import pandas as pd
 
 from doppel_data.errors import UsageError
 from doppel_data.progress import progress_bar
-from doppel_data.publish.manifest import TEST, TRAIN, TRAIN_FLIP, TRAIN_MEGADEPTH
+from doppel_data.publish.manifest import TEST, TRAIN, TRAIN_FLIP, TRAIN_MEGADEPTH, image_name
 from doppel_data.scene.files import read_checked
 from doppel_data.stages.export import credits
-from doppel_data.stages.export.common import Exported, image_name
+from doppel_data.stages.export.common import Exported
 from doppel_data.stages.export.config import ExportConfig
 
 log = logging.getLogger(__name__)

@@ -1,19 +1,15 @@
 """The Doppelgangers paper's own figures (Cai et al., ICCV 2023), and ours set beside them.
 
-``paper_data/scenes.csv`` holds the paper's 56 named scenes (16 test, 40 training with natural
-negatives): mean and 95th-percentile matches per pair, and for test scenes the AP of every
-baseline (``ap_sift_n`` is SIFT+RANSAC #matches, ``ap_sift_pct`` its %matches). The headline
-totals are :data:`TOTALS`. :func:`compare` turns a report's numbers into the side-by-side
+The paper's 56 named scenes are :func:`doppel_data.paper.scenes` (re-exported here); the
+headline totals are :data:`TOTALS`. :func:`compare` turns a report's numbers into the side-by-side
 rows that ``report`` shows and ``compare-paper`` checks against :data:`TOLERANCES`.
 """
 
 from __future__ import annotations
 
-import csv
-import io
-from importlib import resources
 from typing import Any
 
+from doppel_data.paper import scenes
 from doppel_data.publish.manifest import TEST, TRAIN, TRAIN_FLIP, TRAIN_MEGADEPTH
 
 # main paper, dataset statistics (Sec. 4) and baselines (Table 1, SIFT+RANSAC on the test set)
@@ -37,17 +33,6 @@ MAX_PAIRS_PER_TRAIN_SCENE = 3_000
 # What compare-paper calls a difference (see docs/landmarks.md): scene counts exactly, pair
 # counts within a share, per-scene match statistics within a factor, AP within points.
 TOLERANCES = {"scene_count": 0, "pairs_share": 0.25, "matches_factor": 2.0, "ap_points": 10.0}
-
-
-def scenes() -> list[dict[str, Any]]:
-    """The paper's 56 named scenes, numbers as floats (None where the paper gives none)."""
-    path = resources.files("doppel_data.stages.report") / "paper_data" / "scenes.csv"
-    rows = list(csv.DictReader(io.StringIO(path.read_text(encoding="utf-8"), newline="")))
-    for row in rows:
-        for k, v in row.items():
-            if k.startswith(("mean_", "p95_", "ap_")) and k != "ap_table_name":
-                row[k] = float(v) if v else None
-    return rows
 
 
 def _ratio_ok(ours: float | None, paper: float | None, factor: float) -> bool:
