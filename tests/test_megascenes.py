@@ -347,8 +347,9 @@ def test_a_scenes_published_models_are_found_and_fetched(
     over: str, server: BucketServer, megascenes_bucket: Path, tmp_path: Path
 ) -> None:
     """Models where the bucket has them (``colmap/<N>``) and where the README says
-    (``sparses/<N>``), found by probing N: each read back by pycolmap; a scene without a
-    reconstruction has none; nothing but the model files is asked for."""
+    (``sparses/<N>``), found by listing (HTTP: ListObjectsV2) or a folder: each read back by
+    pycolmap; a scene without a reconstruction has none; nothing but the listings and the
+    model files is asked for."""
     import pycolmap
 
     from doppel_data.bucket.models import fetch_models
@@ -364,7 +365,7 @@ def test_a_scenes_published_models_are_found_and_fetched(
     assert len(fetch_models(root, bucket.NO_SIDES_ID, tmp_path / "b")) == 1  # sparses/0
     assert fetch_models(root, 1234, tmp_path / "c") == []
     if over == "http":
-        assert {p.split("/")[0] for p in server.fetched()} == {"reconstruct"}
+        assert {p.split("/")[0] for p in server.fetched()} == {"reconstruct", "?list-type=2"}
         before = len(server.log)
         assert fetch_models(root, bucket.NO_SIDES_ID, tmp_path / "b") == [tmp_path / "b" / "0"]
         assert len(server.log) == before  # what was found is kept: nothing asked again
