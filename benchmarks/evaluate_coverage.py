@@ -6,7 +6,7 @@ A model's scores on each scene are drawn from two normal distributions (positive
 a separation drawn per scene, so scenes differ in difficulty), half positives, as evaluate's
 balanced test sets are. The true AP of each scene, and the true mean over scenes, are those
 of the same distributions on 200,000 pairs a scene. Each trial draws a test set of
-``--pairs`` pairs a scene, computes evaluate's intervals (doppel_data.scoring, 1,000
+``--pairs`` pairs a scene, computes evaluate's intervals (doppel_data.scoring.metrics, 1,000
 resamples) and counts whether they hold the truth: per scene, for the pooled set and for the
 mean over scenes. Also: how often the paired difference's interval excludes 0 when two
 models are equally good (its false-alarm rate).
@@ -22,7 +22,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from doppel_data import scoring
+from doppel_data.scoring import metrics as scoring
 
 
 def draw(rng: np.random.Generator, seps: np.ndarray, n: int) -> tuple[np.ndarray, ...]:

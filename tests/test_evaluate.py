@@ -14,7 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from sklearn.metrics import average_precision_score, roc_auc_score
 
-from doppel_data import scoring
+from doppel_data.scoring import metrics as scoring
 from tests.helpers import cli, refused
 
 FAST = ("--resamples", "200")
@@ -226,3 +226,43 @@ def test_the_bootstraps_ap_and_auc_are_scikit_learns(labels: list[int], data) ->
     )
     if 0 < y.sum() < len(y):
         assert scoring.roc_auc(y, s) == pytest.approx(roc_auc_score(y, s), abs=1e-12)
+
+
+def test_a_matchers_files_stand_beside_as_a_baseline(split_dir: Path, tmp_path: Path) -> None:
+    """With match files for the set (``matches --matcher colmap``), that matcher's #matches,
+    as the report computes them, is scored beside the model."""
+    proc = cli("matches", split_dir, "--matcher", "colmap", "--cache", tmp_path / "cache")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    test = _test_set(split_dir)
+    pred = tmp_path / "p.csv"
+    pd.DataFrame({"pair_id": test["pair_id"], "score": _scores(test, 1, 0)}).to_csv(
+        pred, index=False
+    )
+    got = _evaluate(split_dir, tmp_path / "ev", pred)
+    from doppel_data.publish.match_counts import counts, match_index
+
+    files = match_index(split_dir, "colmap", test)
+    n = counts(test, files, "colmap")["n_matches"].to_numpy(float)
+    y = test["label"].to_numpy(int)
+    assert got["overall"]["colmap #matches"]["ap"]["value"] == pytest.approx(
+        average_precision_score(y, n), abs=1e-12
+    )
+    assert "colmap #matches" in (tmp_path / "ev" / "evaluation.md").read_text()
+
+
+def test_the_report_shows_the_same_beside_its_baselines(split_dir: Path, tmp_path: Path) -> None:
+    test = _test_set(split_dir)
+    pred = tmp_path / "p.csv"
+    pd.DataFrame({"pair_id": test["pair_id"], "score": _scores(test, 1, 0)}).to_csv(
+        pred, index=False
+    )
+    proc = cli("report", split_dir, "--predictions", pred, "--out", tmp_path / "r")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    shown = json.loads((tmp_path / "r" / "report.json").read_text())["predictions"]
+    alone = _evaluate(split_dir, tmp_path / "ev", pred, extra=("--resamples", "1000"))
+    assert shown["overall"]["p"] == alone["overall"]["p"]  # the same figures and intervals
+    assert "Predictions on the test set" in (tmp_path / "r" / "index.html").read_text()
+    bad = tmp_path / "bad.csv"
+    pd.DataFrame({"pair_id": ["nope"], "score": [1.0]}).to_csv(bad, index=False)
+    refused(cli("report", split_dir, "--predictions", bad, "--out", tmp_path / "r2"), 2, "nope")
+    assert not (tmp_path / "r2").exists()

@@ -153,7 +153,7 @@ def test_report_gives_each_matchers_baselines_beside_the_papers(
     assert "loftr" not in report["matchers"]  # no files: not shown as ours
     text = (tmp_path / "r" / "report.md").read_text()
     assert "| colmap | " in text and "| superglue (paper only) |" in text
-    from doppel_data.stages.report.match_metrics import verified
+    from doppel_data.publish.match_counts import verified
 
     rng = np.random.default_rng(0)
     pts = rng.uniform(0, 500, (60, 2))

@@ -17,6 +17,14 @@ class ReportConfig:
         8, min=0, help="Pairs per sheet (hardest negatives, weakest positives)."
     )
     seed: int = option(0, help="Seed of the samples drawn for plots.")
+    predictions: list[Path] = option(
+        [],
+        help="A model's scores on the test set (as evaluate takes them, repeatable): shown "
+        "beside the report's baselines, with their intervals (docs/evaluate.md).",
+    )
+    order: Path | None = option(
+        None, help="For .npy predictions: the export's pairs list they follow (as evaluate)."
+    )
 
 
 @dataclass(kw_only=True)

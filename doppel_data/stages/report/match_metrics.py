@@ -17,57 +17,15 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from doppel_data.progress import progress_bar
+from doppel_data.publish.match_counts import counts, match_index
 from doppel_data.publish.matcher_names import MATCHERS
 from doppel_data.stages.report import paper
 from doppel_data.stages.report.metrics import scene_metrics
 
 log = logging.getLogger(__name__)
 
-CONF, RANSAC_PX, RANSAC_CONFIDENCE, SEED = 0.8, 3.0, 0.99, 0
 PAPER_COLUMN = {"colmap": "sift", "loftr": "loftr", "superglue": "superglue", "d2net": "d2net"}
 PAPER_ONLY = ("superglue", "d2net")
-
-
-def verified(kpt0: np.ndarray, kpt1: np.ndarray, conf: np.ndarray) -> int:
-    """Matches above the confidence that a fundamental matrix explains (0 under 8)."""
-    import pycolmap
-
-    keep = conf > CONF
-    if keep.sum() < 8:
-        return 0
-    options = pycolmap.RANSACOptions(
-        max_error=RANSAC_PX, confidence=RANSAC_CONFIDENCE, random_seed=SEED
-    )
-    found = pycolmap.estimate_fundamental_matrix(
-        kpt0[keep].astype(np.float64), kpt1[keep].astype(np.float64), options
-    )
-    return 0 if not found else int(np.sum(found["inlier_mask"]))
-
-
-def _index(manifest_dir: Path, matcher: str, test: pd.DataFrame) -> dict[str, str] | None:
-    """pair_id -> match file of every test pair, or None when the matcher lacks any."""
-    path = manifest_dir / f"matches_{matcher}.parquet"
-    if not path.is_file():
-        return None
-    index = pd.read_parquet(path, columns=["pair_id", "file"])
-    files = dict(zip(index["pair_id"], index["file"], strict=True))
-    if any(p not in files or not Path(files[p]).is_file() for p in test["pair_id"]):
-        log.info("%s: match files do not cover the test set; left out of the baselines", matcher)
-        return None
-    return files
-
-
-def _scores(test: pd.DataFrame, files: dict[str, str], matcher: str) -> pd.DataFrame:
-    n, pct = [], []
-    with progress_bar(f"baselines ({matcher})", total=len(test), unit="pairs") as advance:
-        for pair_id in test["pair_id"]:
-            m = np.load(files[pair_id], allow_pickle=True).item()  # the official format
-            k = verified(np.asarray(m["kpt0"]), np.asarray(m["kpt1"]), np.asarray(m["conf"]))
-            n.append(k)
-            pct.append(k / len(m["conf"]) if len(m["conf"]) else 0.0)
-            advance(1)
-    return test.assign(n_matches=n, pct_matches=pct)
 
 
 def _column(df: pd.DataFrame, col: str) -> np.ndarray:
@@ -117,10 +75,10 @@ def baselines(manifest_dir: Path, test: pd.DataFrame, names: dict[str, str]) -> 
     out: dict[str, Any] = {}
     scenes = sorted(test["scene"].unique()) if len(test) else []
     for matcher in MATCHERS:
-        files = _index(manifest_dir, matcher, test) if len(test) else None
+        files = match_index(manifest_dir, matcher, test) if len(test) else None
         if files is None:
             continue
-        ours = _metrics(_scores(test, files, matcher))
+        ours = _metrics(counts(test, files, matcher))
         out[matcher] = {**ours, "paper": _paper(PAPER_COLUMN.get(matcher), names, scenes)}
     for name in PAPER_ONLY:
         out[name] = {"per_scene": {}, "mean": None, "paper": _paper(name, names, scenes)}

@@ -22,6 +22,8 @@ from doppel_data.labels.landmarks import read_landmarks
 from doppel_data.progress import progress_bar
 from doppel_data.publish.manifest import TEST, read_sets, require_images
 from doppel_data.scene.files import write_bytes_atomic, write_json
+from doppel_data.scoring import evaluation
+from doppel_data.scoring import tables as score_tables
 from doppel_data.stages.report import labels, match_metrics, paper, plots, sheets
 from doppel_data.stages.report.config import ReportConfig
 from doppel_data.stages.report.metrics import summarize
@@ -70,7 +72,10 @@ def run(config: ReportConfig, out_dir: Path) -> Path:
     if not sets:
         raise UsageError(f"{config.manifest_dir}: every set is empty; nothing to report")
     require_images(config.manifest_dir, sets)
+    scored = _predictions(config, sets)  # checked before anything is written
     report = summarize(sets)
+    if scored is not None:
+        report["predictions"] = scored
     names = paper_names(config.manifest_dir)
     report["matchers"] = match_metrics.baselines(
         config.manifest_dir, sets.get(TEST, _NO_TEST), names
@@ -125,6 +130,22 @@ def run(config: ReportConfig, out_dir: Path) -> Path:
         "report of %s pairs in %d sets: %s", f"{report['totals']['pairs']:,}", len(sets), index
     )
     return index
+
+
+def _predictions(config: ReportConfig, sets: dict[str, pd.DataFrame]) -> dict | None:
+    """``--predictions`` scored on the test set as evaluate scores them, or None."""
+    if not config.predictions:
+        return None
+    if TEST not in sets:
+        raise UsageError(f"{config.manifest_dir}: no test set to score --predictions on")
+    request = evaluation.Request(
+        manifest=config.manifest_dir,
+        set=TEST,
+        pairs=sets[TEST],
+        files=list(config.predictions),
+        order=config.order,
+    )
+    return evaluation.evaluate(request).report
 
 
 def _extreme(df: pd.DataFrame, label: int, n: int, *, largest: bool) -> pd.DataFrame:
@@ -198,6 +219,13 @@ def tables(report: dict) -> list[Table]:
         out.append(_labels_table(report["labels"]))
     if report.get("filter"):
         out.append(_filter_table(report["filter"]))
+    if report.get("predictions"):
+        head, rows = score_tables.ap_table(report["predictions"])
+        title = (
+            "Predictions on the test set: AP in points with 95% bootstrap intervals, beside "
+            "the baselines and the paper's per-scene AP (doppel-data evaluate computes the same)"
+        )
+        out.append((title, head, rows))
     return out + _paper_tables(report["paper"])
 
 

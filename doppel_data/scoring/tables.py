@@ -25,19 +25,11 @@ def _diff(fig: dict[str, Any] | None) -> str:
     return f"{100 * fig['value']:+.1f} [{100 * fig['low']:+.1f}, {100 * fig['high']:+.1f}]{mark}"
 
 
-def markdown(report: dict[str, Any]) -> str:
-    """Per scene and over the set: each model's AP with its interval (points), the paper's
-    AP where the scene is one of its 16, then ROC AUC, then the differences."""
+def ap_table(report: dict[str, Any]) -> tuple[list[str], list[list[str]]]:
+    """Per scene, then the mean over scenes (the paper's headline) and all pairs pooled: the
+    paper's AP where the scene is one of its 16, then each model's AP with its interval."""
     names = list(report["overall"])
     paper = report["paper"]
-    lines = [
-        f"# Evaluation of the {report['set']} set ({report['pairs_scored']:,} pairs; "
-        f"{int(100 * report['level'])}% bootstrap intervals over {report['resamples']:,} "
-        "resamples of pairs within each scene)",
-        "",
-        "## AP (points)",
-        "",
-    ]
     head = ["scene", "pairs", "paper: classifier", "paper: SIFT #matches", *names]
     rows = []
     for scene, d in report["scenes"].items():
@@ -62,7 +54,21 @@ def markdown(report: dict[str, Any]) -> str:
         ["all pairs pooled", f"{report['pairs_scored']:,}", "-", "-",
          *(_ci(report["overall"][n]["ap"]) for n in names)]
     )  # fmt: skip
-    lines += _table(head, rows)
+    return head, rows
+
+
+def markdown(report: dict[str, Any]) -> str:
+    """The AP table, then ROC AUC, then each model's difference from the first."""
+    names = list(report["overall"])
+    lines = [
+        f"# Evaluation of the {report['set']} set ({report['pairs_scored']:,} pairs; "
+        f"{int(100 * report['level'])}% bootstrap intervals over {report['resamples']:,} "
+        "resamples of pairs within each scene)",
+        "",
+        "## AP (points)",
+        "",
+    ]
+    lines += _table(*ap_table(report))
     lines += ["", "## ROC AUC (points)", ""]
     rows = [
         [scene, f"{d['pairs']:,}", *(_ci(d["models"][n]["roc_auc"]) for n in names)]
