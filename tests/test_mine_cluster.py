@@ -157,9 +157,8 @@ def test_a_killed_driver_reruns_only_the_unfinished_shards(cluster, scene) -> No
         stderr=subprocess.DEVNULL,
         env={**os.environ, **ENV},
     )
-    shards = target / "colmap" / "shards"
     deadline = time.monotonic() + 120
-    while not list(shards.glob("match-*.json")) if shards.is_dir() else True:
+    while _matched(target) == 0:  # until a first matching shard is merged
         assert time.monotonic() < deadline and proc.poll() is None
         time.sleep(0.01)
     proc.send_signal(signal.SIGKILL)  # the driver, half-way through matching
@@ -172,6 +171,23 @@ def test_a_killed_driver_reruns_only_the_unfinished_shards(cluster, scene) -> No
     ran = int(again.stderr.split("match: ", 1)[1].split(" shards run", 1)[0])
     assert ran < 4, again.stderr
     _same_as_local(scene, target)
+
+
+def _matched(scene: Path) -> int:
+    """Pairs with a matches row in the scene's database as it is now (0 while it is not
+    there, or being replaced by the extraction's merge)."""
+    import sqlite3
+
+    try:
+        con = sqlite3.connect(
+            f"file:{scene / 'colmap' / 'database.db'}?mode=ro", uri=True, timeout=1
+        )
+        try:
+            return int(con.execute("SELECT COUNT(*) FROM matches").fetchone()[0])
+        finally:
+            con.close()
+    except sqlite3.Error:
+        return 0
 
 
 def test_bad_input_is_one_line(cluster, scene) -> None:

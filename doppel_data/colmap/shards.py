@@ -81,21 +81,13 @@ def extract_shard(
     config: ColmapConfig, image_dir: str, names: list[str], folder: str, key: str, threads: int
 ) -> str:
     """A worker's extraction shard: SIFT of ``names`` into a database of its own."""
-    import pycolmap
+    from doppel_data.colmap.features import extract
 
     options.quiet()
     tmp = _begin(Path(folder), "extract", key)
     opts = options.extraction_options(config)
     opts.num_threads = threads
-    pycolmap.extract_features(
-        tmp,
-        image_dir,
-        image_names=names,
-        camera_mode=pycolmap.CameraMode.PER_IMAGE,
-        reader_options=pycolmap.ImageReaderOptions(),
-        extraction_options=opts,
-        device=options.device(config.device),
-    )
+    extract(tmp, Path(image_dir), names, opts, options.device(config.device))
     return _finish(tmp, Path(folder), "extract", key, len(names))
 
 

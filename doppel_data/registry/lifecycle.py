@@ -150,15 +150,20 @@ def call(
     *,
     wait: bool = False,
     nested: bool = False,
+    probe: bool = True,
     **extra: Any,
 ) -> Path | None:
     """Run a stage as every caller must: options checked, its folder locked, its old marker
     set aside, the run, its marker written last. A stage that runs another on the folder it
-    holds passes ``nested`` (the lock is its own). Returns what the command prints."""
+    holds passes ``nested`` (the lock is its own). ``probe``: ask the hosts the run needs
+    whether they are there first (a build asked them all before its first unit, so its units
+    do not: a probe goes around the politeness gate, which holds their requests). Returns
+    what the command prints."""
     stage = get(name)
     check(config)
     folder = written_folder(stage, config, target)
-    reachable(config, stage, folder)
+    if probe:
+        reachable(config, stage, folder)
     args = _runner_target(stage, config, target)
     runner = stage.load()
     if folder is None:

@@ -191,9 +191,9 @@ def run_unit(
         log.info("%s: %s ...", row["scene"], unit)
         if registry.get(name).kind == "source":
             extra = {"gate": gate} if name == "crawl" else {}
-            registry.call(name, config, scenes_dir, **extra)
+            registry.call(name, config, scenes_dir, probe=False, **extra)
         elif unit == "megadepth":
-            registry.call(name, config, scene.root.parent)
+            registry.call(name, config, scene.root.parent, probe=False)
         else:
             registry.call(name, config, scene)
     except DoppelError as e:

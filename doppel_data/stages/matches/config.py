@@ -5,7 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from doppel_data.config import option
+from doppel_data.cluster_options import ClusterOptions
+from doppel_data.config import option, option_like
 from doppel_data.publish.matcher_names import MATCHERS
 
 WEIGHTS_HELP = (
@@ -19,7 +20,7 @@ LIGHTGLUE_HELP = (
 
 
 @dataclass(kw_only=True)
-class MatchesConfig:
+class MatchesConfig(ClusterOptions):
     """Which matcher, on which device, cached where."""
 
     manifest_dir: Path = option(help="A folder written by `doppel-data split`.", argument=True)
@@ -55,15 +56,11 @@ class MatchesConfig:
         "auto", choices=("auto", "cpu", "cuda"), key=False, help="Where a torch matcher runs."
     )
     batch: int = option(4, min=1, key=False, help="Pairs per forward pass (loftr).")
-    executor: str = option(
-        "local",
-        choices=("local", "ray"),
-        key=False,
+    executor: str = option_like(
+        ClusterOptions,
+        "executor",
         help="local (one process per CUDA device, or this process) or ray (tasks of --chunk "
         "pairs, each asking for a GPU with --device cuda).",
-    )
-    address: str | None = option(
-        None, key=False, help="Ray cluster address (default: start a local one)."
     )
     chunk: int = option(256, min=1, key=False, help="Pairs per task (ray, several devices).")
     cache: Path | None = option(

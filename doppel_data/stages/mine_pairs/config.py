@@ -5,8 +5,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from doppel_data.cluster_options import ClusterOptions
 from doppel_data.colmap.options import ColmapConfig
-from doppel_data.config import option
+from doppel_data.config import option, option_like
 
 
 @dataclass(kw_only=True)
@@ -50,22 +51,18 @@ class FilterConfig:
 
 
 @dataclass(kw_only=True)
-class MineConfig(ColmapConfig, FilterConfig):
+class MineConfig(ColmapConfig, FilterConfig, ClusterOptions):
     """Pair selection, on top of the COLMAP and filter settings."""
 
     exhaustive_max: int = option(
         300, min=0, help="Match all pairs up to this many images; retrieval above."
     )
     k: int = option(50, min=1, help="Retrieval: candidate partners per image.")
-    executor: str = option(
-        "local",
-        choices=("local", "ray"),
-        key=False,
+    executor: str = option_like(
+        ClusterOptions,
+        "executor",
         help="local (this machine) or ray: the scene's extraction and matching in shards "
         "on a Ray cluster (the scene folder on storage every node sees; docs/scale.md).",
-    )
-    address: str | None = option(
-        None, key=False, help="Ray cluster address (default: start a local one)."
     )
 
 
