@@ -79,6 +79,10 @@ def extract(config: MineConfig, scene: Scene, names: list[str]) -> set[str]:
         return task.remote(config, str(scene.root), shard, str(folder), key, TASK_CPUS)
 
     done = _run(config, folder, "extract", todo, submit, "extracting SIFT", len)
+    # merged in name order, whatever order they finished in: COLMAP numbers the images in
+    # merge order, and a pair is matched and verified in the order of its two ids
+    place = {shards.shard_paths(folder, "extract", k)[0]: i for i, (_, k) in enumerate(plan)}
+    done.sort(key=lambda path: place[path])
     if done:
         shards.merge_extracted(scene.database, done, folder)
         _drop(done)
