@@ -20,6 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import rankdata
 
+from doppel_data.progress import progress_bar
+
 LEVEL = 0.95
 
 
@@ -85,14 +87,16 @@ def bootstrap(
     shape = (n_models, resamples)
     per_scene = {n: {m: np.full(shape, np.nan) for m in METRICS} for n in names}
     pooled = {m: np.full(shape, np.nan) for m in METRICS}
-    for r in range(resamples):
-        drawn = [rows[n][rng.integers(0, len(rows[n]), len(rows[n]))] for n in names]
-        every = np.concatenate(drawn)
-        for k in range(n_models):
-            for metric, f in METRICS.items():
-                for name, idx in zip(names, drawn, strict=True):
-                    per_scene[name][metric][k, r] = f(y[idx], scores[k, idx])
-                pooled[metric][k, r] = f(y[every], scores[k, every])
+    with progress_bar("bootstrap", total=resamples, unit="resamples") as advance:
+        for r in range(resamples):
+            drawn = [rows[n][rng.integers(0, len(rows[n]), len(rows[n]))] for n in names]
+            every = np.concatenate(drawn)
+            for k in range(n_models):
+                for metric, f in METRICS.items():
+                    for name, idx in zip(names, drawn, strict=True):
+                        per_scene[name][metric][k, r] = f(y[idx], scores[k, idx])
+                    pooled[metric][k, r] = f(y[every], scores[k, every])
+            advance(1)
     mean = {}
     for metric in METRICS:
         stack = np.stack([per_scene[n][metric] for n in names])  # scenes x models x reps
