@@ -134,3 +134,20 @@ def test_a_killed_takedown_is_all_or_nothing_and_its_rerun_finishes_it(
     assert proc.returncode == 0 and "already taken down" in proc.stderr, proc.stderr
     card = json.loads((split_dir / "card.json").read_text())
     assert len(card["removals"]) == 1
+
+
+def test_a_new_split_discards_a_takedown_left_half_way(tmp_path: Path) -> None:
+    """A decided swap whose run died, then split writes the folder anew: the stale staged
+    files never land over split's new sets."""
+    from doppel_data.registry import swap
+
+    folder = tmp_path / "m"
+    (folder / ".doppel").mkdir(parents=True)
+    (folder / "test.parquet").write_text("new sets")
+    staged = swap.staging(folder)
+    (staged / "test.parquet").write_text("stale sets")
+    swap.write_json(folder / ".doppel" / "rewrite.json", {"files": ["test.parquet"]})
+    swap.discard(folder)  # what split does before it writes
+    assert not swap.finish(folder)
+    assert (folder / "test.parquet").read_text() == "new sets"
+    assert not (folder / ".doppel" / "rewrite").exists()

@@ -16,6 +16,7 @@ from doppel_data.registry.lifecycle import (
     written_folder,
 )
 from doppel_data.registry.stages import PAIR_MAKERS, REGISTRY, STAGES, Stage, get
+from doppel_data.registry.swap import discard as discard_swap
 from doppel_data.registry.swap import finish as finish_swap
 from doppel_data.registry.swap import staging, swap_in
 from doppel_data.scene.folder import Scene
@@ -30,6 +31,7 @@ __all__ = [
     "Stage",
     "call",
     "complete",
+    "discard_swap",
     "finish_swap",
     "get",
     "inputs_of",

@@ -81,6 +81,14 @@ def steps(folder: Path) -> list[tuple[str, Callable[[], None]]]:
     return out
 
 
+def discard(folder: Path) -> None:
+    """Forget a rewrite staged or decided in ``folder``: a stage that writes the folder's
+    files anew (split) must not have an older takedown's files swapped in over its own later.
+    (The takedown itself stays in force: its photos are in the card's ``removed_images``,
+    which validate checks, and the request can be run again.)"""
+    _end(folder)
+
+
 def _mover(source: Path, dest: Path) -> Callable[[], None]:
     def move() -> None:
         if source.is_file():

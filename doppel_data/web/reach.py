@@ -78,8 +78,8 @@ def _probe(host: str, user_agent: str, timeout: float) -> None:
             timeout=(min(CONNECT_S, timeout), timeout),
             allow_redirects=False,
         )
-    except requests.ReadTimeout:
-        pass  # it accepted the connection: there, only slow (the retries deal with that)
+    except (requests.ReadTimeout, requests.exceptions.SSLError):
+        pass  # it accepted the connection: there (slow, or its TLS is the request's problem)
     except (requests.ConnectionError, requests.Timeout) as e:
         if unresolvable(e):
             raise RemoteError(

@@ -323,6 +323,7 @@ def run(config: SplitConfig, out_dir: Path) -> registry.Made:
     tables = {s: _table(f) for s, f in frames.items()}
     roots = {"scenes": config.scenes, "megadepth": config.megadepth}
     leakage.check(tables, config, roots, out_dir / MARKERS / PHASH_CACHE)
+    registry.discard_swap(out_dir)  # an older takedown's staged files never land over these
     write(out_dir, tables, config, licensed, flagged)
     return registry.Made(out_dir, settings=fingerprint(config))  # with the list it read
 
