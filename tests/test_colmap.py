@@ -46,3 +46,31 @@ def test_reader_inlier_points_follow_pair_order(mined_2048: Path) -> None:
         ids[row["name_b"]], ids[row["name_a"]]
     )
     assert db.descriptors(row["name_a"]).shape == (db.keypoint_counts()[row["name_a"]], 128)
+
+
+def test_a_database_a_killed_writer_left_is_read(tmp_path: Path) -> None:
+    """A process killed mid-transaction leaves a hot journal; the read-only reader lets a
+    writable connection roll it back first instead of failing with "attempt to write a
+    readonly database" (a killed megadepth or mine-pairs run, resumed)."""
+    import subprocess
+    import sys
+
+    from doppel_data.colmap.database import Database
+
+    db = tmp_path / "database.db"
+    script = (
+        "import sqlite3, os, json, sys\n"
+        "c = sqlite3.connect(sys.argv[1])\n"
+        "c.execute('CREATE TABLE doppel_settings (key TEXT, value TEXT)')\n"
+        "stamp = ('settings', json.dumps({'a': 1}))\n"
+        "c.execute('INSERT INTO doppel_settings VALUES (?, ?)', stamp)\n"
+        "c.commit()\n"
+        "c.execute('PRAGMA cache_size = 1')\n"
+        "c.execute('BEGIN')\n"
+        "c.execute('CREATE TABLE big (x)')\n"
+        "c.executemany('INSERT INTO big VALUES (?)', [(os.urandom(1000),) for _ in range(3000)])\n"
+        "os._exit(0)\n"
+    )
+    subprocess.run([sys.executable, "-c", script, str(db)], check=True)
+    assert Path(f"{db}-journal").exists()  # hot: the transaction never ended
+    assert Database(db).stamp() == {"a": 1}

@@ -43,11 +43,27 @@ class Database:
 
     @contextlib.contextmanager
     def _connect(self) -> Iterator[sqlite3.Connection]:
+        self._recovered()
         con = sqlite3.connect(f"file:{self.path}?mode=ro", uri=True)
         try:
             yield con
         finally:
             con.close()
+
+    def _recovered(self) -> None:
+        """A process killed while writing leaves a hot journal (or a write-ahead log) that
+        only a writable connection rolls back or replays (read-only, SQLite answers "attempt
+        to write a readonly database"): let one do it, as the next writer would, first."""
+        if not any(Path(f"{self.path}{s}").exists() for s in ("-journal", "-wal")):
+            return
+        try:
+            con = sqlite3.connect(self.path, timeout=60)
+            try:
+                con.execute("SELECT COUNT(*) FROM sqlite_master").fetchone()
+            finally:
+                con.close()
+        except sqlite3.Error:
+            pass  # a file we may not write (a published database): read it as it is
 
     def _sql(self, query: str, args: tuple[object, ...] = ()) -> list[tuple[Any, ...]]:
         if not self.path.exists():

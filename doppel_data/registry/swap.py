@@ -84,8 +84,8 @@ def steps(folder: Path) -> list[tuple[str, Callable[[], None]]]:
 def discard(folder: Path) -> None:
     """Forget a rewrite staged or decided in ``folder``: a stage that writes the folder's
     files anew (split) must not have an older takedown's files swapped in over its own later.
-    (The takedown itself stays in force: its photos are in the card's ``removed_images``,
-    which validate checks, and the request can be run again.)"""
+    A split from the scenes writes every photo back and a card of its own, so a takedown is
+    run again after it (docs/publish.md)."""
     _end(folder)
 
 
