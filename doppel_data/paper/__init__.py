@@ -12,6 +12,7 @@ from __future__ import annotations
 import csv
 import io
 from importlib import resources
+from pathlib import Path
 from typing import Any
 
 # the 16-scene means the paper's README and Table 1 give (AP and ROC AUC, in points)
@@ -19,6 +20,16 @@ MEANS = {
     "sift_matches": {"ap": 83.4, "roc_auc": 80.2},
     "doppelgangers": {"ap": 95.2, "roc_auc": 93.8},
 }
+
+
+def paper_names(manifest_dir: Path) -> dict[str, str]:
+    """Our scene -> the paper's scene, from the ``paper_name`` column of the landmark list
+    split copied beside the manifests, else of the list the package ships."""
+    from doppel_data.labels.landmarks import read_landmarks
+
+    listed = manifest_dir / "landmarks.csv"
+    rows = read_landmarks(listed if listed.is_file() else None)
+    return {r["scene"]: r["paper_name"] for r in rows if r.get("paper_name")}
 
 
 def scenes() -> list[dict[str, Any]]:

@@ -14,8 +14,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from doppel_data.labels.landmarks import landmarks_path
-from doppel_data.paper import MEANS
+from doppel_data.paper import MEANS, paper_names
 from doppel_data.paper import scenes as paper_scenes
 from doppel_data.publish.match_counts import counts, match_index
 from doppel_data.publish.matcher_names import MATCHERS
@@ -205,14 +204,11 @@ def _paper(manifest: Path, names: list[str]) -> dict[str, Any]:
     """The paper's per-scene AP (points) for the set's scenes that are among its 16: found
     through the manifest's landmark list (else the packaged one) by ``paper_name``, or by the
     scene's own name."""
-    listed = manifest / "landmarks.csv"
-    path = listed if listed.is_file() else landmarks_path(None)
-    rows = pd.read_csv(path, dtype=str).fillna("")
-    paper_name = dict(zip(rows["scene"], rows.get("paper_name", rows["scene"]), strict=True))
+    paper_name = paper_names(manifest)
     figures = {r["paper_name"]: r for r in paper_scenes() if r["split"] == "test"}
     out = {}
     for name in names:
-        row = figures.get(paper_name.get(name) or name) or figures.get(name)
+        row = figures.get(paper_name.get(name, name))
         if row is not None:
             out[name] = {"paper_name": row["paper_name"], **{c: row[c] for c in PAPER_COLUMNS}}
     return out

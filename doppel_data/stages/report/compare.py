@@ -11,11 +11,12 @@ import logging
 
 import typer
 
+from doppel_data.paper import paper_names
 from doppel_data.publish.manifest import TEST
 from doppel_data.stages.report import match_metrics, paper
 from doppel_data.stages.report.config import CompareConfig
 from doppel_data.stages.report.metrics import summarize
-from doppel_data.stages.report.runner import load, paper_names
+from doppel_data.stages.report.runner import load
 
 log = logging.getLogger(__name__)
 

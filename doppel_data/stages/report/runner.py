@@ -18,7 +18,7 @@ from typing import Any
 import pandas as pd
 
 from doppel_data.errors import UsageError
-from doppel_data.labels.landmarks import read_landmarks
+from doppel_data.paper import paper_names
 from doppel_data.progress import progress_bar
 from doppel_data.publish.manifest import TEST, read_sets, require_images
 from doppel_data.scene.files import write_bytes_atomic, write_json
@@ -53,14 +53,6 @@ COLUMNS = [
 def load(manifest_dir: Path) -> dict[str, pd.DataFrame]:
     """The sets of a manifest folder that split finished writing, the columns shown."""
     return read_sets(manifest_dir, COLUMNS)
-
-
-def paper_names(manifest_dir: Path) -> dict[str, str]:
-    """Our scene -> the paper's scene, from the ``paper_name`` column of the landmark list
-    split copied beside the manifests, else of the list the package ships."""
-    listed = manifest_dir / "landmarks.csv"
-    rows = read_landmarks(listed if listed.is_file() else None)
-    return {r["scene"]: r["paper_name"] for r in rows if r.get("paper_name")}
 
 
 _NO_TEST = pd.DataFrame(columns=["pair_id", "scene", "label"])
