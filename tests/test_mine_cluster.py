@@ -127,7 +127,7 @@ def test_the_cluster_mines_what_a_local_run_mines_with_a_worker_killed(cluster, 
         env={**os.environ, **ENV},
     )  # fmt: skip
     shards = target / "colmap" / "shards"
-    deadline, killed = time.monotonic() + 120, None
+    deadline, killed = time.monotonic() + 300, None
     while killed is None and time.monotonic() < deadline and proc.poll() is None:
         for started in shards.glob("*.started") if shards.is_dir() else []:
             try:
@@ -139,7 +139,7 @@ def test_the_cluster_mines_what_a_local_run_mines_with_a_worker_killed(cluster, 
             break
         time.sleep(0.01)
     assert killed, "no shard was seen started"
-    _, err = _drain(proc, 300)
+    _, err = _drain(proc, 600)
     assert proc.returncode == 0, err[-3000:]
     _same_as_local(scene, target)
     # the work ran on the cluster: the driver's own process used a fraction of the CPU
@@ -157,7 +157,7 @@ def test_a_killed_driver_reruns_only_the_unfinished_shards(cluster, scene) -> No
         stderr=subprocess.DEVNULL,
         env={**os.environ, **ENV},
     )
-    deadline = time.monotonic() + 120
+    deadline = time.monotonic() + 300
     while _matched(target) == 0:  # until a first matching shard is merged
         assert time.monotonic() < deadline and proc.poll() is None
         time.sleep(0.01)

@@ -25,7 +25,7 @@ from doppel_data.scoring import predictions
 log = logging.getLogger(__name__)
 
 SIFT = "SIFT #matches"  # the baseline computed on the set itself
-PAPER_COLUMNS = {"ap_doppelgangers": "paper: classifier", "ap_sift_n": "paper: SIFT #matches"}
+PAPER_COLUMNS = ("ap_doppelgangers", "ap_sift_n")  # the classifier's AP and SIFT #matches
 
 
 @dataclass(frozen=True)

@@ -78,7 +78,7 @@ def extract(config: MineConfig, scene: Scene, names: list[str]) -> set[str]:
         )
         return task.remote(config, str(scene.root), shard, str(folder), key, TASK_CPUS)
 
-    done = _run(config, folder, "extract", todo, submit, "extracting SIFT", len)
+    done = _run(config, folder, "extract", todo, submit, "extracting SIFT")
     # merged in name order, whatever order they finished in: COLMAP numbers the images in
     # merge order, and a pair is matched and verified in the order of its two ids
     place = {shards.shard_paths(folder, "extract", k)[0]: i for i, (_, k) in enumerate(plan)}
@@ -119,7 +119,7 @@ def match(config: MineConfig, scene: Scene, candidates: Path) -> int:
         shards.merge_matches(scene.database, path)
         _drop([path])
 
-    _run(config, folder, "match", todo, submit, "matching pairs", len, on_done=merge)
+    _run(config, folder, "match", todo, submit, "matching pairs", on_done=merge)
     _tidy(folder, "match")
     return len(pairs)
 
@@ -131,7 +131,6 @@ def _run(
     todo: list[tuple[list[Any], str]],
     submit: Callable[[Any, list[Any], str], Any],
     title: str,
-    size: Callable[[list[Any]], int],
     on_done: Callable[[Path], None] | None = None,
 ) -> list[Path]:
     """The shards of ``todo`` that finished before, then the others run on the cluster;
@@ -139,12 +138,12 @@ def _run(
     found: list[Path] = []
     waiting: dict[Any, list[Any]] = {}
     ray: Any = None
-    with progress_bar(title, total=sum(size(s) for s, _ in todo)) as advance:
+    with progress_bar(title, total=sum(len(s) for s, _ in todo)) as advance:
         for shard, key in todo:
             ready = shards.finished(folder, phase, key)
             if ready is not None:  # finished by a run that was killed before merging it
                 found.append(ready)
-                advance(size(shard))
+                advance(len(shard))
                 continue
             ray = ray or start_ray(config.address)
             waiting[submit(ray, shard, key)] = shard
@@ -157,7 +156,7 @@ def _run(
             ready_refs, _ = ray.wait(list(waiting), num_returns=1)
             ref = ready_refs[0]
             path = Path(ray.get(ref))
-            advance(size(waiting.pop(ref)))
+            advance(len(waiting.pop(ref)))
             if on_done is not None:
                 on_done(path)
             else:
