@@ -43,7 +43,7 @@ def main() -> None:
         two = timed(build.BuildConfig(**base, workers=2), root / "w2")
         import ray
 
-        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+        ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
         rayed = timed(build.BuildConfig(**base, executor="ray", mine_cpus=1), root / "ray")
         ray.shutdown()
     print(f"{args.scenes} synth scenes: local 1 worker {one:.1f} s")

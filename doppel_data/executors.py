@@ -89,7 +89,9 @@ def start_ray(address: str | None) -> ModuleType:
     if not ray.is_initialized():
         _answers(address)
         try:
-            ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING)
+            # no address: a local cluster of our own, as the help says, never one that
+            # happens to run on this machine (Ray would join that by itself)
+            ray.init(address=address or "local", log_to_driver=False, logging_level=logging.WARNING)
         except ConnectionError as e:
             raise RemoteError(
                 f"--address {address}: no Ray cluster answers there ({e}); start one with "

@@ -129,6 +129,7 @@ ray = pytest.importorskip("ray", reason="Ray is an optional extra (pip install d
 @pytest.fixture(scope="module")
 def ray_cluster():
     ray.init(
+        address="local",  # our own, not a cluster another test runs on this machine
         num_cpus=2,
         include_dashboard=False,
         log_to_driver=False,
