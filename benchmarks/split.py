@@ -2,16 +2,21 @@
 
     python benchmarks/split.py [--pairs 1000000] [--scenes 222] [--flips] [--profile]
 
-Scene folders get pairs.parquet, flip/pairs.parquet and images.parquet, and the dHash cache is
-filled beforehand (there are no image files), so the figure is the split's own work: reading,
-sampling, leakage checks and writing. Prints seconds and peak RSS.
+Scene folders get pairs.parquet, flip/pairs.parquet, images.parquet and a small JPEG per
+photo (the leakage check hashes every photo the sets write). Two figures, each a whole command
+in a child process: "cold", with an empty dHash cache (a fresh ``XDG_CACHE_HOME``), and
+"warm", into another new manifest folder after the same scenes were split before. Prints
+seconds and peak RSS of each.
+
+    python benchmarks/split.py --runs 3        # alternating cold and warm, median and spread
 """
 
 from __future__ import annotations
 
 import argparse
 import hashlib
-import resource
+import io
+import os
 import subprocess
 import sys
 import tempfile
@@ -21,6 +26,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pyarrow as pa
+from PIL import Image
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -33,9 +39,7 @@ from doppel_data.stages.mine_pairs.config import MineConfig
 from doppel_data.stages.split import runner as split
 
 
-def make_scene(
-    root: Path, name: str, n_pairs: int, rng: np.random.Generator, flips: bool
-) -> list[str]:
+def make_scene(root: Path, name: str, n_pairs: int, rng: np.random.Generator, flips: bool) -> None:
     n_img = max(10, int(np.sqrt(n_pairs * 4)))
     ids = np.array([f"{name}:{k}" for k in range(n_img)], dtype=object)
     sha1 = np.array([hashlib.sha1(f"{name}:{k}".encode()).hexdigest() for k in range(n_img)])
@@ -91,10 +95,26 @@ def make_scene(
         pa.Table.from_pandas(images, schema=schemas.IMAGES, preserve_index=False),
         scene / "images.parquet",
     )
+    write_photos(scene, images["local_path"], rng)
     registry.complete("mine-pairs", MineConfig(), Scene(scene))  # as if mined here
     if flips:
         write_flips(Scene(scene), pairs, images, rng)
-    return list(sha1)
+
+
+PHOTO_SIZE = (160, 120)  # small JPEGs: the cost per file (open, header, decode) dominates
+
+
+def write_photos(scene: Path, paths: pd.Series, rng: np.random.Generator) -> None:
+    """A distinct JPEG per photo: random grey blocks (so no two hash alike) and noise."""
+    (scene / "images").mkdir(parents=True, exist_ok=True)
+    for rel in paths:
+        blocks = rng.integers(0, 256, (6, 8), dtype=np.uint8)
+        grey = Image.fromarray(blocks).resize(PHOTO_SIZE, Image.Resampling.BILINEAR)
+        noise = rng.normal(0, 6, (*PHOTO_SIZE[::-1], 3))
+        pixels = np.clip(np.asarray(grey, float)[..., None] + noise, 0, 255).astype(np.uint8)
+        buf = io.BytesIO()
+        Image.fromarray(pixels).save(buf, "JPEG", quality=85)
+        (scene / rel).write_bytes(buf.getvalue())
 
 
 def write_flips(
@@ -113,6 +133,7 @@ def write_flips(
         pa.Table.from_pandas(mirrored, schema=schemas.IMAGES, preserve_index=False),
         scene.flip_images,
     )
+    write_photos(scene.root, mirrored["local_path"], rng)
     write_table(
         pa.Table.from_pandas(
             flips[schemas.FLIP_PAIRS.names], schema=schemas.FLIP_PAIRS, preserve_index=False
@@ -122,75 +143,119 @@ def write_flips(
     registry.complete("flip", FlipConfig(), scene)
 
 
+def split_command(scenes: Path, landmarks: Path, out: Path, code: Path | None) -> list[str]:
+    """The whole command; ``code``: run another checkout's doppel_data (the reference)."""
+    run = ["-m", "doppel_data.cli"] if code is None else ["-c", RUN_FROM.format(code=str(code))]
+    return [
+        sys.executable,
+        *run,
+        "split",
+        "--scenes",
+        str(scenes),
+        "--landmarks",
+        str(landmarks),
+        "--phash-threshold",
+        "2",
+        "--out",
+        str(out),
+    ]
+
+
+RUN_FROM = (
+    "import sys; sys.path.insert(0, {code!r}); sys.argv[0] = 'doppel-data'; "
+    "from doppel_data.cli import main; main()"
+)
+
+
+def timed(cmd: list[str], cache_home: Path) -> tuple[float, float]:
+    """Seconds and peak RSS (MiB) of one whole command, with its own ``XDG_CACHE_HOME``."""
+    env = os.environ | {"XDG_CACHE_HOME": str(cache_home)}
+    t = time.perf_counter()
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, env=env)
+    _, status, usage = os.wait4(proc.pid, 0)
+    seconds = time.perf_counter() - t
+    if status:
+        raise SystemExit(f"{' '.join(cmd)} failed ({status})")
+    return seconds, usage.ru_maxrss / 1024
+
+
+def spread(values: list[float]) -> str:
+    return f"median {np.median(values):.2f} s (min {min(values):.2f}, max {max(values):.2f})"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--pairs", type=int, default=1_000_000)
     parser.add_argument("--scenes", type=int, default=222)
-    parser.add_argument("--profile", action="store_true", help="then profile one more run")
+    parser.add_argument("--runs", type=int, default=1, help="cold and warm runs, alternating")
+    parser.add_argument("--profile", action="store_true", help="then profile one warm run")
     parser.add_argument(
         "--flips", action="store_true", help="training scenes get mirrored pairs too (flip's files)"
     )
     parser.add_argument("--keep", type=Path, help="write the input here and keep it (no run)")
+    parser.add_argument("--input", type=Path, help="a folder --keep wrote: split it, again")
+    parser.add_argument(
+        "--reference", type=Path, help="another checkout: its split runs alternately with this"
+    )
     args = parser.parse_args()
-    rng = np.random.default_rng(0)
     with tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp)
+        base = args.input or args.keep or work
+        root, lm = base / "scenes", base / "landmarks.csv"
+        if args.input is None:
+            write_input(root, lm, args)
         if args.keep:
-            tmp = str(args.keep)
-        root = Path(tmp) / "scenes"
-        names = [f"scene_{k:03d}" for k in range(args.scenes)]
-        sha1s = []
-        for k, name in enumerate(names):
-            sha1s += make_scene(
-                root, name, args.pairs // args.scenes, rng, flips=args.flips and k >= 16
-            )
-        hashes = rng.integers(0, 2**63, len(sha1s), dtype=np.int64).astype(np.uint64)
-        write_table(pa.table({"sha1": sha1s, "dhash": hashes}), root / "phash.parquet")
-        lm = Path(tmp) / "landmarks.csv"
-        lm.write_text(
-            "scene,category,split\n"
-            + "".join(f"{n},x,{'test' if k < 16 else 'train'}\n" for k, n in enumerate(names))
-        )
-        out = Path(tmp) / "manifest"
-        if args.keep:
-            print(
-                f"input in {tmp}; split it with: doppel-data split --scenes {root} "
-                f"--landmarks {lm} --phash-threshold 2 --out {out}"
-            )
+            out = args.keep / "manifest"
+            command = " ".join(split_command(root, lm, out, None))
+            print(f"input in {args.keep}; split it with: {command}")
             return
-        cmd = [
-            sys.executable,
-            "-m",
-            "doppel_data.cli",
-            "split",
-            "--scenes",
-            str(root),
-            "--landmarks",
-            str(lm),
-            "--phash-threshold",
-            "2",
-            "--out",
-            str(out),
-        ]
-        t = time.perf_counter()
-        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
-        seconds = time.perf_counter() - t
-        peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+        codes = {"this": None} | ({"reference": args.reference} if args.reference else {})
+        warm_cache = {name: work / f"warm-cache-{name}" for name in codes}
+        for name, code in codes.items():  # the same scenes split before, once
+            timed(split_command(root, lm, work / f"prime-{name}", code), warm_cache[name])
+        figures: dict[str, list[tuple[float, float]]] = {}
+        for k in range(args.runs):
+            for name, code in codes.items():
+                cold = work / f"cold-cache-{name}-{k}"
+                for kind, cache in (("cold", cold), ("warm", warm_cache[name])):
+                    out = work / f"out-{name}-{kind}-{k}"
+                    figure = timed(split_command(root, lm, out, code), cache)
+                    figures.setdefault(f"{name} {kind}", []).append(figure)
+                    print(f"run {k + 1} {name} {kind}: {figure[0]:.2f} s, {figure[1]:,.0f} MiB")
         sizes = {s: len(pd.read_parquet(out / f"{s}.parquet")) for s in split.SETS}
         if args.profile:
-            import pstats
+            profile(split_command(root, lm, work / "profiled", None), warm_cache["this"], work)
+    print(f"{args.pairs:,} candidate pairs over {args.scenes} scenes, whole command; rows {sizes}")
+    for key, values in figures.items():
+        peak = max(v[1] for v in values)
+        print(f"  {key}: {spread([v[0] for v in values])}, peak RSS {peak:,.0f} MiB")
 
-            prof = Path(tmp) / "split.prof"
-            subprocess.run(
-                [sys.executable, "-m", "cProfile", "-o", str(prof), *cmd[1:-1], str(out) + "2"],
-                check=True,
-                stdout=subprocess.DEVNULL,
-            )
-            pstats.Stats(str(prof)).sort_stats("cumulative").print_stats(40)
-            pstats.Stats(str(prof)).sort_stats("tottime").print_stats(25)
-    print(
-        f"{args.pairs:,} candidate pairs over {args.scenes} scenes: split in {seconds:.1f} s "
-        f"(the CLI, in a child process), peak RSS {peak:,.0f} MiB; rows {sizes}"
+
+def write_input(root: Path, landmarks: Path, args: argparse.Namespace) -> None:
+    """The generated scenes (16 test) and their landmark list."""
+    rng = np.random.default_rng(0)
+    names = [f"scene_{k:03d}" for k in range(args.scenes)]
+    for k, name in enumerate(names):
+        make_scene(root, name, args.pairs // args.scenes, rng, flips=args.flips and k >= 16)
+    landmarks.write_text(
+        "scene,category,split\n"
+        + "".join(f"{n},x,{'test' if k < 16 else 'train'}\n" for k, n in enumerate(names))
     )
+
+
+def profile(cmd: list[str], cache_home: Path, work: Path) -> None:
+    import pstats
+
+    prof = work / "split.prof"
+    env = os.environ | {"XDG_CACHE_HOME": str(cache_home)}
+    subprocess.run(
+        [cmd[0], "-m", "cProfile", "-o", str(prof), *cmd[1:]],
+        check=True,
+        stdout=subprocess.DEVNULL,
+        env=env,
+    )
+    pstats.Stats(str(prof)).sort_stats("cumulative").print_stats(40)
+    pstats.Stats(str(prof)).sort_stats("tottime").print_stats(25)
 
 
 if __name__ == "__main__":

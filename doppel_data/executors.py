@@ -21,6 +21,14 @@ WATCH_S = 0.5
 PR_SET_PDEATHSIG = 1
 
 
+def usable_cores() -> int:
+    """The cores this process may use: OMP_NUM_THREADS where set (Ray sets it to a task's
+    CPUs), else the CPU affinity."""
+    if os.environ.get("OMP_NUM_THREADS", "").isdigit():
+        return max(1, int(os.environ["OMP_NUM_THREADS"]))
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
 def _die_with_parent() -> None:
     """Linux: the kernel sends SIGTERM to this process when its parent dies (instant, and
     works while native code holds the GIL; the thread below is the portable fallback)."""

@@ -76,6 +76,20 @@ def _built_once(factory: pytest.TempPathFactory, name: str, build: Callable[[Pat
     return target
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _own_cache(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
+    """Caches outside a dataset (split's dHashes) go to the worker's temp folder, never the
+    user's home; the CLI run in a child process inherits it."""
+    before = os.environ.get("XDG_CACHE_HOME")
+    folder = tmp_path_factory.mktemp("xdg-cache")
+    os.environ["XDG_CACHE_HOME"] = str(folder)
+    yield folder
+    if before is None:
+        del os.environ["XDG_CACHE_HOME"]
+    else:
+        os.environ["XDG_CACHE_HOME"] = before
+
+
 @pytest.fixture(scope="session")
 def wiki_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LocalWiki]:
     if not available():

@@ -3,6 +3,7 @@ marker last; a run stopped half-way leaves no marker beside half-new files."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import pytest
@@ -42,11 +43,13 @@ def test_a_split_stopped_half_way_leaves_no_marker(
     assert cli("validate", manifest).returncode == 0
 
 
-def test_split_keeps_its_hash_cache_in_the_folder_it_writes(dataset: Path) -> None:
-    """split reads the scenes and writes only its manifest folder, its dHash cache included."""
+def test_split_keeps_its_hash_cache_outside_the_scenes(dataset: Path, tmp_path: Path) -> None:
+    """split reads the scenes and writes only its manifest folder and its dHash cache."""
     before = snapshot(dataset / "scenes")
-    out = run_stage("split", split_config(dataset), dataset / "m2")
-    assert (out / ".doppel" / "phash.parquet").is_file()
+    config = dataclasses.replace(split_config(dataset), hash_cache=tmp_path / "cache")
+    out = run_stage("split", config, dataset / "m2")
+    assert (tmp_path / "cache" / "dhash-v1.parquet").is_file()
+    assert not (out / ".doppel" / "phash.parquet").exists()
     assert snapshot(dataset / "scenes") == before
 
 

@@ -18,9 +18,12 @@ from PIL import Image
 import doppel_data
 from doppel_data import registry
 from doppel_data.errors import UsageError
+from doppel_data.images.hash_cache import HashCache
+from doppel_data.images.hashes import dhash
 from doppel_data.scene import markers
 from doppel_data.scene.folder import Scene, source_id
 from doppel_data.stages.report import paper
+from doppel_data.stages.split import leakage
 from doppel_data.stages.split import runner as split
 from doppel_data.stages.validate import runner as validate
 from tests.helpers import (
@@ -222,6 +225,72 @@ def test_undecodable_image_in_leakage_check(dataset: Path) -> None:
         "split", "--scenes", "scenes", "--landmarks", "landmarks.csv", "--out", "m2", cwd=dataset
     )
     refused(proc, 2, victim.name, "leakage check")
+
+
+def test_a_second_split_decodes_only_the_photos_changed_since(
+    dataset: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The leakage check's dHashes are kept by content outside the dataset: a split of the
+    same scenes into a new folder decodes nothing, a photo rewritten since is decoded again,
+    and what the cache gives is what the files hash to."""
+    hashed: list[Path] = []
+    real = leakage.dhash_files
+
+    def counting(files: list[Path], threads: int, advance: object = None) -> list:
+        hashed.extend(files)
+        return real(files, threads, advance)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(leakage, "dhash_files", counting)
+    config = split_config(dataset, hash_cache=tmp_path / "cache")
+    first = run_stage("split", config, tmp_path / "a")
+    photos = sorted(set(hashed))
+    assert len(photos) > 10 and len(hashed) == len(photos)
+    hashed.clear()
+    second = run_stage("split", config, tmp_path / "b")
+    assert hashed == []
+    for s in split.SETS:
+        assert (first / f"{s}.parquet").read_bytes() == (second / f"{s}.parquet").read_bytes()
+    changed = photos[3]
+    Image.open(changed).transpose(Image.Transpose.ROTATE_180).save(changed, quality=90)
+    run_stage("split", config, tmp_path / "c")
+    assert hashed == [changed]
+    cache = pd.read_parquet(tmp_path / "cache" / "dhash-v1.parquet")
+    by_key = dict(zip(cache["key"], cache["dhash"], strict=True))
+    for photo in photos[:5]:
+        stat = photo.stat()
+        sha1 = next(k for k in by_key if k.endswith(f":{stat.st_size}:{stat.st_mtime_ns}"))
+        assert by_key[sha1] == dhash(photo)
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    st.lists(st.tuples(st.text(min_size=1), st.integers(0, 2**64 - 1)), unique_by=lambda t: t[0]),
+    st.data(),
+)
+def test_hash_cache_gives_back_what_it_was_given(
+    entries: list[tuple[str, int]], data: st.DataObject
+) -> None:
+    """Every key added comes back with its hash, through the file; others are unknown."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        split_at = data.draw(st.integers(0, len(entries)))
+        cache = HashCache(Path(tmp))
+        cache.add(
+            [k for k, _ in entries[:split_at]],
+            np.array([h for _, h in entries[:split_at]], np.uint64),
+        )
+        cache.save()
+        again = HashCache(Path(tmp))
+        again.add(
+            [k for k, _ in entries[split_at:]],
+            np.array([h for _, h in entries[split_at:]], np.uint64),
+        )
+        again.save()
+        asked = [k for k, _ in entries] + ["never added"]
+        hashes, known = HashCache(Path(tmp)).lookup(asked)
+        assert known.tolist() == [True] * len(entries) + [False]
+        assert hashes[:-1].tolist() == [h for _, h in entries]
 
 
 PAPER_TEST = [s["paper_name"] for s in paper.scenes() if s["split"] == "test"]

@@ -21,7 +21,6 @@ picks the verdict, and both rules' evidence is written for the review page and t
 from __future__ import annotations
 
 import logging
-import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, TypeAlias
@@ -32,6 +31,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import scipy.sparse as sp
 
+from doppel_data.executors import usable_cores
 from doppel_data.labels import decisions, noise
 from doppel_data.progress import progress_bar
 from doppel_data.scene import schemas
@@ -75,7 +75,7 @@ def _neighbours(adj: sp.csr_matrix, n: int, knn_k: int) -> tuple[np.ndarray, np.
     with progress_bar("KNN filter", total=n, unit="images") as advance:
         for start in range(0, n, ROW_BLOCK):
             stop = min(start + ROW_BLOCK, n)
-            top = sp_matmul_topn(unit[start:stop], unit_t, top_n=fetch, n_threads=_threads())
+            top = sp_matmul_topn(unit[start:stop], unit_t, top_n=fetch, n_threads=usable_cores())
             idx[start:stop], keep[start:stop] = _top_rows(top, start, width)
             advance(stop - start)
     return idx, keep
@@ -97,14 +97,6 @@ def _top_rows(top: sp.csr_matrix, start: int, width: int) -> tuple[np.ndarray, n
     idx[rows[take], rank[take]] = cols[take]
     keep[rows[take], rank[take]] = True
     return idx, keep
-
-
-def _threads() -> int:
-    """The cores this process may use: OMP_NUM_THREADS where set (Ray sets it to a task's
-    CPUs), else the CPU affinity."""
-    if os.environ.get("OMP_NUM_THREADS", "").isdigit():
-        return max(1, int(os.environ["OMP_NUM_THREADS"]))
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
 Pairs: TypeAlias = Any  # a DataFrame (mine-pairs) or an arrow table (the filter)

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 from typing import Any
 
 import pyarrow as pa
 
+from doppel_data.config import key_fields
 from doppel_data.labels import decisions
 from doppel_data.publish import croissant
 from doppel_data.publish.manifest import TEST, TRAIN, TRAIN_FLIP, TRAIN_MEGADEPTH, set_counts
@@ -56,9 +56,8 @@ def write_card(
     flagged: dict[str, dict[str, Any]],
 ) -> None:
     counts = {s: set_counts(table) for s, table in tables.items()}
-    params = {
-        k: str(v) if isinstance(v, Path) else v for k, v in dataclasses.asdict(config).items()
-    }
+    # what decides the sets: not where this machine keeps its caches
+    params = {k: str(v) if isinstance(v, Path) else v for k, v in key_fields(config).items()}
     review = review_counts(config.scenes)
     publish = publish_fields(config, out_dir)
     card = {

@@ -59,6 +59,12 @@ class SplitConfig:
         max=64,
         help="Images whose 64-bit dHash differ in at most this many bits are the same photo.",
     )
+    hash_cache: Path | None = option(
+        None,
+        help="Where photos' dHashes are kept by content between splits "
+        "(default: $XDG_CACHE_HOME/doppel-data, else ~/.cache/doppel-data).",
+        key=False,
+    )
 
     def check(self) -> None:
         allowed_families(self.licenses)

@@ -6,8 +6,9 @@ called; its photos then meet the test photos in the check below.
 
 Commons files the same photo under several categories, often resized or recompressed, so
 photos are compared by sha1 and by a 64-bit dHash (``--phash-threshold`` bits). Hashes are
-cached by sha1 in the manifest folder split writes (and holds locked),
-``<M>/.doppel/phash.parquet``: never in the scenes it only reads.
+made in threads and kept by sha1 in a cache outside any dataset
+(:mod:`doppel_data.images.hash_cache`, ``--hash-cache``): never in the scenes split only
+reads, and shared by every manifest folder made from them.
 """
 
 from __future__ import annotations
@@ -23,11 +24,13 @@ import pyarrow.compute as pc
 
 from doppel_data.bucket.layout import category_key
 from doppel_data.errors import UsageError
-from doppel_data.images.hashes import dhash
+from doppel_data.executors import usable_cores
+from doppel_data.images import hash_cache
+from doppel_data.images.hash_cache import HashCache
+from doppel_data.images.hashes import dhash_files
 from doppel_data.progress import progress_bar
 from doppel_data.publish.manifest import TEST, TRAIN_SETS
 from doppel_data.scene import markers
-from doppel_data.scene.files import write_table
 from doppel_data.scene.folder import Scene, parse_manifest_path
 from doppel_data.stages.split.phash import close_pairs
 
@@ -73,7 +76,9 @@ class TestLandmarks:
             )
 
 
-def check(tables: dict[str, pa.Table], config, roots: dict[str, Path | None], cache: Path) -> None:
+def check(
+    tables: dict[str, pa.Table], config, roots: dict[str, Path | None], cache: Path | None
+) -> None:
     test = tables[TEST]
     train = pa.concat_tables([tables[s] for s in TRAIN_SETS])
     both = sorted(
@@ -91,8 +96,8 @@ def check(tables: dict[str, pa.Table], config, roots: dict[str, Path | None], ca
         )
     if test_img.empty or train_img.empty:
         return
-    hashes = phashes(pd.concat([test_img, train_img]), roots, cache)
-    ta, tb = test_img["sha1"].map(hashes).to_numpy(), train_img["sha1"].map(hashes).to_numpy()
+    hashes = phashes(pd.concat([test_img, train_img]), roots, HashCache(cache))
+    ta, tb = hashes[: len(test_img)], hashes[len(test_img) :]
     close = close_pairs(ta, tb, config.phash_threshold)
     if close:
         i, j, d = close[0]
@@ -124,34 +129,50 @@ def _images(pairs: pa.Table) -> pd.DataFrame:
     )
 
 
-def phashes(
-    images: pd.DataFrame, roots: dict[str, Path | None], cache_path: Path
-) -> dict[str, np.uint64]:
-    """sha1 -> dHash, from the cache or the files (paths start with their root's name)."""
-    cache = {}
-    if cache_path.is_file():
-        try:
-            df = pd.read_parquet(cache_path)
-        except (pa.ArrowException, OSError, ValueError):
-            df = pd.DataFrame({"sha1": [], "dhash": []})  # a cache: rebuilt when unreadable
-        cache = dict(zip(df["sha1"], df["dhash"].astype(np.uint64), strict=True))
-    todo = images[[s not in cache for s in images["sha1"]]].drop_duplicates("sha1")
+def phashes(images: pd.DataFrame, roots: dict[str, Path | None], cache: HashCache) -> np.ndarray:
+    """The dHash of each row's photo (paths start with their root's name), from the cache
+    where it has the photo as it is now, else from the file (the cache keeps what was
+    hashed)."""
+    files = _files(images["path"].tolist(), roots)
+    try:
+        keys = hash_cache.keys(images["sha1"].tolist(), files)
+    except OSError as e:
+        raise UsageError(
+            f"{e.filename}: can't be read for the leakage check ({e.strerror})"
+        ) from None
+    hashes, known = cache.lookup(keys)
+    todo = np.flatnonzero(~known)
     with progress_bar("hashing images", total=len(todo)) as advance:
-        for sha1, path in zip(todo["sha1"], todo["path"], strict=True):
-            root, scene, local = parse_manifest_path(path)
-            base = roots[root]
-            assert base is not None  # parse_manifest_path only names roots the split has
-            file = base / scene / local
-            try:
-                cache[sha1] = np.uint64(dhash(file))
-            except (OSError, ValueError) as e:
-                todo_msg = f"fix or remove it and mine {base / scene} again"
-                raise UsageError(
-                    f"{file}: can't be decoded for the leakage check ({e}); {todo_msg}"
-                ) from None
-            advance(1)
+        made = dhash_files([Path(files[i]) for i in todo], usable_cores(), advance)
+    for i, value in zip(todo, made, strict=True):
+        if isinstance(value, ValueError):
+            root, scene, _ = parse_manifest_path(images["path"].iloc[i])
+            raise UsageError(
+                f"{files[i]}: can't be decoded for the leakage check ({value}); "
+                f"fix or remove it and mine {roots[root]}/{scene} again"
+            )
     if len(todo):
-        table = pa.table({"sha1": list(cache), "dhash": np.array(list(cache.values()), np.uint64)})
-        write_table(table, cache_path)
-        log.info("hashed %d images (cache: %s)", len(todo), cache_path)
-    return cache
+        hashes[todo] = np.array(made, np.uint64)
+        cache.add([keys[i] for i in todo], hashes[todo])
+        cache.save()
+    log.info("dHash of %s images: %s from the cache", f"{len(keys):,}", f"{known.sum():,}")
+    return hashes
+
+
+def _files(paths: list[str], roots: dict[str, Path | None]) -> list[str]:
+    """Each manifest path's file. The first path of each scene is checked in full
+    (:func:`parse_manifest_path`), the rest for the parts that could leave the scene."""
+    bases = {name: str(root) for name, root in roots.items() if root is not None}
+    seen: set[tuple[str, str]] = set()
+    out = []
+    for path in paths:
+        parts = path.split("/")
+        if len(parts) < 3 or (parts[0], parts[1]) not in seen or not _plain(parts[2:], path):
+            root, scene, _ = parse_manifest_path(path)  # a bad one raises
+            seen.add((root, scene))
+        out.append(f"{bases[parts[0]]}/{path[len(parts[0]) + 1 :]}")
+    return out
+
+
+def _plain(parts: list[str], path: str) -> bool:
+    return "\\" not in path and not any(p in ("", ".", "..") for p in parts)

@@ -26,6 +26,7 @@ import pyarrow.compute as pc
 from doppel_data import registry
 from doppel_data.config import fingerprint
 from doppel_data.errors import UsageError
+from doppel_data.images import hash_cache
 from doppel_data.labels.landmarks import landmarks_path, read_landmarks
 from doppel_data.progress import progress_bar
 from doppel_data.publish import licenses
@@ -34,7 +35,7 @@ from doppel_data.publish.manifest import SETS, TEST, TRAIN, TRAIN_FLIP, TRAIN_ME
 from doppel_data.sampling import sample_table, scene_rng
 from doppel_data.scene import schemas
 from doppel_data.scene.files import write_bytes_atomic, write_table
-from doppel_data.scene.folder import MARKERS, Scene
+from doppel_data.scene.folder import Scene
 from doppel_data.stages.split import leakage, rows
 from doppel_data.stages.split.card import write_card
 from doppel_data.stages.split.config import SplitConfig
@@ -45,7 +46,6 @@ log = logging.getLogger(__name__)
 WORKERS = min(4, os.cpu_count() or 1)  # threads reading scenes
 ROOT = "data"
 LANDMARKS = "landmarks.csv"
-PHASH_CACHE = "phash.parquet"  # beside split's marker in the manifest folder it holds
 
 
 def scene_folders(
@@ -322,7 +322,7 @@ def run(config: SplitConfig, out_dir: Path) -> registry.Made:
     frames[TEST] = cap_test(frames[TEST], config)
     tables = {s: _table(f) for s, f in frames.items()}
     roots = {"scenes": config.scenes, "megadepth": config.megadepth}
-    leakage.check(tables, config, roots, out_dir / MARKERS / PHASH_CACHE)
+    leakage.check(tables, config, roots, config.hash_cache or hash_cache.default_folder())
     registry.discard_swap(out_dir)  # an older takedown's staged files never land over these
     write(out_dir, tables, config, licensed, flagged)
     return registry.Made(out_dir, settings=fingerprint(config))  # with the list it read
