@@ -163,7 +163,7 @@ def split_command(scenes: Path, landmarks: Path, out: Path, code: Path | None) -
 
 RUN_FROM = (
     "import sys; sys.path.insert(0, {code!r}); sys.argv[0] = 'doppel-data'; "
-    "from doppel_data.cli import main; main()"
+    "from doppel_data.cli import app; sys.exit(app())"
 )
 
 
@@ -177,6 +177,13 @@ def timed(cmd: list[str], cache_home: Path) -> tuple[float, float]:
     if status:
         raise SystemExit(f"{' '.join(cmd)} failed ({status})")
     return seconds, usage.ru_maxrss / 1024
+
+
+def same_as_first(out: Path, first: Path) -> None:
+    """Every run writes the same sets, byte for byte (the reference's runs included)."""
+    for name in split.SETS:
+        if (out / f"{name}.parquet").read_bytes() != (first / f"{name}.parquet").read_bytes():
+            raise SystemExit(f"{out / name}.parquet differs from {first / name}.parquet")
 
 
 def spread(values: list[float]) -> str:
@@ -221,6 +228,7 @@ def main() -> None:
                     out = work / f"out-{name}-{kind}-{k}"
                     figure = timed(split_command(root, lm, out, code), cache)
                     figures.setdefault(f"{name} {kind}", []).append(figure)
+                    same_as_first(out, work / "out-this-cold-0")
                     print(f"run {k + 1} {name} {kind}: {figure[0]:.2f} s, {figure[1]:,.0f} MiB")
         sizes = {s: len(pd.read_parquet(out / f"{s}.parquet")) for s in split.SETS}
         if args.profile:

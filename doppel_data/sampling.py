@@ -6,9 +6,9 @@ import zlib
 from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 if TYPE_CHECKING:
+    import pandas as pd
     import pyarrow as pa
 
 PAIR_KEY = ["image_a", "image_b"]

@@ -23,7 +23,7 @@ from doppel_data.images.hashes import dhash
 from doppel_data.scene import markers
 from doppel_data.scene.folder import Scene, source_id
 from doppel_data.stages.report import paper
-from doppel_data.stages.split import leakage
+from doppel_data.stages.split import photo_hashes
 from doppel_data.stages.split import runner as split
 from doppel_data.stages.validate import runner as validate
 from tests.helpers import (
@@ -72,8 +72,12 @@ def mark_done(scene: Scene, *stages: str) -> None:
         markers.write(scene.root, stage, settings="test", inputs=registry.inputs_of(stage, scene))
 
 
-def test_split_refuses_leakage(synth_dataset: Path, tmp_path: Path) -> None:
-    # the same photo, resized and recompressed, filed in a test and a training scene
+def test_split_refuses_leakage(
+    synth_dataset: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # the same photo, resized and recompressed, filed in a test and a training scene; hashed
+    # in worker processes, as a split of thousands of photos hashes them
+    monkeypatch.setattr(photo_hashes, "IN_PROCESS", 1)
     scenes = tmp_path / "scenes"
     shutil.copytree(synth_dataset / "scenes", scenes)
     test_images = pd.read_parquet(scenes / "te" / "images.parquet")
@@ -227,6 +231,20 @@ def test_undecodable_image_in_leakage_check(dataset: Path) -> None:
     refused(proc, 2, victim.name, "leakage check")
 
 
+def test_a_photo_a_worker_cannot_decode_is_named(
+    synth_dataset: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(photo_hashes, "IN_PROCESS", 1)  # every photo to the workers
+    scenes = tmp_path / "scenes"
+    shutil.copytree(synth_dataset / "scenes", scenes)
+    images = pd.read_parquet(scenes / "te" / "images.parquet")
+    victim = scenes / "te" / images["local_path"].iloc[0]
+    victim.write_bytes(b"not a jpeg")
+    config = split.SplitConfig(scenes=scenes, landmarks=synth_dataset / "landmarks.csv")
+    with pytest.raises(UsageError, match=f"{victim.name}: can't be decoded for the leakage"):
+        run_stage("split", config, tmp_path / "m")
+
+
 def test_a_second_split_decodes_only_the_photos_changed_since(
     dataset: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -234,13 +252,13 @@ def test_a_second_split_decodes_only_the_photos_changed_since(
     same scenes into a new folder decodes nothing, a photo rewritten since is decoded again,
     and what the cache gives is what the files hash to."""
     hashed: list[Path] = []
-    real = leakage.dhash_files
+    real = photo_hashes.dhash_chunk
 
-    def counting(files: list[Path], threads: int, advance: object = None) -> list:
-        hashed.extend(files)
-        return real(files, threads, advance)  # type: ignore[arg-type]
+    def counting(files: list[str]) -> list:
+        hashed.extend(map(Path, files))
+        return real(files)
 
-    monkeypatch.setattr(leakage, "dhash_files", counting)
+    monkeypatch.setattr(photo_hashes, "dhash_chunk", counting)  # few photos: in this process
     config = split_config(dataset, hash_cache=tmp_path / "cache")
     first = run_stage("split", config, tmp_path / "a")
     photos = sorted(set(hashed))

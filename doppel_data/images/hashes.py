@@ -3,14 +3,10 @@ the same. split's leakage check and the ids export (a release that hydrates) rea
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 from PIL import Image
-
-BLOCK = 4096  # files handed to the threads at a time
 
 
 def dhash(path: Path) -> int:
@@ -26,30 +22,16 @@ def dhash(path: Path) -> int:
     return int(np.packbits(bits).view(">u8")[0])
 
 
-def dhash_files(
-    files: list[Path], threads: int, advance: Callable[[int], None] | None = None
-) -> list[int | ValueError]:
-    """:func:`dhash` of each file, in order, ``threads`` at a time (Pillow decodes and
-    resizes without the GIL, so threads use every core); a file that does not decode gets
-    its ValueError in its place, for the caller to name."""
+def dhash_or_error(path: Path) -> int | ValueError:
+    """:func:`dhash`, or its ValueError as the value (a worker process hands it back)."""
+    try:
+        return dhash(path)
+    except ValueError as e:
+        return e
 
-    def one(path: Path) -> int | ValueError:
-        try:
-            return dhash(path)
-        except ValueError as e:
-            return e
 
-    results: list[int | ValueError] = []
-    if threads <= 1 or len(files) < 2:
-        for path in files:
-            results.append(one(path))
-            if advance:
-                advance(1)
-        return results
-    with ThreadPoolExecutor(threads) as pool:
-        for start in range(0, len(files), BLOCK):  # futures for a block, not for a million
-            for value in pool.map(one, files[start : start + BLOCK]):
-                results.append(value)
-                if advance:
-                    advance(1)
-    return results
+def dhash_chunk(files: list[str]) -> list[int | ValueError]:
+    """:func:`dhash_or_error` of each file: a worker process's share (Pillow's decode and
+    resize release the GIL, but opening a JPEG is Python and holds it, so threads gain
+    nothing: 2 threads 5.6 s, 1 thread 5.1 s, 2 processes 2.8 s for 12,000 small JPEGs)."""
+    return [dhash_or_error(Path(f)) for f in files]

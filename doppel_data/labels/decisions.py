@@ -16,12 +16,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import pandas as pd
 import pyarrow as pa
 
 from doppel_data.scene.files import read_checked, write_table
 from doppel_data.scene.folder import Scene
+
+if TYPE_CHECKING:  # split reads decisions of every scene; pandas only where one has some
+    import pandas as pd
 
 IMAGE_DECISIONS = ("keep", "move", "drop")
 PAIR_DECISIONS = ("correct", "wrong", "drop")
@@ -47,6 +50,8 @@ def path(scene: Scene) -> Path:
 
 def read_frame(scene: Scene) -> pd.DataFrame:
     """The scene's decisions (an empty table when nobody reviewed it)."""
+    import pandas as pd
+
     if not path(scene).is_file():
         return pd.DataFrame({f.name: pd.Series(dtype=object) for f in SCHEMA})
     return read_checked(path(scene), SCHEMA, hint=f"run doppel-data review {scene.root.parent}")
@@ -81,8 +86,10 @@ class Reviews:
 
 
 def read(scene: Scene) -> Reviews:
-    frame = read_frame(scene)
     out = Reviews()
+    if not path(scene).is_file():
+        return out
+    frame = read_frame(scene)
     for r in frame.itertuples(index=False):
         if r.kind == "image":
             if r.decision == "move":
@@ -113,6 +120,8 @@ def apply_images(images: pd.DataFrame, reviews: Reviews) -> pd.DataFrame:
 def apply_pairs(pairs: pd.DataFrame, reviews: Reviews) -> pd.DataFrame:
     """Of pairs built from :func:`apply_images`' table (so moved images are relabelled and
     dropped ones gone already): dropped pairs leave, pairs judged wrong get the other label."""
+    import pandas as pd
+
     if not (reviews.dropped_pairs or reviews.wrong_pairs):
         return pairs
     keys = list(zip(pairs["image_a"], pairs["image_b"], strict=True))

@@ -9,15 +9,16 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Any
-
-import pandas as pd
+from typing import TYPE_CHECKING, Any
 
 from doppel_data.errors import UsageError
 from doppel_data.scene import markers
 from doppel_data.scene.files import read_checked
 from doppel_data.scene.folder import is_flip, parse_manifest_path
 from doppel_data.scene.schemas import MANIFEST
+
+if TYPE_CHECKING:  # split imports this module and never needs pandas (0.3 s)
+    import pandas as pd
 
 # the four sets split writes, MANIFEST_DIR/<set>.parquet: the only place their names are spelled
 TRAIN = "train"  # natural pairs of the training scenes with natural negatives ("noflip")

@@ -44,6 +44,18 @@ def _scene_estimate(table: pa.Table, doubts: dict[str, float]) -> dict[str, Any]
     return {"estimate": float(wrong.mean()) if len(wrong) else None, "pairs": len(wrong)}
 
 
+def _by_scene(table: pa.Table) -> dict[str, np.ndarray]:
+    """Scene -> its rows' indices, in order: one pass, not a filter of the set a scene."""
+    if not len(table):
+        return {}
+    scenes = pc.dictionary_encode(table["scene"]).combine_chunks()
+    codes = scenes.indices.to_numpy(zero_copy_only=False)
+    order = np.argsort(codes, kind="stable")
+    bounds = np.searchsorted(codes[order], np.arange(len(scenes.dictionary) + 1))
+    names = scenes.dictionary.to_pylist()
+    return {names[k]: order[bounds[k] : bounds[k + 1]] for k in range(len(names))}
+
+
 def label_noise(tables: dict[str, pa.Table], scenes_dir: Path) -> dict[str, Any]:
     """Per set: the estimated share of wrong labels over its pairs from judged scenes, their
     count, and each such scene's own estimate (scenes without doubts are left out)."""
@@ -52,12 +64,11 @@ def label_noise(tables: dict[str, pa.Table], scenes_dir: Path) -> dict[str, Any]
     for name, table in tables.items():
         per_scene: dict[str, Any] = {}
         total = pairs = 0.0
-        for scene in sorted(pc.unique(table["scene"]).to_pylist()) if len(table) else []:
+        for scene, rows in sorted(_by_scene(table).items()):
             doubts = cache.setdefault(scene, _doubts(scenes_dir, scene))
             if not doubts:
                 continue
-            rows = table.filter(pc.equal(table["scene"], scene))
-            found = per_scene[scene] = _scene_estimate(rows, doubts)
+            found = per_scene[scene] = _scene_estimate(table.take(rows), doubts)
             total += (found["estimate"] or 0.0) * found["pairs"]
             pairs += found["pairs"]
         out[name] = {

@@ -170,11 +170,15 @@ def manifest_rows(
         table["source"] if "source" in names else pa.nulls(n, pa.string()), "natural"
     )
     ids = pair_ids(table["scene"], table["image_a"], table["image_b"], source)
-    order = pc.sort_indices(
-        pa.table({"scene": table["scene"], "pair_id": ids}),
-        [("scene", "ascending"), ("pair_id", "ascending")],
-    )
-    table = table.take(order)
+    if pc.count_distinct(table["scene"]).as_py() <= 1:  # a scene's rows: by pair id alone
+        order = pc.sort_indices(ids)
+    else:
+        order = pc.sort_indices(
+            pa.table({"scene": table["scene"], "pair_id": ids}),
+            [("scene", "ascending"), ("pair_id", "ascending")],
+        )
+    wanted = [*PAIR_COLUMNS, *(["flipped"] if "flipped" in names else [])]
+    table = table.select(wanted).take(order)  # the columns the rows keep, not every one
     cols = {name: table[name] for name in PAIR_COLUMNS}
     cols["pair_id"], cols["source"] = ids.take(order), source.take(order)
     for side in ("a", "b"):
@@ -204,4 +208,10 @@ def pair_ids(*columns: pa.ChunkedArray) -> pa.Array:
     """sha1 of ``scene|image_a|image_b|source``, 16 hex digits: stable across runs."""
     keys = pc.binary_join_element_wise(*columns, "|").cast(pa.binary()).to_pylist()
     sha1 = hashlib.sha1
-    return pa.array([sha1(k).hexdigest()[:16] for k in keys], pa.string())
+    # the first 8 bytes of each digest, in hex, as one string buffer of 16-byte values:
+    # half the time of a hexdigest a row, which holds the GIL the scene threads share
+    digits = b"".join([sha1(k).digest()[:8] for k in keys]).hex().encode()
+    offsets = np.arange(0, 16 * (len(keys) + 1), 16, dtype=np.int32)
+    return pa.Array.from_buffers(
+        pa.string(), len(keys), [None, pa.py_buffer(offsets), pa.py_buffer(digits)]
+    )

@@ -14,6 +14,7 @@ import logging
 import os
 import threading
 from collections import Counter
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,6 +27,7 @@ import pyarrow.compute as pc
 from doppel_data import registry
 from doppel_data.config import fingerprint
 from doppel_data.errors import UsageError
+from doppel_data.executors import usable_cores
 from doppel_data.images import hash_cache
 from doppel_data.labels.landmarks import landmarks_path, read_landmarks
 from doppel_data.progress import progress_bar
@@ -39,11 +41,13 @@ from doppel_data.scene.folder import Scene
 from doppel_data.stages.split import leakage, rows
 from doppel_data.stages.split.card import write_card
 from doppel_data.stages.split.config import SplitConfig
+from doppel_data.stages.split.photo_hashes import PhotoHashes
 from doppel_data.version import __version__
 
 log = logging.getLogger(__name__)
 
-WORKERS = min(4, os.cpu_count() or 1)  # threads reading scenes
+WORKERS = min(8, 2 * (os.cpu_count() or 1))  # threads reading scenes: two a core hide reads
+FLAGGED_LINES = 20  # more scenes flagged than this: one summary line in the log
 ROOT = "data"
 LANDMARKS = "landmarks.csv"
 
@@ -257,11 +261,14 @@ def scene_rows(
 
 
 def read_scenes(
-    sources: list[SceneIn], config: SplitConfig, licensed: Licensed
+    sources: list[SceneIn],
+    config: SplitConfig,
+    licensed: Licensed,
+    seen: Callable[[list[pa.Table]], None] | None = None,
 ) -> tuple[dict[str, list[pa.Table]], list[Flagged]]:
     """Every set's rows, scene by scene, and the scenes the filter took pairs from. Scenes
     are read in threads (parquet and arrow's kernels run without the GIL); results come
-    back in scene order."""
+    back in scene order, each scene's rows handed to ``seen`` as they come."""
     sets: dict[str, list[pa.Table]] = {s: [] for s in SETS}
     flagged = []
     with (
@@ -271,12 +278,36 @@ def read_scenes(
         for out, report in pool.map(lambda s: scene_rows(s, config, licensed), sources):
             for set_name, table in out.items():
                 sets[set_name].append(table)
+            if seen is not None:
+                seen(list(out.values()))
             if report is not None:
                 flagged.append(report)
             advance(1)
-    for report in flagged:
-        (log.warning if report.pairs_kept == 0 else log.info)("%s", report.line())
+    say_flagged(flagged)
     return sets, flagged
+
+
+def say_flagged(flagged: list[Flagged]) -> None:
+    """A line a scene the filter took pairs from, or one line in all when there are more
+    than ``FLAGGED_LINES`` (a thousand-scene split would print a thousand): the card has
+    every scene's. A scene left with no pair is always named, as a warning."""
+    emptied = [r for r in flagged if r.pairs_kept == 0]
+    for report in emptied:
+        log.warning("%s", report.line())
+    rest = [r for r in flagged if r.pairs_kept > 0]
+    if len(rest) <= FLAGGED_LINES:
+        for report in rest:
+            log.info("%s", report.line())
+        return
+    log.info(
+        "%s scenes: %s images flagged by the filter, %s pairs left out, %s in the sets "
+        "(card.json's \"flagged\" has each scene; see the report's flagged images, or "
+        "--include-suspicious)",
+        f"{len(rest):,}",
+        f"{sum(r.images for r in rest):,}",
+        f"{sum(r.pairs_left_out for r in rest):,}",
+        f"{sum(r.pairs_kept for r in rest):,}",
+    )
 
 
 def cap_test(frames: list[pa.Table], config: SplitConfig) -> list[pa.Table]:
@@ -318,11 +349,13 @@ def run(config: SplitConfig, out_dir: Path) -> registry.Made:
     licensed = Licensed(config)  # an unknown --licenses entry is refused before any work
     config = dataclasses.replace(config, landmarks=landmarks_path(config.landmarks))
     sources = gather(config, read_landmarks(config.landmarks))
-    frames, flagged = read_scenes(sources, config, licensed)
-    frames[TEST] = cap_test(frames[TEST], config)
-    tables = {s: _table(f) for s, f in frames.items()}
     roots = {"scenes": config.scenes, "megadepth": config.megadepth}
-    leakage.check(tables, config, roots, config.hash_cache or hash_cache.default_folder())
+    cache = config.hash_cache or hash_cache.default_folder()
+    with PhotoHashes(roots, cache, usable_cores()) as hashes:
+        frames, flagged = read_scenes(sources, config, licensed, hashes.add)
+        frames[TEST] = cap_test(frames[TEST], config)
+        tables = {s: _table(f) for s, f in frames.items()}
+        leakage.check(tables, config, hashes)
     registry.discard_swap(out_dir)  # an older takedown's staged files never land over these
     write(out_dir, tables, config, licensed, flagged)
     return registry.Made(out_dir, settings=fingerprint(config))  # with the list it read
