@@ -76,16 +76,32 @@ def _codes(frame: Any, column: str) -> tuple[Any, list[Any]]:
     return values.cat.codes.to_numpy().astype(np.int64), values.cat.categories.tolist()
 
 
-def _file_codes(names: Any) -> Any:
+def _file_codes(index: Path) -> Any:
     """Each row's file as an integer code of its name key (``bucket.layout.name_key``:
     spaces to underscores, NFC), in arrow, never a Python string a row: the copies of a
-    file filed under several subcategories share one code (a null name is one more)."""
+    file filed under several subcategories share one code (a null name is one more). The
+    names are read a row group at a time and only their keys kept: the names themselves,
+    their NFC copy and the keys at once were 1.2 GB of the peak at 8.8M rows."""
     import numpy as np
+    import pyarrow as pa
     import pyarrow.compute as pc
+    import pyarrow.parquet as pq
 
-    keys = pc.replace_substring(pc.utf8_normalize(names, "NFC"), " ", "_")
-    codes = pc.dictionary_encode(keys).combine_chunks().indices
-    return pc.fill_null(codes, -1).to_numpy(zero_copy_only=False).astype(np.int64) + 1
+    keys = []
+    with pq.ParquetFile(index) as parquet:
+        for k in range(parquet.num_row_groups):
+            names = parquet.read_row_group(k, columns=["image_name"])["image_name"]
+            keys += pc.replace_substring(pc.utf8_normalize(names, "NFC"), " ", "_").chunks
+            del names
+    encoded = pc.dictionary_encode(pa.chunked_array(keys, pa.string()))
+    del keys
+    out = np.empty(sum(len(c) for c in encoded.chunks), np.int64)
+    at = 0
+    for chunk in encoded.chunks:  # one dictionary for every chunk: codes agree
+        codes = pc.fill_null(chunk.indices, -1).to_numpy(zero_copy_only=False)
+        out[at : at + len(codes)] = codes
+        at += len(codes)
+    return out + 1
 
 
 def _distinct(*columns: tuple[Any, int]) -> Any:
@@ -168,13 +184,13 @@ def run(config: DiscoverConfig, out: Path) -> Path:
     index = root.cached(layout.INDEX)
     metadata.check_index(index, READ)
     coded = [c for c in READ if c != "image_name"]
-    table = pq.read_table(index, columns=list(READ), read_dictionary=coded)
-    file = _file_codes(table["image_name"])
-    frame = table.select(coded).to_pandas()
+    frame = pq.read_table(index, columns=coded, read_dictionary=coded).to_pandas()
+    n_rows = len(frame)
     cat, cats = _codes(frame, "cat")
     sub, subs = _codes(frame, "subcat")
     lic, lics = _codes(frame, "license_short_name")
     del frame
+    file = _file_codes(index)
     named = cat >= 0  # a row without a scene name counts nowhere
     cat, sub, lic, file = cat[named], sub[named], lic[named], file[named]
     rows = _scenes(cat, cats, sub, subs, file, ids)
@@ -194,7 +210,7 @@ def run(config: DiscoverConfig, out: Path) -> Path:
         "sides), of %s photos in the index",
         f"{len(rows):,}",
         f"{sum(r['has_opposite'] for r in rows):,}",
-        f"{table.num_rows:,}",
+        f"{n_rows:,}",
     )
     return out
 

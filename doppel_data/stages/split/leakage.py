@@ -6,7 +6,7 @@ called; its photos then meet the test photos in the check below.
 
 Commons files the same photo under several categories, often resized or recompressed, so
 photos are compared by sha1 and by a 64-bit dHash (``--phash-threshold`` bits). Hashes are
-made in worker processes while the scenes are read (:mod:`.photo_hashes`) and kept by
+made in worker processes (:mod:`.photo_hashes`) and kept by
 content in a cache outside any dataset (:mod:`doppel_data.images.hash_cache`,
 ``--hash-cache``): never in the scenes split only reads, and shared by every manifest folder
 made from them.
@@ -24,11 +24,12 @@ import pyarrow.compute as pc
 from doppel_data.bucket.layout import category_key
 from doppel_data.errors import UsageError
 from doppel_data.executors import usable_cores
+from doppel_data.images.hash_cache import HashCache
 from doppel_data.publish.manifest import TEST, TRAIN_SETS
 from doppel_data.scene import markers
 from doppel_data.scene.folder import Scene
 from doppel_data.stages.split.phash import close_pairs
-from doppel_data.stages.split.photo_hashes import PhotoHashes, Photos, distinct
+from doppel_data.stages.split.photo_hashes import Photos, distinct, phashes
 
 log = logging.getLogger(__name__)
 
@@ -72,7 +73,9 @@ class TestLandmarks:
             )
 
 
-def check(tables: dict[str, pa.Table], config, hashes: PhotoHashes) -> None:
+def check(
+    tables: dict[str, pa.Table], config, roots: dict[str, Path | None], cache: Path | None
+) -> None:
     """Refuse (exit 2) a test scene in training, a test photo's file in training, or a
     training photo within ``--phash-threshold`` bits of a test photo's dHash."""
     test = tables[TEST]
@@ -91,7 +94,7 @@ def check(tables: dict[str, pa.Table], config, hashes: PhotoHashes) -> None:
     if not test_img.sha1 or not train_img.sha1:
         return
     both_img = Photos(test_img.sha1 + train_img.sha1, test_img.path + train_img.path)
-    found = hashes.of(both_img)
+    found = phashes(both_img, roots, HashCache(cache), usable_cores())
     ta, tb = found[: len(test_img.sha1)], found[len(test_img.sha1) :]
     close = close_pairs(ta, tb, config.phash_threshold, threads=usable_cores())
     if close:

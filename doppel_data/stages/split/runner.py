@@ -14,7 +14,6 @@ import logging
 import os
 import threading
 from collections import Counter
-from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,7 +26,6 @@ import pyarrow.compute as pc
 from doppel_data import registry
 from doppel_data.config import fingerprint
 from doppel_data.errors import UsageError
-from doppel_data.executors import usable_cores
 from doppel_data.images import hash_cache
 from doppel_data.labels.landmarks import landmarks_path, read_landmarks
 from doppel_data.progress import progress_bar
@@ -41,7 +39,6 @@ from doppel_data.scene.folder import Scene
 from doppel_data.stages.split import leakage, rows
 from doppel_data.stages.split.card import write_card
 from doppel_data.stages.split.config import SplitConfig
-from doppel_data.stages.split.photo_hashes import PhotoHashes
 from doppel_data.version import __version__
 
 log = logging.getLogger(__name__)
@@ -261,14 +258,11 @@ def scene_rows(
 
 
 def read_scenes(
-    sources: list[SceneIn],
-    config: SplitConfig,
-    licensed: Licensed,
-    seen: Callable[[list[pa.Table]], None] | None = None,
+    sources: list[SceneIn], config: SplitConfig, licensed: Licensed
 ) -> tuple[dict[str, list[pa.Table]], list[Flagged]]:
     """Every set's rows, scene by scene, and the scenes the filter took pairs from. Scenes
     are read in threads (parquet and arrow's kernels run without the GIL); results come
-    back in scene order, each scene's rows handed to ``seen`` as they come."""
+    back in scene order."""
     sets: dict[str, list[pa.Table]] = {s: [] for s in SETS}
     flagged = []
     with (
@@ -278,8 +272,6 @@ def read_scenes(
         for out, report in pool.map(lambda s: scene_rows(s, config, licensed), sources):
             for set_name, table in out.items():
                 sets[set_name].append(table)
-            if seen is not None:
-                seen(list(out.values()))
             if report is not None:
                 flagged.append(report)
             advance(1)
@@ -349,13 +341,11 @@ def run(config: SplitConfig, out_dir: Path) -> registry.Made:
     licensed = Licensed(config)  # an unknown --licenses entry is refused before any work
     config = dataclasses.replace(config, landmarks=landmarks_path(config.landmarks))
     sources = gather(config, read_landmarks(config.landmarks))
+    frames, flagged = read_scenes(sources, config, licensed)
+    frames[TEST] = cap_test(frames[TEST], config)
+    tables = {s: _table(f) for s, f in frames.items()}
     roots = {"scenes": config.scenes, "megadepth": config.megadepth}
-    cache = config.hash_cache or hash_cache.default_folder()
-    with PhotoHashes(roots, cache, usable_cores()) as hashes:
-        frames, flagged = read_scenes(sources, config, licensed, hashes.add)
-        frames[TEST] = cap_test(frames[TEST], config)
-        tables = {s: _table(f) for s, f in frames.items()}
-        leakage.check(tables, config, hashes)
+    leakage.check(tables, config, roots, config.hash_cache or hash_cache.default_folder())
     registry.discard_swap(out_dir)  # an older takedown's staged files never land over these
     write(out_dir, tables, config, licensed, flagged)
     return registry.Made(out_dir, settings=fingerprint(config))  # with the list it read
