@@ -102,13 +102,56 @@ def make_index(root: Path, rows: int, scenes: int, rng: np.random.Generator) -> 
 
 
 def discover(args: argparse.Namespace) -> None:
+    """One index, then ``--runs`` whole commands (with ``--reference``: another checkout's,
+    alternating), each with its own seconds and peak RSS; every run's list the same."""
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp) / "bucket"
         make_index(root, args.rows, args.scenes, np.random.default_rng(0))
-        out = Path(tmp) / "candidates.csv"
-        seconds, peak = _run(["discover", "--megascenes", "--root", str(root), "--out", str(out)])
-        found = out.read_text().count("\n") - 1
-        print(f"discover --megascenes: {seconds:.1f} s, peak RSS {peak:.2f} GB, {found:,} scenes")
+        codes = {"this": None} | ({"reference": args.reference} if args.reference else {})
+        figures: dict[str, list[tuple[float, float]]] = {name: [] for name in codes}
+        first = None
+        for k in range(args.runs):
+            for name, code in codes.items():
+                out = Path(tmp) / f"candidates-{name}-{k}.csv"
+                argv = ["discover", "--megascenes", "--root", str(root), "--out", str(out)]
+                figures[name].append(_timed(argv, code))
+                first = first or out.read_bytes()
+                if out.read_bytes() != first:
+                    sys.exit(f"{out} differs from the first run's list")
+                print(
+                    f"run {k + 1} {name}: {figures[name][-1][0]:.2f} s, "
+                    f"{figures[name][-1][1]:.2f} GB",
+                    flush=True,
+                )
+        found = first.decode().count("\n") - 1 if first else 0
+        for name, values in figures.items():
+            secs = [v[0] for v in values]
+            print(
+                f"discover --megascenes ({name}): median {np.median(secs):.2f} s (min "
+                f"{min(secs):.2f}, max {max(secs):.2f}), peak RSS {max(v[1] for v in values):.2f}"
+                f" GB, {found:,} scenes"
+            )
+
+
+RUN_FROM = (
+    "import sys; sys.path.insert(0, {code!r}); sys.argv[0] = 'doppel-data'; "
+    "from doppel_data.cli import app; sys.exit(app())"
+)
+
+
+def _timed(args: list[str], code: Path | None) -> tuple[float, float]:
+    """Seconds and peak RSS (GB) of one whole command; ``code``: another checkout's."""
+    import os
+
+    run = ["-m", "doppel_data.cli"] if code is None else ["-c", RUN_FROM.format(code=str(code))]
+    t = time.perf_counter()
+    cmd = [sys.executable, *run, *args]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    _, status, usage = os.wait4(proc.pid, 0)
+    seconds = time.perf_counter() - t
+    if status:
+        sys.exit(f"doppel-data {' '.join(args)} failed ({status})")
+    return seconds, usage.ru_maxrss / 1e6  # kB -> GB
 
 
 def make_scene(root: Path, images: int, geometries: int, rng: np.random.Generator) -> list[str]:
@@ -261,6 +304,8 @@ def main() -> None:
     d = sub.add_parser("discover")
     d.add_argument("--rows", type=int, default=8_800_000)
     d.add_argument("--scenes", type=int, default=430_000)
+    d.add_argument("--runs", type=int, default=1, help="whole commands, one after another")
+    d.add_argument("--reference", type=Path, help="another checkout, run alternately")
     i = sub.add_parser("import")
     i.add_argument("--images", type=int, default=2000)
     i.add_argument("--geometries", type=int, default=200_000)

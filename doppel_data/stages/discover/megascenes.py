@@ -91,7 +91,9 @@ def _file_codes(index: Path) -> Any:
     with pq.ParquetFile(index) as parquet:
         for k in range(parquet.num_row_groups):
             names = parquet.read_row_group(k, columns=["image_name"])["image_name"]
-            keys += pc.replace_substring(pc.utf8_normalize(names, "NFC"), " ", "_").chunks
+            if not pc.all(pc.string_is_ascii(names)).as_py():  # ASCII is its own NFC
+                names = pc.utf8_normalize(names, "NFC")
+            keys += pc.replace_substring(names, " ", "_").chunks
             del names
     encoded = pc.dictionary_encode(pa.chunked_array(keys, pa.string()))
     del keys
