@@ -32,6 +32,8 @@ from doppel_data.stages.mine_pairs import runner as mine
 from doppel_data.stages.sources import synth
 from doppel_data.stages.split.config import SplitConfig
 
+RUNS = 3  # of each side, alternating (--runs)
+
 BARE_LOFTR = r"""
 import sys, numpy as np, torch
 from PIL import Image
@@ -137,7 +139,7 @@ def side_by_side(name: str, ours: list[str], bare: list[str], n: int, root: Path
     """Bare, ours, bare, ours: the machine's drift falls on both sides. Each of our runs has
     a cache of its own, empty, so that it computes every pair."""
     times: dict[str, list[float]] = {"bare": [], "ours": []}
-    for side, cmd in (("bare", bare), ("ours", ours), ("bare", bare), ("ours", ours)):
+    for side, cmd in [("bare", bare), ("ours", ours)] * RUNS:
         if side == "ours":
             cache = root / f"cache-{name.split()[0]}-{len(times['ours'])}"
             cmd = [*cmd, "--cache", str(cache)]
@@ -145,7 +147,7 @@ def side_by_side(name: str, ours: list[str], bare: list[str], n: int, root: Path
     b, o = min(times["bare"]), min(times["ours"])
     print(
         f"{name}: doppel-data matches {o:.1f} s ({n / o:.2f} pairs/s), bare kornia loop "
-        f"{b:.1f} s ({n / b:.2f} pairs/s): {o / b:.3f}x (best of 2 each, {n} pairs, "
+        f"{b:.1f} s ({n / b:.2f} pairs/s): {o / b:.3f}x (best of {RUNS} each, {n} pairs, "
         "model load included; runs: bare "
         + ", ".join(f"{x:.1f}" for x in times["bare"])
         + " s, ours "
@@ -225,7 +227,10 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=1)
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--only", choices=("lightglue", "loftr"), help="one side-by-side only")
+    parser.add_argument("--runs", type=int, default=3, help="runs of each side, alternating")
     args = parser.parse_args()
+    global RUNS
+    RUNS = args.runs
     import kornia.feature
     import torch
 

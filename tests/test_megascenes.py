@@ -14,6 +14,8 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from doppel_data.bucket.layout import photo
 from doppel_data.labels.landmarks import read_landmarks
@@ -369,3 +371,35 @@ def test_a_scenes_published_models_are_found_and_fetched(
         before = len(server.log)
         assert fetch_models(root, bucket.NO_SIDES_ID, tmp_path / "b") == [tmp_path / "b" / "0"]
         assert len(server.log) == before  # what was found is kept: nothing asked again
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.lists(st.one_of(st.none(), st.sampled_from(["a", "b", "Scène", "c d", "e"])), max_size=60),
+    st.integers(1, 7),
+    st.booleans(),
+)
+def test_index_columns_come_back_as_the_names_they_hold(
+    values: list[str | None], row_group: int, dictionary: bool
+) -> None:
+    """However the index is cut in row groups and stored (plain strings, or a dictionary
+    that differs from one row group to the next), each row's code gives back its name."""
+    import tempfile
+
+    import pyarrow as pa
+
+    from doppel_data.stages.discover import megascenes as discover
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "index.parquet"
+        column = pa.array(values, pa.string())
+        kind = pa.dictionary(pa.int32(), pa.string()) if dictionary else pa.string()
+        with pq.ParquetWriter(path, pa.schema([("cat", kind)])) as writer:
+            for start in range(0, max(len(values), 1), row_group):  # each its own dictionary
+                part = column.slice(start, row_group)
+                part = part.dictionary_encode() if dictionary else part
+                writer.write_table(pa.table({"cat": part}))
+        read = pq.read_table(path, columns=["cat"], read_dictionary=["cat"])["cat"]
+        codes, names = discover._codes(read)
+    assert [None if c < 0 else names[c] for c in codes] == values
+    assert len(set(names)) == len(names)  # one code a name

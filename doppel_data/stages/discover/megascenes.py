@@ -66,14 +66,42 @@ def subcategory_labels(names: list[str]) -> dict[str, str]:
     return out
 
 
-def _codes(frame: Any, column: str) -> tuple[Any, list[Any]]:
-    """A categorical column as integer codes (-1: null) and its categories. pandas unifies
-    the chunks' dictionaries faster than arrow's ``unify_dictionaries`` (3 s against 40 on
-    an index whose row groups each hold most subcategories)."""
+def _codes(column: Any) -> tuple[Any, list[Any]]:
+    """A dictionary column (every chunk a dictionary array; read with ``read_dictionary``)
+    as integer codes (-1: null) and its names. Chunks of a row group share their dictionary,
+    and a file written from one dictionary repeats it in every row group, so each distinct
+    dictionary is encoded once, their concatenation in one pass, and each chunk's indices
+    translated: arrow's ``unify_dictionaries`` took 40 s on an index whose row groups each
+    hold most subcategories, pandas' 1.7 s (and a frame of the whole index)."""
     import numpy as np
+    import pyarrow as pa
+    import pyarrow.compute as pc
 
-    values = frame[column]
-    return values.cat.codes.to_numpy().astype(np.int64), values.cat.categories.tolist()
+    if not pa.types.is_dictionary(column.type):  # plain strings: one dictionary over all
+        column = pc.dictionary_encode(column)
+    distinct: list[Any] = []
+    which = []
+    for chunk in column.chunks:
+        d = chunk.dictionary
+        same = (k for k, seen in enumerate(distinct) if seen is d or seen.equals(d))
+        k = next(same, None)
+        if k is None:
+            k = len(distinct)
+            distinct.append(d)
+        which.append(k)
+    merged = pc.dictionary_encode(
+        pa.concat_arrays(distinct) if distinct else pa.array([], pa.string())
+    )
+    starts = np.cumsum([0, *(len(d) for d in distinct)])
+    translate = pc.fill_null(merged.indices, -1).to_numpy(zero_copy_only=False).astype(np.int64)
+    out = np.empty(len(column), np.int64)
+    at = 0
+    for chunk, k in zip(column.chunks, which, strict=True):
+        local = pc.fill_null(chunk.indices, -1).to_numpy(zero_copy_only=False).astype(np.int64)
+        table = np.append(translate[starts[k] : starts[k + 1]], -1)  # -1 (null) stays -1
+        out[at : at + len(local)] = table[local]
+        at += len(local)
+    return out, merged.dictionary.to_pylist()
 
 
 def _file_codes(index: Path) -> Any:
@@ -186,12 +214,12 @@ def run(config: DiscoverConfig, out: Path) -> Path:
     index = root.cached(layout.INDEX)
     metadata.check_index(index, READ)
     coded = [c for c in READ if c != "image_name"]
-    frame = pq.read_table(index, columns=coded, read_dictionary=coded).to_pandas()
-    n_rows = len(frame)
-    cat, cats = _codes(frame, "cat")
-    sub, subs = _codes(frame, "subcat")
-    lic, lics = _codes(frame, "license_short_name")
-    del frame
+    table = pq.read_table(index, columns=coded, read_dictionary=coded)
+    n_rows = table.num_rows
+    cat, cats = _codes(table["cat"])
+    sub, subs = _codes(table["subcat"])
+    lic, lics = _codes(table["license_short_name"])
+    del table
     file = _file_codes(index)
     named = cat >= 0  # a row without a scene name counts nowhere
     cat, sub, lic, file = cat[named], sub[named], lic[named], file[named]
