@@ -378,28 +378,43 @@ def test_a_scenes_published_models_are_found_and_fetched(
     st.lists(st.one_of(st.none(), st.sampled_from(["a", "b", "Scène", "c d", "e"])), max_size=60),
     st.integers(1, 7),
     st.booleans(),
+    st.integers(1, 9),
 )
 def test_index_columns_come_back_as_the_names_they_hold(
-    values: list[str | None], row_group: int, dictionary: bool
+    values: list[str | None], row_group: int, dictionary: bool, block: int
 ) -> None:
     """However the index is cut in row groups and stored (plain strings, or a dictionary
-    that differs from one row group to the next), each row's code gives back its name."""
+    that differs from one row group to the next), each row's code gives back its name, and
+    two rows of a scene share a file code when their name keys (spaces as underscores) are
+    equal, however the rows are cut in blocks to encode."""
     import tempfile
 
     import pyarrow as pa
 
     from doppel_data.stages.discover import megascenes as discover
 
+    files = [None if v is None else v.replace("_", " ") + ".jpg" for v in reversed(values)]
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "index.parquet"
         column = pa.array(values, pa.string())
         kind = pa.dictionary(pa.int32(), pa.string()) if dictionary else pa.string()
-        with pq.ParquetWriter(path, pa.schema([("cat", kind)])) as writer:
+        schema = pa.schema([("cat", kind), ("image_name", pa.string())])
+        with pq.ParquetWriter(path, schema) as writer:
             for start in range(0, max(len(values), 1), row_group):  # each its own dictionary
                 part = column.slice(start, row_group)
                 part = part.dictionary_encode() if dictionary else part
-                writer.write_table(pa.table({"cat": part}))
-        read = pq.read_table(path, columns=["cat"], read_dictionary=["cat"])["cat"]
-        codes, names = discover._codes(read)
+                names = pa.array(files[start : start + row_group], pa.string())
+                writer.write_table(pa.table({"cat": part, "image_name": names}, schema=schema))
+        was, discover.FILE_BLOCK = discover.FILE_BLOCK, block
+        try:
+            columns, file = discover._read_index(path, ["cat"])
+        finally:
+            discover.FILE_BLOCK = was
+    codes, names = columns["cat"]
     assert [None if c < 0 else names[c] for c in codes] == values
     assert len(set(names)) == len(names)  # one code a name
+    keys = [None if f is None else f.replace(" ", "_") for f in files]
+    for i in range(len(keys)):
+        for j in range(len(keys)):
+            if values[i] is not None and values[i] == values[j]:  # one scene
+                assert (file[i] == file[j]) == (keys[i] == keys[j])

@@ -29,6 +29,7 @@ from doppel_data.web.names import slug
 log = logging.getLogger(__name__)
 
 READ = ("cat", "subcat", "image_name", "license_short_name")
+FILE_BLOCK = 1 << 20  # rows whose file names are encoded together (whole scenes)
 COLUMNS = [
     "scene",
     "category",
@@ -66,72 +67,105 @@ def subcategory_labels(names: list[str]) -> dict[str, str]:
     return out
 
 
-def _codes(column: Any) -> tuple[Any, list[Any]]:
-    """A dictionary column (every chunk a dictionary array; read with ``read_dictionary``)
-    as integer codes (-1: null) and its names. Chunks of a row group share their dictionary,
-    and a file written from one dictionary repeats it in every row group, so each distinct
-    dictionary is encoded once, their concatenation in one pass, and each chunk's indices
-    translated: arrow's ``unify_dictionaries`` took 40 s on an index whose row groups each
-    hold most subcategories, pandas' 1.7 s (and a frame of the whole index)."""
-    import numpy as np
-    import pyarrow as pa
-    import pyarrow.compute as pc
+class _Codes:
+    """A column as integer codes (-1: null) and its names, built a chunk at a time. Chunks of
+    a row group share their dictionary, and a file written from one dictionary repeats it
+    in every row group, so each distinct dictionary is kept once and, at the end, their
+    concatenation encoded in one pass and each chunk's indices translated. (Arrow's
+    ``unify_dictionaries`` took 40 s on an index whose row groups each hold most
+    subcategories; pandas' 1.7 s and a frame of the whole index.)"""
 
-    if not pa.types.is_dictionary(column.type):  # plain strings: one dictionary over all
-        column = pc.dictionary_encode(column)
-    distinct: list[Any] = []
-    which = []
-    for chunk in column.chunks:
-        d = chunk.dictionary
-        same = (k for k, seen in enumerate(distinct) if seen is d or seen.equals(d))
-        k = next(same, None)
-        if k is None:
-            k = len(distinct)
-            distinct.append(d)
-        which.append(k)
-    merged = pc.dictionary_encode(
-        pa.concat_arrays(distinct) if distinct else pa.array([], pa.string())
-    )
-    starts = np.cumsum([0, *(len(d) for d in distinct)])
-    translate = pc.fill_null(merged.indices, -1).to_numpy(zero_copy_only=False).astype(np.int64)
-    out = np.empty(len(column), np.int64)
-    at = 0
-    for chunk, k in zip(column.chunks, which, strict=True):
-        local = pc.fill_null(chunk.indices, -1).to_numpy(zero_copy_only=False).astype(np.int64)
-        table = np.append(translate[starts[k] : starts[k + 1]], -1)  # -1 (null) stays -1
-        out[at : at + len(local)] = table[local]
-        at += len(local)
-    return out, merged.dictionary.to_pylist()
+    def __init__(self) -> None:
+        self.distinct: list[Any] = []  # dictionaries
+        self.chunks: list[tuple[int, Any]] = []  # (its dictionary, its indices, -1: null)
+
+    def add(self, column: Any) -> None:
+        import numpy as np
+        import pyarrow as pa
+        import pyarrow.compute as pc
+
+        for chunk in column.chunks:
+            if not pa.types.is_dictionary(chunk.type):  # plain strings: a dictionary of its own
+                chunk = pc.dictionary_encode(chunk)
+            d = chunk.dictionary
+            k = next((k for k, seen in enumerate(self.distinct) if seen.equals(d)), None)
+            if k is None:
+                k = len(self.distinct)
+                self.distinct.append(d)
+            local = pc.fill_null(chunk.indices, -1).to_numpy(zero_copy_only=False)
+            self.chunks.append((k, local.astype(np.int32)))
+
+    def result(self) -> tuple[Any, list[Any]]:
+        import numpy as np
+        import pyarrow as pa
+        import pyarrow.compute as pc
+
+        names = pa.concat_arrays(self.distinct) if self.distinct else pa.array([], pa.string())
+        merged = pc.dictionary_encode(names)
+        starts = np.cumsum([0, *(len(d) for d in self.distinct)])
+        translate = pc.fill_null(merged.indices, -1).to_numpy(zero_copy_only=False)
+        out = np.empty(sum(len(c) for _, c in self.chunks), np.int64)
+        at = 0
+        for k, local in self.chunks:
+            table = np.append(translate[starts[k] : starts[k + 1]], -1)  # null (-1) stays -1
+            out[at : at + len(local)] = table[local]
+            at += len(local)
+        return out, merged.dictionary.to_pylist()
 
 
-def _file_codes(index: Path) -> Any:
-    """Each row's file as an integer code of its name key (``bucket.layout.name_key``:
-    spaces to underscores, NFC), in arrow, never a Python string a row: the copies of a
-    file filed under several subcategories share one code (a null name is one more). The
-    names are read a row group at a time and only their keys kept: the names themselves,
-    their NFC copy and the keys at once were 1.2 GB of the peak at 8.8M rows."""
-    import numpy as np
-    import pyarrow as pa
+def _read_index(index: Path, coded: list[str]) -> tuple[dict[str, tuple[Any, list[Any]]], Any]:
+    """Codes and names of the ``coded`` columns, and each row's file
+    (:func:`_file_codes`), read a row group at a time: what stays is integer codes and
+    the names' keys, never the whole index at once (2.1 GB of peak at 8.8M rows)."""
     import pyarrow.compute as pc
     import pyarrow.parquet as pq
 
+    codes = {c: _Codes() for c in coded}
     keys = []
-    with pq.ParquetFile(index) as parquet:
+    with pq.ParquetFile(index, read_dictionary=coded) as parquet:
         for k in range(parquet.num_row_groups):
-            names = parquet.read_row_group(k, columns=["image_name"])["image_name"]
+            group = parquet.read_row_group(k, columns=[*coded, "image_name"])
+            for c in coded:
+                codes[c].add(group[c])
+            names = group["image_name"]
+            del group
             if not pc.all(pc.string_is_ascii(names)).as_py():  # ASCII is its own NFC
                 names = pc.utf8_normalize(names, "NFC")
             keys += pc.replace_substring(names, " ", "_").chunks
             del names
-    encoded = pc.dictionary_encode(pa.chunked_array(keys, pa.string()))
-    del keys
-    out = np.empty(sum(len(c) for c in encoded.chunks), np.int64)
-    at = 0
-    for chunk in encoded.chunks:  # one dictionary for every chunk: codes agree
-        codes = pc.fill_null(chunk.indices, -1).to_numpy(zero_copy_only=False)
-        out[at : at + len(codes)] = codes
-        at += len(codes)
-    return out + 1
+    out = {c: codes[c].result() for c in coded}
+    return out, _file_codes(keys, out["cat"][0])
+
+
+def _file_codes(keys: list[Any], cat: Any) -> Any:
+    """Each row's file as an integer code of its name key (``bucket.layout.name_key``:
+    spaces to underscores, NFC), in arrow, never a Python string a row. Codes tell files
+    apart within a scene (``cat``: each row's scene code), all that is asked of them: the
+    copies of a file filed under several of a scene's subcategories share one code (a null
+    name is one more). Rows are taken scene by scene in blocks of about ``FILE_BLOCK``,
+    each block encoded alone: one dictionary over 8.8M names took 4.2 s and 1 GB of peak,
+    its hash table far larger than a cache."""
+    import numpy as np
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    names = pa.concat_arrays(keys) if keys else pa.array([], pa.string())
+    keys.clear()
+    order = np.argsort(cat, kind="stable")
+    by_scene = cat[order]
+    out = np.empty(len(cat), np.int64)
+    start, offset = 0, 1  # 0: a null name
+    while start < len(order):
+        end = min(start + FILE_BLOCK, len(order))
+        if end < len(order):  # a scene stays in one block
+            end = int(np.searchsorted(by_scene, by_scene[end - 1], side="right"))
+        rows = order[start:end]
+        encoded = pc.dictionary_encode(names.take(pa.array(rows)))
+        local = pc.fill_null(encoded.indices, -1).to_numpy(zero_copy_only=False)
+        out[rows] = np.where(local < 0, 0, local.astype(np.int64) + offset)
+        offset += len(encoded.dictionary)
+        start = end
+    return out
 
 
 def _distinct(*columns: tuple[Any, int]) -> Any:
@@ -207,20 +241,15 @@ def _scenes(
 def run(config: DiscoverConfig, out: Path) -> Path:
     """Write the candidates CSV; returns its path."""
     import numpy as np
-    import pyarrow.parquet as pq
 
     root = open_bucket(config)
     ids = metadata.read_categories(root.cached(layout.CATEGORIES))
     index = root.cached(layout.INDEX)
     metadata.check_index(index, READ)
-    coded = [c for c in READ if c != "image_name"]
-    table = pq.read_table(index, columns=coded, read_dictionary=coded)
-    n_rows = table.num_rows
-    cat, cats = _codes(table["cat"])
-    sub, subs = _codes(table["subcat"])
-    lic, lics = _codes(table["license_short_name"])
-    del table
-    file = _file_codes(index)
+    columns, file = _read_index(index, [c for c in READ if c != "image_name"])
+    (cat, cats), (sub, subs) = columns["cat"], columns["subcat"]
+    lic, lics = columns["license_short_name"]
+    n_rows = len(cat)
     named = cat >= 0  # a row without a scene name counts nowhere
     cat, sub, lic, file = cat[named], sub[named], lic[named], file[named]
     rows = _scenes(cat, cats, sub, subs, file, ids)
