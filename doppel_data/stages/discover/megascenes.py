@@ -115,24 +115,38 @@ class _Codes:
 
 def _read_index(index: Path, coded: list[str]) -> tuple[dict[str, tuple[Any, list[Any]]], Any]:
     """Codes and names of the ``coded`` columns, and each row's file
-    (:func:`_file_codes`), read a row group at a time: what stays is integer codes and
-    the names' keys, never the whole index at once (2.1 GB of peak at 8.8M rows)."""
+    (:func:`_file_codes`), read a row group at a time, as many at once as there are cores
+    (a row group's dictionary pages decode in one thread: 0.9 s for 1.5M subcategories):
+    what stays is integer codes and the names' keys, never the whole index at once (2.1 GB
+    of peak at 8.8M rows)."""
+    from concurrent.futures import ThreadPoolExecutor
+
     import pyarrow.compute as pc
     import pyarrow.parquet as pq
 
+    from doppel_data.executors import usable_cores
+
+    columns = [*coded, "image_name"]
+
+    def read(k: int) -> Any:
+        with pq.ParquetFile(index, read_dictionary=coded) as parquet:
+            return parquet.read_row_group(k, columns=columns, use_threads=False)
+
     codes = {c: _Codes() for c in coded}
     keys = []
-    with pq.ParquetFile(index, read_dictionary=coded) as parquet:
-        for k in range(parquet.num_row_groups):
-            group = parquet.read_row_group(k, columns=[*coded, "image_name"])
-            for c in coded:
-                codes[c].add(group[c])
-            names = group["image_name"]
-            del group
-            if not pc.all(pc.string_is_ascii(names)).as_py():  # ASCII is its own NFC
-                names = pc.utf8_normalize(names, "NFC")
-            keys += pc.replace_substring(names, " ", "_").chunks
-            del names
+    groups = pq.ParquetFile(index).metadata.num_row_groups
+    workers = usable_cores()
+    with ThreadPoolExecutor(workers) as pool:
+        for start in range(0, groups, workers):  # a window of row groups in memory at once
+            for group in pool.map(read, range(start, min(start + workers, groups))):
+                for c in coded:
+                    codes[c].add(group[c])
+                names = group["image_name"]
+                del group
+                if not pc.all(pc.string_is_ascii(names)).as_py():  # ASCII is its own NFC
+                    names = pc.utf8_normalize(names, "NFC")
+                keys += pc.replace_substring(names, " ", "_").chunks
+                del names
     out = {c: codes[c].result() for c in coded}
     return out, _file_codes(keys, out["cat"][0])
 
