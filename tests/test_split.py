@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import logging
 import shutil
 from pathlib import Path
 
@@ -25,6 +26,7 @@ from doppel_data.scene.folder import Scene, source_id
 from doppel_data.stages.report import paper
 from doppel_data.stages.split import photo_hashes
 from doppel_data.stages.split import runner as split
+from doppel_data.stages.split.phash import close_pairs
 from doppel_data.stages.validate import runner as validate
 from tests.helpers import (
     cli,
@@ -375,3 +377,47 @@ def test_split_says_what_the_filter_took_from_each_scene(mined_scene: Path, tmp_
     kept = cli(*args, tmp_path / "all", "--include-suspicious")
     assert "images flagged by the filter" not in kept.stderr
     assert json.loads((tmp_path / "all" / "card.json").read_text())["flagged"] == {}
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(st.integers(0, 2**64 - 1), min_size=1, max_size=30),
+    st.lists(st.integers(0, 2**64 - 1), min_size=1, max_size=30),
+    st.integers(0, 6),
+    st.integers(1, 90),
+    st.integers(0, 63),
+)
+def test_close_pairs_finds_every_pair_within_the_threshold(
+    a: list[int], b: list[int], threshold: int, cells: int, bit: int
+) -> None:
+    """However the comparison is cut in blocks and threads, it finds exactly the pairs a
+    brute force finds (a near copy planted, so that there is one)."""
+    b[0] = a[-1] ^ (1 << bit)
+    want = sorted(
+        (i, j, (x ^ y).bit_count())
+        for i, x in enumerate(a)
+        for j, y in enumerate(b)
+        if (x ^ y).bit_count() <= threshold
+    )
+    ha, hb = np.array(a, np.uint64), np.array(b, np.uint64)
+    for threads in (1, 2):
+        assert sorted(close_pairs(ha, hb, threshold, cells=cells, threads=threads)) == want
+
+
+def test_many_flagged_scenes_are_said_in_one_line(caplog: pytest.LogCaptureFixture) -> None:
+    """A scene the filter emptied is named; past 20 others, one line sums them up."""
+    emptied = split.Flagged("lost", 3, 24, "evidence", 7, 0)
+    few = [split.Flagged(f"s{k}", 2, 24, "evidence", 10, 5) for k in range(split.FLAGGED_LINES)]
+    with caplog.at_level(logging.INFO, logger=split.log.name):
+        split.say_flagged([emptied, *few])
+    assert caplog.messages[0].startswith("lost: 3/24 images flagged by the filter")
+    assert [m.split(":")[0] for m in caplog.messages[1:]] == [f"s{k}" for k in range(20)]
+    caplog.clear()
+    many = [*few, split.Flagged("s20", 1, 24, "evidence", 4, 9)]
+    with caplog.at_level(logging.INFO, logger=split.log.name):
+        split.say_flagged(many)
+    assert caplog.messages == [
+        "21 scenes: 41 images flagged by the filter, 204 pairs left out, 109 in the sets "
+        "(card.json's \"flagged\" has each scene; see the report's flagged images, or "
+        "--include-suspicious)"
+    ]

@@ -48,6 +48,13 @@ COLUMNS = [
 
 def subcategory_labels(names: list[str]) -> dict[str, str]:
     """Subcategory name -> direction, for the names that carry one."""
+    return {names[k]: label for k, label in _labelled(names)}
+
+
+def _labelled(names: list[str]) -> list[tuple[int, str]]:
+    """(position, direction) of the names that carry one: a vectorised filter first, the
+    rules on what it lets through (a few percent of the names)."""
+    import numpy as np
     import pyarrow as pa
     import pyarrow.compute as pc
 
@@ -56,14 +63,12 @@ def subcategory_labels(names: list[str]) -> dict[str, str]:
         pc.replace_substring_regex(pc.utf8_normalize(pa.array(names), "NFKD"), r"\p{Mn}", "")
     )
     maybe = pc.match_substring_regex(folded, rf"(?:^|[^\p{{L}}\p{{N}}])(?:{words})")
-    out = {}
-    for name, hit in zip(names, maybe.to_pylist(), strict=True):
-        if not hit:
-            continue
-        text = name.replace("_", " ")
+    out = []
+    for k in np.flatnonzero(maybe.to_numpy(zero_copy_only=False)).tolist():
+        text = names[k].replace("_", " ")
         label = detect(text).label
         if label and not excluded(text):
-            out[name] = label
+            out.append((k, label))
     return out
 
 
@@ -227,14 +232,17 @@ def _scenes(
     side counts its distinct files: a copy under two subcategories of one side counts once."""
     import numpy as np
 
-    labels = subcategory_labels([str(n) for n in subs])
-    names = sorted(set(labels.values()))
-    label_of = np.array([names.index(labels[str(n)]) if str(n) in labels else -1 for n in subs])
-    label_of = np.append(label_of, -1)
-    main = np.array([str(n) for n in subs] + [""], object)
+    text = [str(n) for n in subs]
+    hits = _labelled(text)
+    names = sorted({label for _, label in hits})
+    label_of = np.full(len(subs) + 1, -1, np.int64)  # the last: a row without a subcategory
+    for k, label in hits:
+        label_of[k] = names.index(label)
     row_label = label_of[np.where(sub < 0, len(subs), sub)]
     keep = row_label >= 0
-    keep[keep] = main[sub[keep]] != np.array(cats, object)[cat[keep]]  # the main: no side
+    rows = np.flatnonzero(keep)  # the main category is no side
+    of_rows = zip(sub[rows].tolist(), cat[rows].tolist(), strict=True)
+    keep[rows] = [text[s] != cats[c] for s, c in of_rows]
     files: dict[int, dict[str, int]] = {}
     n_files = int(file.max(initial=0)) + 1
     sides = _distinct((cat[keep], len(cats)), (row_label[keep], len(names)), (file[keep], n_files))
