@@ -6,10 +6,9 @@ called; its photos then meet the test photos in the check below.
 
 Commons files the same photo under several categories, often resized or recompressed, so
 photos are compared by sha1 and by a 64-bit dHash (``--phash-threshold`` bits). Hashes are
-made in worker processes (:mod:`.photo_hashes`) and kept by
-content in a cache outside any dataset (:mod:`doppel_data.images.hash_cache`,
-``--hash-cache``): never in the scenes split only reads, and shared by every manifest folder
-made from them.
+made in worker processes (:mod:`.photo_hashes`) and kept by content in a cache outside any
+dataset (:mod:`doppel_data.images.hash_cache`, ``--hash-cache``): never in the scenes split
+only reads, and shared by every manifest folder made from them.
 """
 
 from __future__ import annotations
@@ -85,7 +84,7 @@ def check(
     )
     if both:
         raise UsageError(f"test scene {both[0]} also appears in a training set")
-    test_img, train_img = distinct([test]), distinct([train])
+    test_img, train_img = distinct(test), distinct(train)
     same = sorted(set(test_img.sha1) & set(train_img.sha1))
     if same:
         a = test_img.path[test_img.sha1.index(same[0])]

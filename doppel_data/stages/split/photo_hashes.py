@@ -37,12 +37,10 @@ class Photos:
     path: list[str]
 
 
-def distinct(tables: list[pa.Table]) -> Photos:
+def distinct(pairs: pa.Table) -> Photos:
     """Each distinct photo of manifest rows (by sha1) with the first path it has there."""
-    tables = [t for t in tables if len(t)]
-    if not tables:
+    if not len(pairs):
         return Photos([], [])
-    pairs = pa.concat_tables(tables) if len(tables) > 1 else tables[0]
     sha1 = pa.chunked_array(pairs["sha1_a"].chunks + pairs["sha1_b"].chunks, pa.string())
     # one dictionary over every chunk, its codes numbered in order of first appearance: a row
     # is a first one when its code exceeds every code before it
