@@ -421,3 +421,17 @@ def test_many_flagged_scenes_are_said_in_one_line(caplog: pytest.LogCaptureFixtu
         "(card.json's \"flagged\" has each scene; see the report's flagged images, or "
         "--include-suspicious)"
     ]
+
+
+def test_a_hash_cache_that_cannot_be_written_costs_a_warning(dataset: Path) -> None:
+    """A cache folder that is a file (a read-only home alike): the split goes on and says so
+    in one line; the sets are those a writable cache gives."""
+    (dataset / "blocked").write_text("a file, not a folder")
+    args = ["split", "--scenes", "scenes", "--landmarks", "landmarks.csv"]
+    proc = cli(*args, "--out", "m2", "--hash-cache", "blocked", cwd=dataset)
+    assert proc.returncode == 0, proc.stderr
+    said = " ".join(proc.stderr.split())
+    assert "dHash cache" in said and "not written" in said and "Traceback" not in said
+    for s in split.SETS:
+        written = (dataset / "m2" / f"{s}.parquet").read_bytes()
+        assert written == (dataset / "manifest" / f"{s}.parquet").read_bytes()

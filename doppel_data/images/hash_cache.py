@@ -1,9 +1,9 @@
 """Photos' dHashes kept between runs, by content: a second split of the same scenes into a
 new manifest folder decodes nothing (docs/benchmarks.md measures it).
 
-The key is the photo's content as the scene records it, its sha1 (``images.parquet``
-carries it for every photo; the source stages write it from the bytes they store), with the
-file's size and modification time (:func:`keys`): a file changed behind the scene's back
+The key is the photo's sha1 as ``images.parquet`` records it (for a Commons photo, the
+original's, which a local thumbnail shares with no other file), with the file's own size
+and modification time (:func:`keys`): a file changed behind the scene's back
 (re-encoded, truncated, replaced) is another key and is decoded again, while a scene copied
 with its times (``cp -p``, ``rsync -t``) still hits. The file's name carries the hash
 function's version (:data:`VERSION`): a changed function starts a new file and never mixes

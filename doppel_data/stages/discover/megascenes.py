@@ -139,7 +139,8 @@ def _read_index(index: Path, coded: list[str]) -> tuple[dict[str, tuple[Any, lis
 
     codes = {c: _Codes() for c in coded}
     keys = []
-    groups = pq.ParquetFile(index).metadata.num_row_groups
+    with pq.ParquetFile(index) as parquet:
+        groups = parquet.metadata.num_row_groups
     workers = usable_cores()
     with ThreadPoolExecutor(workers) as pool:
         for start in range(0, groups, workers):  # a window of row groups in memory at once
