@@ -127,6 +127,22 @@ def jpeg(path: Path, seed: int = 0) -> Path:
     return path
 
 
+def describe_their_files(table: Path) -> int:
+    """Every ok row of an images.parquet gives its file's size and dHash (``local_bytes``,
+    ``dhash``: split's leakage check trusts them, decoding nothing); how many rows."""
+    from doppel_data.images.hashes import dhash
+
+    rows = pd.read_parquet(table)
+    rows = rows[rows["status"] == "ok"]
+    folder = table.parent.parent if table.parent.name == "flip" else table.parent
+    for rel, size, value in zip(
+        rows["local_path"], rows["local_bytes"], rows["dhash"], strict=True
+    ):
+        assert (folder / rel).stat().st_size == size, rel
+        assert value == f"{dhash(folder / rel):016x}", rel
+    return len(rows)
+
+
 def landmarks(path: Path, rows: list[tuple[str, str, str]]) -> Path:
     """A landmark list of ``(scene, category, split)`` rows."""
     path.write_text("scene,category,split\n" + "".join(f"{a},{b},{c}\n" for a, b, c in rows))

@@ -20,6 +20,7 @@ from doppel_data.errors import UsageError
 from doppel_data.stages.crawl import runner as crawl
 from tests.helpers import (
     cli,
+    describe_their_files,
     refused,
     run_stage,
     start,
@@ -82,6 +83,7 @@ def test_files_on_disk_match_the_manifest(wiki: LocalWiki, tmp_path: Path) -> No
         assert row["license_url"] == "https://creativecommons.org/licenses/by-sa/4.0"
         assert re.fullmatch(r"Photographer \d+ & friends", row["artist"])
         assert row["url"].startswith(wiki.server) and row["sha1"] in row["local_path"]
+    assert describe_their_files(scene_dir / "images.parquet") == len(ok)
     # each file fetched once, although Relief 1 is in two categories and North 1 has a twin
     gets = image_gets(wiki)
     assert max(gets.values()) == 1 and sum(gets.values()) == len(ok) + 1  # + Gone 1 (404)
@@ -438,3 +440,30 @@ def test_unresolvable_host_fails_fast(tmp_path: Path) -> None:
     )
     refused(proc, 3, "doppel-data-test.invalid", "does not resolve")
     assert time.monotonic() - t < 5
+
+
+def test_a_state_from_before_files_were_described_resumes(tmp_path: Path) -> None:
+    """A crawl state written before downloads kept their file's size and dHash opens, keeps
+    what it downloaded (without them: split hashes those photos) and records both from then
+    on."""
+    import sqlite3
+
+    from doppel_data.stages.crawl.state import CrawlState
+
+    path = tmp_path / "state.sqlite"
+    old = sqlite3.connect(path)
+    old.execute(
+        "CREATE TABLE downloads (sha1 TEXT PRIMARY KEY, variant TEXT NOT NULL, "
+        "status TEXT NOT NULL, reason TEXT, local_path TEXT, local_width INTEGER, "
+        "local_height INTEGER)"
+    )
+    old.execute("INSERT INTO downloads VALUES ('a', 'w250', 'ok', NULL, 'images/a.jpg', 4, 3)")
+    old.commit()
+    old.close()
+    state = CrawlState(path)
+    new = {"status": "ok", "local_path": "images/b.jpg", "local_width": 4, "local_height": 3}
+    state.save_download("b", "w250", new | {"local_bytes": 900, "dhash": "00ff00ff00ff00ff"})
+    got = state.downloads()
+    state.close()
+    assert got["a"]["local_path"] == "images/a.jpg" and got["a"]["dhash"] is None
+    assert (got["b"]["local_bytes"], got["b"]["dhash"]) == (900, "00ff00ff00ff00ff")

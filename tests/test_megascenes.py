@@ -22,7 +22,7 @@ from doppel_data.labels.landmarks import read_landmarks
 from doppel_data.scene import markers
 from tests import bucket
 from tests.bucket import BucketServer, Rule
-from tests.helpers import cli, refused, rewrite_parquet
+from tests.helpers import cli, describe_their_files, refused, rewrite_parquet
 
 pytestmark = pytest.mark.slow
 DB = f"databases/main/{bucket.folder(bucket.SCENE_ID)}/database.db"
@@ -106,6 +106,7 @@ def test_import_over_http(server: BucketServer, megascenes_bucket: Path, tmp_pat
     # only the labelled pictures were fetched, and never the descriptors
     pictures = {Path(p).name for p in server.fetched() if "/pictures/" in p}
     assert pictures == LABELLED
+    assert describe_their_files(scene / "images.parquet") == len(LABELLED)
     assert not [p for p, *_ in server.log if "descriptors" in p]
     # pairs: exactly the database's, between kept photos, labelled, verified at 15
     db = _database_pairs(megascenes_bucket / DB)

@@ -14,6 +14,7 @@ from PIL import Image
 from doppel_data.stages.sources import synth
 from tests.helpers import (
     cli,
+    describe_their_files,
     jpeg,
     refused,
     run_stage,
@@ -87,6 +88,7 @@ def test_webp_is_converted_on_import(box: Path) -> None:
     rows = pd.read_parquet(box / "out" / "s" / "images.parquet").set_index("title")
     row = rows.loc["north/w.webp"]
     assert row["status"] == "ok" and row["local_path"].endswith(".png")
+    assert describe_their_files(box / "out" / "s" / "images.parquet") == 3  # the PNG too
     with Image.open(box / "out" / "s" / row["local_path"]) as stored:
         assert stored.format == "PNG"
         assert np.array_equal(np.asarray(stored.convert("RGB")), np.asarray(img))

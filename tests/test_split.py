@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pyarrow as pa
+import pyarrow.parquet as pq
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -30,6 +31,7 @@ from doppel_data.stages.split.phash import close_pairs
 from doppel_data.stages.validate import runner as validate
 from tests.helpers import (
     cli,
+    describe_their_files,
     landmarks,
     refused,
     rewrite_parquet,
@@ -247,12 +249,20 @@ def test_a_photo_a_worker_cannot_decode_is_named(
         run_stage("split", config, tmp_path / "m")
 
 
-def test_a_second_split_decodes_only_the_photos_changed_since(
-    dataset: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    """The leakage check's dHashes are kept by content outside the dataset: a split of the
-    same scenes into a new folder decodes nothing, a photo rewritten since is decoded again,
-    and what the cache gives is what the files hash to."""
+def made_before_writers_kept_hashes(scenes: Path) -> None:
+    """Every scene as one made before its writers kept each file's size and dHash in
+    images.parquet (mirrors included), its markers still current."""
+    for table in [*scenes.glob("*/images.parquet"), *scenes.glob("*/flip/images.parquet")]:
+        rows = pq.read_table(table).drop_columns(["local_bytes", "dhash"])
+        table.unlink()
+        pq.write_table(rows, table)
+    for folder in sorted(p for p in scenes.iterdir() if (p / "pairs.parquet").is_file()):
+        mark_done(Scene(folder), "mine-pairs", *(["flip"] if (folder / "flip").is_dir() else []))
+
+
+def hashing_counted(monkeypatch: pytest.MonkeyPatch) -> list[Path]:
+    """The files split decodes for its leakage check, as it decodes them (few: in this
+    process)."""
     hashed: list[Path] = []
     real = photo_hashes.dhash_chunk
 
@@ -260,7 +270,46 @@ def test_a_second_split_decodes_only_the_photos_changed_since(
         hashed.extend(map(Path, files))
         return real(files)
 
-    monkeypatch.setattr(photo_hashes, "dhash_chunk", counting)  # few photos: in this process
+    monkeypatch.setattr(photo_hashes, "dhash_chunk", counting)
+    return hashed
+
+
+def test_scenes_that_kept_their_hashes_are_split_without_decoding(
+    dataset: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Source stages keep each photo's size and dHash in images.parquet: split reads them
+    and decodes nothing, writes the sets a split that hashes every file writes, and hashes a
+    photo again once its file is not the one its row describes."""
+    scenes = dataset / "scenes"
+    tables = [*scenes.glob("*/images.parquet"), *scenes.glob("*/flip/images.parquet")]
+    assert len(tables) == 5 and all(describe_their_files(t) for t in tables)  # synth, flip
+    hashed = hashing_counted(monkeypatch)
+    config = split_config(dataset, hash_cache=tmp_path / "cache")
+    kept = run_stage("split", config, tmp_path / "a")
+    assert hashed == [] and not (tmp_path / "cache").exists()
+    test = pd.read_parquet(kept / "test.parquet")
+    changed = dataset / test["path_a"].iloc[0]
+    Image.open(changed).transpose(Image.Transpose.ROTATE_180).save(changed, quality=90)
+    run_stage("split", config, tmp_path / "b")
+    assert hashed == [changed]
+    hashed.clear()
+    Image.open(changed).transpose(Image.Transpose.ROTATE_180).save(changed, quality=90)
+    made_before_writers_kept_hashes(scenes)
+    again = run_stage("split", config, tmp_path / "c")
+    assert len(hashed) > 10 and changed in hashed
+    for s in split.SETS:
+        assert (again / f"{s}.parquet").read_bytes() == (kept / f"{s}.parquet").read_bytes()
+
+
+def test_a_second_split_decodes_only_the_photos_changed_since(
+    dataset: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """In scenes made before their writers kept hashes, the leakage check's dHashes are kept
+    by content outside the dataset: a split of the same scenes into a new folder decodes
+    nothing, a photo rewritten since is decoded again, and what the cache gives is what the
+    files hash to."""
+    made_before_writers_kept_hashes(dataset / "scenes")
+    hashed = hashing_counted(monkeypatch)
     config = split_config(dataset, hash_cache=tmp_path / "cache")
     first = run_stage("split", config, tmp_path / "a")
     photos = sorted(set(hashed))
@@ -426,6 +475,7 @@ def test_many_flagged_scenes_are_said_in_one_line(caplog: pytest.LogCaptureFixtu
 def test_a_hash_cache_that_cannot_be_written_costs_a_warning(dataset: Path) -> None:
     """A cache folder that is a file (a read-only home alike): the split goes on and says so
     in one line; the sets are those a writable cache gives."""
+    made_before_writers_kept_hashes(dataset / "scenes")  # so that the cache is written to
     (dataset / "blocked").write_text("a file, not a folder")
     args = ["split", "--scenes", "scenes", "--landmarks", "landmarks.csv"]
     proc = cli(*args, "--out", "m2", "--hash-cache", "blocked", cwd=dataset)

@@ -26,6 +26,7 @@ from doppel_data.bucket.photos import category_nodes
 from doppel_data.bucket.roots import Missing, Root
 from doppel_data.errors import UsageError
 from doppel_data.images.decode import decode
+from doppel_data.images.hashes import dhash_hex
 from doppel_data.progress import progress_bar
 from doppel_data.scene.files import write_bytes_atomic, write_table
 from doppel_data.web.walk import CategoryNode
@@ -146,6 +147,8 @@ def fetch_picture(root: Root, key: str, scene_root: Path, max_pixels: int) -> di
         "local_height": height,
         "sha1": hashlib.sha1(data).hexdigest(),
         "size_bytes": len(data),
+        "local_bytes": len(data),
+        "dhash": dhash_hex(data),
     }
 
 

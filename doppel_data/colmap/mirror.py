@@ -19,6 +19,7 @@ import pyarrow as pa
 from doppel_data.colmap.database import Database
 from doppel_data.colmap.features import extract_missing, match_missing
 from doppel_data.colmap.options import ColmapConfig
+from doppel_data.images.hashes import dhash_hex
 from doppel_data.scene import schemas
 from doppel_data.scene.files import write_bytes_atomic, write_table
 from doppel_data.scene.folder import FLIP_SUFFIX, Scene, flip_id
@@ -45,6 +46,8 @@ def mirror(scene: Scene, image: pd.Series) -> dict[str, Any]:
         local_path=rel,
         sha1=hashlib.sha1(data).hexdigest(),
         size_bytes=len(data),
+        local_bytes=len(data),
+        dhash=dhash_hex(data),
         mime="image/jpeg",
         title=f"mirrored: {image['title']}",
         status="ok",

@@ -3,23 +3,34 @@ the same. split's leakage check and the ids export (a release that hydrates) rea
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import numpy as np
 from PIL import Image
 
 
-def dhash(path: Path) -> int:
+def dhash(path: Path | bytes) -> int:
     """64-bit dHash: brightness gradients of a 9x8 grey thumbnail; ValueError when the file
-    does not decode."""
+    (or the bytes of one) does not decode."""
     try:
-        with Image.open(path) as im:
+        with Image.open(io.BytesIO(path) if isinstance(path, bytes) else path) as im:
             grey = im.convert("L").resize((9, 8), Image.Resampling.LANCZOS)
     except (OSError, SyntaxError, Image.DecompressionBombError) as e:
         raise ValueError(f"does not decode: {e}") from e
     small = np.asarray(grey, np.int16)
     bits = (small[:, 1:] > small[:, :-1]).ravel()
     return int(np.packbits(bits).view(">u8")[0])
+
+
+def dhash_hex(path: Path | bytes) -> str | None:
+    """:func:`dhash` as images.parquet and a release's ids.parquet keep it, 16 hex digits;
+    None when the file does not decode (a writer that got this far has decoded it already,
+    so None leaves the hash to split, which names the file)."""
+    try:
+        return f"{dhash(path):016x}"
+    except ValueError:
+        return None
 
 
 def dhash_or_error(path: Path) -> int | ValueError:

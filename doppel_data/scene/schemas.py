@@ -45,6 +45,12 @@ IMAGES = pa.schema(
         ("camera_altitude", pa.float64()),  # metres
         ("captured_at", pa.float64()),  # seconds since 1970, UTC
         ("sequence", pa.string()),  # a Mapillary sequence (frames of one capture run)
+        # the file at local_path as its writer wrote it: its size and its dHash
+        # (doppel_data.images.hashes.dhash_hex, 16 hex digits). split's leakage check reads
+        # the hash rather than decode every photo again while the file has that size; both
+        # are null in scenes made before they were written (split then hashes the file)
+        ("local_bytes", pa.int64()),
+        ("dhash", pa.string()),
     ]
 )
 

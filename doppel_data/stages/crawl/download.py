@@ -10,6 +10,7 @@ from pathlib import Path
 
 from doppel_data.errors import RemoteError
 from doppel_data.images.decode import decode, for_colmap
+from doppel_data.images.hashes import dhash_hex
 from doppel_data.progress import progress_bar
 from doppel_data.scene.files import write_bytes_atomic
 from doppel_data.stages.crawl.config import CrawlConfig
@@ -32,10 +33,17 @@ class DownloadJob:
 def adopt(path: Path, max_pixels: int) -> dict | None:
     """A file already in place (killed before its row was committed), if it decodes."""
     try:
-        width, height, _ = decode(path.read_bytes(), max_pixels)
+        data = path.read_bytes()
+        width, height, _ = decode(data, max_pixels)
     except (OSError, ValueError):
         return None
-    return {"status": "ok", "local_width": width, "local_height": height}
+    return {
+        "status": "ok",
+        "local_width": width,
+        "local_height": height,
+        "local_bytes": len(data),
+        "dhash": dhash_hex(data),
+    }
 
 
 def fetch(client: PoliteClient, job: DownloadJob, images_dir: Path, max_pixels: int) -> dict:
@@ -62,7 +70,14 @@ def fetch(client: PoliteClient, job: DownloadJob, images_dir: Path, max_pixels: 
             continue
         rel = f"images/{job.sha1}.{ext}"
         write_bytes_atomic(images_dir.parent / rel, data, fsync=False)
-        return {"status": "ok", "local_path": rel, "local_width": width, "local_height": height}
+        return {
+            "status": "ok",
+            "local_path": rel,
+            "local_width": width,
+            "local_height": height,
+            "local_bytes": len(data),
+            "dhash": dhash_hex(data),
+        }
     log.warning("failed %s: %s", job.url, reason)
     return {"status": "failed", "reason": reason}
 

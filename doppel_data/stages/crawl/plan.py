@@ -62,6 +62,8 @@ class FileRow:
     camera_altitude: float | None = None
     captured_at: float | None = None
     sequence: str | None = None
+    local_bytes: int | None = None
+    dhash: str | None = None
     file_sha1: str | None = field(default=None, repr=False)
     """The sha1 whose download fills this row (its own, or the first page with its bytes)."""
 
@@ -183,6 +185,7 @@ def finish_rows(rows: list[FileRow], done: dict[str, dict]) -> list[FileRow]:
             continue
         row.local_path = result["local_path"]
         row.local_width, row.local_height = result["local_width"], result["local_height"]
+        row.local_bytes, row.dhash = result.get("local_bytes"), result.get("dhash")
         if row.reason is None:
             row.status, row.reason = result["status"], result["reason"]
     return rows

@@ -27,9 +27,21 @@ CREATE TABLE IF NOT EXISTS members (
 );
 CREATE TABLE IF NOT EXISTS downloads (
     sha1 TEXT PRIMARY KEY, variant TEXT NOT NULL, status TEXT NOT NULL, reason TEXT,
-    local_path TEXT, local_width INTEGER, local_height INTEGER
+    local_path TEXT, local_width INTEGER, local_height INTEGER,
+    local_bytes INTEGER, dhash TEXT
 );
 """
+DOWNLOAD_COLUMNS = (
+    "sha1",
+    "variant",
+    "status",
+    "reason",
+    "local_path",
+    "local_width",
+    "local_height",
+    "local_bytes",
+    "dhash",
+)
 
 
 class CrawlState:
@@ -41,6 +53,15 @@ class CrawlState:
         self.db.execute("PRAGMA journal_mode=WAL")
         self.db.execute("PRAGMA synchronous=NORMAL")  # WAL: a killed process loses nothing
         self.db.executescript(_SCHEMA)
+        self._add_columns()
+
+    def _add_columns(self) -> None:
+        """A state from before downloads kept their file's size and dHash gets the columns,
+        empty for what it downloaded (split hashes those photos itself)."""
+        have = {row[1] for row in self.db.execute("PRAGMA table_info(downloads)")}
+        for name, kind in (("local_bytes", "INTEGER"), ("dhash", "TEXT")):
+            if name not in have:
+                self.db.execute(f"ALTER TABLE downloads ADD COLUMN {name} {kind}")
 
     def close(self) -> None:
         self.db.close()
@@ -125,15 +146,9 @@ class CrawlState:
         return {row[0]: dict(zip(cols, row, strict=True)) for row in cur}
 
     def save_download(self, sha1: str, variant: str, result: dict[str, Any]) -> None:
+        values = {"sha1": sha1, "variant": variant} | result
         self.db.execute(
-            "INSERT OR REPLACE INTO downloads VALUES (?,?,?,?,?,?,?)",
-            (
-                sha1,
-                variant,
-                result["status"],
-                result.get("reason"),
-                result.get("local_path"),
-                result.get("local_width"),
-                result.get("local_height"),
-            ),
+            f"INSERT OR REPLACE INTO downloads ({', '.join(DOWNLOAD_COLUMNS)}) "
+            f"VALUES ({', '.join('?' * len(DOWNLOAD_COLUMNS))})",
+            tuple(values.get(c) for c in DOWNLOAD_COLUMNS),
         )

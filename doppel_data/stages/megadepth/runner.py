@@ -22,6 +22,7 @@ import pyarrow as pa
 
 from doppel_data import registry
 from doppel_data.colmap.models import find_models, overlaps, read_tracks
+from doppel_data.images.hashes import dhash_hex
 from doppel_data.sampling import sample, scene_rng
 from doppel_data.scene import schemas
 from doppel_data.scene.files import write_table
@@ -110,6 +111,8 @@ def _link_images(scene: str, cand: pd.DataFrame, scene_dir: Path) -> pd.DataFram
             title=name,
             local_path=rel,
             sha1=_sha1(src),
+            local_bytes=src.stat().st_size,
+            dhash=dhash_hex(src),
             status="ok",
             license="MegaDepth (see its terms)",
             url=str(src),

@@ -22,6 +22,7 @@ import pyarrow as pa
 
 from doppel_data.errors import UsageError
 from doppel_data.images.decode import for_colmap
+from doppel_data.images.hashes import dhash_hex
 from doppel_data.labels import pose_files
 from doppel_data.labels.directions import detect
 from doppel_data.labels.exif import camera_columns, from_image_bytes, lens_of
@@ -144,6 +145,8 @@ def _import(path: Path, config: ImportConfig, scene_dir: Path) -> dict:
         local_width=width,
         local_height=height,
         mime=MIMES[ext],
+        local_bytes=len(stored),
+        dhash=dhash_hex(stored),
     )
     return row
 

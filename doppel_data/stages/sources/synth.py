@@ -18,6 +18,7 @@ import numpy as np
 import pyarrow as pa
 from PIL import Image, ImageDraw, ImageEnhance, ImageFilter
 
+from doppel_data.images.hashes import dhash_hex
 from doppel_data.labels.exif import camera_columns, from_image_bytes, gps_exif
 from doppel_data.labels.geo import destination, label_rows, log_labels
 from doppel_data.labels.poses import horizontal_fov
@@ -178,6 +179,7 @@ def run(config: SynthConfig, scene: Scene) -> Path:
             write_bytes_atomic(scene_dir / rel, data)
             label = FACADES[1 - FACADES.index(truth)] if k in wrong else truth
             row = _row(config, k, sha1, rel, photo.size, len(data), label, truth)
+            row |= {"local_bytes": len(data), "dhash": dhash_hex(data)}
             if camera:
                 row |= camera_columns(from_image_bytes(data))
                 row["camera_fov"] = horizontal_fov(*photo.size, FOCAL_35MM)

@@ -5,10 +5,11 @@ landmark by name, MegaScenes id or category (:class:`TestLandmarks`), whatever i
 called; its photos then meet the test photos in the check below.
 
 Commons files the same photo under several categories, often resized or recompressed, so
-photos are compared by sha1 and by a 64-bit dHash (``--phash-threshold`` bits). Hashes are
-made in worker processes (:mod:`.photo_hashes`) and kept by content in a cache outside any
-dataset (:mod:`doppel_data.images.hash_cache`, ``--hash-cache``): never in the scenes split
-only reads, and shared by every manifest folder made from them.
+photos are compared by sha1 and by a 64-bit dHash (``--phash-threshold`` bits). A photo's
+hash is the one its writer kept in images.parquet where it did (every source stage does
+now); else it is made in worker processes (:mod:`.photo_hashes`) and kept by content in a
+cache outside any dataset (:mod:`doppel_data.images.hash_cache`, ``--hash-cache``): never in
+the scenes split only reads, and shared by every manifest folder made from them.
 """
 
 from __future__ import annotations
@@ -73,10 +74,15 @@ class TestLandmarks:
 
 
 def check(
-    tables: dict[str, pa.Table], config, roots: dict[str, Path | None], cache: Path | None
+    tables: dict[str, pa.Table],
+    config,
+    roots: dict[str, Path | None],
+    cache: Path | None,
+    known: pa.Table | None = None,
 ) -> None:
     """Refuse (exit 2) a test scene in training, a test photo's file in training, or a
-    training photo within ``--phash-threshold`` bits of a test photo's dHash."""
+    training photo within ``--phash-threshold`` bits of a test photo's dHash (``known``: the
+    hashes the scenes kept, :func:`.photo_hashes.written`)."""
     test = tables[TEST]
     train = pa.concat_tables([tables[s] for s in TRAIN_SETS])
     both = sorted(
@@ -93,7 +99,7 @@ def check(
     if not test_img.sha1 or not train_img.sha1:
         return
     both_img = Photos(test_img.sha1 + train_img.sha1, test_img.path + train_img.path)
-    found = phashes(both_img, roots, HashCache(cache), usable_cores())
+    found = phashes(both_img, roots, HashCache(cache), usable_cores(), known)
     ta, tb = found[: len(test_img.sha1)], found[len(test_img.sha1) :]
     close = close_pairs(ta, tb, config.phash_threshold, threads=usable_cores())
     if close:

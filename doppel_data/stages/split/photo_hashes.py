@@ -1,8 +1,9 @@
 """The photos of the written sets and their dHashes, for the leakage check.
 
-A photo is known by its sha1 and the first manifest path it has; its hash is its file's,
-from the content-keyed cache (:mod:`doppel_data.images.hash_cache`) or made in worker
-processes: opening a JPEG is Python and holds the GIL, so threads gained nothing.
+A photo is known by its sha1 and the first manifest path it has; its hash is the one its
+scene's writer kept in images.parquet (``dhash``), else its file's, from the content-keyed
+cache (:mod:`doppel_data.images.hash_cache`) or made in worker processes: opening a JPEG is
+Python and holds the GIL, so threads gained nothing.
 """
 
 from __future__ import annotations
@@ -78,13 +79,82 @@ def _plain(parts: list[str], path: str) -> bool:
     return "\\" not in path and not any(p in ("", ".", "..") for p in parts)
 
 
+HEX = "^[0-9a-f]{16}$"
+NONE = pa.schema([("path", pa.string()), ("dhash", pa.string())])
+
+
+def written(images: pa.Table, folder: Path, prefix: str) -> pa.Table:
+    """The dHash each photo's writer kept in images.parquet, by the manifest path the photo
+    has (``prefix``: root/scene/), for the photos whose file in ``folder`` (the scene) still
+    has the size the writer wrote (``local_bytes``): a split of scenes made since decodes
+    none of them, and a photo rewritten or broken since is hashed (or refused) as before.
+    A value that is not 16 hex digits is not trusted either."""
+    names = images.column_names
+    if "dhash" not in names or "local_bytes" not in names:
+        return NONE.empty_table()
+    if not pa.types.is_string(images["dhash"].type) or not pa.types.is_integer(
+        images["local_bytes"].type
+    ):
+        return NONE.empty_table()
+    kept = images.filter(pc.match_substring_regex(images["dhash"], HEX))
+    kept = kept.filter(pc.and_(pc.is_valid(kept["local_bytes"]), pc.is_valid(kept["local_path"])))
+    local, sizes = kept["local_path"].to_pylist(), kept["local_bytes"].to_pylist()
+    same = [_size(folder / rel) == n for rel, n in zip(local, sizes, strict=True)]
+    kept = kept.filter(pa.array(same, pa.bool_()))
+    path = pc.binary_join_element_wise(prefix, kept["local_path"], "")
+    return pa.table({"path": path, "dhash": kept["dhash"]}, schema=NONE)
+
+
+def _size(path: Path) -> int | None:
+    try:
+        return path.stat().st_size
+    except OSError:
+        return None  # hashed from the file, which names the problem
+
+
 def phashes(
-    photos: Photos, roots: dict[str, Path | None], cache: HashCache, workers: int
+    photos: Photos,
+    roots: dict[str, Path | None],
+    cache: HashCache,
+    workers: int,
+    known: pa.Table | None = None,
 ) -> np.ndarray:
-    """The dHash of each photo (its path's file), in order: from the cache where it has the
-    photo as it is now, else made, in ``workers`` processes when there are ``IN_PROCESS``
-    or more to make; the cache keeps what was made. A file that does not decode is refused
-    by name."""
+    """The dHash of each photo (its path's file), in order: as its scene wrote it
+    (``known``, :func:`written`), else from the cache where it has the photo as it is now,
+    else made, in ``workers`` processes when there are ``IN_PROCESS`` or more to make; the
+    cache keeps what was made. A file that does not decode is refused by name."""
+    files_of(photos.path, roots)  # every path checked, whether its file is read or not
+    hashes, have = _known(photos.path, known)
+    rest = np.flatnonzero(~have)
+    cached = 0
+    if len(rest):
+        sub = Photos([photos.sha1[i] for i in rest], [photos.path[i] for i in rest])
+        hashes[rest], cached = _of_files(sub, roots, cache, workers)
+    log.info(
+        "dHash of %s images: %s as their scenes wrote them, %s from the cache",
+        f"{len(photos.path):,}",
+        f"{int(have.sum()):,}",
+        f"{cached:,}",
+    )
+    return hashes
+
+
+def _known(paths: list[str], known: pa.Table | None) -> tuple[np.ndarray, np.ndarray]:
+    """The hashes ``known`` has of ``paths`` (uint64), and which it has."""
+    hashes = np.zeros(len(paths), np.uint64)
+    if known is None or not len(known) or not paths:
+        return hashes, np.zeros(len(paths), bool)
+    at = pc.index_in(pa.array(paths, pa.string()), value_set=known["path"])
+    have = pc.is_valid(at).to_numpy(zero_copy_only=False)
+    values = known["dhash"].take(at.filter(pc.is_valid(at))).to_pylist()
+    hashes[have] = np.array([int(v, 16) for v in values], np.uint64)
+    return hashes, have
+
+
+def _of_files(
+    photos: Photos, roots: dict[str, Path | None], cache: HashCache, workers: int
+) -> tuple[np.ndarray, int]:
+    """The dHash of each photo's file, from the cache or made; and how many the cache had."""
     files = files_of(photos.path, roots)
     try:
         keys = hash_cache.keys(photos.sha1, files)
@@ -106,8 +176,7 @@ def phashes(
         hashes[todo] = np.array(made, np.uint64)
         cache.add([keys[i] for i in todo], hashes[todo])
         cache.save()
-    log.info("dHash of %s images: %s from the cache", f"{len(keys):,}", f"{known.sum():,}")
-    return hashes
+    return hashes, int(known.sum())
 
 
 def _hash(files: list[str], workers: int) -> list[int | ValueError]:

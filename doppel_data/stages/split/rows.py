@@ -131,7 +131,8 @@ def flip_sources(flips: pa.Table, natural: pa.Table) -> pa.Table:
 
 def read_images(scene: Scene) -> pa.Table:
     """Where each image of a pair lies and its sha1, mirrors after the originals (``mirror``),
-    with the originals' status, license and artist for the license rule."""
+    with the originals' status, license and artist for the license rule, and the size and
+    dHash of the file its writer kept (``local_bytes``, ``dhash``, where it did)."""
     hint = f"{IMAGES_HINT} {scene.root}"
     tables = [
         read_checked(
@@ -139,7 +140,7 @@ def read_images(scene: Scene) -> pa.Table:
             schemas.IMAGES_READ,
             hint=hint,
             columns=[*IMAGE_COLUMNS, "status"],
-            optional=("license", "artist"),
+            optional=("license", "artist", "local_bytes", "dhash"),
             arrow=True,
         )
     ]
@@ -150,6 +151,7 @@ def read_images(scene: Scene) -> pa.Table:
                 schemas.IMAGES_READ,
                 hint=f"run doppel-data flip {scene.root}",
                 columns=IMAGE_COLUMNS,
+                optional=("local_bytes", "dhash"),
                 arrow=True,
             )
         )

@@ -36,9 +36,10 @@ from doppel_data.sampling import sample_table, scene_rng
 from doppel_data.scene import schemas
 from doppel_data.scene.files import write_bytes_atomic, write_table
 from doppel_data.scene.folder import Scene
-from doppel_data.stages.split import leakage, rows
+from doppel_data.stages.split import leakage, photo_hashes, rows
 from doppel_data.stages.split.card import write_card
 from doppel_data.stages.split.config import SplitConfig
+from doppel_data.stages.split.photo_hashes import written
 from doppel_data.version import __version__
 
 log = logging.getLogger(__name__)
@@ -242,9 +243,9 @@ def sample(c: Candidates, config: SplitConfig) -> dict[str, pa.Table]:
 
 def scene_rows(
     source: SceneIn, config: SplitConfig, licensed: Licensed
-) -> tuple[dict[str, pa.Table], Flagged | None]:
-    """One scene, read, sampled and made into manifest rows (set -> rows), and what the
-    filter took away from it."""
+) -> tuple[dict[str, pa.Table], Flagged | None, pa.Table]:
+    """One scene, read, sampled and made into manifest rows (set -> rows), what the
+    filter took away from it, and the dHashes its images.parquet kept (by manifest path)."""
     c = candidates(source, config, licensed)
     split = "test" if source.split == "test" else "train"
     where = (source.scene, source.root)
@@ -254,29 +255,31 @@ def scene_rows(
     }
     if c.flagged is not None:
         c.flagged.pairs_kept = sum(len(t) for t in out.values())
-    return out, c.flagged
+    hashes = written(c.images, source.scene.root, f"{source.root}/{source.scene.name}/")
+    return out, c.flagged, hashes
 
 
 def read_scenes(
     sources: list[SceneIn], config: SplitConfig, licensed: Licensed
-) -> tuple[dict[str, list[pa.Table]], list[Flagged]]:
-    """Every set's rows, scene by scene, and the scenes the filter took pairs from. Scenes
-    are read in threads (parquet and arrow's kernels run without the GIL); results come
-    back in scene order."""
+) -> tuple[dict[str, list[pa.Table]], list[Flagged], pa.Table]:
+    """Every set's rows, scene by scene, the scenes the filter took pairs from, and the
+    dHashes the scenes kept. Scenes are read in threads (parquet and arrow's kernels run
+    without the GIL); results come back in scene order."""
     sets: dict[str, list[pa.Table]] = {s: [] for s in SETS}
-    flagged = []
+    flagged, known = [], []
     with (
         progress_bar("reading scenes", total=len(sources), unit="scenes") as advance,
         ThreadPoolExecutor(WORKERS) as pool,
     ):
-        for out, report in pool.map(lambda s: scene_rows(s, config, licensed), sources):
+        for out, report, hashes in pool.map(lambda s: scene_rows(s, config, licensed), sources):
             for set_name, table in out.items():
                 sets[set_name].append(table)
             if report is not None:
                 flagged.append(report)
+            known.append(hashes)
             advance(1)
     say_flagged(flagged)
-    return sets, flagged
+    return sets, flagged, pa.concat_tables(known) if known else photo_hashes.NONE.empty_table()
 
 
 def say_flagged(flagged: list[Flagged]) -> None:
@@ -341,11 +344,12 @@ def run(config: SplitConfig, out_dir: Path) -> registry.Made:
     licensed = Licensed(config)  # an unknown --licenses entry is refused before any work
     config = dataclasses.replace(config, landmarks=landmarks_path(config.landmarks))
     sources = gather(config, read_landmarks(config.landmarks))
-    frames, flagged = read_scenes(sources, config, licensed)
+    frames, flagged, known = read_scenes(sources, config, licensed)
     frames[TEST] = cap_test(frames[TEST], config)
     tables = {s: _table(f) for s, f in frames.items()}
     roots = {"scenes": config.scenes, "megadepth": config.megadepth}
-    leakage.check(tables, config, roots, config.hash_cache or hash_cache.default_folder())
+    cache = config.hash_cache or hash_cache.default_folder()
+    leakage.check(tables, config, roots, cache, known)
     registry.discard_swap(out_dir)  # an older takedown's staged files never land over these
     write(out_dir, tables, config, licensed, flagged)
     return registry.Made(out_dir, settings=fingerprint(config))  # with the list it read
