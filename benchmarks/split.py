@@ -3,10 +3,11 @@
     python benchmarks/split.py [--pairs 1000000] [--scenes 222] [--flips] [--profile]
 
 Scene folders get pairs.parquet, flip/pairs.parquet, images.parquet and a small JPEG per
-photo (the leakage check hashes every photo the sets write). Two figures, each a whole command
-in a child process: "cold", with an empty dHash cache (a fresh ``XDG_CACHE_HOME``), and
-"warm", into another new manifest folder after the same scenes were split before. Prints
-seconds and peak RSS of each.
+photo. images.parquet gives each photo's size and dHash, as every source stage writes them
+now; ``--old-scenes`` leaves them out, as in scenes made before (the leakage check then hashes
+every photo the sets write). Two figures, each a whole command in a child process: "cold",
+with an empty dHash cache (a fresh ``XDG_CACHE_HOME``), and "warm", into another new
+manifest folder after the same scenes were split before. Prints seconds and peak RSS of each.
 
     python benchmarks/split.py --runs 3        # alternating cold and warm, median and spread
 """
@@ -31,6 +32,7 @@ from PIL import Image
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from doppel_data import registry
+from doppel_data.images.hashes import dhash_hex
 from doppel_data.scene import schemas
 from doppel_data.scene.files import write_table
 from doppel_data.scene.folder import FLIP_SUFFIX, Scene
@@ -39,7 +41,9 @@ from doppel_data.stages.mine_pairs.config import MineConfig
 from doppel_data.stages.split import runner as split
 
 
-def make_scene(root: Path, name: str, n_pairs: int, rng: np.random.Generator, flips: bool) -> None:
+def make_scene(
+    root: Path, name: str, n_pairs: int, rng: np.random.Generator, flips: bool, described: bool
+) -> None:
     n_img = max(10, int(np.sqrt(n_pairs * 4)))
     ids = np.array([f"{name}:{k}" for k in range(n_img)], dtype=object)
     sha1 = np.array([hashlib.sha1(f"{name}:{k}".encode()).hexdigest() for k in range(n_img)])
@@ -91,22 +95,31 @@ def make_scene(root: Path, name: str, n_pairs: int, rng: np.random.Generator, fl
     images["image_id"], images["sha1"], images["status"] = ids, sha1, "ok"
     images["local_path"] = [f"images/{s}.jpg" for s in sha1]
     images["license"], images["artist"] = "CC BY-SA 4.0", "A. Photographer"  # the rule keeps
+    described_as(images, write_photos(scene, images["local_path"], rng), described)
     write_table(
         pa.Table.from_pandas(images, schema=schemas.IMAGES, preserve_index=False),
         scene / "images.parquet",
     )
-    write_photos(scene, images["local_path"], rng)
     registry.complete("mine-pairs", MineConfig(), Scene(scene))  # as if mined here
     if flips:
-        write_flips(Scene(scene), pairs, images, rng)
+        write_flips(Scene(scene), pairs, images, rng, described)
+
+
+def described_as(images: pd.DataFrame, photos: list[bytes], described: bool) -> None:
+    """Each photo's size and dHash in its row, as every source stage writes them now; none
+    (``--old-scenes``) as in scenes made before."""
+    images["local_bytes"] = [len(p) for p in photos] if described else None
+    images["dhash"] = [dhash_hex(p) for p in photos] if described else None
 
 
 PHOTO_SIZE = (160, 120)  # small JPEGs: the cost per file (open, header, decode) dominates
 
 
-def write_photos(scene: Path, paths: pd.Series, rng: np.random.Generator) -> None:
-    """A distinct JPEG per photo: random grey blocks (so no two hash alike) and noise."""
+def write_photos(scene: Path, paths: pd.Series, rng: np.random.Generator) -> list[bytes]:
+    """A distinct JPEG per photo: random grey blocks (so no two hash alike) and noise; the
+    files' bytes."""
     (scene / "images").mkdir(parents=True, exist_ok=True)
+    out = []
     for rel in paths:
         blocks = rng.integers(0, 256, (6, 8), dtype=np.uint8)
         grey = Image.fromarray(blocks).resize(PHOTO_SIZE, Image.Resampling.BILINEAR)
@@ -114,11 +127,18 @@ def write_photos(scene: Path, paths: pd.Series, rng: np.random.Generator) -> Non
         pixels = np.clip(np.asarray(grey, float)[..., None] + noise, 0, 255).astype(np.uint8)
         buf = io.BytesIO()
         Image.fromarray(pixels).save(buf, "JPEG", quality=85)
+        (scene / rel).parent.mkdir(parents=True, exist_ok=True)
         (scene / rel).write_bytes(buf.getvalue())
+        out.append(buf.getvalue())
+    return out
 
 
 def write_flips(
-    scene: Scene, pairs: pd.DataFrame, images: pd.DataFrame, rng: np.random.Generator
+    scene: Scene,
+    pairs: pd.DataFrame,
+    images: pd.DataFrame,
+    rng: np.random.Generator,
+    described: bool,
 ) -> None:
     """As flip writes them: a mirror of image_b for a sample of the positives."""
     pos = pairs[pairs["label"] == 1]
@@ -129,11 +149,11 @@ def write_flips(
     mirrored = images.copy()
     mirrored["image_id"] = mirrored["image_id"] + FLIP_SUFFIX
     mirrored["local_path"] = "flip/" + mirrored["local_path"]
+    described_as(mirrored, write_photos(scene.root, mirrored["local_path"], rng), described)
     write_table(
         pa.Table.from_pandas(mirrored, schema=schemas.IMAGES, preserve_index=False),
         scene.flip_images,
     )
-    write_photos(scene.root, mirrored["local_path"], rng)
     write_table(
         pa.Table.from_pandas(
             flips[schemas.FLIP_PAIRS.names], schema=schemas.FLIP_PAIRS, preserve_index=False
@@ -199,6 +219,11 @@ def main() -> None:
     parser.add_argument(
         "--flips", action="store_true", help="training scenes get mirrored pairs too (flip's files)"
     )
+    parser.add_argument(
+        "--old-scenes",
+        action="store_true",
+        help="scenes as made before source stages kept each photo's size and dHash",
+    )
     parser.add_argument("--keep", type=Path, help="write the input here and keep it (no run)")
     parser.add_argument("--input", type=Path, help="a folder --keep wrote: split it, again")
     parser.add_argument(
@@ -244,7 +269,8 @@ def write_input(root: Path, landmarks: Path, args: argparse.Namespace) -> None:
     rng = np.random.default_rng(0)
     names = [f"scene_{k:03d}" for k in range(args.scenes)]
     for k, name in enumerate(names):
-        make_scene(root, name, args.pairs // args.scenes, rng, flips=args.flips and k >= 16)
+        flips = args.flips and k >= 16
+        make_scene(root, name, args.pairs // args.scenes, rng, flips, not args.old_scenes)
     landmarks.write_text(
         "scene,category,split\n"
         + "".join(f"{n},x,{'test' if k < 16 else 'train'}\n" for k, n in enumerate(names))
