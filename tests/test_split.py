@@ -485,3 +485,46 @@ def test_a_hash_cache_that_cannot_be_written_costs_a_warning(dataset: Path) -> N
     for s in split.SETS:
         written = (dataset / "m2" / f"{s}.parquet").read_bytes()
         assert written == (dataset / "manifest" / f"{s}.parquet").read_bytes()
+
+
+HEXES = st.one_of(
+    st.integers(0, 2**64 - 1).map(lambda v: f"{v:016x}"),
+    st.text(alphabet="0123456789abcdefABCDEF xg", max_size=18),
+    st.none(),
+)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(HEXES, st.one_of(st.none(), st.integers(0, 40)), st.booleans())))
+def test_a_kept_hash_counts_only_when_well_formed_and_its_file_unchanged(
+    rows: list[tuple[str | None, int | None, bool]],
+) -> None:
+    """images.parquet's dhash is used for exactly the rows whose value is 16 lower-case hex
+    digits and whose file is there with the size ``local_bytes`` gives; every other photo
+    is hashed from its file."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        (folder / "images").mkdir()
+        for k, (_, size, exists) in enumerate(rows):
+            if exists:
+                (folder / "images" / f"{k}.jpg").write_bytes(b"x" * (size or 0))
+        images = pa.table(
+            {
+                "local_path": pa.array([f"images/{k}.jpg" for k in range(len(rows))], pa.string()),
+                "local_bytes": pa.array([size for _, size, _ in rows], pa.int64()),
+                "dhash": pa.array([value for value, _, _ in rows], pa.string()),
+            }
+        )
+        got = photo_hashes.written(images, folder, "scenes/s/")
+    want = [
+        (f"scenes/s/images/{k}.jpg", value)
+        for k, (value, size, exists) in enumerate(rows)
+        if value is not None
+        and len(value) == 16
+        and all(c in "0123456789abcdef" for c in value)
+        and size is not None
+        and exists
+    ]
+    assert list(zip(got["path"].to_pylist(), got["dhash"].to_pylist(), strict=True)) == want

@@ -92,9 +92,10 @@ def written(images: pa.Table, folder: Path, prefix: str) -> pa.Table:
     names = images.column_names
     if "dhash" not in names or "local_bytes" not in names:
         return NONE.empty_table()
-    if not pa.types.is_string(images["dhash"].type) or not pa.types.is_integer(
-        images["local_bytes"].type
-    ):
+    types = [images[c].type for c in ("dhash", "local_path", "local_bytes")]
+    if not (pa.types.is_string(types[0]) and pa.types.is_string(types[1])):
+        return NONE.empty_table()
+    if not pa.types.is_integer(types[2]):
         return NONE.empty_table()
     kept = images.filter(pc.match_substring_regex(images["dhash"], HEX))
     kept = kept.filter(pc.and_(pc.is_valid(kept["local_bytes"]), pc.is_valid(kept["local_path"])))
