@@ -19,6 +19,8 @@ import pyarrow.parquet as pq
 from PIL import Image
 
 from doppel_data import registry
+from doppel_data.scene import markers
+from doppel_data.scene.folder import Scene
 from doppel_data.stages.split import runner as split
 
 # a hundredth of every politeness wait, wide logs (no line wrapped), hubs offline (the export
@@ -125,6 +127,24 @@ def jpeg(path: Path, seed: int = 0) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     Image.fromarray(rng.integers(0, 255, (48, 64, 3), dtype=np.uint8)).save(path, "JPEG")
     return path
+
+
+def mark_done(scene: Scene, *stages: str) -> None:
+    """Markers as if these stages had run on the files now in the scene."""
+    for stage in stages:
+        markers.write(scene.root, stage, settings="test", inputs=registry.inputs_of(stage, scene))
+
+
+def made_before_writers_kept_hashes(scenes: Path) -> None:
+    """Every scene as one made before its writers kept each file's size and dHash in
+    images.parquet (mirrors included), its markers still current: split hashes its photos
+    (and caches what it made)."""
+    for table in [*scenes.glob("*/images.parquet"), *scenes.glob("*/flip/images.parquet")]:
+        rows = pq.read_table(table).drop_columns(["local_bytes", "dhash"])
+        table.unlink()
+        pq.write_table(rows, table)
+    for folder in sorted(p for p in scenes.iterdir() if (p / "pairs.parquet").is_file()):
+        mark_done(Scene(folder), "mine-pairs", *(["flip"] if (folder / "flip").is_dir() else []))
 
 
 def describe_their_files(table: Path) -> int:

@@ -10,7 +10,14 @@ import pytest
 
 from doppel_data.scene import markers
 from doppel_data.stages.split import runner as split_runner
-from tests.helpers import cli, refused, run_stage, snapshot, split_config
+from tests.helpers import (
+    cli,
+    made_before_writers_kept_hashes,
+    refused,
+    run_stage,
+    snapshot,
+    split_config,
+)
 from tests.test_scene import hold
 
 
@@ -44,10 +51,15 @@ def test_a_split_stopped_half_way_leaves_no_marker(
 
 
 def test_split_keeps_its_hash_cache_outside_the_scenes(dataset: Path, tmp_path: Path) -> None:
-    """split reads the scenes and writes only its manifest folder and its dHash cache."""
+    """split reads the scenes and writes only its manifest folder and, for scenes made
+    before their photos' hashes were kept in them, its dHash cache."""
     before = snapshot(dataset / "scenes")
     config = dataclasses.replace(split_config(dataset), hash_cache=tmp_path / "cache")
-    out = run_stage("split", config, dataset / "m2")
+    run_stage("split", config, dataset / "m2")
+    assert snapshot(dataset / "scenes") == before and not (tmp_path / "cache").exists()
+    made_before_writers_kept_hashes(dataset / "scenes")
+    before = snapshot(dataset / "scenes")
+    out = run_stage("split", config, dataset / "m3")
     assert (tmp_path / "cache" / "dhash-v1.parquet").is_file()
     assert not (out / ".doppel" / "phash.parquet").exists()
     assert snapshot(dataset / "scenes") == before

@@ -11,18 +11,15 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pyarrow as pa
-import pyarrow.parquet as pq
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from PIL import Image
 
 import doppel_data
-from doppel_data import registry
 from doppel_data.errors import UsageError
 from doppel_data.images.hash_cache import HashCache
 from doppel_data.images.hashes import dhash
-from doppel_data.scene import markers
 from doppel_data.scene.folder import Scene, source_id
 from doppel_data.stages.report import paper
 from doppel_data.stages.split import photo_hashes
@@ -33,6 +30,8 @@ from tests.helpers import (
     cli,
     describe_their_files,
     landmarks,
+    made_before_writers_kept_hashes,
+    mark_done,
     refused,
     rewrite_parquet,
     run_stage,
@@ -68,12 +67,6 @@ def test_split_follows_the_paper_and_is_byte_identical(synth_dataset: Path, tmp_
     capped = run_stage("split", split_config(synth_dataset, max_pairs=10), tmp_path / "c")
     assert pd.read_parquet(capped / "train.parquet").groupby("scene").size().max() <= 10
     run_stage("validate", validate.ValidateConfig(manifest_dir=capped))
-
-
-def mark_done(scene: Scene, *stages: str) -> None:
-    """Markers as if these stages had run on the files now in the scene."""
-    for stage in stages:
-        markers.write(scene.root, stage, settings="test", inputs=registry.inputs_of(stage, scene))
 
 
 def test_split_refuses_leakage(
@@ -247,17 +240,6 @@ def test_a_photo_a_worker_cannot_decode_is_named(
     config = split.SplitConfig(scenes=scenes, landmarks=synth_dataset / "landmarks.csv")
     with pytest.raises(UsageError, match=f"{victim.name}: can't be decoded for the leakage"):
         run_stage("split", config, tmp_path / "m")
-
-
-def made_before_writers_kept_hashes(scenes: Path) -> None:
-    """Every scene as one made before its writers kept each file's size and dHash in
-    images.parquet (mirrors included), its markers still current."""
-    for table in [*scenes.glob("*/images.parquet"), *scenes.glob("*/flip/images.parquet")]:
-        rows = pq.read_table(table).drop_columns(["local_bytes", "dhash"])
-        table.unlink()
-        pq.write_table(rows, table)
-    for folder in sorted(p for p in scenes.iterdir() if (p / "pairs.parquet").is_file()):
-        mark_done(Scene(folder), "mine-pairs", *(["flip"] if (folder / "flip").is_dir() else []))
 
 
 def hashing_counted(monkeypatch: pytest.MonkeyPatch) -> list[Path]:
