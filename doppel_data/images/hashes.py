@@ -28,9 +28,14 @@ def dhash_hex(path: Path | bytes) -> str | None:
     None when the file does not decode (a writer that got this far has decoded it already,
     so None leaves the hash to split, which names the file)."""
     try:
-        return f"{dhash(path):016x}"
+        return as_hex(dhash(path))
     except ValueError:
         return None
+
+
+def as_hex(value: int) -> str:
+    """A dHash as files keep it: 16 lower-case hex digits."""
+    return f"{value:016x}"
 
 
 def dhash_or_error(path: Path) -> int | ValueError:

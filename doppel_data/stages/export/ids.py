@@ -21,7 +21,7 @@ import pandas as pd
 import pyarrow as pa
 
 from doppel_data.errors import UsageError
-from doppel_data.images.hashes import dhash
+from doppel_data.images.hashes import as_hex, dhash
 from doppel_data.progress import progress_bar
 from doppel_data.publish.licenses import source_of
 from doppel_data.scene import markers
@@ -96,7 +96,7 @@ def _row(
         "file_sha1": hashlib.sha1(data).hexdigest(),
         "width": width,
         "height": height,
-        "dhash": f"{dhash(file):016x}",
+        "dhash": as_hex(dhash(file)),
         "url": value("url") if source == "megascenes" else None,
         "description_url": value("description_url"),
     }

@@ -89,13 +89,7 @@ def written(images: pa.Table, folder: Path, prefix: str) -> pa.Table:
     has the size the writer wrote (``local_bytes``): a split of scenes made since decodes
     none of them, and a photo rewritten or broken since is hashed (or refused) as before.
     A value that is not 16 hex digits is not trusted either."""
-    names = images.column_names
-    if "dhash" not in names or "local_bytes" not in names:
-        return NONE.empty_table()
-    types = [images[c].type for c in ("dhash", "local_path", "local_bytes")]
-    if not (pa.types.is_string(types[0]) and pa.types.is_string(types[1])):
-        return NONE.empty_table()
-    if not pa.types.is_integer(types[2]):
+    if not _described(images):
         return NONE.empty_table()
     kept = images.filter(pc.match_substring_regex(images["dhash"], HEX))
     kept = kept.filter(pc.and_(pc.is_valid(kept["local_bytes"]), pc.is_valid(kept["local_path"])))
@@ -104,6 +98,14 @@ def written(images: pa.Table, folder: Path, prefix: str) -> pa.Table:
     kept = kept.filter(pa.array(same, pa.bool_()))
     path = pc.binary_join_element_wise(prefix, kept["local_path"], "")
     return pa.table({"path": path, "dhash": kept["dhash"]}, schema=NONE)
+
+
+def _described(images: pa.Table) -> bool:
+    """Whether the table has string ``dhash`` and ``local_path`` and integer ``local_bytes``
+    columns (a scene made before them has neither of the two)."""
+    names, kinds = images.column_names, (pa.types.is_string, pa.types.is_integer)
+    wanted = {"dhash": kinds[0], "local_path": kinds[0], "local_bytes": kinds[1]}
+    return all(c in names and is_kind(images[c].type) for c, is_kind in wanted.items())
 
 
 def _size(path: Path) -> int | None:
@@ -124,13 +126,13 @@ def phashes(
     (``known``, :func:`written`), else from the cache where it has the photo as it is now,
     else made, in ``workers`` processes when there are ``IN_PROCESS`` or more to make; the
     cache keeps what was made. A file that does not decode is refused by name."""
-    files_of(photos.path, roots)  # every path checked, whether its file is read or not
+    files = files_of(photos.path, roots)  # every path checked, whether its file is read or not
     hashes, have = _known(photos.path, known)
     rest = np.flatnonzero(~have)
     cached = 0
     if len(rest):
         sub = Photos([photos.sha1[i] for i in rest], [photos.path[i] for i in rest])
-        hashes[rest], cached = _of_files(sub, roots, cache, workers)
+        hashes[rest], cached = _of_files(sub, [files[i] for i in rest], roots, cache, workers)
     log.info(
         "dHash of %s images: %s as their scenes wrote them, %s from the cache",
         f"{len(photos.path):,}",
@@ -153,10 +155,14 @@ def _known(paths: list[str], known: pa.Table | None) -> tuple[np.ndarray, np.nda
 
 
 def _of_files(
-    photos: Photos, roots: dict[str, Path | None], cache: HashCache, workers: int
+    photos: Photos,
+    files: list[str],
+    roots: dict[str, Path | None],
+    cache: HashCache,
+    workers: int,
 ) -> tuple[np.ndarray, int]:
-    """The dHash of each photo's file, from the cache or made; and how many the cache had."""
-    files = files_of(photos.path, roots)
+    """The dHash of each photo's file (``files``, :func:`files_of` its paths), from the cache
+    or made; and how many the cache had."""
     try:
         keys = hash_cache.keys(photos.sha1, files)
     except OSError as e:

@@ -39,7 +39,6 @@ from doppel_data.scene.folder import Scene
 from doppel_data.stages.split import leakage, photo_hashes, rows
 from doppel_data.stages.split.card import write_card
 from doppel_data.stages.split.config import SplitConfig
-from doppel_data.stages.split.photo_hashes import written
 from doppel_data.version import __version__
 
 log = logging.getLogger(__name__)
@@ -255,7 +254,9 @@ def scene_rows(
     }
     if c.flagged is not None:
         c.flagged.pairs_kept = sum(len(t) for t in out.values())
-    hashes = written(c.images, source.scene.root, f"{source.root}/{source.scene.name}/")
+    hashes = photo_hashes.written(
+        c.images, source.scene.root, f"{source.root}/{source.scene.name}/"
+    )
     return out, c.flagged, hashes
 
 
